@@ -1,0 +1,1 @@
+"""Applications: command line, config loading and the viser viewer (imported lazily)."""

@@ -1,0 +1,1 @@
+"""Walls (analytic and triangle meshes), prescribed motion and recoater/bed builders."""

@@ -1,0 +1,1 @@
+"""Input/output: HDF5 runs, checkpoints and exports."""

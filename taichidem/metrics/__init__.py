@@ -1,0 +1,1 @@
+"""Bed-quality metrics: pure numpy functions on snapshots plus thin triggered operations."""

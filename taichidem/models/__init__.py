@@ -1,0 +1,1 @@
+"""Contact models composed of pluggable terms."""
