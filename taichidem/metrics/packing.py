@@ -1,0 +1,349 @@
+"""Packing fraction from the exact volume of each sphere inside axis-aligned boxes.
+
+The solid volume in a cell counts the part of every sphere that lies inside the cell (not whole
+spheres by centre), so cells smaller than a few diameters still give unbiased fractions
+(physics notes §9; seed 002 eqs 12-14; seed 001 eq 5.3; seed 004 eq 4.1).
+
+Method (exact, closed form)
+---------------------------
+For the unit ball, let ``W(a, b, c) = vol{x > a, y > b, z > c, |p| < 1}`` with ``a, b, c >= 0``.
+Integrating the area of the disc-quadrant slice over z gives a closed form in ``asin``/``atan``
+(see :func:`_octant_volume`). A box ``[x0, x1] x [y0, y1] x [z0, z1]`` relative to the centre is
+the product of three interval indicators. Using the reflection symmetry of the ball along each
+axis separately, every interval indicator is an integer combination of at most three half-line
+indicators ``1[x > t]`` with ``t >= 0``:
+
+* ``0 <= x0``:        ``1[x>x0] - 1[x>x1]``
+* ``x1 <= 0``:        ``1[x>-x1] - 1[x>-x0]``
+* ``x0 < 0 < x1``:    ``2*1[x>0] - 1[x>-x0] - 1[x>x1]``
+
+so the box volume is a sum of at most 27 values of ``W`` (exact up to round-off, about 1e-15 of
+the sphere volume). Only sphere-cell pairs whose bounding intervals overlap are evaluated, and a
+sphere lying wholly inside one cell takes a shortcut (4/3 pi r^3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from taichidem.metrics._validation import as_box, as_edges, as_per_item, as_points, positive_scalar
+
+__all__ = [
+    "GridPacking",
+    "sphere_box_volume",
+    "packing_fraction_grid",
+    "packing_fraction_box",
+    "void_fraction_box",
+    "packing_fraction_profile",
+]
+
+_CHUNK = 40_000  # sphere-cell pairs per vectorised batch (27 terms each): bounds temporary memory
+
+
+def _octant_volume(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Volume of {x > a, y > b, z > c} inside the unit ball, for a, b, c >= 0 (same shape).
+
+    W = integral over z in [c, h], h = sqrt(1 - a^2 - b^2), of the slice area
+    Q(z) = ab - b X/2 - a Y/2 + rho^2/2 (pi/2 - asin(a/rho) - asin(b/rho)),
+    rho^2 = 1 - z^2, X = sqrt(rho^2 - b^2), Y = sqrt(rho^2 - a^2); each term has an elementary
+    antiderivative (the asin term by parts, giving an atan term).
+    """
+    out = np.zeros(np.broadcast(a, b, c).shape)
+    a, b, c = np.broadcast_arrays(a, b, c)
+    inside = a * a + b * b + c * c < 1.0
+    if not np.any(inside):
+        return out
+    a = a[inside]
+    b = b[inside]
+    c = c[inside]
+    ka2 = 1.0 - a * a
+    kb2 = 1.0 - b * b
+    ka = np.sqrt(ka2)
+    kb = np.sqrt(kb2)
+    h = np.sqrt(np.maximum(1.0 - a * a - b * b, 0.0))
+
+    def seg(z, k, k2):
+        # antiderivative of sqrt(k^2 - z^2)
+        t = np.sqrt(np.maximum(k2 - z * z, 0.0))
+        return 0.5 * (z * t + k2 * np.arcsin(np.clip(z / k, -1.0, 1.0)))
+
+    def asin_part(z, s, k, k2):
+        # antiderivative of (1 - z^2) asin(s / sqrt(1 - z^2))
+        rho = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+        ratio = np.divide(s, rho, out=np.zeros_like(s), where=rho > 0.0)
+        t = np.sqrt(np.maximum(k2 - z * z, 0.0))
+        return ((z - z ** 3 / 3.0) * np.arcsin(np.clip(ratio, -1.0, 1.0))
+                + s * (3.0 + s * s) / 6.0 * np.arcsin(np.clip(z / k, -1.0, 1.0))
+                + s * z * t / 6.0
+                - 2.0 / 3.0 * np.arctan2(s * z, t))
+
+    def antiderivative(z):
+        return (a * b * z - 0.5 * b * seg(z, kb, kb2) - 0.5 * a * seg(z, ka, ka2)
+                + 0.25 * np.pi * (z - z ** 3 / 3.0)
+                - 0.5 * asin_part(z, a, ka, ka2) - 0.5 * asin_part(z, b, kb, kb2))
+
+    out[inside] = np.maximum(antiderivative(h) - antiderivative(c), 0.0)
+    return out
+
+
+def _interval_terms(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Decompose 1[lo < x < hi] (unit-ball coordinates) into 3 weighted half-lines 1[x > t], t >= 0.
+
+    Returns coefficients and thresholds, each of shape lo.shape + (3,).
+    """
+    lo = np.clip(lo, -1.0, 1.0)
+    hi = np.clip(hi, -1.0, 1.0)
+    n = lo.shape
+    coef = np.zeros(n + (3,))
+    t = np.ones(n + (3,))  # t = 1 gives W = 0: an unused slot
+    right = lo >= 0.0
+    left = hi <= 0.0
+    mid = ~(right | left)
+    coef[right, 0], t[right, 0] = 1.0, lo[right]
+    coef[right, 1], t[right, 1] = -1.0, hi[right]
+    coef[left, 0], t[left, 0] = 1.0, -hi[left]
+    coef[left, 1], t[left, 1] = -1.0, -lo[left]
+    coef[mid, 0], t[mid, 0] = 2.0, 0.0
+    coef[mid, 1], t[mid, 1] = -1.0, -lo[mid]
+    coef[mid, 2], t[mid, 2] = -1.0, hi[mid]
+    return coef, t
+
+
+def _box_volume_unit(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Volume of the unit ball inside boxes [lo, hi] (shape (P, 3) each, centre at the origin)."""
+    out = np.empty(lo.shape[0])
+    for s in range(0, lo.shape[0], _CHUNK):
+        e = min(s + _CHUNK, lo.shape[0])
+        cx, tx = _interval_terms(lo[s:e, 0], hi[s:e, 0])
+        cy, ty = _interval_terms(lo[s:e, 1], hi[s:e, 1])
+        cz, tz = _interval_terms(lo[s:e, 2], hi[s:e, 2])
+        w = _octant_volume(tx[:, :, None, None], ty[:, None, :, None], tz[:, None, None, :])
+        coef = cx[:, :, None, None] * cy[:, None, :, None] * cz[:, None, None, :]
+        out[s:e] = np.einsum("pijk,pijk->p", coef, w)
+    return np.clip(out, 0.0, 4.0 / 3.0 * np.pi)
+
+
+def sphere_box_volume(centers, radii, *, lo, hi) -> np.ndarray:
+    """Exact volume of each sphere inside one axis-aligned box.
+
+    Parameters
+    ----------
+    centers : array (N, 3) [m]
+        Sphere centres.
+    radii : array (N,) or scalar [m]
+        Sphere radii, > 0.
+    lo, hi : array (3,) [m]
+        Opposite corners of the box, ``lo < hi`` on every axis.
+
+    Returns
+    -------
+    array (N,) [m^3]
+        Volume of each sphere that lies inside the box (exact to round-off).
+    """
+    c = as_points("centers", centers)
+    r = as_per_item("radii", radii, c.shape[0], unit="m", positive=True)
+    lo_a, hi_a = as_box(lo, hi)
+    rel_lo = (lo_a[None, :] - c) / r[:, None]
+    rel_hi = (hi_a[None, :] - c) / r[:, None]
+    return _box_volume_unit(rel_lo, rel_hi) * r ** 3
+
+
+@dataclass(frozen=True)
+class GridPacking:
+    """Packing fraction on a grid of boxes.
+
+    Attributes
+    ----------
+    phi : array (nx, ny, nz) [-]
+        Solid fraction of each cell (seed 002 eq 12 with the exact sphere part in each cell).
+    solid_volume : array (nx, ny, nz) [m^3]
+        Sphere volume inside each cell.
+    cell_volume : array (nx, ny, nz) [m^3]
+        Volume of each cell.
+    mean : float [-]
+        Unweighted mean of the cell fractions, phi-bar (seed 002 eq 13).
+    std : float [-]
+        Sample standard deviation S of the cell fractions with N - 1 (seed 002 eq 14); NaN for one cell.
+    x_edges, y_edges, z_edges : arrays [m]
+        Cell edges.
+    """
+
+    phi: np.ndarray
+    solid_volume: np.ndarray
+    cell_volume: np.ndarray
+    mean: float
+    std: float
+    x_edges: np.ndarray
+    y_edges: np.ndarray
+    z_edges: np.ndarray
+
+
+def _first_last_cell(edges: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the first and last cell [e_k, e_k+1) whose open interval overlaps (lo, hi)."""
+    first = np.searchsorted(edges, lo, side="right") - 1
+    last = np.searchsorted(edges, hi, side="left") - 1
+    return np.maximum(first, 0), np.minimum(last, edges.size - 2)
+
+
+def _periodic_images(c: np.ndarray, r: np.ndarray, y_edges: np.ndarray, period: float):
+    """Wrap y into [y_edges[0], y_edges[0] + period) and add the +-period images that touch the grid."""
+    span = y_edges[-1] - y_edges[0]
+    if span > period * (1.0 + 1e-12):
+        raise ValueError(f"the grid spans {span:g} m in y, more than periodic_y={period:g} m: cells would "
+                         "count a particle twice")
+    c = c.copy()
+    c[:, 1] = y_edges[0] + np.mod(c[:, 1] - y_edges[0], period)
+    parts_c, parts_r = [c], [r]
+    for shift in (-period, period):
+        img = c.copy()
+        img[:, 1] += shift
+        touch = (img[:, 1] + r > y_edges[0]) & (img[:, 1] - r < y_edges[-1])
+        parts_c.append(img[touch])
+        parts_r.append(r[touch])
+    return np.concatenate(parts_c), np.concatenate(parts_r)
+
+
+def _grid_solid_volume(c: np.ndarray, r: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray]
+                       ) -> np.ndarray:
+    shape = tuple(e.size - 1 for e in edges)
+    solid = np.zeros(int(np.prod(shape)))
+    firsts, counts = [], []
+    for ax in range(3):
+        f, l = _first_last_cell(edges[ax], c[:, ax] - r, c[:, ax] + r)
+        firsts.append(f)
+        counts.append(np.maximum(l - f + 1, 0))
+    n_pairs = counts[0] * counts[1] * counts[2]
+    # shortcut: one cell per axis and the sphere wholly inside that cell
+    single = n_pairs == 1
+    whole = single.copy()
+    for ax in range(3):
+        e = edges[ax]
+        k = np.clip(firsts[ax], 0, e.size - 2)
+        whole &= (c[:, ax] - r >= e[k]) & (c[:, ax] + r <= e[k + 1])
+    flat_whole = np.ravel_multi_index((firsts[0][whole], firsts[1][whole], firsts[2][whole]), shape)
+    solid += np.bincount(flat_whole, weights=4.0 / 3.0 * np.pi * r[whole] ** 3, minlength=solid.size)
+    # exact evaluation of the remaining sphere-cell pairs
+    rest = (n_pairs > 0) & ~whole
+    idx = np.nonzero(rest)[0]
+    if idx.size:
+        cnt = n_pairs[idx]
+        sph = np.repeat(idx, cnt)
+        local = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        nx_ = counts[0][sph]
+        ny_ = counts[1][sph]
+        ix = firsts[0][sph] + local % nx_
+        iy = firsts[1][sph] + (local // nx_) % ny_
+        iz = firsts[2][sph] + local // (nx_ * ny_)
+        rr = r[sph]
+        lo = np.stack([edges[0][ix], edges[1][iy], edges[2][iz]], axis=1)
+        hi = np.stack([edges[0][ix + 1], edges[1][iy + 1], edges[2][iz + 1]], axis=1)
+        vol = _box_volume_unit((lo - c[sph]) / rr[:, None], (hi - c[sph]) / rr[:, None]) * rr ** 3
+        solid += np.bincount(np.ravel_multi_index((ix, iy, iz), shape), weights=vol, minlength=solid.size)
+    return solid.reshape(shape)
+
+
+def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, periodic_y=None) -> GridPacking:
+    """Solid fraction in every cell of a rectilinear grid, with the exact sphere part per cell.
+
+    Seed 002 uses 4 x 20 cells of 500 um x 500 um x layer height on the build platform:
+    ``x_edges = x0 + 500e-6 * np.arange(21)``, ``y_edges = y0 + 500e-6 * np.arange(5)``,
+    ``z_edges = [z_plate, z_plate + layer]``.
+
+    Parameters
+    ----------
+    positions : array (N, 3) [m]
+        Sphere centres.
+    radii : array (N,) or scalar [m]
+        Sphere radii, > 0.
+    x_edges, y_edges, z_edges : arrays (nx+1,), (ny+1,), (nz+1,) [m]
+        Strictly increasing cell edges (cells of any size).
+    periodic_y : float or None [m]
+        Period of the y axis. When given, y is wrapped into ``[y_edges[0], y_edges[0] + periodic_y)``
+        and the part of a sphere that crosses the periodic boundary counts in the cells on the
+        other side. The grid must then span at most one period in y.
+
+    Returns
+    -------
+    GridPacking
+        Per-cell fractions phi (nx, ny, nz), their mean phi-bar and N-1 standard deviation S.
+    """
+    c = as_points("positions", positions)
+    r = as_per_item("radii", radii, c.shape[0], unit="m", positive=True)
+    ex, ey, ez = as_edges("x_edges", x_edges), as_edges("y_edges", y_edges), as_edges("z_edges", z_edges)
+    if periodic_y is not None:
+        c, r = _periodic_images(c, r, ey, positive_scalar("periodic_y", periodic_y, unit="m"))
+    solid = _grid_solid_volume(c, r, (ex, ey, ez))
+    cell = np.diff(ex)[:, None, None] * np.diff(ey)[None, :, None] * np.diff(ez)[None, None, :]
+    phi = solid / cell
+    std = float(np.std(phi, ddof=1)) if phi.size > 1 else float("nan")
+    return GridPacking(phi=phi, solid_volume=solid, cell_volume=cell, mean=float(phi.mean()), std=std,
+                       x_edges=ex, y_edges=ey, z_edges=ez)
+
+
+def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
+    """Packing density of one box bin: exact sphere volume inside the box / box volume (seed 001 eq 5.3).
+
+    Parameters
+    ----------
+    positions : array (N, 3) [m]
+        Sphere centres.
+    radii : array (N,) or scalar [m]
+        Sphere radii, > 0.
+    lo, hi : array (3,) [m]
+        Opposite corners of the bin.
+    periodic_y : float or None [m]
+        Period of y (see :func:`packing_fraction_grid`); the bin must span at most one period in y.
+
+    Returns
+    -------
+    float [-]
+        Solid fraction in [0, 1] (multiply by 100 for seed 001's percentage).
+    """
+    lo_a, hi_a = as_box(lo, hi)
+    g = packing_fraction_grid(positions, radii, x_edges=[lo_a[0], hi_a[0]], y_edges=[lo_a[1], hi_a[1]],
+                              z_edges=[lo_a[2], hi_a[2]], periodic_y=periodic_y)
+    return float(g.phi[0, 0, 0])
+
+
+def void_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
+    """Void fraction (porosity) of one box bin, 1 - packing fraction (seed 004 eq 4.1 without the x100).
+
+    Parameters and units as in :func:`packing_fraction_box`. Returns a fraction [-] in [0, 1].
+    """
+    return 1.0 - packing_fraction_box(positions, radii, lo=lo, hi=hi, periodic_y=periodic_y)
+
+
+def packing_fraction_profile(positions, radii, *, z_edges, x_range, y_range, periodic_y=None
+                             ) -> tuple[np.ndarray, np.ndarray]:
+    """Vertical profile phi(z): exact solid fraction in horizontal slabs of a box.
+
+    Parameters
+    ----------
+    positions : array (N, 3) [m]
+        Sphere centres.
+    radii : array (N,) or scalar [m]
+        Sphere radii, > 0.
+    z_edges : array (nz+1,) [m]
+        Slab edges along z, strictly increasing.
+    x_range, y_range : (float, float) [m]
+        Lateral extent (lo, hi) of the slabs.
+    periodic_y : float or None [m]
+        Period of y (see :func:`packing_fraction_grid`).
+
+    Returns
+    -------
+    z_centres : array (nz,) [m]
+        Slab mid-heights.
+    phi : array (nz,) [-]
+        Solid fraction of each slab.
+    """
+    ez = as_edges("z_edges", z_edges)
+    for name, rng in (("x_range", x_range), ("y_range", y_range)):
+        rng_a = np.asarray(rng, dtype=np.float64)
+        if rng_a.shape != (2,) or not rng_a[1] > rng_a[0]:
+            raise ValueError(f"{name} must be (lo, hi) with hi > lo in [m], got {rng!r}")
+    g = packing_fraction_grid(positions, radii, x_edges=list(x_range), y_edges=list(y_range), z_edges=ez,
+                              periodic_y=periodic_y)
+    return 0.5 * (ez[:-1] + ez[1:]), g.phi[0, 0, :]
