@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from taichidem.metrics._cells import expand_ranges, first_last_cell, periodic_images
 from taichidem.metrics._validation import as_box, as_edges, as_per_item, as_points, positive_scalar
 
 __all__ = [
@@ -180,38 +181,13 @@ class GridPacking:
     z_edges: np.ndarray
 
 
-def _first_last_cell(edges: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the first and last cell [e_k, e_k+1) whose open interval overlaps (lo, hi)."""
-    first = np.searchsorted(edges, lo, side="right") - 1
-    last = np.searchsorted(edges, hi, side="left") - 1
-    return np.maximum(first, 0), np.minimum(last, edges.size - 2)
-
-
-def _periodic_images(c: np.ndarray, r: np.ndarray, y_edges: np.ndarray, period: float):
-    """Wrap y into [y_edges[0], y_edges[0] + period) and add the +-period images that touch the grid."""
-    span = y_edges[-1] - y_edges[0]
-    if span > period * (1.0 + 1e-12):
-        raise ValueError(f"the grid spans {span:g} m in y, more than periodic_y={period:g} m: cells would "
-                         "count a particle twice")
-    c = c.copy()
-    c[:, 1] = y_edges[0] + np.mod(c[:, 1] - y_edges[0], period)
-    parts_c, parts_r = [c], [r]
-    for shift in (-period, period):
-        img = c.copy()
-        img[:, 1] += shift
-        touch = (img[:, 1] + r > y_edges[0]) & (img[:, 1] - r < y_edges[-1])
-        parts_c.append(img[touch])
-        parts_r.append(r[touch])
-    return np.concatenate(parts_c), np.concatenate(parts_r)
-
-
 def _grid_solid_volume(c: np.ndarray, r: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray]
                        ) -> np.ndarray:
     shape = tuple(e.size - 1 for e in edges)
     solid = np.zeros(int(np.prod(shape)))
     firsts, counts = [], []
     for ax in range(3):
-        f, l = _first_last_cell(edges[ax], c[:, ax] - r, c[:, ax] + r)
+        f, l = first_last_cell(edges[ax], c[:, ax] - r, c[:, ax] + r)
         firsts.append(f)
         counts.append(np.maximum(l - f + 1, 0))
     n_pairs = counts[0] * counts[1] * counts[2]
@@ -225,17 +201,9 @@ def _grid_solid_volume(c: np.ndarray, r: np.ndarray, edges: tuple[np.ndarray, np
     flat_whole = np.ravel_multi_index((firsts[0][whole], firsts[1][whole], firsts[2][whole]), shape)
     solid += np.bincount(flat_whole, weights=4.0 / 3.0 * np.pi * r[whole] ** 3, minlength=solid.size)
     # exact evaluation of the remaining sphere-cell pairs
-    rest = (n_pairs > 0) & ~whole
-    idx = np.nonzero(rest)[0]
+    idx = np.nonzero((n_pairs > 0) & ~whole)[0]
     if idx.size:
-        cnt = n_pairs[idx]
-        sph = np.repeat(idx, cnt)
-        local = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        nx_ = counts[0][sph]
-        ny_ = counts[1][sph]
-        ix = firsts[0][sph] + local % nx_
-        iy = firsts[1][sph] + (local // nx_) % ny_
-        iz = firsts[2][sph] + local // (nx_ * ny_)
+        sph, (ix, iy, iz) = expand_ranges(firsts, counts, idx)
         rr = r[sph]
         lo = np.stack([edges[0][ix], edges[1][iy], edges[2][iz]], axis=1)
         hi = np.stack([edges[0][ix + 1], edges[1][iy + 1], edges[2][iz + 1]], axis=1)
@@ -273,7 +241,7 @@ def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, period
     r = as_per_item("radii", radii, c.shape[0], unit="m", positive=True)
     ex, ey, ez = as_edges("x_edges", x_edges), as_edges("y_edges", y_edges), as_edges("z_edges", z_edges)
     if periodic_y is not None:
-        c, r = _periodic_images(c, r, ey, positive_scalar("periodic_y", periodic_y, unit="m"))
+        c, r, _ = periodic_images(c, r, ey, positive_scalar("periodic_y", periodic_y, unit="m"))
     solid = _grid_solid_volume(c, r, (ex, ey, ez))
     cell = np.diff(ex)[:, None, None] * np.diff(ey)[None, :, None] * np.diff(ez)[None, None, :]
     phi = solid / cell
