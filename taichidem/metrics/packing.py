@@ -51,41 +51,38 @@ def _octant_volume(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     rho^2 = 1 - z^2, X = sqrt(rho^2 - b^2), Y = sqrt(rho^2 - a^2); each term has an elementary
     antiderivative (the asin term by parts, giving an atan term).
     """
-    out = np.zeros(np.broadcast(a, b, c).shape)
-    a, b, c = np.broadcast_arrays(a, b, c)
+    a, b, c = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64),
+                                  np.asarray(c, dtype=np.float64))
+    out = np.zeros(a.shape)
     inside = a * a + b * b + c * c < 1.0
     if not np.any(inside):
         return out
     a = a[inside]
     b = b[inside]
     c = c[inside]
-    ka2 = 1.0 - a * a
-    kb2 = 1.0 - b * b
-    ka = np.sqrt(ka2)
-    kb = np.sqrt(kb2)
+    # t_s(z) = sqrt(1 - s^2 - z^2); every asin is written as an atan2 of (value, t), which stays
+    # well conditioned where the asin argument approaches 1, and t takes its exact value at z = h
     h = np.sqrt(np.maximum(1.0 - a * a - b * b, 0.0))
 
-    def seg(z, k, k2):
-        # antiderivative of sqrt(k^2 - z^2)
-        t = np.sqrt(np.maximum(k2 - z * z, 0.0))
-        return 0.5 * (z * t + k2 * np.arcsin(np.clip(z / k, -1.0, 1.0)))
+    def seg(z, s, t):
+        # antiderivative of sqrt(1 - s^2 - z^2)
+        return 0.5 * (z * t + (1.0 - s * s) * np.arctan2(z, t))
 
-    def asin_part(z, s, k, k2):
+    def asin_part(z, s, t):
         # antiderivative of (1 - z^2) asin(s / sqrt(1 - z^2))
-        rho = np.sqrt(np.maximum(1.0 - z * z, 0.0))
-        ratio = np.divide(s, rho, out=np.zeros_like(s), where=rho > 0.0)
-        t = np.sqrt(np.maximum(k2 - z * z, 0.0))
-        return ((z - z ** 3 / 3.0) * np.arcsin(np.clip(ratio, -1.0, 1.0))
-                + s * (3.0 + s * s) / 6.0 * np.arcsin(np.clip(z / k, -1.0, 1.0))
-                + s * z * t / 6.0
-                - 2.0 / 3.0 * np.arctan2(s * z, t))
+        return ((z - z ** 3 / 3.0) * np.arctan2(s, t) + s * (3.0 + s * s) / 6.0 * np.arctan2(z, t)
+                + s * z * t / 6.0 - 2.0 / 3.0 * np.arctan2(s * z, t))
 
-    def antiderivative(z):
-        return (a * b * z - 0.5 * b * seg(z, kb, kb2) - 0.5 * a * seg(z, ka, ka2)
+    def antiderivative(z, ta, tb):
+        return (a * b * z - 0.5 * b * seg(z, b, tb) - 0.5 * a * seg(z, a, ta)
                 + 0.25 * np.pi * (z - z ** 3 / 3.0)
-                - 0.5 * asin_part(z, a, ka, ka2) - 0.5 * asin_part(z, b, kb, kb2))
+                - 0.5 * asin_part(z, a, ta) - 0.5 * asin_part(z, b, tb))
 
-    out[inside] = np.maximum(antiderivative(h) - antiderivative(c), 0.0)
+    ta_c = np.sqrt(np.maximum(1.0 - a * a - c * c, 0.0))
+    tb_c = np.sqrt(np.maximum(1.0 - b * b - c * c, 0.0))
+    upper = antiderivative(h, b, a)
+    lower = antiderivative(c, ta_c, tb_c)
+    out[inside] = np.maximum(upper - lower, 0.0)
     return out
 
 
