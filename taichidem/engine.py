@@ -1,0 +1,475 @@
+"""The Taichi engine: particle fields, neighbour search, contact evaluation and velocity Verlet.
+
+One engine instance is compiled for one scene layout (materials, walls, contact-model terms, periodic
+axes): everything a scene does not use is excluded at compile time with ``ti.static``. Coefficients
+(contact tables, wall poses) live in fields and change without recompilation.
+
+Data layout: structure of arrays with a capacity and a count. Neighbours are a full (both directions)
+CSR list with a Verlet skin, rebuilt when the largest displacement since the last build exceeds half the
+skin. Particles are re-sorted by cell at every rebuild (counting sort; serial scans on the CPU path).
+Forces are gathered per particle (no float atomics); both halves of a pair evaluate bit-identical
+arithmetic, so forces are exactly antisymmetric and runs are deterministic on the CPU. Contact history
+is stored per list entry and carried over by partner id at each rebuild.
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from .models.base import contact_type
+
+__all__ = ["Engine", "NeighbourStore"]
+
+
+@ti.data_oriented
+class NeighbourStore:
+    """CSR neighbour entries (current and previous build) with per-entry contact history."""
+
+    def __init__(self, capacity: int, hsize: int, real):
+        self.capacity = int(capacity)
+        self.j = ti.field(ti.i32, self.capacity)
+        self.pid = ti.field(ti.i32, self.capacity)
+        self.hist = ti.Vector.field(hsize, real, self.capacity)
+        self.pid_old = ti.field(ti.i32, self.capacity)
+        self.hist_old = ti.Vector.field(hsize, real, self.capacity)
+
+
+@ti.data_oriented
+class Engine:
+    def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
+                 cell_size: float, cut_extra: float, reach: float, pose_block: int, mesh_slots: int = 0):
+        self.real = real
+        self.N = int(capacity)
+        self.model = model
+        self.walls = walls                      # list of (wall object, material index)
+        self.rotation = bool(model.needs_rotation)
+        self.H = max(1, model.history_size)
+        self.has_history = model.history_size > 0
+        self.lo = [float(v) for v in lo]
+        self.hi = [float(v) for v in hi]
+        self.L = [h - l for l, h in zip(self.lo, self.hi)]
+        self.periodic = tuple(bool(p) for p in periodic)
+        self.gravity = [float(g) for g in gravity]
+        self.reach = float(reach)
+        self.cut_extra = float(cut_extra)
+        nc = [max(1, int(math.floor(Lk / cell_size))) for Lk in self.L]
+        # keep the grid bounded in memory
+        while nc[0] * nc[1] * nc[2] > 16_000_000:
+            nc = [max(1, c // 2) for c in nc]
+        self.nc = nc
+        self.cs = [Lk / c for Lk, c in zip(self.L, nc)]
+        self.NC = nc[0] * nc[1] * nc[2]
+        offs = []
+        for ax in range(3):
+            if nc[ax] == 1:
+                offs.append([0])
+            elif nc[ax] == 2 and self.periodic[ax]:
+                offs.append([0, 1])
+            else:
+                offs.append([-1, 0, 1])
+        self.offs = offs
+        self.C = contact_type(real)
+        self.KB = int(pose_block)
+        N, v3 = self.N, ti.types.vector(3, real)
+        self.v3 = v3
+        self.x = ti.Vector.field(3, real, N)
+        self.v = ti.Vector.field(3, real, N)
+        self.vp = ti.Vector.field(3, real, N)   # predicted v(t+dt) used by velocity-dependent forces
+        self.wp = ti.Vector.field(3, real, N)
+        self.w = ti.Vector.field(3, real, N)
+        self.f = ti.Vector.field(3, real, N)
+        self.tq = ti.Vector.field(3, real, N)
+        self.x_ref = ti.Vector.field(3, real, N)
+        self.r = ti.field(real, N)
+        self.m = ti.field(real, N)
+        self.inv_m = ti.field(real, N)
+        self.inv_I = ti.field(real, N)
+        self.mat = ti.field(ti.i32, N)
+        self.pid = ti.field(ti.i32, N)
+        self.fixed = ti.field(ti.i32, N)
+        self.cell = ti.field(ti.i32, N)
+        self.perm = ti.field(ti.i32, N)
+        self.nb_cnt = ti.field(ti.i32, N)
+        self.nb_start = ti.field(ti.i32, N + 1)
+        self.nb_start_old = ti.field(ti.i32, N + 1)
+        self.cell_start = ti.field(ti.i32, self.NC + 1)
+        self.cell_cur = ti.field(ti.i32, self.NC + 1)
+        self.np_ = ti.field(ti.i32, ())
+        self.n_built = ti.field(ti.i32, ())
+        self.maxdisp = ti.field(real, ())
+        self.total = ti.field(ti.i32, ())
+        # temporaries for the permutation
+        self._vec_fields = [self.x, self.v, self.w, self.f, self.tq, self.vp, self.wp]
+        self._real_fields = [self.r, self.m, self.inv_m, self.inv_I]
+        self._int_fields = [self.mat, self.pid, self.fixed]
+        self._vec_tmp = [ti.Vector.field(3, real, N) for _ in self._vec_fields]
+        self._real_tmp = [ti.field(real, N) for _ in self._real_fields]
+        self._int_tmp = [ti.field(ti.i32, N) for _ in self._int_fields]
+        # walls: analytic features get fixed history slots
+        self.nw = len(walls)
+        slot = 0
+        self.wslot = []
+        for wobj, _ in walls:
+            self.wslot.append(slot)
+            slot += wobj.n_features
+        self.n_wslots = max(1, slot)
+        self.whist = ti.Vector.field(self.H, real, (N, self.n_wslots))
+        self.whist_tmp = ti.Vector.field(self.H, real, (N, self.n_wslots))
+        nwf = max(1, self.nw)
+        self.wR = ti.Matrix.field(3, 3, real, (self.KB + 1, nwf))
+        self.wt = ti.Vector.field(3, real, (self.KB + 1, nwf))
+        self.wv = ti.Vector.field(3, real, (self.KB + 1, nwf))
+        self.ww = ti.Vector.field(3, real, (self.KB + 1, nwf))
+        self.wforce = ti.Vector.field(3, real, nwf)
+        self.wtorque = ti.Vector.field(3, real, nwf)
+        self.wmat = [int(mi) for _, mi in walls]
+        self.dt = ti.field(real, ())
+        self.kinetic = ti.field(real, ())
+
+    # ------------------------------------------------------------------ helpers
+    @ti.func
+    def min_image(self, d):
+        for ax in ti.static(range(3)):
+            if ti.static(self.periodic[ax]):
+                L = ti.static(self.L[ax])
+                d[ax] -= L * ti.round(d[ax] / L)
+        return d
+
+    @ti.func
+    def cell_coords(self, xa):
+        c = ti.Vector([0, 0, 0])
+        out = 0
+        for ax in ti.static(range(3)):
+            q = ti.cast(ti.floor((xa[ax] - self.lo[ax]) / self.cs[ax]), ti.i32)
+            if ti.static(self.periodic[ax]):
+                q = q % self.nc[ax]
+            else:
+                if xa[ax] < self.lo[ax] or xa[ax] > self.hi[ax]:
+                    out = 1
+                q = ti.max(0, ti.min(q, self.nc[ax] - 1))
+            c[ax] = q
+        return c, out
+
+    @ti.func
+    def cell_id(self, c):
+        return (c[0] * self.nc[1] + c[1]) * self.nc[2] + c[2]
+
+    # ------------------------------------------------------------------ rebuild kernels
+    @ti.kernel
+    def k_save_old(self, s: ti.template()):
+        n = self.np_[None]
+        nb = self.n_built[None]
+        for a in range(nb + 1):
+            self.nb_start_old[a] = self.nb_start[a]
+        for a in range(nb + 1, n + 1):
+            self.nb_start_old[a] = self.nb_start[nb]
+        for k in range(self.nb_start[nb]):
+            s.pid_old[k] = s.pid[k]
+            s.hist_old[k] = s.hist[k]
+
+    @ti.kernel
+    def k_sort(self) -> ti.i32:
+        n = self.np_[None]
+        for c in range(self.NC + 1):
+            self.cell_start[c] = 0
+        for a in range(n):
+            c, out = self.cell_coords(self.x[a])
+            self.cell[a] = self.NC if out else self.cell_id(c)
+        ti.loop_config(serialize=True)
+        for a in range(n):
+            self.cell_start[self.cell[a]] += 1
+        acc = 0
+        ti.loop_config(serialize=True)
+        for c in range(self.NC + 1):
+            cnt = self.cell_start[c]
+            self.cell_start[c] = acc
+            self.cell_cur[c] = acc
+            acc += cnt
+        ti.loop_config(serialize=True)
+        for a in range(n):
+            c = self.cell[a]
+            self.perm[self.cell_cur[c]] = a
+            self.cell_cur[c] += 1
+        return self.cell_start[self.NC]
+
+    @ti.kernel
+    def k_permute(self):
+        n = self.np_[None]
+        for a in range(n):
+            p = self.perm[a]
+            for q in ti.static(range(len(self._vec_fields))):
+                self._vec_tmp[q][a] = self._vec_fields[q][p]
+            for q in ti.static(range(len(self._real_fields))):
+                self._real_tmp[q][a] = self._real_fields[q][p]
+            for q in ti.static(range(len(self._int_fields))):
+                self._int_tmp[q][a] = self._int_fields[q][p]
+            for k in range(self.n_wslots):
+                self.whist_tmp[a, k] = self.whist[p, k]
+        for a in range(n):
+            for q in ti.static(range(len(self._vec_fields))):
+                self._vec_fields[q][a] = self._vec_tmp[q][a]
+            for q in ti.static(range(len(self._real_fields))):
+                self._real_fields[q][a] = self._real_tmp[q][a]
+            for q in ti.static(range(len(self._int_fields))):
+                self._int_fields[q][a] = self._int_tmp[q][a]
+            for k in range(self.n_wslots):
+                self.whist[a, k] = self.whist_tmp[a, k]
+            self.x_ref[a] = self.x[a]
+
+    @ti.func
+    def _scan_cells(self, a, s: ti.template(), fill: ti.template()):
+        xa = self.x[a]
+        ra = self.r[a]
+        cnt = 0
+        base = 0
+        pa = 0
+        if ti.static(fill):
+            base = self.nb_start[a]
+            pa = self.perm[a]
+        c, out = self.cell_coords(xa)
+        for ox in ti.static(self.offs[0]):
+            for oy in ti.static(self.offs[1]):
+                for oz in ti.static(self.offs[2]):
+                    q = c + ti.Vector([ox, oy, oz])
+                    ok = 1
+                    for ax in ti.static(range(3)):
+                        if ti.static(self.periodic[ax]):
+                            q[ax] = (q[ax] + self.nc[ax]) % self.nc[ax]
+                        else:
+                            if q[ax] < 0 or q[ax] >= self.nc[ax]:
+                                ok = 0
+                    if ok:
+                        cid = self.cell_id(q)
+                        for b in range(self.cell_start[cid], self.cell_start[cid + 1]):
+                            if b != a:
+                                d = self.min_image(self.x[b] - xa)
+                                cut = ra + self.r[b] + self.cut_extra
+                                if d.dot(d) < cut * cut:
+                                    if ti.static(fill):
+                                        k = base + cnt
+                                        s.j[k] = b
+                                        pb = self.pid[b]
+                                        s.pid[k] = pb
+                                        h = ti.Vector([0.0] * self.H, dt=self.real)
+                                        if ti.static(self.has_history):
+                                            for ko in range(self.nb_start_old[pa], self.nb_start_old[pa + 1]):
+                                                if s.pid_old[ko] == pb:
+                                                    h = s.hist_old[ko]
+                                        s.hist[k] = h
+                                    cnt += 1
+        return cnt
+
+    @ti.kernel
+    def k_count(self, s: ti.template()) -> ti.i32:
+        n = self.np_[None]
+        for a in range(n):
+            cnt = 0
+            if self.fixed[a] == 0:
+                cnt = self._scan_cells(a, s, False)
+            self.nb_cnt[a] = cnt
+        acc = 0
+        ti.loop_config(serialize=True)
+        for a in range(n):
+            self.nb_start[a] = acc
+            acc += self.nb_cnt[a]
+        self.nb_start[n] = acc
+        self.total[None] = acc
+        return acc
+
+    @ti.kernel
+    def k_fill(self, s: ti.template()):
+        n = self.np_[None]
+        for a in range(n):
+            if self.fixed[a] == 0:
+                self._scan_cells(a, s, True)
+        self.n_built[None] = n
+        self.maxdisp[None] = 0.0
+
+    @ti.kernel
+    def k_copy_old(self, src: ti.template(), dst: ti.template(), count: ti.i32):
+        for k in range(count):
+            dst.pid_old[k] = src.pid_old[k]
+            dst.hist_old[k] = src.hist_old[k]
+
+    # ------------------------------------------------------------------ time step
+    @ti.func
+    def _contact(self, delta, n, Rs, ms, Ri, vrel, wi, wrel, Ii, mi, mj, is_wall):
+        vn = vrel.dot(n)
+        zero = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        c = self.C(n=n, delta=delta, Rs=Rs, ms=ms, Ri=Ri, vn=vn, vt=vrel - vn * n, wi=wi, wrel=wrel,
+                   Ii=Ii, dt=self.dt[None], mi=mi, mj=mj, is_wall=is_wall, fn=0.0, kn=0.0, fn_off=0.0,
+                   a=0.0, touch=0, ft=zero, torque=zero, bond=0)
+        return c
+
+    @ti.func
+    def _pair_forces(self, a, s: ti.template(), dt_factor):
+        xa, va, ra = self.x[a], self.vp[a], self.r[a]
+        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.rotation):
+            wa = self.wp[a]
+        F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        Ia = 0.4 * self.m[a] * ra * ra
+        for k in range(self.nb_start[a], self.nb_start[a + 1]):
+            b = s.j[k]
+            d = self.min_image(xa - self.x[b])
+            rb = self.r[b]
+            dist = d.norm()
+            delta = ra + rb - dist
+            if delta > -self.reach and dist > 0:
+                n = d / dist
+                wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                if ti.static(self.rotation):
+                    wb = self.wp[b]
+                vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
+                Rs = ra * rb / (ra + rb)
+                ms = 1.0 / (self.inv_m[a] + self.inv_m[b])
+                c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
+                c.dt *= dt_factor
+                c, h = self.model.evaluate(c, s.hist[k])
+                if dt_factor > 0:
+                    s.hist[k] = h
+                F += c.fn * n + c.ft
+                T += (-ra * n).cross(c.ft) + c.torque
+            else:
+                if ti.static(self.has_history):
+                    s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
+        return F, T
+
+    @ti.func
+    def _wall_forces(self, a, sidx):
+        xa, va, ra = self.x[a], self.vp[a], self.r[a]
+        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.rotation):
+            wa = self.wp[a]
+        F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        Ia = 0.4 * self.m[a] * ra * ra
+        for wi in ti.static(range(self.nw)):
+            wobj = ti.static(self.walls[wi][0])
+            R = self.wR[sidx, wi]
+            tw = self.wt[sidx, wi]
+            xb = R.transpose() @ (xa - tw)
+            for kf in ti.static(range(wobj.n_features)):
+                gap, nb = wobj.feature(kf, xb)
+                delta = ra - gap
+                slot = ti.static(self.wslot[wi] + kf)
+                if delta > -self.reach and gap > -ra:
+                    n = R @ nb
+                    p = xa - gap * n
+                    vw = self.wv[sidx, wi] + self.ww[sidx, wi].cross(p - tw)
+                    vrel = va - ra * wa.cross(n) - vw
+                    c = self._contact(delta, n, ra, self.m[a], ra, vrel, wa, wa - self.ww[sidx, wi], Ia,
+                                      self.mat[a], self.wmat[wi], 1)
+                    c, h = self.model.evaluate(c, self.whist[a, slot])
+                    self.whist[a, slot] = h
+                    Fc = c.fn * n + c.ft
+                    F += Fc
+                    T += (-ra * n).cross(c.ft) + c.torque
+                    self.wforce[wi] -= Fc
+                    self.wtorque[wi] -= (p - tw).cross(Fc) + c.torque
+                else:
+                    if ti.static(self.has_history):
+                        self.whist[a, slot] = ti.Vector([0.0] * self.H, dt=self.real)
+        return F, T
+
+    @ti.kernel
+    def k_step(self, s: ti.template(), sidx: ti.i32, kick: ti.template(), drift: ti.template()):
+        n = self.np_[None]
+        dt = self.dt[None]
+        g = ti.Vector(self.gravity, dt=self.real)
+        for wi in range(self.wforce.shape[0]):
+            self.wforce[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+            self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        for a in range(n):
+            if self.fixed[a] == 0:
+                F, T = self._pair_forces(a, s, 1.0)
+                if ti.static(self.nw > 0):
+                    Fw, Tw = self._wall_forces(a, sidx)
+                    F += Fw
+                    T += Tw
+                self.f[a] = F + self.m[a] * g
+                self.tq[a] = T
+        if ti.static(kick > 0):
+            for a in range(n):
+                if self.fixed[a] == 0:
+                    self.v[a] += kick * dt * self.f[a] * self.inv_m[a]
+                    if ti.static(self.rotation):
+                        self.w[a] += kick * dt * self.tq[a] * self.inv_I[a]
+                    if ti.static(drift):
+                        self._drift(a, dt)
+
+    @ti.func
+    def _drift(self, a, dt):
+        # second-order prediction of the synchronous velocity at the new positions
+        self.vp[a] = self.v[a] + 0.5 * dt * self.f[a] * self.inv_m[a]
+        if ti.static(self.rotation):
+            self.wp[a] = self.w[a] + 0.5 * dt * self.tq[a] * self.inv_I[a]
+        xn = self.x[a] + dt * self.v[a]
+        for ax in ti.static(range(3)):
+            if ti.static(self.periodic[ax]):
+                L = ti.static(self.L[ax])
+                lo = ti.static(self.lo[ax])
+                xn[ax] = xn[ax] - L * ti.floor((xn[ax] - lo) / L)
+        self.x[a] = xn
+        disp = self.min_image(xn - self.x_ref[a]).norm()
+        ti.atomic_max(self.maxdisp[None], disp)
+
+    @ti.kernel
+    def k_kick_drift(self):
+        n = self.np_[None]
+        dt = self.dt[None]
+        for a in range(n):
+            if self.fixed[a] == 0:
+                self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
+                if ti.static(self.rotation):
+                    self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
+                self._drift(a, dt)
+
+    # ------------------------------------------------------------------ contacts for output
+    @ti.kernel
+    def k_contacts(self, s: ti.template(), out_i: ti.types.ndarray(), out_j: ti.types.ndarray(),
+                   out_d: ti.types.ndarray(), out_n: ti.types.ndarray(), out_fn: ti.types.ndarray(),
+                   out_ft: ti.types.ndarray(), out_flag: ti.types.ndarray()):
+        n = self.np_[None]
+        for a in range(n):
+            wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+            if ti.static(self.rotation):
+                wa = self.w[a]
+            Ia = 0.4 * self.m[a] * self.r[a] ** 2
+            for k in range(self.nb_start[a], self.nb_start[a + 1]):
+                b = s.j[k]
+                d = self.min_image(self.x[a] - self.x[b])
+                dist = d.norm()
+                delta = self.r[a] + self.r[b] - dist
+                out_i[k] = a
+                out_j[k] = b
+                out_d[k] = delta
+                out_flag[k] = 0
+                if delta > -self.reach and dist > 0:
+                    nrm = d / dist
+                    wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                    if ti.static(self.rotation):
+                        wb = self.w[b]
+                    vrel = self.v[a] - self.v[b] - (self.r[a] * wa + self.r[b] * wb).cross(nrm)
+                    c = self._contact(delta, nrm, self.r[a] * self.r[b] / (self.r[a] + self.r[b]),
+                                      1.0 / (self.inv_m[a] + self.inv_m[b]), self.r[a], vrel, wa, wa - wb,
+                                      Ia, self.mat[a], self.mat[b], 0)
+                    c.dt = 0.0
+                    c, h = self.model.evaluate(c, s.hist[k])
+                    for q in ti.static(range(3)):
+                        out_n[k, q] = nrm[q]
+                        out_ft[k, q] = c.ft[q]
+                    out_fn[k] = c.fn
+                    out_flag[k] = c.touch + 2 * c.bond
+
+    @ti.kernel
+    def k_energy(self) -> ti.f64:
+        e = 0.0
+        for a in range(self.np_[None]):
+            if self.fixed[a] == 0:
+                e += 0.5 * self.m[a] * self.v[a].norm_sqr()
+                if ti.static(self.rotation):
+                    e += 0.5 * self.w[a].norm_sqr() / self.inv_I[a]
+        return e

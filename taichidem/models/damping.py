@@ -1,0 +1,51 @@
+"""Normal dissipation (slot ``damping``)."""
+from __future__ import annotations
+
+import math
+
+import taichi as ti
+
+from .base import Term
+from .restitution import damping_coefficient
+
+__all__ = ["DampingRestitution"]
+
+
+@ti.data_oriented
+class DampingRestitution(Term):
+    """Viscous normal damping ``F_d = -C sqrt(S_n m*) v_n`` [N] set from the pair ``restitution`` e.
+
+    ``S_n`` is the normal stiffness of the normal term and ``m*`` the effective mass. With the default
+    ``clip=True`` the total normal force of a non-cohesive model is kept ``>= 0`` (damping never pulls
+    spheres together) and C is calibrated (``models.restitution``) so that a head-on impact returns
+    exactly the input e, for Hertz and Hooke alike. With ``clip=False`` C is the closed form: EDEM's
+    ``-2 sqrt(5/6) β`` (Hertz) or ``-2 β`` (Hooke, seed 003), β = ln e / sqrt(ln² e + π²), and the
+    force may turn slightly attractive near separation, which also returns the input e exactly.
+    For cohesive normal terms (JKR, DMT) the force is never clipped.
+    """
+    slot = "damping"
+    requires = ("restitution",)
+    coefficient_names = ("C",)
+
+    def __init__(self, *, clip: bool = True):
+        self.clip = bool(clip)
+        self.exponent = 1.5
+        self.normal_cohesive = False
+
+    def _bind(self, normal):
+        self.exponent = float(getattr(normal, "exponent", 1.5))
+        self.normal_cohesive = bool(normal.cohesive)
+
+    def coefficients(self, pair):
+        e = pair["restitution"]
+        clip = self.clip and not self.normal_cohesive
+        return (float(damping_coefficient(e, exponent=self.exponent, clip=clip)[0]),)
+
+    @ti.func
+    def apply(self, c, h):
+        if c.touch:
+            C = self.table[c.mi, c.mj, 0]
+            c.fn += -C * ti.sqrt(c.kn * c.ms) * c.vn
+            if ti.static(self.clip and not self.normal_cohesive):
+                c.fn = ti.max(c.fn, 0.0)
+        return c, h

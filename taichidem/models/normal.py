@@ -1,0 +1,56 @@
+"""Normal elastic terms (slot ``normal``)."""
+from __future__ import annotations
+
+import taichi as ti
+
+from .base import Term
+
+__all__ = ["NormalHertz", "NormalHooke"]
+
+
+@ti.data_oriented
+class NormalHertz(Term):
+    """Hertz normal force ``F_n = 4/3 E* sqrt(R*) δ^(3/2)`` [N], stiffness ``S_n = 2 E* sqrt(R* δ)`` [N/m].
+
+    Needs the pair property ``effective_modulus`` E* [Pa] (from the materials' E and ν).
+    """
+    slot = "normal"
+    requires = ("effective_modulus",)
+    coefficient_names = ("E_star",)
+    exponent = 1.5
+
+    def coefficients(self, pair):
+        return (pair["effective_modulus"],)
+
+    @ti.func
+    def apply(self, c, h):
+        if c.delta > 0:
+            E = self.table[c.mi, c.mj, 0]
+            a = ti.sqrt(c.Rs * c.delta)
+            c.a = a
+            c.kn = 2.0 * E * a
+            c.fn = 4.0 / 3.0 * E * a * c.delta
+            c.touch = 1
+        return c, h
+
+
+@ti.data_oriented
+class NormalHooke(Term):
+    """Linear spring ``F_n = k δ`` [N] (seed 003, GranOO), with k the pair property ``stiffness`` [N/m]."""
+    slot = "normal"
+    requires = ("stiffness",)
+    coefficient_names = ("k",)
+    exponent = 1.0
+
+    def coefficients(self, pair):
+        return (pair["stiffness"],)
+
+    @ti.func
+    def apply(self, c, h):
+        if c.delta > 0:
+            k = self.table[c.mi, c.mj, 0]
+            c.a = ti.sqrt(c.Rs * c.delta)
+            c.kn = k
+            c.fn = k * c.delta
+            c.touch = 1
+        return c, h

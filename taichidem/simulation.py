@@ -1,0 +1,392 @@
+"""The Simulation: builds the engine for a scene and a contact model, advances it, fires operations."""
+from __future__ import annotations
+
+import copy
+import math
+import time as _time
+import warnings
+
+import numpy as np
+
+from . import runtime
+from .engine import Engine, NeighbourStore
+from .models.base import ContactModel
+from .scene import Scene
+from .triggers import Every, Trigger
+
+__all__ = ["Simulation", "rayleigh_time", "hertz_contact_time"]
+
+
+def rayleigh_time(radius: float, density: float, shear_modulus: float, poisson_ratio: float) -> float:
+    """Rayleigh time T_R = π R sqrt(ρ/G) / (0.1631 ν + 0.8766) [s]."""
+    return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson_ratio + 0.8766)
+
+
+def hertz_contact_time(m_eff: float, r_eff: float, e_eff: float, v: float) -> float:
+    """Elastic Hertz contact duration t_c = 2.87 (m*² / (R* E*² v))^(1/5) [s]."""
+    return 2.87 * (m_eff ** 2 / (r_eff * e_eff ** 2 * v)) ** 0.2
+
+
+class Simulation:
+    """A running DEM simulation.
+
+    Parameters
+    ----------
+    scene: the :class:`~taichidem.Scene`.
+    model: the :class:`~taichidem.models.ContactModel` (copied: later changes to it do not apply).
+    dt: time step [s] or ``"auto"``: ``dt_fraction`` (default 0.2) of the Rayleigh time of the smallest
+        particle, capped so that a contact at ``impact_velocity`` [m/s] lasts at least 10 steps.
+    impact_velocity: expected largest impact speed [m/s] for ``dt="auto"`` (default: the largest of the
+        initial particle speeds, the wall speeds, sqrt(2 g H) over the domain height, and 0.1 m/s).
+    skin: Verlet skin [m] (default 0.3 × the smallest radius).
+    strict: raise instead of warn when an explicit dt exceeds the critical value.
+    capacity: particle capacity (default: the scene's count plus ``reserve``).
+    max_radius: the largest radius [m] that will ever be present (for later insertions).
+    """
+
+    def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
+                 impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
+                 capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
+                 pose_block: int = 128):
+        runtime.ensure_init()
+        if not isinstance(scene, Scene):
+            raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
+        if not isinstance(model, ContactModel):
+            raise TypeError(f"Simulation: model={model!r} must be a taichidem.models.ContactModel")
+        self._generation = runtime.generation()
+        self.scene = scene
+        self.model = copy.deepcopy(model)
+        self.real = runtime.real()
+        if self.model.damping is not None:
+            self.model.damping._bind(self.model.normal)
+        pairs = scene.pair_properties()
+        self._pairs = pairs
+        self._tables = self.model._tables(pairs)
+        P = scene.particle_arrays()
+        n = len(P["radius"])
+        self.n_materials = len(scene.materials)
+        if n == 0 and max_radius is None:
+            raise ValueError("Simulation: the scene has no particles; give max_radius [m] for later insertion")
+        r_all = P["radius"]
+        self.r_min = float(r_all.min()) if n else float(max_radius)
+        self.r_max = float(max(r_all.max() if n else 0.0, max_radius or 0.0))
+        self.reach = float(self.model.reach(self._tables, self.r_max))
+        if skin is None:
+            skin = 0.3 * self.r_min
+        if not (skin > 0 and math.isfinite(skin)):
+            raise ValueError(f"Simulation: skin={skin} [m] must be finite and > 0")
+        self.skin = float(skin)
+        self.dt_fraction = float(dt_fraction)
+        self.dt, self.dt_info = self._choose_dt(dt, P, impact_velocity, strict)
+        cap = max(int(capacity or 0), n + int(reserve), 1)
+        self.capacity = cap
+        per = scene.periodic
+        for ax in range(3):
+            if per[ax] and (scene.hi[ax] - scene.lo[ax]) < 2 * (2 * self.r_max + self.skin + self.reach):
+                raise ValueError(f"Scene: periodic axis {ax} has length {scene.hi[ax] - scene.lo[ax]} [m], "
+                                 f"below twice the interaction range {2 * (2 * self.r_max + self.skin + self.reach)} [m]")
+        wall_list = [(w.wall, scene.materials.index(w.material)) for w in scene.walls]
+        self.engine = Engine(capacity=cap, real=self.real, model=self.model, walls=wall_list,
+                             n_materials=self.n_materials, lo=scene.lo, hi=scene.hi, periodic=per,
+                             gravity=scene.gravity, cell_size=2 * self.r_max + self.skin + self.reach,
+                             cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block)
+        for t, tab in zip(self.model.terms, self._tables):
+            t._allocate(self.n_materials, self.real, tab)
+        self.step = 0
+        self.time = 0.0
+        self._next_pid = 0
+        self.removed = []           # list of dicts (step, time, ids, positions)
+        self.n_removed = 0
+        self.n_rebuilds = 0
+        self.operations = []        # [operation, trigger, next_step]
+        self._store = NeighbourStore(1, self.engine.H, self.real)
+        self._upload(P)
+        self._set_poses(np.array([0.0]))
+        self._rebuild(initial=True)
+        self.engine.k_step(self._store, 0, 0, False)   # forces at t = 0
+        self.wall_time = 0.0
+
+    # ------------------------------------------------------------------ set-up helpers
+    def _choose_dt(self, dt, P, impact_velocity, strict):
+        sc = self.scene
+        mats = sc.materials
+        n = len(P["radius"])
+        v_imp = impact_velocity
+        if v_imp is None:
+            v0 = float(np.linalg.norm(P["velocity"], axis=1).max()) if n else 0.0
+            H = float(sc.hi[2] - sc.lo[2]) if sc.gravity[2] != 0 else 0.0
+            vg = math.sqrt(2 * float(np.linalg.norm(sc.gravity)) * H)
+            vw = 0.0
+            for w in sc.walls:
+                if w.motion is not None and hasattr(w.motion, "pose"):
+                    try:
+                        for t in np.linspace(0, 1.0, 11):
+                            vw = max(vw, float(np.linalg.norm(w.motion.pose(t).v)))
+                    except Exception:
+                        pass
+            v_imp = max(v0, vg, vw, 0.1)
+        t_r, t_c = math.inf, math.inf
+        is_hooke = type(self.model.normal).__name__ == "NormalHooke"
+        used = set(P["material"].tolist()) if n else set(range(len(mats)))
+        for mi in used:
+            m = mats[mi]
+            rmin = float(P["radius"][P["material"] == mi].min()) if n else self.r_min
+            mass = 4.0 / 3.0 * math.pi * rmin ** 3 * m.density
+            if is_hooke:
+                k = self._pairs[mi][mi]["stiffness"]
+                t_c = min(t_c, math.pi * math.sqrt(0.5 * mass / k))
+            else:
+                if math.isfinite(m.youngs_modulus):
+                    t_r = min(t_r, rayleigh_time(rmin, m.density, m.shear_modulus, m.poisson_ratio))
+                E = self._pairs[mi][mi]["effective_modulus"]
+                t_c = min(t_c, hertz_contact_time(0.5 * mass, 0.5 * rmin, E, v_imp))
+        crit = min(t_r, t_c / 10.0)
+        info = {"rayleigh_time": t_r, "contact_time": t_c, "impact_velocity": v_imp, "critical_dt": crit}
+        if isinstance(dt, str):
+            if dt != "auto":
+                raise ValueError(f"Simulation: dt={dt!r} must be a number [s] or 'auto'")
+            if not (0 < self.dt_fraction <= 1.0):
+                raise ValueError(f"Simulation: dt_fraction={self.dt_fraction} must lie in (0, 1]")
+            value = min(self.dt_fraction * t_r, t_c / 10.0)
+            info["mode"] = "auto"
+        else:
+            value = float(dt)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"Simulation: dt={dt} [s] must be finite and > 0")
+            info["mode"] = "explicit"
+            if value > crit:
+                msg = (f"Simulation: dt={value:.3e} s exceeds the critical value {crit:.3e} s "
+                       f"(Rayleigh time {t_r:.3e} s, contact time/10 {t_c / 10:.3e} s)")
+                if strict:
+                    raise ValueError(msg)
+                warnings.warn(msg)
+        return value, info
+
+    def _upload(self, P):
+        e = self.engine
+        n = len(P["radius"])
+        N = e.N
+        mats = self.scene.materials
+        rho = np.array([mats[k].density for k in P["material"]]) if n else np.zeros(0)
+        r = P["radius"]
+        m = 4.0 / 3.0 * math.pi * r ** 3 * rho
+        fixed = P["fixed"].astype(np.int32)
+        pad3 = lambda a: np.concatenate([a, np.zeros((N - n, 3))]).astype(np.float64)  # noqa: E731
+        pad1 = lambda a, dt=np.float64: np.concatenate([a, np.zeros(N - n)]).astype(dt)  # noqa: E731
+        e.x.from_numpy(pad3(P["position"]).astype(self._np_real()))
+        e.v.from_numpy((pad3(P["velocity"]) * (1 - pad1(fixed))[:, None]).astype(self._np_real()))
+        e.w.from_numpy(pad3(P["angular_velocity"]).astype(self._np_real()))
+        e.vp.copy_from(e.v)
+        e.wp.copy_from(e.w)
+        e.r.from_numpy(pad1(r).astype(self._np_real()))
+        e.m.from_numpy(pad1(m).astype(self._np_real()))
+        inv_m = np.where(fixed == 1, 0.0, 1.0 / np.where(m > 0, m, 1.0))
+        inv_I = np.where(fixed == 1, 0.0, 1.0 / np.where(m > 0, 0.4 * m * r ** 2, 1.0))
+        e.inv_m.from_numpy(pad1(inv_m).astype(self._np_real()))
+        e.inv_I.from_numpy(pad1(inv_I).astype(self._np_real()))
+        e.mat.from_numpy(pad1(P["material"], np.int32))
+        e.pid.from_numpy(pad1(np.arange(n), np.int32))
+        e.fixed.from_numpy(pad1(fixed, np.int32))
+        e.np_[None] = n
+        e.n_built[None] = 0
+        e.nb_start.fill(0)
+        self._next_pid = n
+        e.dt[None] = self.dt
+
+    def _np_real(self):
+        return np.float64 if runtime.precision() == "f64" else np.float32
+
+    # ------------------------------------------------------------------ neighbour list
+    def _rebuild(self, initial: bool = False):
+        e = self.engine
+        n_before = int(e.np_[None])
+        old_total = int(e.total[None])
+        e.k_save_old(self._store)
+        n_keep = int(e.k_sort())
+        e.k_permute()
+        if n_keep < n_before:
+            ids = e.pid.to_numpy()[n_keep:n_before]
+            xs = e.x.to_numpy()[n_keep:n_before]
+            self.removed.append({"step": self.step, "time": self.time, "ids": ids, "positions": xs})
+            self.n_removed += len(ids)
+            e.np_[None] = n_keep
+        total = int(e.k_count(self._store))
+        if total > self._store.capacity:
+            new_cap = int(max(1.5 * total, 12 * self.capacity, 1024))
+            new = NeighbourStore(new_cap, e.H, self.real)
+            if old_total > 0 and self._store.capacity > 1:
+                e.k_copy_old(self._store, new, old_total)
+            self._store = new
+        e.k_fill(self._store)
+        self.n_rebuilds += 1
+
+    # ------------------------------------------------------------------ walls
+    def _set_poses(self, times: np.ndarray):
+        e = self.engine
+        nwf = max(1, e.nw)
+        K = e.KB + 1
+        R = np.tile(np.eye(3), (K, nwf, 1, 1))
+        t = np.zeros((K, nwf, 3))
+        v = np.zeros((K, nwf, 3))
+        w = np.zeros((K, nwf, 3))
+        for wi, entry in enumerate(self.scene.walls):
+            if entry.motion is None:
+                continue
+            for k, tt in enumerate(times):
+                p = entry.motion.pose(float(tt))
+                R[k, wi], t[k, wi], v[k, wi], w[k, wi] = p.R, p.t, p.v, p.omega
+        nr = self._np_real()
+        e.wR.from_numpy(R.astype(nr))
+        e.wt.from_numpy(t.astype(nr))
+        e.wv.from_numpy(v.astype(nr))
+        e.ww.from_numpy(w.astype(nr))
+        self._pose_now = (R[len(times) - 1], t[len(times) - 1], v[len(times) - 1], w[len(times) - 1])
+
+    def wall_pose(self, name_or_index):
+        """Current pose of a wall: dict with R (3,3), t [m], v [m/s], omega [rad/s]."""
+        wi = self._wall_index(name_or_index)
+        R, t, v, w = self._pose_now
+        return {"R": R[wi].copy(), "t": t[wi].copy(), "v": v[wi].copy(), "omega": w[wi].copy()}
+
+    def _wall_index(self, key):
+        if isinstance(key, int):
+            return key
+        for k, w in enumerate(self.scene.walls):
+            if w.name == key:
+                return k
+        raise KeyError(f"no wall named {key!r}; walls: {[w.name for w in self.scene.walls]}")
+
+    def wall_reactions(self) -> dict:
+        """Force [N] and torque [N m] (about the wall's pose origin) exerted by the particles on each
+        wall during the last step: ``{name: (force (3,), torque (3,))}``."""
+        if not self.scene.walls:
+            return {}
+        F = self.engine.wforce.to_numpy()
+        T = self.engine.wtorque.to_numpy()
+        return {w.name: (F[k].astype(float), T[k].astype(float)) for k, w in enumerate(self.scene.walls)}
+
+    # ------------------------------------------------------------------ running
+    def add_operation(self, operation, trigger: Trigger | None = None):
+        """Fire ``operation(sim)`` whenever ``trigger`` (default: ``operation.trigger``) is due.
+        Returns the operation."""
+        trig = trigger if trigger is not None else getattr(operation, "trigger", None)
+        if trig is None:
+            raise ValueError("Simulation.add_operation: no trigger given (e.g. Every(steps=1000))")
+        if hasattr(operation, "attach"):
+            operation.attach(self)
+        self.operations.append([operation, trig, trig.next_step(self.step, self.dt)])
+        return operation
+
+    def run(self, steps: int | None = None, *, until: float | None = None) -> "Simulation":
+        """Advance by ``steps`` steps, or until simulated time ``until`` [s]."""
+        self._check_alive()
+        if (steps is None) == (until is None):
+            raise ValueError("Simulation.run: give exactly one of steps= or until=")
+        if steps is not None:
+            if int(steps) != steps or steps < 0:
+                raise ValueError(f"Simulation.run: steps={steps} must be a non-negative integer")
+            target = self.step + int(steps)
+        else:
+            target = max(self.step, int(math.ceil(float(until) / self.dt - 1e-9)))
+        t0 = _time.perf_counter()
+        while self.step < target:
+            nxt = min([target] + [op[2] for op in self.operations])
+            self._advance(nxt - self.step)
+            for op in self.operations:
+                if op[2] <= self.step:
+                    op[0](self)
+                    op[2] = op[1].next_step(self.step, self.dt)
+        self.wall_time += _time.perf_counter() - t0
+        return self
+
+    def _advance(self, k: int):
+        e = self.engine
+        half_skin = 0.5 * self.skin
+        while k > 0:
+            kk = min(k, e.KB)
+            times = (self.step + np.arange(kk + 1)) * self.dt
+            self._set_poses(times)
+            e.k_kick_drift()
+            for s in range(1, kk + 1):
+                if e.maxdisp[None] > half_skin:
+                    self._rebuild()
+                if s < kk:
+                    e.k_step(self._store, s, 1.0, True)
+                else:
+                    e.k_step(self._store, s, 0.5, False)
+            self.step += kk
+            self.time = self.step * self.dt
+            k -= kk
+
+    def _check_alive(self):
+        if runtime.generation() != self._generation:
+            raise RuntimeError("Simulation: taichidem.init() was called again; this simulation is gone")
+
+    # ------------------------------------------------------------------ reading
+    @property
+    def n_particles(self) -> int:
+        return int(self.engine.np_[None])
+
+    def snapshot(self, *, contacts: bool = False) -> dict:
+        """Numpy copy of the state, ordered by particle id.
+
+        Keys: ``id`` (N,), ``position`` (N,3) [m], ``velocity`` (N,3) [m/s], ``angular_velocity`` (N,3)
+        [rad/s], ``radius`` (N,) [m], ``mass`` (N,) [kg], ``material`` (N,), ``fixed`` (N,) bool,
+        ``force`` (N,3) [N], ``torque`` (N,3) [N m], ``time`` [s], ``step``. With ``contacts=True`` also
+        ``contact_pairs`` (M,2) snapshot indices i<j, ``contact_overlap`` (M,) [m] (negative: gap of a
+        cohesive bond), ``contact_normal`` (M,3) unit vector from j to i, ``contact_normal_force`` (M,)
+        [N] on i along the normal (positive repulsive), ``contact_tangential_force`` (M,3) [N] on i,
+        ``contact_touching`` (M,) bool and ``contact_bond`` (M,) bool (a cohesive bond acts).
+        """
+        self._check_alive()
+        e = self.engine
+        n = self.n_particles
+        pid = e.pid.to_numpy()[:n]
+        order = np.argsort(pid, kind="stable")
+        g = lambda fld: fld.to_numpy()[:n][order].astype(np.float64)  # noqa: E731
+        snap = {"id": pid[order].astype(np.int64), "position": g(e.x), "velocity": g(e.v),
+                "angular_velocity": g(e.w), "radius": g(e.r), "mass": g(e.m),
+                "material": e.mat.to_numpy()[:n][order], "fixed": e.fixed.to_numpy()[:n][order] == 1,
+                "force": g(e.f), "torque": g(e.tq), "time": self.time, "step": self.step}
+        if contacts:
+            snap.update(self._contacts(order))
+        return snap
+
+    def _contacts(self, order):
+        e = self.engine
+        M = int(e.total[None])
+        nr = self._np_real()
+        oi, oj = np.zeros(M, np.int32), np.zeros(M, np.int32)
+        od, ofn = np.zeros(M, nr), np.zeros(M, nr)
+        on, oft = np.zeros((M, 3), nr), np.zeros((M, 3), nr)
+        fl = np.zeros(M, np.int32)
+        if M:
+            e.k_contacts(self._store, oi, oj, od, on, ofn, oft, fl)
+        rank = np.empty(len(order), np.int64)
+        rank[order] = np.arange(len(order))
+        i, j = rank[oi], rank[oj]
+        fixed_rows = np.zeros(0, bool)
+        fx = e.fixed.to_numpy()[: self.n_particles] == 1
+        active = (fl & 3) > 0
+        # each pair is listed from both sides unless one partner is fixed (fixed particles have no row)
+        keep = active & ((i < j) | fx[oj])
+        a, b = i[keep], j[keep]
+        sw = a > b
+        nrm = on[keep].astype(float)
+        ft = oft[keep].astype(float)
+        nrm[sw] *= -1.0
+        ft[sw] *= -1.0
+        pairs = np.stack([np.where(sw, b, a), np.where(sw, a, b)], axis=1) if keep.any() else np.zeros((0, 2), np.int64)
+        return {"contact_pairs": pairs, "contact_overlap": od[keep].astype(float), "contact_normal": nrm,
+                "contact_normal_force": ofn[keep].astype(float), "contact_tangential_force": ft,
+                "contact_touching": (fl[keep] & 1) > 0, "contact_bond": (fl[keep] & 2) > 0}
+
+    def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy of the mobile particles [J]."""
+        return float(self.engine.k_energy())
+
+    def parameters(self) -> dict:
+        """JSON-able description of the run (scene, model, dt, skin) for output files."""
+        return {"scene": self.scene.describe(), "model": self.model.describe(), "dt": self.dt,
+                "dt_info": self.dt_info, "skin": self.skin, "reach": self.reach,
+                "precision": runtime.precision(), "arch": runtime.arch_name()}
