@@ -115,9 +115,9 @@ def max_relative_overlap(overlaps, pairs, radii, *, radius="min") -> float:
         return 0.0
     ri = rad[e[:, 0]]
     wall = e[:, 1] < 0
-    rj = np.where(wall, np.inf, rad[np.maximum(e[:, 1], 0)])
+    rj = np.where(wall, ri, rad[np.maximum(e[:, 1], 0)])  # placeholder for walls, replaced below
     if radius == "min":
-        rc = np.minimum(ri, rj)
+        rc = np.where(wall, ri, np.minimum(ri, rj))
     elif radius == "mean":
         rc = np.where(wall, ri, 0.5 * (ri + rj))
     elif radius == "effective":
