@@ -38,11 +38,12 @@ class NeighbourStore:
 @ti.data_oriented
 class Engine:
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
-                 cell_size: float, cut_extra: float, reach: float, pose_block: int, mesh_slots: int = 0):
+                 cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=()):
         self.real = real
         self.N = int(capacity)
         self.model = model
         self.walls = walls                      # list of (wall object, material index)
+        self.body_forces = tuple(body_forces)   # objects with @ti.func force(engine, a) -> vec3 [N]
         self.rotation = bool(model.needs_rotation)
         self.H = max(1, model.history_size)
         self.has_history = model.history_size > 0
@@ -389,6 +390,8 @@ class Engine:
                     Fw, Tw = self._wall_forces(a, sidx)
                     F += Fw
                     T += Tw
+                for bf in ti.static(self.body_forces):
+                    F += bf.force(self, a)
                 self.f[a] = F + self.m[a] * g
                 self.tq[a] = T
         if ti.static(kick > 0):

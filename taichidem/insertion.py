@@ -289,23 +289,99 @@ class _Grid:
         u, c = np.unique(cs, return_counts=True)
         self.count[u] += c.astype(np.int32)
 
-    def query(self, centres, half):
-        """(candidate index, registered id) pairs sharing a cell (with repeats)."""
-        owner, cell = self.footprint(centres, half)
-        if cell.size == 0:
-            return owner, owner
-        width = int(self.count[cell].max()) if cell.size else 0
-        if width == 0:
-            e = np.zeros(0, np.int64)
-            return e, e
-        ids = self.table[cell, :width]
-        rows, cols = np.nonzero(ids >= 0)
-        return owner[rows], ids[rows, cols].astype(np.int64)
+    def cell_of(self, centres):
+        """Linear index of the cell containing each point."""
+        i = np.floor((centres - self.origin) / self.cs).astype(np.int64)
+        for a in range(3):
+            i[:, a] = np.mod(i[:, a], self.n[a]) if self.periodic[a] else \
+                np.clip(i[:, a], 0, self.n[a] - 1)
+        return (i[:, 0] * self.n[1] + i[:, 1]) * self.n[2] + i[:, 2]
+
+
+class _Voxels:
+    """Fine voxel grid over the admissible centre region; a voxel is marked covered when it lies
+    entirely inside the exclusion sphere (radius r_j + r_min + gap) of some placed particle, so it
+    can hold no admissible centre for any later particle. Sampling candidates from uncovered
+    voxels keeps accepted positions uniform over the free space while wasting far fewer tries."""
+
+    def __init__(self, lo, ext, periodic, c, max_voxels=1 << 24):
+        c = max(c, (float(np.prod(ext)) / max_voxels) ** (1.0 / 3.0))
+        self.lo = lo
+        self.periodic = periodic
+        self.n = np.maximum(1, np.floor(ext / c)).astype(np.int64)
+        self.c = ext / self.n
+        self.free = np.ones(int(np.prod(self.n)), dtype=bool)
+        self._idx = None
+
+    @property
+    def free_fraction(self):
+        return float(self.free_idx.size) / self.free.size
+
+    @property
+    def free_idx(self):
+        if self._idx is None:
+            self._idx = np.flatnonzero(self.free)
+        return self._idx
+
+    def sample(self, gen, count):
+        idx = self.free_idx
+        if idx.size == 0:
+            return None
+        pick = idx[gen.integers(0, idx.size, size=count)]
+        nyz = self.n[1] * self.n[2]
+        ijk = np.stack([pick // nyz, (pick // self.n[2]) % self.n[1], pick % self.n[2]], axis=1)
+        return self.lo + (ijk + gen.random((count, 3))) * self.c
+
+    def mark(self, centres, R, chunk_entries=1 << 21):
+        if centres.shape[0] == 0:
+            return
+        rel = centres - self.lo
+        i0 = np.ceil((rel - R[:, None]) / self.c - 1e-9).astype(np.int64)
+        i1 = np.floor((rel + R[:, None]) / self.c + 1e-9).astype(np.int64) - 1
+        span = np.maximum(i1 - i0 + 1, 0)
+        span = np.where(self.periodic, np.minimum(span, self.n), span)
+        vol = span.prod(axis=1)
+        keep = vol > 0
+        if not keep.any():
+            return
+        rel, R, i0, span, vol = rel[keep], R[keep], i0[keep], span[keep], vol[keep]
+        order = np.argsort(vol)
+        start = 0
+        while start < order.size:  # chunks of similar-size spheres
+            stop = start
+            budget = 0
+            while stop < order.size and budget + vol[order[stop]] <= chunk_entries:
+                budget += vol[order[stop]]
+                stop += 1
+            stop = max(stop, start + 1)
+            sel = order[start:stop]
+            start = stop
+            cnt = vol[sel]
+            owner = np.repeat(np.arange(sel.size), cnt)
+            t = np.arange(owner.size) - (np.cumsum(cnt) - cnt)[owner]
+            sp = span[sel][owner]
+            off = np.stack([t % sp[:, 0], (t // sp[:, 0]) % sp[:, 1],
+                            t // (sp[:, 0] * sp[:, 1])], axis=1)
+            ijk = i0[sel][owner] + off
+            lo_c = ijk * self.c - rel[sel][owner]
+            far = np.maximum(np.abs(lo_c), np.abs(lo_c + self.c))
+            inside = np.einsum("ij,ij->i", far, far) <= R[sel][owner] ** 2
+            ijk = ijk[inside]
+            ok = np.ones(ijk.shape[0], dtype=bool)
+            for a in range(3):
+                if self.periodic[a]:
+                    ijk[:, a] %= self.n[a]
+                else:
+                    ok &= (ijk[:, a] >= 0) & (ijk[:, a] < self.n[a])
+            ijk = ijk[ok]
+            self.free[(ijk[:, 0] * self.n[1] + ijk[:, 1]) * self.n[2] + ijk[:, 2]] = False
+        self._idx = None
 
 
 def _min_image(dv, L, periodic):
     if np.any(periodic):
-        dv = dv - np.where(periodic, L * np.round(dv / np.where(periodic, L, 1.0)), 0.0)
+        for a in np.nonzero(periodic)[0]:
+            dv[..., a] -= L[a] * np.rint(dv[..., a] / L[a])
     return dv
 
 
@@ -322,29 +398,37 @@ def _conflicts(ca, pa, ra, cb, pb, rb, gap, L, periodic):
 # ----------------------------------------------------------------------------------------------
 def _rsa(lo, hi, radii, periodic, gap, gen, max_attempts, avoid_pos, avoid_rad, partial,
          budget=1 << 15):
-    """Place spheres of ``radii`` (any order; placed largest first). Returns (positions, placed
-    mask). When ``partial`` is False raises _Jam(placed count) on the first particle that
-    exhausts ``max_attempts``."""
+    """Place spheres of ``radii`` largest first. Returns (positions, placed mask) in the input
+    order. When ``partial`` is False raises _Jam(placed count) as soon as a particle exhausts
+    ``max_attempts`` candidate positions, or when the measured insertion probability makes that
+    certain (p · max_attempts < 0.5 with 20 or more particles left)."""
     n = radii.size
     L = hi - lo
     order = np.argsort(-radii, kind="stable")
     r_sorted = radii[order]
-    r_max = float(r_sorted[0]) if n else 0.0
-    # cell size: the median diameter (+ gap), coarsened if it would give too many cells
-    h = 2.0 * float(np.median(radii)) + gap
-    vol_grid = float(np.prod(np.where(periodic, L, L + 2 * (r_max + gap))))
-    h = max(h, (vol_grid / (4.0 * (n + avoid_rad.size) + 64.0)) ** (1.0 / 3.0))
-    grid = _Grid(lo, hi, periodic, h, margin=r_max + gap)
-
+    r_max = float(r_sorted[0])
+    r_min = float(r_sorted[-1])
     m_av = avoid_rad.size
+    # point-query grid: particle j is registered in every cell its cube of half-width
+    # r_j + r_future + gap touches (r_future = largest radius still unplaced), so a candidate
+    # only has to look at the one cell holding its centre.
+    h = 2.0 * float(np.median(radii)) + gap
+    vol_grid = float(np.prod(L))
+    h = max(h, (vol_grid / (4.0 * (n + m_av) + 64.0)) ** (1.0 / 3.0))
+    grid = _Grid(lo, hi, periodic, h, margin=0.0)
+    # coverage voxels over the admissible region of the smallest particle
+    v_lo = np.where(periodic, lo, lo + r_min)
+    v_ext = np.where(periodic, L, np.maximum(L - 2 * r_min, 1e-300))
+    vox = _Voxels(v_lo, v_ext, periodic, (2 * r_min + gap) / 4.0,
+                  max_voxels=int(min(1 << 24, max(1 << 16, 200 * (n + m_av)))))
+
     pos_all = np.zeros((m_av + n, 3))
     rad_all = np.concatenate([avoid_rad, r_sorted])
     if m_av:
-        ap = avoid_pos.copy()
-        # wrap periodic coordinates into [lo, hi) so that cells and minimum image agree
-        ap = np.where(periodic, lo + np.mod(ap - lo, L), ap)
+        ap = np.where(periodic, lo + np.mod(avoid_pos - lo, L), avoid_pos)
         pos_all[:m_av] = ap
-        grid.insert(np.arange(m_av, dtype=np.int32), ap, avoid_rad + 0.5 * gap)
+        grid.insert(np.arange(m_av, dtype=np.int32), ap, avoid_rad + r_max + gap)
+        vox.mark(ap, avoid_rad + r_min + gap)
 
     placed = np.zeros(n, dtype=bool)
     attempts = np.zeros(n, dtype=np.int64)
@@ -352,38 +436,60 @@ def _rsa(lo, hi, radii, periodic, gap, gen, max_attempts, avoid_pos, avoid_rad, 
     p_est = 1.0
     hi_open = np.nextafter(hi, -np.inf)
     lo_c = np.where(periodic[None, :], lo[None, :], lo[None, :] + r_sorted[:, None])
-    span_c = np.where(periodic[None, :], L[None, :], L[None, :] - 2.0 * r_sorted[:, None])
+    hi_c = np.where(periodic[None, :], hi_open[None, :], hi[None, :] - r_sorted[:, None])
     while queue.size:
         m = int(min(max(1, math.ceil(1.0 / max(p_est, 1e-12))), max(1, budget // 8),
                     max_attempts))
         k = int(min(queue.size, max(1, budget // m)))
         batch = queue[:k]
-        cand = lo_c[batch][:, None, :] + gen.random((k, m, 3)) * span_c[batch][:, None, :]
-        cand = np.where(periodic, np.minimum(cand, hi_open), cand)
-        flat = cand.reshape(-1, 3)
+        use_vox = vox.free_fraction < 0.7
+        if use_vox:
+            flat = vox.sample(gen, k * m)
+            if flat is None:  # no free voxel left: nothing can be placed any more
+                flat = np.full((k * m, 3), np.nan)
+            flat = flat.reshape(k, m, 3)
+            inreg = np.all((flat >= lo_c[batch][:, None, :]) & (flat <= hi_c[batch][:, None, :]),
+                           axis=2)
+            flat = np.where(inreg[..., None], flat, lo_c[batch][:, None, :])
+            flat = flat.reshape(-1, 3)
+        else:
+            span = hi_c[batch] - lo_c[batch]
+            cand = lo_c[batch][:, None, :] + gen.random((k, m, 3)) * span[:, None, :]
+            flat = np.minimum(cand, hi_c[batch][:, None, :]).reshape(-1, 3)
+            inreg = None
         cr = np.repeat(r_sorted[batch], m)
-        ci, nb = grid.query(flat, cr + 0.5 * gap)
+        # exact check against everything registered, dense over the candidate's cell
+        cell = grid.cell_of(flat)
+        cnt = grid.count[cell]
+        width = int(cnt.max()) if cnt.size else 0
         bad = np.zeros(flat.shape[0], dtype=bool)
-        if ci.size:
-            hit = _conflicts(ci, flat, cr, nb, pos_all, rad_all, gap, L, periodic)
-            bad[ci[hit]] = True
+        if width:
+            ids = grid.table[cell, :width].astype(np.int64)
+            valid = ids >= 0
+            ids = np.where(valid, ids, 0)
+            dv = _min_image(pos_all[ids] - flat[:, None, :], L, periodic)
+            d2 = np.einsum("ijk,ijk->ij", dv, dv)
+            sr = (cr[:, None] + rad_all[ids] + gap) * (1.0 + 1e-12)
+            bad = np.any(valid & (d2 < sr * sr), axis=1)
+        if inreg is not None:
+            bad |= ~inreg.reshape(-1)
         ok = ~bad.reshape(k, m)
         p_est = max(float(ok.sum()) / ok.size, 0.5 / ok.size)
         has = ok.any(axis=1)
         first = np.argmax(ok, axis=1)
-        chosen = cand[np.arange(k), first]
+        chosen = flat.reshape(k, m, 3)[np.arange(k), first]
         # conflicts inside the batch: reject the later (smaller) member of any conflicting pair
         sel = np.nonzero(has)[0]
         if sel.size > 1:
             ps = chosen[sel]
             rs = r_sorted[batch[sel]]
-            own, cell = grid.footprint(ps, rs + 0.5 * gap)
-            o = np.argsort(cell, kind="stable")
-            own, cell = own[o], cell[o]
+            own, cl = grid.footprint(ps, rs + 0.5 * gap)
+            o = np.argsort(cl, kind="stable")
+            own, cl = own[o], cl[o]
             pa_list, pb_list = [], []
             off = 1
-            while off < cell.size:
-                same = cell[off:] == cell[:-off]
+            while off < cl.size:
+                same = cl[off:] == cl[:-off]
                 if not same.any():
                     break
                 pa_list.append(own[:-off][same])
@@ -399,19 +505,27 @@ def _rsa(lo, hi, radii, periodic, gap, gen, max_attempts, avoid_pos, avoid_rad, 
                     later = np.maximum(pa_[hit], pb_[hit])
                     has[sel[later]] = False
         acc = np.nonzero(has)[0]
-        if acc.size:
-            ids = batch[acc]
-            pos_all[m_av + ids] = chosen[acc]
-            placed[ids] = True
-            grid.insert((m_av + ids).astype(np.int32), chosen[acc], r_sorted[ids] + 0.5 * gap)
         rej = batch[~has]
+        rest = queue[k:]
+        if acc.size:
+            ids_new = batch[acc]
+            pos_all[m_av + ids_new] = chosen[acc]
+            placed[ids_new] = True
+            r_future = max(float(r_sorted[rej].max()) if rej.size else 0.0,
+                           float(r_sorted[rest[0]]) if rest.size else 0.0)
+            grid.insert((m_av + ids_new).astype(np.int32), chosen[acc],
+                        r_sorted[ids_new] + r_future + gap)
+            vox.mark(chosen[acc], r_sorted[ids_new] + r_min + gap)
         attempts[rej] += m
         dead = attempts[rej] >= max_attempts
-        if np.any(dead):
+        left = rej.size + rest.size
+        hopeless = (not partial and p_est * max_attempts < 0.5 and left >= 20
+                    and k * m >= budget // 2)
+        if np.any(dead) or hopeless:
             if not partial:
                 raise _Jam(int(placed.sum()))
             rej = rej[~dead]
-        queue = np.concatenate([rej, queue[k:]])
+        queue = np.concatenate([rej, rest])
     out_pos = np.zeros((n, 3))
     out_pos[order] = pos_all[m_av:]
     out_placed = np.zeros(n, dtype=bool)

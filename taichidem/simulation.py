@@ -42,12 +42,15 @@ class Simulation:
     strict: raise instead of warn when an explicit dt exceeds the critical value.
     capacity: particle capacity (default: the scene's count plus ``reserve``).
     max_radius: the largest radius [m] that will ever be present (for later insertions).
+    body_forces: extra per-particle forces (e.g. ``models.GasDrag``): objects with ``_prepare(sim)``
+        (allocate fields), ``_update(sim)`` (called after every neighbour rebuild) and a ``@ti.func
+        force(engine, a)`` returning the force [N] on particle ``a``.
     """
 
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
-                 pose_block: int = 128):
+                 pose_block: int = 128, body_forces=()):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
@@ -89,7 +92,11 @@ class Simulation:
         self.engine = Engine(capacity=cap, real=self.real, model=self.model, walls=wall_list,
                              n_materials=self.n_materials, lo=scene.lo, hi=scene.hi, periodic=per,
                              gravity=scene.gravity, cell_size=2 * self.r_max + self.skin + self.reach,
-                             cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block)
+                             cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block,
+                             body_forces=body_forces)
+        self.body_forces = tuple(body_forces)
+        for bf in self.body_forces:
+            bf._prepare(self)
         for t, tab in zip(self.model.terms, self._tables):
             t._allocate(self.n_materials, self.real, tab)
         self.step = 0
@@ -219,6 +226,8 @@ class Simulation:
             self._store = new
         e.k_fill(self._store)
         self.n_rebuilds += 1
+        for bf in getattr(self, "body_forces", ()):
+            bf._update(self)
 
     # ------------------------------------------------------------------ walls
     def _set_poses(self, times: np.ndarray):
