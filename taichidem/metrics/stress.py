@@ -87,10 +87,14 @@ def particle_stress(positions, radii, pairs, forces, *, contact_points=None, per
             xc[:, 1] -= period * np.round((xc[:, 1] - p[i, 1]) / period)
     s_i = xc - p[i]
     s_j = xc - xj
-    moment = np.zeros((n, 9))
-    np.add.at(moment, i, np.einsum("ma,mb->mab", s_i, f).reshape(-1, 9))
     pp = ~wall
-    np.add.at(moment, j[pp], np.einsum("ma,mb->mab", s_j[pp], -f[pp]).reshape(-1, 9))
+    owner = np.concatenate([i, j[pp]])
+    branch = np.concatenate([s_i, s_j[pp]])
+    force = np.concatenate([f, -f[pp]])
+    moment = np.empty((n, 9))
+    for a in range(3):
+        for b in range(3):
+            moment[:, 3 * a + b] = np.bincount(owner, weights=branch[:, a] * force[:, b], minlength=n)
     vol = 4.0 / 3.0 * np.pi * r ** 3
     return sign * moment.reshape(n, 3, 3) / vol[:, None, None]
 
