@@ -340,41 +340,33 @@ class _Voxels:
         i1 = np.floor((rel + R[:, None]) / self.c + 1e-9).astype(np.int64) - 1
         span = np.maximum(i1 - i0 + 1, 0)
         span = np.where(self.periodic, np.minimum(span, self.n), span)
-        vol = span.prod(axis=1)
-        keep = vol > 0
+        keep = span.prod(axis=1) > 0
         if not keep.any():
             return
-        rel, R, i0, span, vol = rel[keep], R[keep], i0[keep], span[keep], vol[keep]
-        order = np.argsort(vol)
-        start = 0
-        while start < order.size:  # chunks of similar-size spheres
-            stop = start
-            budget = 0
-            while stop < order.size and budget + vol[order[stop]] <= chunk_entries:
-                budget += vol[order[stop]]
-                stop += 1
-            stop = max(stop, start + 1)
-            sel = order[start:stop]
-            start = stop
-            cnt = vol[sel]
-            owner = np.repeat(np.arange(sel.size), cnt)
-            t = np.arange(owner.size) - (np.cumsum(cnt) - cnt)[owner]
-            sp = span[sel][owner]
-            off = np.stack([t % sp[:, 0], (t // sp[:, 0]) % sp[:, 1],
-                            t // (sp[:, 0] * sp[:, 1])], axis=1)
-            ijk = i0[sel][owner] + off
-            lo_c = ijk * self.c - rel[sel][owner]
-            far = np.maximum(np.abs(lo_c), np.abs(lo_c + self.c))
-            inside = np.einsum("ij,ij->i", far, far) <= R[sel][owner] ** 2
-            ijk = ijk[inside]
-            ok = np.ones(ijk.shape[0], dtype=bool)
-            for a in range(3):
-                if self.periodic[a]:
-                    ijk[:, a] %= self.n[a]
-                else:
-                    ok &= (ijk[:, a] >= 0) & (ijk[:, a] < self.n[a])
-            ijk = ijk[ok]
-            self.free[(ijk[:, 0] * self.n[1] + ijk[:, 1]) * self.n[2] + ijk[:, 2]] = False
+        rel, R, i0, span = rel[keep], R[keep], i0[keep], span[keep]
+        # group spheres by span so that the voxel offsets broadcast
+        key = (span[:, 0] * 4096 + span[:, 1]) * 4096 + span[:, 2]
+        for kv in np.unique(key):
+            grp = np.nonzero(key == kv)[0]
+            sp = span[grp[0]]
+            off = np.stack(np.meshgrid(np.arange(sp[0]), np.arange(sp[1]), np.arange(sp[2]),
+                                       indexing="ij"), axis=-1).reshape(-1, 3)
+            step = max(1, chunk_entries // off.shape[0])
+            for c0 in range(0, grp.size, step):
+                g = grp[c0:c0 + step]
+                ijk = i0[g][:, None, :] + off[None, :, :]
+                lo_c = ijk * self.c - rel[g][:, None, :]
+                far = np.maximum(np.abs(lo_c), np.abs(lo_c + self.c))
+                inside = np.einsum("ijk,ijk->ij", far, far) <= (R[g] ** 2)[:, None]
+                ijk = ijk[inside]
+                ok = np.ones(ijk.shape[0], dtype=bool)
+                for a in range(3):
+                    if self.periodic[a]:
+                        ijk[:, a] %= self.n[a]
+                    else:
+                        ok &= (ijk[:, a] >= 0) & (ijk[:, a] < self.n[a])
+                ijk = ijk[ok]
+                self.free[(ijk[:, 0] * self.n[1] + ijk[:, 1]) * self.n[2] + ijk[:, 2]] = False
         self._idx = None
 
 
@@ -428,7 +420,7 @@ def _rsa(lo, hi, radii, periodic, gap, gen, max_attempts, avoid_pos, avoid_rad, 
         ap = np.where(periodic, lo + np.mod(avoid_pos - lo, L), avoid_pos)
         pos_all[:m_av] = ap
         grid.insert(np.arange(m_av, dtype=np.int32), ap, avoid_rad + r_max + gap)
-        vox.mark(ap, avoid_rad + r_min + gap)
+    vox_on = False  # coverage voxels are only worth their cost once free space gets scarce
 
     placed = np.zeros(n, dtype=bool)
     attempts = np.zeros(n, dtype=np.int64)
@@ -440,9 +432,17 @@ def _rsa(lo, hi, radii, periodic, gap, gen, max_attempts, avoid_pos, avoid_rad, 
     while queue.size:
         m = int(min(max(1, math.ceil(1.0 / max(p_est, 1e-12))), max(1, budget // 8),
                     max_attempts))
-        k = int(min(queue.size, max(1, budget // m)))
+        # a batch holds particles of similar size (within 15 % of the largest unplaced one), so
+        # that the largest-first order survives batching; the queue stays sorted
+        similar = int(np.searchsorted(-r_sorted[queue], -0.85 * r_sorted[queue[0]], side="right"))
+        k = int(min(max(similar, 1), max(1, budget // m)))
         batch = queue[:k]
-        use_vox = vox.free_fraction < 0.7
+        if not vox_on and p_est < 0.25:
+            vox_on = True
+            vox.mark(pos_all[:m_av], avoid_rad + r_min + gap)
+            done = np.nonzero(placed)[0]
+            vox.mark(pos_all[m_av + done], r_sorted[done] + r_min + gap)
+        use_vox = vox_on and vox.free_fraction < 0.7
         if use_vox:
             flat = vox.sample(gen, k * m)
             if flat is None:  # no free voxel left: nothing can be placed any more
@@ -515,7 +515,8 @@ def _rsa(lo, hi, radii, periodic, gap, gen, max_attempts, avoid_pos, avoid_rad, 
                            float(r_sorted[rest[0]]) if rest.size else 0.0)
             grid.insert((m_av + ids_new).astype(np.int32), chosen[acc],
                         r_sorted[ids_new] + r_future + gap)
-            vox.mark(chosen[acc], r_sorted[ids_new] + r_min + gap)
+            if vox_on:
+                vox.mark(chosen[acc], r_sorted[ids_new] + r_min + gap)
         attempts[rej] += m
         dead = attempts[rej] >= max_attempts
         left = rej.size + rest.size
@@ -554,7 +555,7 @@ def _check_fit(owner, lo, hi, periodic, d_max, gap):
 # public functions
 # ----------------------------------------------------------------------------------------------
 def fill_box(lo, hi, diameters_or_psd, *, volume_fraction=None, count=None, rng=None,
-             periodic=(False, False, False), min_gap=0.0, max_attempts=2000,
+             periodic=(False, False, False), min_gap=0.0, max_attempts=20000,
              avoid_positions=None, avoid_radii=None, domain=None):
     """Fill the box [lo, hi] [m] with non-overlapping spheres by random sequential addition.
 
