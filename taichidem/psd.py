@@ -20,7 +20,7 @@ stated in.
 
 Conversion between the bases is analytic for :class:`LogNormal` (Hoshino–Hatch: the number median
 is the mass median times ``exp(-3 σ²)``, σ = ln σ_g) and :class:`Monodisperse`; for the other
-classes it uses a fine node table of the stated CDF (about 4000 nodes, or the table points of
+classes it uses a fine node table of the stated CDF (about 8000 nodes, or the table points of
 :class:`Tabulated`) with the stated density taken as constant between nodes, on which the other
 basis' CDF and its inverse are integrated in closed form (exact for :class:`Tabulated`; relative
 errors of order 1e-8 otherwise).
@@ -221,7 +221,12 @@ class ParticleSizeDistribution:
         x = self._stated_ppf(standard_normal_cdf(z))
         lo, hi = self.support()
         extra = [v for v in (lo, hi) if math.isfinite(v) and v > 0.0]
-        x = np.concatenate([x, np.asarray(extra, float), self._extra_nodes()])
+        # plus a geometric grid over the bulk (the probit grid is sparse in the middle of a
+        # narrow truncated support)
+        g_lo = lo if (math.isfinite(lo) and lo > 0.0) else float(self._stated_ppf(np.array(1e-12)))
+        g_hi = hi if math.isfinite(hi) else float(self._stated_ppf(np.array(1.0 - 1e-12)))
+        geo = np.geomspace(g_lo, g_hi, self._N_NODES) if g_hi > g_lo > 0.0 else np.empty(0)
+        x = np.concatenate([x, geo, np.asarray(extra, float), self._extra_nodes()])
         x = np.unique(x[np.isfinite(x) & (x > 0.0)])
         keep = np.concatenate([[True], np.diff(x) > 1e-10 * x[1:]])
         return x[keep]
