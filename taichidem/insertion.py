@@ -882,6 +882,7 @@ def rain_source(domain_lo, domain_hi, psd, *, z_bottom, thickness, x_range=None,
                 raise _err(o, "xy"[ax] + "_range", rng_, "m", "needs max > min")
             lo[ax], hi[ax] = a, b
     lo[2], hi[2] = zb, zb + th
+    _box(o, lo, hi, (dlo, dhi))
     return PourSource(tuple(lo), tuple(hi), psd, velocity=velocity,
                       volume_fraction=None if count is not None else volume_fraction,
                       count=count, seed=seed, periodic=periodic, min_gap=min_gap,
