@@ -8,10 +8,12 @@ particle lies entirely inside the region (``lo + r ≤ x ≤ hi - r``; ``min_gap
 the region's faces); along a periodic axis its centre lies in ``[lo, hi)``.
 
 * :func:`fill_box` — random sequential addition (RSA), largest particles first, batched and
-  vectorised over a cell grid (about 1e5 particles per second on one core). RSA of spheres
-  saturates near a volume fraction of 0.38 (monodisperse; somewhat more for wide PSDs, less in
-  small walled boxes): above that it raises :class:`InsertionJammedError` with the fraction
-  reached. For denser beds pour the particles (:class:`PourSource`) and let them settle under
+  vectorised over a cell grid, with coverage voxels that steer candidates away from excluded
+  space late in the fill (1e5 particles at φ = 0.30 in about 8 s on one core, see
+  ``benchmarks/bench_insertion.py``). RSA of spheres saturates near a volume fraction of 0.38
+  (monodisperse; with the default ``max_attempts`` it stops at ≈ 0.36, ≈ 0.38 for seed 001's
+  capped normal and ≈ 0.40 for seed 003's wide PSD; less in small walled boxes): above that it
+  raises :class:`InsertionJammedError` with the fraction reached. For denser beds pour the particles (:class:`PourSource`) and let them settle under
   gravity, or start from :func:`lattice_fill`.
 * :func:`lattice_fill` — jittered face-centred-cubic lattice, deterministic fractions up to
   ~0.6 for monodisperse powders (limited by the largest particle for wide PSDs).
@@ -24,7 +26,7 @@ Everything is deterministic for a given seed.
 from __future__ import annotations
 
 import math
-from dataclasses import KW_ONLY, dataclass, field
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
