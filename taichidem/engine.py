@@ -43,6 +43,7 @@ class Engine:
         self.N = int(capacity)
         self.model = model
         self.walls = walls                      # list of (wall object, material index)
+        self.wall_objs = [w for w, _ in walls]
         self.body_forces = tuple(body_forces)   # objects with @ti.func force(engine, a) -> vec3 [N]
         self.rotation = bool(model.needs_rotation)
         self.H = max(1, model.history_size)
@@ -347,8 +348,7 @@ class Engine:
         F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         Ia = 0.4 * self.m[a] * ra * ra
-        for wi in ti.static(range(self.nw)):
-            wobj = ti.static(self.walls[wi][0])
+        for wi, wobj in ti.static(enumerate(self.wall_objs)):
             R = self.wR[sidx, wi]
             tw = self.wt[sidx, wi]
             xb = R.transpose() @ (xa - tw)

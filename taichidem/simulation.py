@@ -229,6 +229,20 @@ class Simulation:
         for bf in getattr(self, "body_forces", ()):
             bf._update(self)
 
+    def set_pair(self, a, b, **properties) -> None:
+        """Change pair properties (e.g. ``friction=0.2``, ``restitution=0.4``) of a running simulation.
+        Coefficients are rewritten in place: nothing is recompiled. Same keys as ``Scene.set_pair``."""
+        self.scene.set_pair(a, b, **properties)
+        pairs = self.scene.pair_properties()
+        tables = self.model._tables(pairs)
+        reach = float(self.model.reach(tables, self.r_max))
+        if reach > self.reach * (1 + 1e-12) + 1e-300:
+            raise ValueError(f"Simulation.set_pair: the new properties extend the interaction range to "
+                             f"{reach} m beyond the compiled {self.reach} m; build a new Simulation")
+        for t, tab in zip(self.model.terms, tables):
+            t._fill(tab)
+        self._pairs, self._tables = pairs, tables
+
     # ------------------------------------------------------------------ walls
     def _set_poses(self, times: np.ndarray):
         e = self.engine
