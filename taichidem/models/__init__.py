@@ -4,9 +4,18 @@ from .base import ContactModel, Term, SLOTS
 from .normal import NormalHertz, NormalHooke
 from .damping import DampingRestitution
 from .tangential import TangentialMindlin, TangentialRegularizedCoulomb
+from .cohesion import NormalJKR, NormalDMT, CohesionConstantAdhesion, CohesionSJKR
+from .rolling import RollingConstantTorque, RollingEPSD
+from .twisting import TwistingSDS
+from .liquid_bridge import CohesionLiquidBridge
+from .liquid import relative_humidity_to_moisture, moisture_to_bridge_volume
+from .drag import GasDrag
 
 __all__ = ["ContactModel", "Term", "SLOTS", "NormalHertz", "NormalHooke", "DampingRestitution",
-           "TangentialMindlin", "TangentialRegularizedCoulomb", "hertz_mindlin"]
+           "TangentialMindlin", "TangentialRegularizedCoulomb", "hertz_mindlin",
+           "NormalJKR", "NormalDMT", "CohesionConstantAdhesion", "CohesionSJKR", "RollingConstantTorque",
+           "RollingEPSD", "TwistingSDS", "CohesionLiquidBridge", "relative_humidity_to_moisture",
+           "moisture_to_bridge_volume", "GasDrag"]
 
 
 def hertz_mindlin(**kw) -> ContactModel:

@@ -1,0 +1,130 @@
+"""Rolling resistance terms (slot ``rolling``).
+
+Both terms read the pair property ``rolling_friction`` μ_r [-] (torque = μ_r × length × force) and the
+repulsive normal force ``|fn + fn_off|`` [N] (for cohesive laws this is the LAMMPS convention: the
+elastic part plus 2 F_pull-off for JKR, the Hertz part for DMT, the force without the adhesion for
+cohesion terms). The relative rolling angular velocity is the tangential part of ω_i − ω_j
+(``ω_r = wrel - (wrel·n) n``); its normal part is twisting (see ``models.twisting``). Each side of a
+pair applies its torque to its own particle only (``c.torque``); walls use ω_wall.
+"""
+
+import math
+
+import taichi as ti
+
+from .base import Term
+
+__all__ = ["RollingConstantTorque", "RollingEPSD"]
+
+
+@ti.data_oriented
+class RollingConstantTorque(Term):
+    """Constant directional torque: EDEM "standard" rolling friction (type A), LIGGGHTS ``cdt``.
+
+    ``τ_i = -μ_r |F_n| R_i ω̂_r`` [N m] with ω̂_r the unit relative rolling angular velocity and R_i the
+    radius of particle i (distance from its centre to the contact point, as in EDEM). On a plane this
+    decelerates pure rolling at (5/7) μ_r g and stops the sphere after 7 v0² / (10 μ_r g).
+
+    Limiter (no chatter): the torque may not reverse the relative rotation within one step,
+    ``|τ_i| ≤ s I_i |ω_r| / dt``. With the engine's velocity Verlet (torques evaluated with the
+    predicted ω(t+dt)) a capped torque acting alone gives the recursion
+    u_{k+1} = u_k - s (1.5 u_k - 0.5 u_{k-1}) for the half-step ω: s = 1 leaves a neutral
+    (never decaying) ±1 oscillation, s = 1/2 makes both roots |λ| < 1 (0.64, -0.39). A pair is
+    evaluated from both sides and each side removes up to s of ω_r from its own particle, so each side
+    uses s = 1/4 (the two add up to 1/2 for equal spheres); a wall uses s = 1/2 (``share_wall``,
+    ``share_pair`` override these). The cap makes the term safe at rest, but a constant directional
+    torque cannot hold a *static* external torque: on an incline (tan θ < μ_r) it lets the sphere creep
+    at |ω| = T_ext dt / (s I) (vanishing with dt). Use :class:`RollingEPSD` for static piles.
+    """
+    slot = "rolling"
+    requires = ("rolling_friction",)
+    coefficient_names = ("mu_r",)
+    needs_rotation = True
+
+    def __init__(self, *, share_wall: float = 0.5, share_pair: float = 0.25):
+        for k, v in (("share_wall", share_wall), ("share_pair", share_pair)):
+            if not (0 < v <= 1):
+                raise ValueError(f"RollingConstantTorque: {k}={v} must lie in (0, 1]")
+        self.share_wall = float(share_wall)
+        self.share_pair = float(share_pair)
+
+    def coefficients(self, pair):
+        return (pair["rolling_friction"],)
+
+    @ti.func
+    def apply(self, c, h):
+        if c.touch:
+            mur = self.table[c.mi, c.mj, 0]
+            wr = c.wrel - c.wrel.dot(c.n) * c.n
+            wm = wr.norm()
+            if wm > 0 and mur > 0:
+                M = mur * ti.abs(c.fn + c.fn_off) * c.Ri
+                if c.dt > 0:
+                    share = ti.static(self.share_pair)
+                    if c.is_wall:
+                        share = ti.static(self.share_wall)
+                    M = ti.min(M, share * c.Ii * wm / c.dt)
+                c.torque += -M / wm * wr
+        return c, h
+
+
+@ti.data_oriented
+class RollingEPSD(Term):
+    """Elastic–plastic spring–dashpot rolling resistance (EDEM type C, Ai et al. 2011, LIGGGHTS ``epsd2``).
+
+    Spring torque ``M_k`` [N m] (3 history reals, the torque on i): each step it is projected onto the
+    current tangent plane keeping its length, ``-k_r ω_r dt`` is added with
+    ``k_r = 2.25 k_n μ_r² R*²`` [N m/rad] (k_n = ``c.kn``, the normal term's tangent stiffness, e.g.
+    2E*a for Hertz), and it is capped at ``|M_k| ≤ μ_r R* |F_n|``. Viscous part (only while the spring
+    is below the limit, Ai et al.'s f = 0 when fully mobilised): ``M_d = -2 η_r sqrt(I_r k_r) ω_r`` with
+    η_r = ``damping_ratio`` (default 0.3, Ai et al.) and the rolling inertia
+    ``I_r = 1.4 m* R_e²`` (R_e = 2R* for a pair, R_i for a wall: exactly I + m R² about the contact
+    point for a wall, and the equal-sphere value for a pair; symmetric, so both sides agree).
+    Reset when the contact ends. Holds a sphere on an incline at rest iff tan θ ≤ μ_r (elastic
+    deflection only, no creep).
+    """
+    slot = "rolling"
+    requires = ("rolling_friction",)
+    coefficient_names = ("mu_r",)
+    history_size = 3
+    needs_rotation = True
+
+    def __init__(self, *, damping_ratio: float = 0.3):
+        if not (damping_ratio >= 0 and math.isfinite(damping_ratio)):
+            raise ValueError(f"RollingEPSD: damping_ratio={damping_ratio} must be finite and >= 0")
+        self.damping_ratio = float(damping_ratio)
+
+    def coefficients(self, pair):
+        return (pair["rolling_friction"],)
+
+    @ti.func
+    def apply(self, c, h):
+        o = ti.static(self.hoff)
+        M = ti.Vector([h[o], h[o + 1], h[o + 2]])
+        if c.touch:
+            mur = self.table[c.mi, c.mj, 0]
+            wr = c.wrel - c.wrel.dot(c.n) * c.n
+            l0 = M.norm()
+            M -= M.dot(c.n) * c.n
+            l1 = M.norm()
+            if l1 > 0:
+                M *= l0 / l1
+            kr = 2.25 * c.kn * mur * mur * c.Rs * c.Rs
+            M += -kr * c.dt * wr
+            lim = mur * c.Rs * ti.abs(c.fn + c.fn_off)
+            Mt = M
+            mm = M.norm()
+            if mm > lim:
+                M *= lim / mm
+                Mt = M
+            else:
+                Re = c.Rs * 2.0
+                if c.is_wall:
+                    Re = c.Rs
+                Ir = 1.4 * c.ms * Re * Re
+                Mt = M - 2.0 * ti.static(self.damping_ratio) * ti.sqrt(Ir * kr) * wr
+            c.torque += Mt
+        else:
+            M *= 0.0
+        h[o], h[o + 1], h[o + 2] = M[0], M[1], M[2]
+        return c, h

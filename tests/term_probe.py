@@ -1,0 +1,69 @@
+"""Evaluate a ContactModel on one hand-made contact record (no engine): for unit tests of terms.
+
+The record is built exactly as ``Engine._contact`` builds it (normal n = +z).
+"""
+import numpy as np
+import taichi as ti
+
+from taichidem import runtime
+from taichidem.models.base import contact_type
+
+
+@ti.data_oriented
+class TermProbe:
+    def __init__(self, model, scene):
+        self.model = model
+        self.real = runtime.real()
+        self.C = contact_type(self.real)
+        pairs = scene.pair_properties()
+        self.tables = model._tables(pairs)
+        n = len(scene.materials)
+        if model.damping is not None:
+            model.damping._bind(model.normal)
+            self.tables = model._tables(pairs)
+        for t, tab in zip(model.terms, self.tables):
+            t._allocate(n, self.real, tab)
+        self.H = max(1, model.history_size)
+        self.hist = ti.Vector.field(self.H, self.real, ())
+        self.out = ti.field(self.real, 16)
+
+    def reach(self, radius_max):
+        return self.model.reach(self.tables, radius_max)
+
+    @ti.kernel
+    def _k(self, delta: ti.f64, Rs: ti.f64, ms: ti.f64, Ri: ti.f64, vn: ti.f64, vtx: ti.f64,
+           wx: ti.f64, wy: ti.f64, wz: ti.f64, wrx: ti.f64, wry: ti.f64, wrz: ti.f64, Ii: ti.f64,
+           dt: ti.f64, mi: ti.i32, mj: ti.i32, is_wall: ti.i32):
+        zero = ti.Vector([0.0, 0.0, 0.0])
+        n = ti.Vector([0.0, 0.0, 1.0])
+        c = self.C(n=n, delta=delta, Rs=Rs, ms=ms, Ri=Ri, vn=vn, vt=ti.Vector([vtx, 0.0, 0.0]),
+                   wi=ti.Vector([wx, wy, wz]), wrel=ti.Vector([wrx, wry, wrz]), Ii=Ii, dt=dt, mi=mi, mj=mj,
+                   is_wall=is_wall, fn=0.0, kn=0.0, fn_off=0.0, a=0.0, touch=0, ft=zero, torque=zero, bond=0)
+        c, h = self.model.evaluate(c, self.hist[None])
+        self.hist[None] = h
+        self.out[0] = c.fn
+        self.out[1] = c.kn
+        self.out[2] = c.fn_off
+        self.out[3] = c.a
+        self.out[4] = c.touch
+        self.out[5] = c.bond
+        for q in ti.static(range(3)):
+            self.out[6 + q] = c.ft[q]
+            self.out[9 + q] = c.torque[q]
+
+    def __call__(self, delta, Rs, *, ms=1e-9, Ri=None, vn=0.0, vt=0.0, w=(0, 0, 0), wrel=None, Ii=1e-18,
+                 dt=1e-7, mi=0, mj=0, is_wall=0):
+        Ri = 2 * Rs if Ri is None else Ri
+        wrel = w if wrel is None else wrel
+        self._k(float(delta), float(Rs), float(ms), float(Ri), float(vn), float(vt), *map(float, w),
+                *map(float, wrel), float(Ii), float(dt), int(mi), int(mj), int(is_wall))
+        o = self.out.to_numpy()
+        return {"fn": o[0], "kn": o[1], "fn_off": o[2], "a": o[3], "touch": int(o[4]), "bond": int(o[5]),
+                "ft": o[6:9].copy(), "torque": o[9:12].copy()}
+
+    def reset(self):
+        self.hist.fill(0.0)
+
+    @property
+    def history(self):
+        return np.asarray(self.hist.to_numpy()).reshape(-1)
