@@ -1,0 +1,76 @@
+"""Shared set-ups for the physics tests (SI units)."""
+import math
+
+import numpy as np
+
+import taichidem as td
+
+RADIUS = 50e-6
+RHO, E_Y, NU = 7800.0, 2.1e9, 0.3
+MASS = 4 / 3 * math.pi * RADIUS ** 3 * RHO
+
+
+def steel(e=0.5, mu=0.0, name="steel", **kw):
+    return td.Material(name, density=RHO, youngs_modulus=E_Y, poisson_ratio=NU, restitution=e, friction=mu, **kw)
+
+
+def effective_modulus(E=E_Y, nu=NU, E2=None, nu2=None):
+    E2 = E if E2 is None else E2
+    nu2 = nu if nu2 is None else nu2
+    return 1.0 / ((1 - nu ** 2) / E + (1 - nu2 ** 2) / E2)
+
+
+def hertz_reference(m_eff, r_eff, e_eff, v0):
+    """Elastic Hertz impact: (δ_max [m], F_max [N], contact time [s]); t_c uses the exact constant
+    2 ∫_0^1 dx / sqrt(1 - x^{5/2}) = 2.94328..."""
+    from scipy.integrate import quad
+    dmax = (15 * m_eff * v0 ** 2 / (16 * e_eff * math.sqrt(r_eff))) ** 0.4
+    fmax = 4.0 / 3.0 * e_eff * math.sqrt(r_eff) * dmax ** 1.5
+    c = 2 * quad(lambda x: 1 / math.sqrt(1 - x ** 2.5), 0, 1, limit=200)[0]
+    return dmax, fmax, c * dmax / v0
+
+
+class Recorder:
+    """Operation keeping the positions and velocities of every step."""
+
+    def __init__(self):
+        self.t, self.x, self.v, self.w = [], [], [], []
+
+    def __call__(self, sim):
+        s = sim.snapshot()
+        self.t.append(s["time"]); self.x.append(s["position"]); self.v.append(s["velocity"])
+        self.w.append(s["angular_velocity"])
+
+
+def multi_impact(cases, *, v0, wall, steps_per_contact=100, extra=1.6, record=False, model=None):
+    """Independent impacts in one simulation (one compile). ``cases``: list of (e, mu, angle from the
+    normal [rad]). Sphere–sphere: pairs approaching along x, separated along y; sphere–wall: spheres
+    falling on the plane z = 0.2 mm. All at speed ``v0`` [m/s]. Returns (sim, recorder, reference)."""
+    R = RADIUS
+    m_eff, r_eff = (MASS, R) if wall else (MASS / 2, R / 2)
+    ref = hertz_reference(m_eff, r_eff, effective_modulus(), v0)
+    n = len(cases)
+    L = max(2e-3, (n + 1) * 4 * R)
+    sc = td.Scene(bounds=([0, 0, 0], [L, L, 2e-3]), gravity=(0, 0, 0))
+    wmat = steel(0.5, 0.0, name="wall")
+    if wall:
+        sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0.2e-3], normal=[0, 0, 1]), material=wmat, name="floor")
+    for k, (e, mu, ang) in enumerate(cases):
+        mat = steel(e, mu, name=f"m{k}")
+        vn, vt = v0 * math.cos(ang), v0 * math.sin(ang)
+        gap = 0.1 * ref[2] * vn        # first touch after about a tenth of a contact time
+        y = (k + 1) * 4 * R
+        if wall:
+            sc.add_particles(positions=[[1e-3, y, 0.2e-3 + R + gap]], radii=R, material=mat,
+                             velocities=[[vt, 0, -vn]])
+            sc.set_pair(mat, wmat, restitution=e, friction=mu)
+        else:
+            sc.add_particles(positions=[[1e-3 - R - gap / 2, y, 1e-3], [1e-3 + R + gap / 2, y, 1e-3]], radii=R,
+                             material=mat, velocities=[[0.5 * vn, 0, 0.5 * vt], [-0.5 * vn, 0, -0.5 * vt]])
+    dt = ref[2] / steps_per_contact
+    sim = td.Simulation(sc, model or td.models.hertz_mindlin(), dt=dt)
+    rec = Recorder()
+    if record:
+        sim.add_operation(rec, td.Every(steps=1))
+    sim.run(steps=int((extra + 0.1) * steps_per_contact))
+    return sim, rec, ref
