@@ -60,9 +60,7 @@ class RollingConstantTorque(Term):
             if wm > 0 and mur > 0:
                 M = mur * ti.abs(c.fn + c.fn_off) * c.Ri
                 if c.dt > 0:
-                    share = ti.static(self.share_pair)
-                    if c.is_wall:
-                        share = ti.static(self.share_wall)
+                    share = ti.select(c.is_wall != 0, ti.static(self.share_wall), ti.static(self.share_pair))
                     M = ti.min(M, share * c.Ii * wm / c.dt)
                 c.torque += -M / wm * wr
         return c, h
@@ -79,7 +77,10 @@ class RollingEPSD(Term):
     is below the limit, Ai et al.'s f = 0 when fully mobilised): ``M_d = -2 η_r sqrt(I_r k_r) ω_r`` with
     η_r = ``damping_ratio`` (default 0.3, Ai et al.) and the rolling inertia
     ``I_r = 1.4 m* R_e²`` (R_e = 2R* for a pair, R_i for a wall: exactly I + m R² about the contact
-    point for a wall, and the equal-sphere value for a pair; symmetric, so both sides agree).
+    point for a wall, and the equal-sphere value for a pair; symmetric, so both sides agree). The
+    total torque ``M_k + M_d`` is capped at the same limit μ_r R* |F_n| (otherwise the dashpot alone
+    would apply many times the limit in the first steps of a fast-rolling contact, before the spring
+    has wound up).
     Reset when the contact ends. Holds a sphere on an incline at rest iff tan θ ≤ μ_r (elastic
     deflection only, no creep).
     """
@@ -123,6 +124,9 @@ class RollingEPSD(Term):
                     Re = c.Rs
                 Ir = 1.4 * c.ms * Re * Re
                 Mt = M - 2.0 * ti.static(self.damping_ratio) * ti.sqrt(Ir * kr) * wr
+                mt = Mt.norm()
+                if mt > lim:
+                    Mt *= lim / mt
             c.torque += Mt
         else:
             M *= 0.0
