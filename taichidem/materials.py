@@ -131,6 +131,8 @@ def _effective_modulus(a: Material, b: Material) -> float:
 def _effective_shear(a: Material, b: Material) -> float:
     ca = 0.0 if math.isinf(a.youngs_modulus) else (2 - a.poisson_ratio) / a.shear_modulus
     cb = 0.0 if math.isinf(b.youngs_modulus) else (2 - b.poisson_ratio) / b.shear_modulus
+    if ca + cb == 0:
+        raise ValueError(f"pair ({a.name!r}, {b.name!r}): both materials are rigid (youngs_modulus=inf)")
     return 1.0 / (ca + cb)
 
 

@@ -64,8 +64,11 @@ class Simulation:
             self.model.damping._bind(self.model.normal)
         pairs = scene.pair_properties()
         self._pairs = pairs
-        self._tables = self.model._tables(pairs)
         P = scene.particle_arrays()
+        pm = set(P["material"].tolist())
+        nm = len(scene.materials)
+        self._active_pairs = [[(a in pm) or (b in pm) for b in range(nm)] for a in range(nm)]
+        self._tables = self.model._tables(pairs, self._active_pairs)
         n = len(P["radius"])
         self.n_materials = len(scene.materials)
         if n == 0 and max_radius is None:
@@ -234,7 +237,7 @@ class Simulation:
         Coefficients are rewritten in place: nothing is recompiled. Same keys as ``Scene.set_pair``."""
         self.scene.set_pair(a, b, **properties)
         pairs = self.scene.pair_properties()
-        tables = self.model._tables(pairs)
+        tables = self.model._tables(pairs, self._active_pairs)
         reach = float(self.model.reach(tables, self.r_max))
         if reach > self.reach * (1 + 1e-12) + 1e-300:
             raise ValueError(f"Simulation.set_pair: the new properties extend the interaction range to "

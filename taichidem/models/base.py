@@ -156,8 +156,9 @@ class ContactModel:
         return "ContactModel(" + ", ".join(repr(t) for t in self.terms) + ")"
 
     # build ----------------------------------------------------------------------------------------
-    def _tables(self, pairs: list[list[PairProperties]]):
-        """Coefficient tables for every term; raises one ValueError listing every missing property."""
+    def _tables(self, pairs: list[list[PairProperties]], active=None):
+        """Coefficient tables for every term; raises one ValueError listing every missing property.
+        ``active[a][b]`` False marks pairs that never meet (wall–wall): their rows stay zero."""
         n = len(pairs)
         missing = []
         tables = []
@@ -165,6 +166,8 @@ class ContactModel:
             tab = np.zeros((n, n, len(t.coefficient_names)))
             for a in range(n):
                 for b in range(n):
+                    if active is not None and not active[a][b]:
+                        continue
                     pp = pairs[a][b]
                     bad = [k for k in t.requires
                            if pp.get(k) is None or (isinstance(pp.get(k), float) and math.isnan(pp.get(k)))]
