@@ -86,6 +86,7 @@ class GasDrag:
         self.samples = int(samples)
         self.min_voidage = float(min_voidage)
         self.profile = profile
+        self._has_profile = profile is not None
         self.velocity = None if velocity is None else tuple(float(x) for x in velocity)
         if self.velocity is not None and len(self.velocity) != 3:
             raise ValueError(f"GasDrag: velocity={velocity!r} must be a 3-vector [m/s]")
@@ -160,7 +161,7 @@ class GasDrag:
     def force(self, e, a):
         x = e.x[a]
         u = ti.Vector([0.0, 0.0, 0.0])
-        if ti.static(self.profile is not None):
+        if ti.static(self._has_profile):
             u = self.profile(x)
         else:
             u = ti.Vector(ti.static(list(self.velocity)))
