@@ -38,7 +38,8 @@ class NeighbourStore:
 @ti.data_oriented
 class Engine:
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
-                 cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=()):
+                 cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
+                 mesh_bin_size: float = 1e-4):
         self.real = real
         self.N = int(capacity)
         self.model = model
@@ -128,6 +129,9 @@ class Engine:
         self.wmat = [int(mi) for _, mi in walls]
         self.dt = ti.field(real, ())
         self.kinetic = ti.field(real, ())
+        self.meshes = [w for w in self.wall_objs if getattr(w, "kind", "") == "mesh"]
+        for msh in self.meshes:
+            msh._allocate(N, real, self.H, mesh_bin_size)
 
     # ------------------------------------------------------------------ helpers
     @ti.func
@@ -208,7 +212,17 @@ class Engine:
                 self._int_tmp[q][a] = self._int_fields[q][p]
             for k in range(self.n_wslots):
                 self.whist_tmp[a, k] = self.whist[p, k]
+            for msh in ti.static(self.meshes):
+                msh.cnt_old[a] = msh.cnt[p]
+                for k in range(msh.cnt[p]):
+                    msh.cand_old[a, k] = msh.cand[p, k]
+                    msh.hist_old[a, k] = msh.hist[p, k]
         for a in range(n):
+            for msh in ti.static(self.meshes):
+                msh.cnt[a] = msh.cnt_old[a]
+                for k in range(msh.cnt_old[a]):
+                    msh.cand[a, k] = msh.cand_old[a, k]
+                    msh.hist[a, k] = msh.hist_old[a, k]
             for q in ti.static(range(len(self._vec_fields))):
                 self._vec_fields[q][a] = self._vec_tmp[q][a]
             for q in ti.static(range(len(self._real_fields))):
@@ -349,6 +363,10 @@ class Engine:
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         Ia = 0.4 * self.m[a] * ra * ra
         for wi, wobj in ti.static(enumerate(self.wall_objs)):
+            if ti.static(getattr(wobj, "kind", "") == "mesh"):
+                Fm, Tm = wobj.forces(self, a, sidx, wi)
+                F += Fm
+                T += Tm
             R = self.wR[sidx, wi]
             tw = self.wt[sidx, wi]
             xb = R.transpose() @ (xa - tw)
@@ -397,10 +415,16 @@ class Engine:
         if ti.static(kick > 0):
             for a in range(n):
                 if self.fixed[a] == 0:
-                    self.v[a] += kick * dt * self.f[a] * self.inv_m[a]
+                    # closing half kick; when the block goes on, the next opening half kick follows. Two
+                    # separate half kicks (never one full kick) keep the arithmetic identical whether or
+                    # not a block boundary falls here, so restarts and trigger splits are bit-for-bit.
+                    self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
                     if ti.static(self.rotation):
-                        self.w[a] += kick * dt * self.tq[a] * self.inv_I[a]
+                        self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
                     if ti.static(drift):
+                        self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
+                        if ti.static(self.rotation):
+                            self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
                         self._drift(a, dt)
 
     @ti.func

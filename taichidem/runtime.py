@@ -14,7 +14,7 @@ _state = {"initialized": False, "arch": None, "precision": None, "generation": 0
 
 def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | None = None,
          debug: bool = False, offline_cache: bool = True, log_level: str = "warn",
-         device_memory_GB: float | None = None) -> None:
+         device_memory_GB: float | None = None, fast_math: bool = False) -> None:
     """Initialise the Taichi runtime for taichidem.
 
     Parameters
@@ -27,6 +27,9 @@ def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | 
         ``"f64"`` (default) or ``"f32"``: the floating type of every particle and contact field.
     cpu_threads:
         Number of CPU threads (``None``: Taichi's default, all cores).
+    fast_math:
+        Let the compiler reassociate floating-point arithmetic (slightly faster). Off by default: then a
+        CPU run is deterministic and a restart or a different split of ``run`` calls is bit-for-bit.
 
     Calling :func:`init` again resets Taichi: simulations created before become unusable.
     """
@@ -43,7 +46,7 @@ def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | 
     if _state["initialized"]:
         ti.reset()
     kwargs = dict(default_fp=ti.f64 if precision == "f64" else ti.f32, default_ip=ti.i32,
-                  debug=debug, offline_cache=offline_cache, log_level=log_level)
+                  debug=debug, offline_cache=offline_cache, log_level=log_level, fast_math=bool(fast_math))
     if cpu_threads is not None:
         if int(cpu_threads) < 1:
             raise ValueError(f"taichidem.init: cpu_threads={cpu_threads} must be >= 1")

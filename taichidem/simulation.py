@@ -96,7 +96,9 @@ class Simulation:
                              n_materials=self.n_materials, lo=scene.lo, hi=scene.hi, periodic=per,
                              gravity=scene.gravity, cell_size=2 * self.r_max + self.skin + self.reach,
                              cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block,
-                             body_forces=body_forces)
+                             body_forces=body_forces, mesh_bin_size=2 * (self.r_max + self.skin + self.reach))
+        self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
+        self._mesh_ref = {}
         self.body_forces = tuple(body_forces)
         for bf in self.body_forces:
             bf._prepare(self)
@@ -229,6 +231,13 @@ class Simulation:
             self._store = new
         e.k_fill(self._store)
         self.n_rebuilds += 1
+        for wi, msh in self._meshes:
+            R, t = self._pose_at(wi)
+            msh.k_candidates(e, R.astype(np.float64), t.astype(np.float64), float(self.skin))
+            if msh.overflow[None]:
+                raise RuntimeError(f"WallMesh {self.scene.walls[wi].name!r}: more than {msh.slots} triangles near "
+                                   f"one particle; build the WallMesh with a larger slots= value")
+            self._mesh_ref[wi] = (R.copy(), t.copy())
         for bf in getattr(self, "body_forces", ()):
             bf._update(self)
 
@@ -267,6 +276,21 @@ class Simulation:
         e.wv.from_numpy(v.astype(nr))
         e.ww.from_numpy(w.astype(nr))
         self._pose_now = (R[len(times) - 1], t[len(times) - 1], v[len(times) - 1], w[len(times) - 1])
+        self._pose_block = (R, t)
+        self._pose_index = 0
+
+    def _pose_at(self, wi):
+        R, t = self._pose_block
+        return R[self._pose_index, wi], t[self._pose_index, wi]
+
+    def _mesh_motion(self) -> float:
+        """Largest displacement [m] of any mesh-wall point since its candidate lists were built."""
+        d = 0.0
+        for wi, msh in self._meshes:
+            R, t = self._pose_at(wi)
+            R0, t0 = self._mesh_ref[wi]
+            d = max(d, float(np.linalg.norm(t - t0) + np.linalg.norm(R - R0, 2) * msh.bounding_radius))
+        return d
 
     def wall_pose(self, name_or_index):
         """Current pose of a wall: dict with R (3,3), t [m], v [m/s], omega [rad/s]."""
@@ -333,13 +357,16 @@ class Simulation:
             times = (self.step + np.arange(kk + 1)) * self.dt
             self._set_poses(times)
             e.k_kick_drift()
+            meshes = bool(self._meshes)
             for s in range(1, kk + 1):
-                if e.maxdisp[None] > half_skin:
+                self._pose_index = s
+                md = e.maxdisp[None]
+                if md > half_skin or (meshes and md + self._mesh_motion() > self.skin):
                     self._rebuild()
                 if s < kk:
-                    e.k_step(self._store, s, 1.0, True)
+                    e.k_step(self._store, s, 1, True)
                 else:
-                    e.k_step(self._store, s, 0.5, False)
+                    e.k_step(self._store, s, 1, False)
             self.step += kk
             self.time = self.step * self.dt
             k -= kk
@@ -406,6 +433,67 @@ class Simulation:
         return {"contact_pairs": pairs, "contact_overlap": od[keep].astype(float), "contact_normal": nrm,
                 "contact_normal_force": ofn[keep].astype(float), "contact_tangential_force": ft,
                 "contact_touching": (fl[keep] & 1) > 0, "contact_bond": (fl[keep] & 2) > 0}
+
+    # ------------------------------------------------------------------ checkpoints
+    _ENGINE_FIELDS = ("x", "v", "w", "f", "tq", "vp", "wp", "x_ref", "r", "m", "inv_m", "inv_I", "mat", "pid",
+                      "fixed", "nb_start", "nb_cnt", "whist")
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue this run bit-for-bit on the same backend: particle state,
+        neighbour list with contact history, wall contact history, counters and operation states
+        (operations with ``state_dict()``). Arrays are numpy; see ``io.checkpoint`` for files."""
+        e = self.engine
+        st = {"fields": {k: getattr(e, k).to_numpy() for k in self._ENGINE_FIELDS}}
+        M = int(e.total[None])
+        st["store"] = {"j": self._store.j.to_numpy()[:M], "pid": self._store.pid.to_numpy()[:M],
+                       "hist": self._store.hist.to_numpy()[:M]}
+        st["meshes"] = {str(wi): {"cand": m.cand.to_numpy(), "cnt": m.cnt.to_numpy(), "hist": m.hist.to_numpy(),
+                                  "R0": self._mesh_ref[wi][0], "t0": self._mesh_ref[wi][1]}
+                        for wi, m in self._meshes}
+        st["scalars"] = {"np": int(e.np_[None]), "n_built": int(e.n_built[None]), "maxdisp": float(e.maxdisp[None]),
+                         "total": M, "step": self.step, "time": self.time, "next_pid": self._next_pid,
+                         "n_removed": self.n_removed, "n_rebuilds": self.n_rebuilds, "dt": self.dt}
+        st["removed"] = [dict(r) for r in self.removed]
+        st["operations"] = [op[0].state_dict() if hasattr(op[0], "state_dict") else None for op in self.operations]
+        st["operation_next"] = [int(op[2]) for op in self.operations]
+        return st
+
+    def load_state_dict(self, st: dict) -> None:
+        """Restore a :meth:`state_dict` taken from a simulation of the same scene layout and model."""
+        e = self.engine
+        sc = st["scalars"]
+        if float(sc["dt"]) != self.dt:
+            raise ValueError(f"Simulation.load_state_dict: checkpoint dt={sc['dt']} s differs from {self.dt} s")
+        for k in self._ENGINE_FIELDS:
+            arr = np.asarray(st["fields"][k])
+            fld = getattr(e, k)
+            if arr.shape != fld.shape and arr.shape[: len(fld.shape)] != fld.shape:
+                raise ValueError(f"Simulation.load_state_dict: field {k} has shape {arr.shape}, expected {fld.shape} "
+                                 f"(different capacity or layout)")
+            fld.from_numpy(np.ascontiguousarray(arr))
+        M = int(sc["total"])
+        if M > self._store.capacity:
+            self._store = NeighbourStore(int(max(1.5 * M, 1024)), e.H, self.real)
+        nr = self._np_real()
+        for k in ("j", "pid", "hist"):
+            full = getattr(self._store, k).to_numpy()
+            full[:M] = st["store"][k]
+            getattr(self._store, k).from_numpy(full)
+        for wi, m in self._meshes:
+            d = st["meshes"][str(wi)]
+            m.cand.from_numpy(d["cand"]); m.cnt.from_numpy(d["cnt"]); m.hist.from_numpy(d["hist"])
+            self._mesh_ref[wi] = (np.asarray(d["R0"]), np.asarray(d["t0"]))
+        e.np_[None] = int(sc["np"]); e.n_built[None] = int(sc["n_built"])
+        e.maxdisp[None] = sc["maxdisp"]; e.total[None] = M
+        self.step, self.time = int(sc["step"]), float(sc["time"])
+        self._next_pid, self.n_removed, self.n_rebuilds = int(sc["next_pid"]), int(sc["n_removed"]), int(sc["n_rebuilds"])
+        self.removed = [dict(r) for r in st.get("removed", [])]
+        self._set_poses(np.array([self.time]))
+        for op, s_op, nxt in zip(self.operations, st.get("operations", []), st.get("operation_next", [])):
+            if s_op is not None and hasattr(op[0], "load_state_dict"):
+                op[0].load_state_dict(s_op)
+            op[2] = nxt
+        # wall reactions of the last step are recomputed by the next step
 
     def kinetic_energy(self) -> float:
         """Translational plus rotational kinetic energy of the mobile particles [J]."""

@@ -1,0 +1,314 @@
+"""Triangle-mesh walls (STL via trimesh) with sphere–triangle contact.
+
+Contact: for every candidate triangle the closest point to the sphere centre is found and classified
+(face, edge or vertex region, Ericson's Voronoi-region method). Edge and vertex contacts are dropped
+when their contact point lies on a triangle that already has a face contact, and duplicate edge/vertex
+points (shared by neighbouring triangles) count once; so a sphere rolling over a flat mesh feels exactly
+one contact, as on a plane. Contacts are two-sided: the normal points from the closest point to the
+sphere centre (thin plates and open meshes work). Candidate triangles are collected per particle at
+each neighbour rebuild from a uniform grid of triangle bins in the mesh's body frame, so the cost
+scales with the nearby triangles, not the total. Tangential history follows the contact across
+triangles: a new triangle contact inherits the history of one that ended in the same step.
+"""
+import math
+import os
+import warnings
+
+import numpy as np
+import taichi as ti
+
+from .walls import Wall
+
+__all__ = ["WallMesh", "UNITS"]
+
+#: length units accepted by :meth:`WallMesh.from_stl` (factor to metres)
+UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "cm": 1e-2, "in": 0.0254}
+
+
+@ti.data_oriented
+class WallMesh(Wall):
+    """A wall made of triangles. ``vertices`` (V,3) [m] in the body frame, ``faces`` (F,3) int.
+
+    ``slots``: the most candidate triangles kept per particle (overflow raises an error asking for
+    more). Degenerate triangles and empty meshes are errors; an inconsistent winding or a
+    non-watertight mesh only warns (contacts are two-sided and do not need either).
+    """
+    kind = "mesh"
+    n_features = 0
+
+    def __init__(self, vertices, faces, *, slots: int = 16, name: str = "mesh"):
+        v = np.asarray(vertices, dtype=float)
+        f = np.asarray(faces)
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+            raise ValueError(f"WallMesh {name!r}: vertices must have shape (V, 3) [m] with V > 0, got {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+            raise ValueError(f"WallMesh {name!r}: faces must have shape (F, 3) with F > 0 (empty mesh), got {f.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"WallMesh {name!r}: vertices [m] must be finite")
+        if f.min() < 0 or f.max() >= len(v):
+            raise ValueError(f"WallMesh {name!r}: face indices must lie in [0, {len(v) - 1}]")
+        f = f.astype(np.int64)
+        a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        scale = max(float(np.ptp(v, axis=0).max()), 1e-30)
+        bad = np.nonzero(area <= 1e-12 * scale ** 2)[0]
+        if len(bad):
+            raise ValueError(f"WallMesh {name!r}: triangle {int(bad[0])} is degenerate (area {area[bad[0]]:.3e} m^2)"
+                             f"; {len(bad)} degenerate triangles in all")
+        self.vertices, self.faces = v, f
+        self.slots = int(slots)
+        self.name = name
+        try:
+            import trimesh
+            tm = trimesh.Trimesh(v, f, process=False)
+            if not tm.is_winding_consistent:
+                warnings.warn(f"WallMesh {name!r}: inconsistent triangle winding (contacts are two-sided; "
+                              f"exported normals may be wrong)")
+            elif not tm.is_watertight:
+                warnings.warn(f"WallMesh {name!r}: mesh is not watertight (fine for plates; a closed solid "
+                              f"with holes can let spheres in)")
+        except ImportError:  # pragma: no cover
+            pass
+
+    @classmethod
+    def from_stl(cls, path, *, units: str, origin=(0.0, 0.0, 0.0), rotation=None, **kw) -> "WallMesh":
+        """Load an STL file. ``units`` is required (STL carries none): one of ``UNITS``. The mesh is
+        scaled to metres, rotated by ``rotation`` (3×3 matrix) and shifted by ``origin`` [m]."""
+        import trimesh
+        if units not in UNITS:
+            raise ValueError(f"WallMesh.from_stl: units={units!r} must be one of {sorted(UNITS)} "
+                             f"(STL files carry no units)")
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"WallMesh.from_stl: no such file {path!r}")
+        tm = trimesh.load(path, file_type="stl", force="mesh", process=False)
+        if len(tm.faces) == 0:
+            raise ValueError(f"WallMesh.from_stl: {path!r} holds no triangles (empty mesh)")
+        v = np.asarray(tm.vertices, dtype=float) * UNITS[units]
+        if rotation is not None:
+            v = v @ np.asarray(rotation, dtype=float).T
+        v = v + np.asarray(origin, dtype=float)
+        kw.setdefault("name", os.path.splitext(os.path.basename(path))[0])
+        return cls(v, np.asarray(tm.faces), **kw)
+
+    @classmethod
+    def from_trimesh(cls, mesh, **kw) -> "WallMesh":
+        """From a ``trimesh.Trimesh`` whose vertices are in metres."""
+        return cls(np.asarray(mesh.vertices), np.asarray(mesh.faces), **kw)
+
+    def trimesh(self, extent=None):
+        import trimesh
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+    def export_stl(self, path, *, units: str = "m"):
+        """Write the mesh as binary STL in ``units``."""
+        if units not in UNITS:
+            raise ValueError(f"WallMesh.export_stl: units={units!r} must be one of {sorted(UNITS)}")
+        tm = self.trimesh()
+        tm.vertices = tm.vertices / UNITS[units]
+        tm.export(path, file_type="stl")
+
+    def describe(self) -> dict:
+        return {"type": "WallMesh", "name": self.name, "n_triangles": int(len(self.faces)),
+                "bounds": [self.vertices.min(0).tolist(), self.vertices.max(0).tolist()]}
+
+    @property
+    def bounding_radius(self) -> float:
+        """Largest distance of a vertex from the body origin [m] (bounds the motion of any point)."""
+        return float(np.linalg.norm(self.vertices, axis=1).max())
+
+    # ------------------------------------------------------------------ engine side
+    def _allocate(self, N: int, real, H: int, bin_size: float):
+        F = len(self.faces)
+        v = self.vertices
+        tri = v[self.faces]                       # (F, 3, 3)
+        self.F = F
+        self.ta = ti.Vector.field(3, real, F)
+        self.tb = ti.Vector.field(3, real, F)
+        self.tc = ti.Vector.field(3, real, F)
+        npr = np.float64 if real == ti.f64 else np.float32
+        self.ta.from_numpy(tri[:, 0].astype(npr))
+        self.tb.from_numpy(tri[:, 1].astype(npr))
+        self.tc.from_numpy(tri[:, 2].astype(npr))
+        lo = tri.min(axis=(0, 1)) - bin_size
+        hi = tri.max(axis=(0, 1)) + bin_size
+        nb = np.maximum(1, np.ceil((hi - lo) / bin_size).astype(int))
+        while np.prod(nb) > 4_000_000:
+            bin_size *= 1.5
+            nb = np.maximum(1, np.ceil((hi - lo) / bin_size).astype(int))
+        self.blo, self.bsize, self.nb = lo.tolist(), float(bin_size), nb.tolist()
+        tlo = np.floor((tri.min(axis=1) - lo) / bin_size).astype(int)
+        thi = np.floor((tri.max(axis=1) - lo) / bin_size).astype(int)
+        cells, owners = [], []
+        for k in range(F):
+            rx = np.arange(tlo[k, 0], thi[k, 0] + 1)
+            ry = np.arange(tlo[k, 1], thi[k, 1] + 1)
+            rz = np.arange(tlo[k, 2], thi[k, 2] + 1)
+            g = np.stack(np.meshgrid(rx, ry, rz, indexing="ij"), -1).reshape(-1, 3)
+            cells.append((g[:, 0] * nb[1] + g[:, 1]) * nb[2] + g[:, 2])
+            owners.append(np.full(len(g), k))
+        cells = np.concatenate(cells)
+        owners = np.concatenate(owners)
+        order = np.argsort(cells, kind="stable")
+        counts = np.bincount(cells, minlength=int(np.prod(nb)))
+        start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+        self.bin_start = ti.field(ti.i32, len(start))
+        self.bin_tri = ti.field(ti.i32, max(1, len(owners)))
+        self.bin_start.from_numpy(start)
+        self.bin_tri.from_numpy(owners[order].astype(np.int32) if len(owners) else np.zeros(1, np.int32))
+        K = self.slots
+        self.cand = ti.field(ti.i32, (N, K))
+        self.cnt = ti.field(ti.i32, N)
+        self.hist = ti.Vector.field(H, real, (N, K))
+        self.cand_old = ti.field(ti.i32, (N, K))
+        self.hist_old = ti.Vector.field(H, real, (N, K))
+        self.cnt_old = ti.field(ti.i32, N)
+        self.qpt = ti.Vector.field(3, real, (N, K))
+        self.qtype = ti.field(ti.i32, (N, K))
+        self.overflow = ti.field(ti.i32, ())
+        self.H = H
+        self.real = real
+
+    @ti.func
+    def closest(self, t, p):
+        """Closest point on triangle t to p and its region: 0 face, 1 edge, 2 vertex (Ericson 5.1.5)."""
+        a, b, c = self.ta[t], self.tb[t], self.tc[t]
+        ab, ac, ap = b - a, c - a, p - a
+        d1, d2 = ab.dot(ap), ac.dot(ap)
+        q = a
+        kind = 2
+        done = 0
+        if d1 <= 0 and d2 <= 0:
+            q, kind, done = a, 2, 1
+        bp = p - b
+        d3, d4 = ab.dot(bp), ac.dot(bp)
+        if done == 0 and d3 >= 0 and d4 <= d3:
+            q, kind, done = b, 2, 1
+        vc = d1 * d4 - d3 * d2
+        if done == 0 and vc <= 0 and d1 >= 0 and d3 <= 0:
+            q, kind, done = a + d1 / (d1 - d3) * ab, 1, 1
+        cp = p - c
+        d5, d6 = ab.dot(cp), ac.dot(cp)
+        if done == 0 and d6 >= 0 and d5 <= d6:
+            q, kind, done = c, 2, 1
+        vb = d5 * d2 - d1 * d6
+        if done == 0 and vb <= 0 and d2 >= 0 and d6 <= 0:
+            q, kind, done = a + d2 / (d2 - d6) * ac, 1, 1
+        va = d3 * d6 - d5 * d4
+        if done == 0 and va <= 0 and (d4 - d3) >= 0 and (d5 - d6) >= 0:
+            q, kind, done = b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b), 1, 1
+        if done == 0:
+            den = 1.0 / (va + vb + vc)
+            q, kind = a + ab * (vb * den) + ac * (vc * den), 0
+        return q, kind
+
+    @ti.kernel
+    def k_candidates(self, e: ti.template(), R: ti.types.matrix(3, 3, ti.f64), tw: ti.types.vector(3, ti.f64),
+                     margin: ti.f64):
+        """Rebuild the per-particle candidate triangles (after the engine permuted the particles)."""
+        n = e.np_[None]
+        K = ti.static(self.slots)
+        for a in range(n):
+            # keep the previous list and history of this particle to carry the history over
+            co = self.cnt[a]
+            for k in range(co):
+                self.cand_old[a, k] = self.cand[a, k]
+                self.hist_old[a, k] = self.hist[a, k]
+            cnt = 0
+            if e.fixed[a] == 0:
+                xb = ti.cast(R.transpose() @ (ti.cast(e.x[a], ti.f64) - tw), self.real)
+                reach = e.r[a] + margin
+                lo = ti.cast(ti.floor((xb - ti.Vector(self.blo) - reach) / self.bsize), ti.i32)
+                hi = ti.cast(ti.floor((xb - ti.Vector(self.blo) + reach) / self.bsize), ti.i32)
+                for ax in ti.static(range(3)):
+                    lo[ax] = ti.max(lo[ax], 0)
+                    hi[ax] = ti.min(hi[ax], self.nb[ax] - 1)
+                for i in range(lo[0], hi[0] + 1):
+                    for j in range(lo[1], hi[1] + 1):
+                        for k in range(lo[2], hi[2] + 1):
+                            cid = (i * self.nb[1] + j) * self.nb[2] + k
+                            for s in range(self.bin_start[cid], self.bin_start[cid + 1]):
+                                t = self.bin_tri[s]
+                                q, kind = self.closest(t, xb)
+                                if (xb - q).norm() < reach:
+                                    dup = 0
+                                    for m in range(cnt):
+                                        if self.cand[a, m] == t:
+                                            dup = 1
+                                    if dup == 0:
+                                        if cnt < K:
+                                            self.cand[a, cnt] = t
+                                            h = ti.Vector([0.0] * self.H)
+                                            for m in range(co):
+                                                if self.cand_old[a, m] == t:
+                                                    h = self.hist_old[a, m]
+                                            self.hist[a, cnt] = h
+                                            cnt += 1
+                                        else:
+                                            self.overflow[None] = 1
+            self.cnt[a] = cnt
+
+    @ti.func
+    def forces(self, e: ti.template(), a, sidx, wi: ti.template()):
+        """Force and torque on particle a from this mesh (and the reaction on the wall)."""
+        xa, va, ra = e.x[a], e.vp[a], e.r[a]
+        wa = ti.Vector([0.0, 0.0, 0.0])
+        if ti.static(e.rotation):
+            wa = e.wp[a]
+        F = ti.Vector([0.0, 0.0, 0.0])
+        T = ti.Vector([0.0, 0.0, 0.0])
+        R = e.wR[sidx, wi]
+        tw = e.wt[sidx, wi]
+        xb = R.transpose() @ (xa - tw)
+        cnt = self.cnt[a]
+        reach = ra + e.reach
+        # pass 1: closest points
+        for k in range(cnt):
+            q, kind = self.closest(self.cand[a, k], xb)
+            self.qpt[a, k] = q
+            self.qtype[a, k] = kind if (xb - q).norm() < reach else -1
+        # pass 2: drop edge/vertex contacts covered by a face contact, and duplicate points
+        tol = 1e-9 * ra
+        for k in range(cnt):
+            if self.qtype[a, k] > 0:
+                q = self.qpt[a, k]
+                for m in range(cnt):
+                    if m != k:
+                        if self.qtype[a, m] == 0:
+                            q2, kind2 = self.closest(self.cand[a, m], q)
+                            if (q2 - q).norm() < tol:
+                                self.qtype[a, k] = -2
+                        elif self.qtype[a, m] > 0 and m < k:
+                            if (self.qpt[a, m] - q).norm() < tol:
+                                self.qtype[a, k] = -2
+        # pass 3: history hand-over, then evaluate
+        for k in range(cnt):
+            if self.qtype[a, k] >= 0:
+                if ti.static(e.has_history):
+                    if self.hist[a, k].norm_sqr() == 0:
+                        for m in range(cnt):
+                            if self.qtype[a, m] < 0 and self.hist[a, m].norm_sqr() > 0:
+                                self.hist[a, k] = self.hist[a, m]
+                                self.hist[a, m] = ti.Vector([0.0] * self.H)
+                q = self.qpt[a, k]
+                d = xb - q
+                dist = d.norm()
+                nb = d / dist if dist > 0 else ti.Vector([0.0, 0.0, 1.0])
+                n = R @ nb
+                delta = ra - dist
+                p = xa - dist * n
+                vw = e.wv[sidx, wi] + e.ww[sidx, wi].cross(p - tw)
+                vrel = va - ra * wa.cross(n) - vw
+                c = e._contact(delta, n, ra, e.m[a], ra, vrel, wa, wa - e.ww[sidx, wi], 0.4 * e.m[a] * ra * ra,
+                               e.mat[a], e.wmat[wi], 1)
+                c, h = e.model.evaluate(c, self.hist[a, k])
+                self.hist[a, k] = h
+                Fc = c.fn * n + c.ft
+                F += Fc
+                T += (-ra * n).cross(c.ft) + c.torque
+                e.wforce[wi] -= Fc
+                e.wtorque[wi] -= (p - tw).cross(Fc) + c.torque
+            else:
+                if ti.static(e.has_history):
+                    if self.qtype[a, k] == -1:
+                        self.hist[a, k] = ti.Vector([0.0] * self.H)
+        return F, T
