@@ -1,0 +1,255 @@
+"""The ``taichidem`` command line: run studies, inspect, export, repair and plot run files.
+
+    taichidem run study.toml [--set key=value ...] [--resume CHECKPOINT] [--out DIR]
+    taichidem demo [--out DIR] [--smoke]
+    taichidem view run.h5 [--host 127.0.0.1] [--port 8080]
+    taichidem info run.h5
+    taichidem export run.h5 --format vtp|dump --out DIR
+    taichidem repair run.h5 [--out FIXED.h5]
+    taichidem plot run.h5 --out DIR [--frame -1]
+
+``run`` prints a progress line (simulated time, steps/s, ETA): a rich progress bar on a terminal, plain
+periodic lines otherwise. Ctrl-C (SIGINT) or SIGTERM stops after the current block of steps: the run
+file is closed (last frame written) and a checkpoint is saved, so ``--resume`` continues it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import time
+
+__all__ = ["main"]
+
+
+def _fmt_time(s: float) -> str:
+    if s != s or s == float("inf"):
+        return "?"
+    s = int(s)
+    return f"{s // 3600:d}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+class _Progress:
+    def __init__(self, total: int, start: int, dt: float, *, plain: bool, interval: float = 5.0):
+        self.total, self.start, self.dt, self.plain, self.interval = total, start, dt, plain, interval
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+        self.bar = None
+        if not plain:
+            try:
+                from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+                self.bar = Progress(TextColumn("[bold]taichidem"), BarColumn(), TextColumn("{task.description}"),
+                                    TimeRemainingColumn())
+                self.bar.start()
+                self.task = self.bar.add_task("", total=total - start)
+            except ImportError:
+                self.plain = True
+
+    def line(self, step: int) -> str:
+        el = time.perf_counter() - self.t0
+        done = step - self.start
+        rate = done / el if el > 0 else 0.0
+        eta = (self.total - step) / rate if rate > 0 else float("inf")
+        return (f"step {step}/{self.total}  t = {step * self.dt:.6e} s  {rate:.1f} steps/s  "
+                f"elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
+
+    def update(self, step: int, *, force: bool = False):
+        if self.bar is not None:
+            self.bar.update(self.task, completed=step - self.start, description=self.line(step))
+            return
+        now = time.perf_counter()
+        if force or now - self.last >= self.interval:
+            print(self.line(step), flush=True)
+            self.last = now
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _cmd_run(args) -> int:
+    from ..io import Checkpointer, load_checkpoint, save_checkpoint
+    from .config import ConfigError, load_config, parse_override
+    try:
+        overrides = dict(parse_override(s) for s in args.set)
+        study = load_config(args.config, overrides)
+        sim = study.build(outputs=False)
+        if args.resume:
+            meta = load_checkpoint(sim, args.resume)
+            print(f"resumed from {args.resume} at step {meta['step']}", flush=True)
+        study.add_outputs(sim, resume=bool(args.resume), out_dir=args.out)
+    except ConfigError as e:
+        print(f"taichidem run: error: {e}", file=sys.stderr)
+        return 2
+    total = study.steps
+    stop = {"flag": False}
+
+    def handler(signum, frame):
+        if stop["flag"]:
+            raise KeyboardInterrupt
+        stop["flag"] = True
+        print(f"\ntaichidem: {signal.Signals(signum).name} received, stopping after this block "
+              f"(again to abort)", file=sys.stderr, flush=True)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    plain = args.plain or not sys.stdout.isatty()
+    prog = _Progress(total, sim.step, sim.dt, plain=plain, interval=args.progress_interval)
+    block = 1
+    try:
+        while sim.step < total and not stop["flag"]:
+            n = min(block, total - sim.step)
+            t0 = time.perf_counter()
+            sim.run(n)
+            el = time.perf_counter() - t0
+            # aim for blocks of about 0.5 s so that Ctrl-C and progress respond quickly
+            block = max(1, min(int(block * 2), int(n * 0.5 / el) if el > 0 else block * 2))
+            prog.update(sim.step)
+    finally:
+        prog.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+        interrupted = stop["flag"] and sim.step < total
+        study.close(sim)
+        if interrupted:
+            ck = study.checkpointer
+            if ck is not None:
+                path = ck(sim)
+            else:
+                out = os.path.join(args.out or study.base_dir, f"checkpoint_{sim.step:012d}.h5")
+                path = save_checkpoint(sim, out)
+            print(f"taichidem: interrupted at step {sim.step}; checkpoint {path}; resume with "
+                  f"--resume {path}", flush=True)
+    prog.update(sim.step, force=True)
+    if study.writer is not None:
+        print(f"wrote {study.writer.path} ({study.writer.n_frames} frames)", flush=True)
+    return 130 if interrupted else 0
+
+
+def _cmd_info(args) -> int:
+    from ..io import open_run
+    with open_run(args.run) as r:
+        p = r.parameters
+        info = {"file": r.path, "frames": r.n_frames, "capacity": r.capacity,
+                "particles": [int(r.counts.min()), int(r.counts.max())] if r.n_frames else [0, 0],
+                "steps": [int(r.steps[0]), int(r.steps[-1])] if r.n_frames else [],
+                "times_s": [float(r.times[0]), float(r.times[-1])] if r.n_frames else [],
+                "removed": int(len(r.removed["id"])), "fields": list(r.fields),
+                "observables": sorted(r.observables), "walls": [w.name for w in r.walls],
+                "dt_s": p.get("dt"), "precision": p.get("precision"), "arch": p.get("arch"),
+                "materials": [m.get("name") for m in p.get("scene", {}).get("materials", [])],
+                "model": {k: (v or {}).get("type") if isinstance(v, dict) else v
+                          for k, v in p.get("model", {}).items()},
+                "versions": r.versions, "git_revision": r.git_revision, "seed": r.seed}
+    if args.json:
+        print(json.dumps(info, indent=1, default=str))
+        return 0
+    for k, v in info.items():
+        print(f"{k:>13}: {v}")
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from ..io import export_dump, export_vtp, open_run
+    with open_run(args.run) as r:
+        frames = None if args.frames is None else [int(x) for x in args.frames.split(",")]
+        if args.format == "vtp":
+            files = export_vtp(r, args.out, frames=frames)
+        else:
+            files = export_dump(r, args.out, frames=frames, single_file=args.single_file)
+    print(f"wrote {len(files)} files to {args.out}")
+    return 0
+
+
+def _cmd_repair(args) -> int:
+    from ..io import open_run, repair
+    out = repair(args.run, args.out)
+    with open_run(out) as r:
+        print(f"repaired {args.run} -> {out}: {r.n_frames} complete frames")
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    from .plots import plot_run
+    files = plot_run(args.run, args.out, frame=args.frame, cell=args.cell)
+    print(f"wrote {len(files)} files to {args.out}")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from .. import spreading  # written by the engine author; imported lazily
+    spreading.run_demo(args.out, smoke=args.smoke)
+    return 0
+
+
+def _cmd_view(args) -> int:
+    from . import viewer  # optional dependency (viser); imported lazily
+    viewer.serve_replay(args.run, host=args.host, port=args.port)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="taichidem", description="taichidem: DEM for powder spreading on Taichi.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    r = sub.add_parser("run", help="run a study file (TOML)", description="Run a study file (TOML).")
+    r.add_argument("config", help="study file (.toml)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help='override a config key, e.g. --set run.steps=100 --set psd.mean="30 um"')
+    r.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint file")
+    r.add_argument("--out", metavar="DIR", help="directory for relative output paths (default: the config's)")
+    r.add_argument("--plain", action="store_true", help="plain progress lines even on a terminal")
+    r.add_argument("--progress-interval", type=float, default=5.0, metavar="S",
+                   help="seconds between plain progress lines (default 5)")
+    r.set_defaults(func=_cmd_run)
+    d = sub.add_parser("demo", help="run the spreading demo", description="Run the spreading demo.")
+    d.add_argument("--out", default="taichidem-demo", metavar="DIR")
+    d.add_argument("--smoke", action="store_true", help="tiny and fast (for CI)")
+    d.set_defaults(func=_cmd_demo)
+    v = sub.add_parser("view", help="replay a run in the browser (viser)",
+                       description="Replay a run in the browser. Binds 127.0.0.1 by default; from another "
+                                   "machine use an SSH tunnel: ssh -L 8080:localhost:8080 host.")
+    v.add_argument("run")
+    v.add_argument("--host", default="127.0.0.1")
+    v.add_argument("--port", type=int, default=8080)
+    v.set_defaults(func=_cmd_view)
+    i = sub.add_parser("info", help="summary of a run file", description="Summary of a run file.")
+    i.add_argument("run")
+    i.add_argument("--json", action="store_true", help="print JSON")
+    i.set_defaults(func=_cmd_info)
+    e = sub.add_parser("export", help="export frames for OVITO / ParaView",
+                       description="Export frames: VTK PolyData + PVD (vtp) or LIGGGHTS text dumps (dump).")
+    e.add_argument("run")
+    e.add_argument("--format", choices=("vtp", "dump"), required=True)
+    e.add_argument("--out", required=True, metavar="DIR")
+    e.add_argument("--frames", metavar="K,K,...", help="frame indices (default: all)")
+    e.add_argument("--single-file", action="store_true", help="dump: all frames in one file")
+    e.set_defaults(func=_cmd_export)
+    rp = sub.add_parser("repair", help="make a killed run file readable by any HDF5 tool",
+                        description="Rewrite the complete frames of a run left by a killed writer into a plain "
+                                    "HDF5 file (in place, keeping RUN.bak, unless --out is given).")
+    rp.add_argument("run")
+    rp.add_argument("--out", metavar="FILE")
+    rp.set_defaults(func=_cmd_repair)
+    pl = sub.add_parser("plot", help="figures and CSV of a run", description="Packing-fraction and surface maps, "
+                        "surface profile, time series and a summary figure (PNG + CSV).")
+    pl.add_argument("run")
+    pl.add_argument("--out", required=True, metavar="DIR")
+    pl.add_argument("--frame", type=int, default=-1, help="frame for the maps (default: last)")
+    pl.add_argument("--cell", metavar="LENGTH", help='map cell size, e.g. "100 um" (default: 4 mean diameters)')
+    pl.set_defaults(func=_cmd_plot)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (FileNotFoundError, OSError) as e:
+        print(f"taichidem {args.command}: error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
