@@ -434,6 +434,60 @@ class Simulation:
                 "contact_normal_force": ofn[keep].astype(float), "contact_tangential_force": ft,
                 "contact_touching": (fl[keep] & 1) > 0, "contact_bond": (fl[keep] & 2) > 0}
 
+    def insert_particles(self, *, positions, radii, material, velocities=None, angular_velocities=None) -> np.ndarray:
+        """Insert spheres during a run (dosing): positions (K,3) [m], radii (K,) [m], velocities (K,3)
+        [m/s]. ``material`` must be one the simulation was built with. The neighbour list is rebuilt
+        at once. Returns the new particle ids. Raises if the capacity (``capacity=``/``reserve=`` at
+        construction) or the compiled largest radius would be exceeded."""
+        self._check_alive()
+        x = np.asarray(positions, float).reshape(-1, 3)
+        k = len(x)
+        r = np.broadcast_to(np.asarray(radii, float), (k,)).copy()
+        names = [m.name for m in self.scene.materials]
+        if getattr(material, "name", None) not in names:
+            raise ValueError(f"Simulation.insert_particles: material {getattr(material, 'name', material)!r} is "
+                             f"not in this simulation (materials: {names}); add it to the scene before building")
+        mi = names.index(material.name)
+        if not any(self._active_pairs[mi]):
+            raise ValueError(f"Simulation.insert_particles: material {material.name!r} was a wall-only material "
+                             f"at build time; its particle pairs were not compiled")
+        if k == 0:
+            return np.zeros(0, np.int64)
+        if np.any(~np.isfinite(r)) or np.any(r <= 0):
+            raise ValueError("Simulation.insert_particles: radii must be finite and > 0 [m]")
+        if r.max() > self.r_max * (1 + 1e-12):
+            raise ValueError(f"Simulation.insert_particles: radius {r.max()} m exceeds the compiled largest radius "
+                             f"{self.r_max} m (give max_radius= when building the Simulation)")
+        n = self.n_particles
+        if n + k > self.capacity:
+            raise ValueError(f"Simulation.insert_particles: {n} + {k} particles exceed the capacity {self.capacity} "
+                             f"(give reserve= or capacity= when building the Simulation)")
+        v = np.zeros((k, 3)) if velocities is None else np.asarray(velocities, float).reshape(k, 3)
+        w = np.zeros((k, 3)) if angular_velocities is None else np.asarray(angular_velocities, float).reshape(k, 3)
+        m = 4.0 / 3.0 * math.pi * r ** 3 * self.scene.materials[mi].density
+        e = self.engine
+        nr = self._np_real()
+        ids = np.arange(self._next_pid, self._next_pid + k)
+        for name, val in (("x", x), ("v", v), ("vp", v), ("w", w), ("wp", w), ("x_ref", x)):
+            full = getattr(e, name).to_numpy()
+            full[n:n + k] = val
+            getattr(e, name).from_numpy(full.astype(nr))
+        for name, val, dt in (("r", r, nr), ("m", m, nr), ("inv_m", 1 / m, nr), ("inv_I", 1 / (0.4 * m * r ** 2), nr),
+                              ("mat", np.full(k, mi), np.int32), ("pid", ids, np.int32), ("fixed", np.zeros(k), np.int32)):
+            full = getattr(e, name).to_numpy()
+            full[n:n + k] = val
+            getattr(e, name).from_numpy(full.astype(dt))
+        f = e.f.to_numpy(); f[n:n + k] = m[:, None] * self.scene.gravity; e.f.from_numpy(f.astype(nr))
+        tq = e.tq.to_numpy(); tq[n:n + k] = 0.0; e.tq.from_numpy(tq)
+        wh = e.whist.to_numpy(); wh[n:n + k] = 0.0; e.whist.from_numpy(wh)
+        for _, msh in self._meshes:
+            c = msh.cnt.to_numpy(); c[n:n + k] = 0; msh.cnt.from_numpy(c)
+        e.np_[None] = n + k
+        self._next_pid += k
+        self.n_inserted = getattr(self, "n_inserted", 0) + k
+        self._rebuild()
+        return ids
+
     # ------------------------------------------------------------------ checkpoints
     _ENGINE_FIELDS = ("x", "v", "w", "f", "tq", "vp", "wp", "x_ref", "r", "m", "inv_m", "inv_I", "mat", "pid",
                       "fixed", "nb_start", "nb_cnt", "whist")

@@ -1,0 +1,404 @@
+"""Spreading studies: a powder heap, a blade or roller recoater, a build plate, layers.
+
+Frame: x is the spreading direction, y the width (periodic by default), z up. The build plate's top is
+``z = 0`` from ``x = 0`` to ``x = plate_length``; the powder heap is generated on a feed plate ahead of
+the recoater at ``x < 0`` (raised by ``step_height`` for the stepped bed of seeds 001/003). The
+recoater's lower edge (blade) or lowest point (roller) sits ``gap`` above the build plate. Particles
+pushed past the end of the plate fall off and leave the domain: they are removed and counted.
+
+Typical use::
+
+    study = taichidem.spreading.blade_scene(material=steel, psd=psd.Normal(30e-6, 5e-6), gap=60e-6,
+                                            blade_speed=0.05)
+    result = study.run(model=taichidem.models.hertz_mindlin())
+    print(result.metrics)
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import metrics as _metrics
+from .geometry.motion import Motion, Pose, rotation_matrix
+from .geometry.walls import WallBox, WallCylinder
+from .insertion import fill_box
+from .materials import Material
+from .scene import Scene
+from .simulation import Simulation
+
+__all__ = ["RecoaterMotion", "SpreadingStudy", "SpreadingResult", "blade_scene", "roller_scene", "run_demo",
+           "bed_metrics"]
+
+
+class RecoaterMotion(Motion):
+    """A motion made of linear strokes appended while the run goes on (start after settling, return
+    strokes between layers). Each stroke ``(t0, t1, velocity (3,) [m/s], spin [rad/s])`` translates the
+    body and spins it about ``axis`` through its moving ``center`` (a roller); before the first stroke
+    and between strokes the body rests."""
+
+    def __init__(self, *, center=(0.0, 0.0, 0.0), axis=(0.0, 1.0, 0.0)):
+        self.center = np.asarray(center, float)
+        a = np.asarray(axis, float)
+        self.axis = a / np.linalg.norm(a)
+        self.strokes: list[tuple[float, float, np.ndarray, float]] = []
+
+    def add_stroke(self, *, start: float, duration: float, velocity, spin: float = 0.0):
+        if duration <= 0:
+            raise ValueError(f"RecoaterMotion.add_stroke: duration={duration} [s] must be > 0")
+        if self.strokes and start < self.strokes[-1][1] - 1e-15:
+            raise ValueError("RecoaterMotion.add_stroke: strokes must not overlap in time")
+        self.strokes.append((float(start), float(start + duration), np.asarray(velocity, float), float(spin)))
+
+    def end_time(self) -> float:
+        return self.strokes[-1][1] if self.strokes else 0.0
+
+    def pose(self, time: float) -> Pose:
+        disp = np.zeros(3)
+        theta = 0.0
+        v = np.zeros(3)
+        spin = 0.0
+        for t0, t1, vel, om in self.strokes:
+            dt = min(max(time - t0, 0.0), t1 - t0)
+            disp += vel * dt
+            theta += om * dt
+            if t0 <= time < t1:
+                v, spin = vel.copy(), om
+        R = rotation_matrix(self.axis, theta)
+        c = self.center + disp
+        t = c - R @ self.center
+        omega = spin * self.axis
+        return Pose(R=R, t=t, v=v - np.cross(omega, R @ self.center), omega=omega)
+
+
+@dataclass
+class SpreadingResult:
+    """What a spreading run produced: ``metrics`` (dict of floats), ``layers`` (per-layer metrics),
+    ``snapshot`` (final state), wall time [s], steps."""
+    metrics: dict
+    layers: list
+    snapshot: dict
+    wall_time: float
+    steps: int
+
+
+def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: float = 0.0, cells_x: int = 20,
+                cells_y: int = 1, periodic_y: float | None = None) -> dict:
+    """Bed quality of the layer between ``floor`` and ``layer_top`` [m] over ``x_range`` [m]: grid
+    packing fraction (mean φ̄ and std S, N−1), the layer's packing density, surface roughness R_q and
+    R_ku of the top profile, coverage, coordination number (if contacts are in ``snap``)."""
+    x, r = snap["position"], snap["radius"]
+    y0 = -0.5 * width
+    xe = np.linspace(x_range[0], x_range[1], cells_x + 1)
+    ye = np.linspace(y0, y0 + width, cells_y + 1)
+    ze = np.array([floor, layer_top])
+    g = _metrics.packing_fraction_grid(x, r, x_edges=xe, y_edges=ye, z_edges=ze, periodic_y=periodic_y)
+    out = {"phi_mean": float(g.mean), "phi_std": float(g.std)}
+    out["packing_density"] = float(_metrics.packing_fraction_box(x, r, lo=[x_range[0], y0, floor],
+                                                                 hi=[x_range[1], y0 + width, layer_top],
+                                                                 periodic_y=periodic_y))
+    hx = np.linspace(x_range[0], x_range[1], max(8, 4 * cells_x) + 1)
+    sel = (x[:, 2] - r) < layer_top + 2 * r.max()
+    H = _metrics.surface_profile(x[sel], r[sel], x_edges=hx, y_edges=ye[[0, -1]], floor=floor, periodic_y=periodic_y)
+    rough = _metrics.roughness(H)
+    out.update({"surface_mean": float(rough.mean), "Rq": float(rough.rq), "Rku": float(rough.rku)})
+    hm = _metrics.surface_height_map(x[sel], r[sel], x_edges=hx, y_edges=np.linspace(y0, y0 + width, 5),
+                                     floor=floor, periodic_y=periodic_y)
+    out["coverage"] = float(_metrics.coverage(hm, threshold=floor + 0.5 * float(np.median(r))))
+    if "contact_pairs" in snap:
+        inlayer = (x[:, 0] >= x_range[0]) & (x[:, 0] <= x_range[1]) & (x[:, 2] < layer_top)
+        z = _metrics.coordination_numbers(snap["contact_pairs"][snap["contact_touching"]], len(r))
+        out["coordination"] = float(z[inlayer].mean()) if inlayer.any() else float("nan")
+    return out
+
+
+class SpreadingStudy:
+    """A prepared spreading study (scene + recoater motion + schedule). Build with :func:`blade_scene`
+    or :func:`roller_scene`; run with :meth:`run`."""
+
+    def __init__(self, *, scene: Scene, recoater: str, motion: RecoaterMotion, platform_motion: RecoaterMotion,
+                 material: Material, psd, gap: float, speed: float, spin: float, plate_length: float,
+                 width: float, heap_lo, heap_hi, heap_fraction: float, recoater_start: float,
+                 layers: int, layer_thickness: float, seed: int, lift: float, periodic: bool):
+        self.scene, self.recoater = scene, recoater
+        self.motion, self.platform_motion = motion, platform_motion
+        self.material, self.psd = material, psd
+        self.gap, self.speed, self.spin = gap, speed, spin
+        self.plate_length, self.width = plate_length, width
+        self.heap_lo, self.heap_hi, self.heap_fraction = np.asarray(heap_lo), np.asarray(heap_hi), heap_fraction
+        self.recoater_start = recoater_start
+        self.layers, self.layer_thickness = layers, layer_thickness
+        self.seed, self.lift, self.periodic = seed, lift, periodic
+        self.sim: Simulation | None = None
+        self.n_inserted = scene.n_particles
+
+    def build(self, model, **sim_kw) -> Simulation:
+        """Build the Simulation (``sim_kw`` go to :class:`Simulation`: dt, skin, ...)."""
+        n = self.scene.n_particles
+        sim_kw.setdefault("reserve", int(n * (self.layers - 1) * 1.2) + 16)
+        sim_kw.setdefault("impact_velocity", max(self.speed + abs(self.spin) * 1e-3, 0.1))
+        self.sim = Simulation(self.scene, model, **sim_kw)
+        return self.sim
+
+    def settle(self, *, max_time: float = 0.02, ke_per_particle: float | None = None, check_every: int = 500) -> float:
+        """Run with the recoater parked until the kinetic energy per particle falls below
+        ``ke_per_particle`` [J] (default: that of the median particle moving at 1 mm/s) or ``max_time``
+        [s] of simulated time has passed. Returns the settling time [s]."""
+        sim = self.sim
+        if ke_per_particle is None:
+            rm = float(np.median(sim.snapshot()["radius"]))
+            ke_per_particle = 0.5 * 4 / 3 * math.pi * rm ** 3 * self.material.density * 1e-3 ** 2
+        t0 = sim.time
+        while sim.time - t0 < max_time:
+            sim.run(steps=check_every)
+            if sim.kinetic_energy() < ke_per_particle * max(sim.n_particles, 1):
+                break
+        return sim.time - t0
+
+    def _travel(self) -> float:
+        return self.plate_length + (self.recoater_start_x_gap()) + 2e-4
+
+    def recoater_start_x_gap(self) -> float:
+        return -self.recoater_start
+
+    def spread_layer(self):
+        """One pass: the recoater travels from its start to beyond the end of the plate."""
+        sim = self.sim
+        dist = self.plate_length - self.recoater_start + 4 * self.gap + 1e-4
+        dur = dist / self.speed
+        self.motion.add_stroke(start=sim.time, duration=dur, velocity=[self.speed, 0, 0], spin=self.spin)
+        sim.run(until=self.motion.end_time())
+        return dur
+
+    def _return_and_lower(self):
+        sim = self.sim
+        # lift, return and lower the recoater quickly (no powder contact), lower the platform
+        back = self.plate_length - self.recoater_start + 4 * self.gap + 1e-4
+        vret = 10 * self.speed
+        t = sim.time
+        self.motion.add_stroke(start=t, duration=self.lift / vret, velocity=[0, 0, vret])
+        t = self.motion.end_time()
+        self.motion.add_stroke(start=t, duration=back / vret, velocity=[-vret, 0, 0])
+        t = self.motion.end_time()
+        self.motion.add_stroke(start=t, duration=self.lift / vret, velocity=[0, 0, -vret])
+        vp = self.layer_thickness / (back / vret)
+        self.platform_motion.add_stroke(start=sim.time, duration=back / vret, velocity=[0, 0, -vp])
+        sim.run(until=self.motion.end_time())
+
+    def dose(self):
+        """Insert a fresh heap ahead of the recoater (between layers)."""
+        sim = self.sim
+        snap = sim.snapshot()
+        x, pr = fill_box(self.heap_lo, self.heap_hi, self.psd, volume_fraction=self.heap_fraction,
+                         rng=self.seed + 1000 + len(getattr(self, "_doses", [])),
+                         periodic=(False, self.periodic, False), avoid_positions=snap["position"],
+                         avoid_radii=snap["radius"])
+        self._doses = getattr(self, "_doses", []) + [len(pr)]
+        sim.insert_particles(positions=x, radii=pr, material=self.material)
+        self.n_inserted += len(pr)
+
+    def layer_metrics(self, k: int) -> dict:
+        snap = self.sim.snapshot(contacts=True)
+        floor = -k * self.layer_thickness
+        top = self.gap
+        x0 = 0.1 * self.plate_length
+        x1 = 0.9 * self.plate_length
+        m = bed_metrics(snap, x_range=(x0, x1), width=self.width, layer_top=top, floor=floor,
+                        periodic_y=self.width if self.periodic else None)
+        heap = snap["position"][:, 0] < 0
+        on_plate = (snap["position"][:, 0] >= 0) & (snap["position"][:, 0] <= self.plate_length)
+        m.update({"n_particles": int(len(snap["radius"])), "n_removed": int(self.sim.n_removed),
+                  "n_inserted": int(self.n_inserted), "n_on_plate": int(on_plate.sum()),
+                  "n_in_heap": int(heap.sum()), "time": float(self.sim.time)})
+        return m
+
+    def run(self, model=None, *, settle_time: float = 0.02, callback=None, **sim_kw) -> SpreadingResult:
+        """Settle, spread ``layers`` layers (return, lower the platform, dose between layers) and
+        measure. ``model`` defaults to Hertz–Mindlin."""
+        from .models import hertz_mindlin
+        t0 = _time.perf_counter()
+        if self.sim is None:
+            self.build(model or hertz_mindlin(), **sim_kw)
+        self.settle(max_time=settle_time)
+        layers = []
+        for k in range(self.layers):
+            if k > 0:
+                self._return_and_lower()
+                self.dose()
+                self.settle(max_time=settle_time)
+            self.spread_layer()
+            layers.append(self.layer_metrics(k))
+            if callback is not None:
+                callback(self, k, layers[-1])
+        snap = self.sim.snapshot()
+        return SpreadingResult(metrics=layers[-1], layers=layers, snapshot=snap,
+                               wall_time=_time.perf_counter() - t0, steps=self.sim.step)
+
+
+def _check_pos(name, v, unit="m", allow_zero=False):
+    if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or (allow_zero and v == 0))):
+        raise ValueError(f"spreading: {name}={v!r} [{unit}] must be a finite number {'>= 0' if allow_zero else '> 0'}")
+    return float(v)
+
+
+def _common(material, psd, gap, speed, plate_length, width, heap_length, heap_height, layer_thickness, layers,
+            wall_material):
+    if not isinstance(material, Material):
+        raise TypeError(f"spreading: material={material!r} must be a taichidem.Material")
+    gap = _check_pos("gap", gap)
+    speed = _check_pos("speed", speed, "m/s")
+    plate_length = _check_pos("plate_length", plate_length)
+    width = _check_pos("width", width)
+    heap_length = _check_pos("heap_length", heap_length)
+    heap_height = _check_pos("heap_height", heap_height)
+    layer_thickness = _check_pos("layer_thickness", layer_thickness)
+    if int(layers) != layers or layers < 1:
+        raise ValueError(f"spreading: layers={layers!r} must be a positive integer")
+    dmin = float(psd.support()[0]) if hasattr(psd, "support") else float(psd.ppf(0.0))
+    if gap <= dmin:
+        raise ValueError(f"spreading: gap={gap} m is not larger than the smallest particle diameter {dmin} m")
+    return wall_material or material.replace(name=material.name + "_wall")
+
+
+def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plate_length: float = 2e-3,
+                width: float = 0.3e-3, heap_length: float = 0.6e-3, heap_height: float = 0.4e-3,
+                heap_fraction: float = 0.3, blade_thickness: float = 0.2e-3, blade_height: float = 1e-3,
+                step_height: float = 0.0, layers: int = 1, layer_thickness: float | None = None,
+                wall_material: Material | None = None, periodic: bool = True, substrate=None,
+                seed: int = 0, gravity=(0.0, 0.0, -9.81)) -> SpreadingStudy:
+    """A blade spreading a heap over a build plate (seeds 001, 003, 004).
+
+    Lengths in m, speed in m/s. ``gap``: blade edge height above the plate; ``heap_*``: the powder box
+    generated ahead of the blade (volume fraction ``heap_fraction`` by random sequential addition, then
+    settled by gravity); ``step_height``: the feed plate under the heap is raised by this much (stepped
+    bed); ``substrate``: optional (positions, radii) of fixed spheres (rough plate, see
+    ``geometry.builders.rough_substrate``); ``layers`` > 1 lowers the platform by ``layer_thickness``
+    (default: the gap) and re-doses between passes.
+    """
+    layer_thickness = gap if layer_thickness is None else layer_thickness
+    wmat = _common(material, psd, gap, blade_speed, plate_length, width, heap_length, heap_height,
+                   layer_thickness, layers, wall_material)
+    blade_thickness = _check_pos("blade_thickness", blade_thickness)
+    blade_height = _check_pos("blade_height", blade_height)
+    step_height = _check_pos("step_height", step_height, allow_zero=True)
+    if step_height >= gap:
+        raise ValueError(f"blade_scene: step_height={step_height} m must be below gap={gap} m")
+    x_start = -heap_length - 0.5 * blade_thickness
+    lo = np.array([x_start - blade_thickness - 1e-4, -0.5 * width, -0.5e-3 - layers * layer_thickness])
+    hi = np.array([plate_length + 4 * gap + blade_thickness + 3e-4, 0.5 * width,
+                   gap + blade_height + heap_height + (layers) * 0.5e-3])
+    sc = Scene(bounds=(lo, hi), periodic=(False, periodic, False), gravity=gravity)
+    inf = math.inf
+    # build platform (moves down between layers) and feed plate
+    platform = RecoaterMotion()
+    sc.add_wall(WallBox(lo=[0.0, -inf, -0.3e-3], hi=[plate_length, inf, 0.0], inside=False), material=wmat,
+                motion=platform, name="platform")
+    sc.add_wall(WallBox(lo=[x_start - blade_thickness - 2e-4, -inf, -0.3e-3], hi=[0.0, inf, step_height],
+                        inside=False), material=wmat, name="feed")
+    # the blade: body frame has its leading face at x = 0 and its edge at z = gap
+    blade_motion = RecoaterMotion()
+    sc.add_wall(WallBox(lo=[x_start - blade_thickness, -inf, gap], hi=[x_start, inf, gap + blade_height], inside=False),
+                material=wmat, motion=blade_motion, name="blade")
+    heap_lo = [x_start + 2e-6, -0.5 * width, step_height]
+    heap_hi = [-2e-6, 0.5 * width, step_height + heap_height]
+    if substrate is not None:
+        sp, sr = substrate
+        sc.add_particles(positions=sp, radii=sr, material=wmat, fixed=True)
+    avoid = (substrate[0], substrate[1]) if substrate is not None else (None, None)
+    x, r = fill_box(heap_lo, heap_hi, psd, volume_fraction=heap_fraction, rng=seed, periodic=(False, periodic, False),
+                    avoid_positions=avoid[0], avoid_radii=avoid[1])
+    sc.add_particles(positions=x, radii=r, material=material)
+    return SpreadingStudy(scene=sc, recoater="blade", motion=blade_motion, platform_motion=platform, material=material,
+                          psd=psd, gap=gap, speed=blade_speed, spin=0.0, plate_length=plate_length, width=width,
+                          heap_lo=heap_lo, heap_hi=heap_hi, heap_fraction=heap_fraction, recoater_start=x_start,
+                          layers=layers, layer_thickness=layer_thickness, seed=seed, lift=2 * gap + heap_height,
+                          periodic=periodic)
+
+
+def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, roller_diameter: float = 3e-3,
+                 angular_velocity: float = -2 * math.pi * 100 / 60, plate_length: float = 2e-3, width: float = 0.3e-3,
+                 heap_length: float = 0.6e-3, heap_height: float = 0.4e-3, heap_fraction: float = 0.3,
+                 layers: int = 1, layer_thickness: float | None = None, wall_material: Material | None = None,
+                 periodic: bool = True, seed: int = 0, gravity=(0.0, 0.0, -9.81)) -> SpreadingStudy:
+    """A roller translating at ``roller_speed`` [m/s] along +x and spinning at ``angular_velocity``
+    [rad/s] about +y (seed 002). With the roller moving along +x, ω > 0 is forward rolling (bottom
+    surface speed V − ωR); counter-rotation (seed 002) is ω < 0 (bottom surface speed V + |ω|R). The
+    default −100 rpm is counter-rotating. The roller is an exact analytic cylinder, infinite along y.
+    """
+    layer_thickness = gap if layer_thickness is None else layer_thickness
+    wmat = _common(material, psd, gap, roller_speed, plate_length, width, heap_length, heap_height,
+                   layer_thickness, layers, wall_material)
+    Rr = 0.5 * _check_pos("roller_diameter", roller_diameter)
+    x_start = -heap_length - Rr * 0.6
+    lo = np.array([x_start - Rr - 2e-4, -0.5 * width, -0.5e-3 - layers * layer_thickness])
+    hi = np.array([plate_length + Rr + 4 * gap + 3e-4, 0.5 * width, gap + 2 * Rr + heap_height + layers * 0.5e-3])
+    sc = Scene(bounds=(lo, hi), periodic=(False, periodic, False), gravity=gravity)
+    inf = math.inf
+    platform = RecoaterMotion()
+    sc.add_wall(WallBox(lo=[0.0, -inf, -0.3e-3], hi=[plate_length, inf, 0.0], inside=False), material=wmat,
+                motion=platform, name="platform")
+    sc.add_wall(WallBox(lo=[lo[0] - 1e-4, -inf, -0.3e-3], hi=[0.0, inf, 0.0], inside=False), material=wmat, name="feed")
+    center = [x_start, 0.0, gap + Rr]
+    rm = RecoaterMotion(center=center, axis=(0, 1, 0))
+    sc.add_wall(WallCylinder(center=center, axis=[0, 1, 0], radius=Rr, length=inf), material=wmat, motion=rm,
+                name="roller")
+    heap_lo = [x_start + Rr * 0.6 + 2e-6, -0.5 * width, 0.0]
+    heap_hi = [-2e-6, 0.5 * width, heap_height]
+    x, r = fill_box(heap_lo, heap_hi, psd, volume_fraction=heap_fraction, rng=seed, periodic=(False, periodic, False))
+    sc.add_particles(positions=x, radii=r, material=material)
+    st = SpreadingStudy(scene=sc, recoater="roller", motion=rm, platform_motion=platform, material=material, psd=psd,
+                        gap=gap, speed=roller_speed, spin=float(angular_velocity), plate_length=plate_length,
+                        width=width, heap_lo=heap_lo, heap_hi=heap_hi, heap_fraction=heap_fraction,
+                        recoater_start=x_start + Rr, layers=layers, layer_thickness=layer_thickness, seed=seed,
+                        lift=2 * gap + heap_height, periodic=periodic)
+    return st
+
+
+def demo_study(*, smoke: bool = False) -> SpreadingStudy:
+    """The built-in default scene: 316L-like steel powder with E reduced to 2.1 GPa (as the seeds do),
+    truncated-normal PSD 60 ± 8 µm (45–80 µm), a blade at 0.2 m/s spreading a 120 µm layer over a
+    plate 2 mm long (smoke: 1 mm) in a periodic strip 0.3 mm wide."""
+    from .psd import TruncatedNormal
+    steel = Material("316L", density=7980.0, youngs_modulus=2.1e9, poisson_ratio=0.3, restitution=0.5,
+                     friction=0.5, rolling_friction=0.05)
+    psd = TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6)
+    if smoke:
+        return blade_scene(material=steel, psd=psd, gap=120e-6, blade_speed=0.2, plate_length=1.0e-3,
+                           width=0.3e-3, heap_length=0.6e-3, heap_height=0.5e-3)
+    return blade_scene(material=steel, psd=psd, gap=120e-6, blade_speed=0.2, plate_length=2e-3, width=0.3e-3,
+                       heap_length=1.0e-3, heap_height=0.6e-3)
+
+
+def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=print) -> dict:
+    """Run the default scene, write ``run.h5`` (frames) and ``metrics.json`` into ``out_dir`` and
+    return the bed metrics."""
+    import json
+    import os
+    os.makedirs(out_dir, exist_ok=True)
+    st = demo_study(smoke=smoke)
+    from .models import hertz_mindlin
+    sim = st.build(hertz_mindlin())
+    writer = None
+    try:
+        from .io import WriterHDF5
+        from .triggers import Every
+        writer = WriterHDF5(os.path.join(out_dir, "run.h5"), trigger=Every(time=2e-3 if not smoke else 1e-3))
+        sim.add_operation(writer)
+    except ImportError:
+        pass
+    if progress:
+        progress(f"taichidem demo: {sim.n_particles} particles, dt = {sim.dt:.3e} s, writing to {out_dir}/")
+    res = st.run(settle_time=0.004 if smoke else 0.01)
+    if writer is not None and hasattr(writer, "close"):
+        writer.close()
+    m = dict(res.metrics)
+    m.update({"wall_time_s": res.wall_time, "steps": res.steps, "particle_steps_per_s": res.steps * sim.n_particles / max(res.wall_time, 1e-9)})
+    with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
+        json.dump(m, fh, indent=2)
+    if progress:
+        progress("bed metrics (layer over 10–90 % of the plate):")
+        for k, v in m.items():
+            progress(f"  {k:>22s} = {v:.6g}" if isinstance(v, float) else f"  {k:>22s} = {v}")
+    return m
