@@ -427,6 +427,48 @@ class Engine:
                             self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
                         self._drift(a, dt)
 
+    @ti.kernel
+    def k_multi(self, s: ti.template(), s0: ti.i32, kk: ti.i32, half_skin: ti.f64) -> ti.i32:
+        """Steps s0..kk of a block in one launch, serially (for small scenes, where launching one
+        parallel kernel per step costs more than the step). Returns the step at which a neighbour
+        rebuild is needed, or kk + 1 when the block is done. Same arithmetic as :meth:`k_step`."""
+        n = self.np_[None]
+        dt = self.dt[None]
+        g = ti.Vector(self.gravity, dt=self.real)
+        stop = kk + 1
+        ti.loop_config(serialize=True)
+        for it in range(kk - s0 + 1):
+            sidx = s0 + it
+            if stop == kk + 1:
+                if self.maxdisp[None] > half_skin:
+                    stop = sidx
+                else:
+                    for wi in range(self.wforce.shape[0]):
+                        self.wforce[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                        self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                    for a in range(n):
+                        if self.fixed[a] == 0:
+                            F, T = self._pair_forces(a, s, 1.0)
+                            if ti.static(self.nw > 0):
+                                Fw, Tw = self._wall_forces(a, sidx)
+                                F += Fw
+                                T += Tw
+                            for bf in ti.static(self.body_forces):
+                                F += bf.force(self, a)
+                            self.f[a] = F + self.m[a] * g
+                            self.tq[a] = T
+                    for a in range(n):
+                        if self.fixed[a] == 0:
+                            self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
+                            if ti.static(self.rotation):
+                                self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
+                            if sidx < kk:
+                                self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
+                                if ti.static(self.rotation):
+                                    self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
+                                self._drift(a, dt)
+        return stop
+
     @ti.func
     def _drift(self, a, dt):
         # second-order prediction of the synchronous velocity at the new positions

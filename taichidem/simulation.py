@@ -50,7 +50,7 @@ class Simulation:
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
-                 pose_block: int = 128, body_forces=()):
+                 pose_block: int = 128, body_forces=(), serial_below: int = 1500):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
@@ -117,6 +117,9 @@ class Simulation:
         self._rebuild(initial=True)
         self.engine.k_step(self._store, 0, 0, False)   # forces at t = 0
         self.wall_time = 0.0
+        #: run whole blocks of steps in one serial kernel launch (automatic below ``serial_below``
+        #: particles on the CPU, where per-step launches dominate small scenes)
+        self.serial_steps = (runtime.arch_name() == "cpu" and n < serial_below)
 
     # ------------------------------------------------------------------ set-up helpers
     def _choose_dt(self, dt, P, impact_velocity, strict):
@@ -358,15 +361,24 @@ class Simulation:
             self._set_poses(times)
             e.k_kick_drift()
             meshes = bool(self._meshes)
-            for s in range(1, kk + 1):
-                self._pose_index = s
-                md = e.maxdisp[None]
-                if md > half_skin or (meshes and md + self._mesh_motion() > self.skin):
-                    self._rebuild()
-                if s < kk:
-                    e.k_step(self._store, s, 1, True)
-                else:
-                    e.k_step(self._store, s, 1, False)
+            if self.serial_steps and not meshes and not self.body_forces:
+                s = 1
+                while s <= kk:
+                    self._pose_index = s
+                    s = int(e.k_multi(self._store, s, kk, half_skin))
+                    if s <= kk:
+                        self._pose_index = s
+                        self._rebuild()
+            else:
+                for s in range(1, kk + 1):
+                    self._pose_index = s
+                    md = e.maxdisp[None]
+                    if md > half_skin or (meshes and md + self._mesh_motion() > self.skin):
+                        self._rebuild()
+                    if s < kk:
+                        e.k_step(self._store, s, 1, True)
+                    else:
+                        e.k_step(self._store, s, 1, False)
             self.step += kk
             self.time = self.step * self.dt
             k -= kk
