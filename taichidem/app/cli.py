@@ -178,13 +178,23 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from .. import spreading  # written by the engine author; imported lazily
+    try:
+        from .. import spreading  # imported lazily (heavy)
+    except ImportError as e:
+        print(f"taichidem demo: error: taichidem.spreading is not available ({e})", file=sys.stderr)
+        return 1
     spreading.run_demo(args.out, smoke=args.smoke)
     return 0
 
 
 def _cmd_view(args) -> int:
-    from . import viewer  # optional dependency (viser); imported lazily
+    try:
+        from . import viewer  # optional dependency (viser); imported lazily
+    except ImportError as e:
+        print(f"taichidem view: error: the viewer is not available ({e})", file=sys.stderr)
+        return 1
+    print(f"serving {args.run} on http://{args.host}:{args.port} (from another machine: "
+          f"ssh -L {args.port}:localhost:{args.port} <this host>)", flush=True)
     viewer.serve_replay(args.run, host=args.host, port=args.port)
     return 0
 

@@ -309,6 +309,21 @@ BUILDERS = ("box", "blade", "roller")
 _DOC_UNIT = re.compile(r"^\s*(\w+)\s*(?:[:(]|\s-)[^\n\[]*\[([^\]]+)\]", re.M)
 
 
+_NAME_DIMS = ((re.compile(r"(^|_)(length|height|thickness|diameter|radius|width|gap|size|lift)$"), "length"),
+              (re.compile(r"^angular_velocity$|(^|_)spin$"), "angular_velocity"),
+              (re.compile(r"(^|_)(speed|velocity)$"), "velocity"),
+              (re.compile(r"(^|_)(time|duration)$"), "time"))
+
+
+def _name_dim(name: str):
+    """Dimension guessed from a builder argument's name (``gap``, ``heap_height``: length; ``*_speed``:
+    velocity; ``angular_velocity``: angular velocity), for builders documenting "lengths in m"."""
+    for rx, dim in _NAME_DIMS:
+        if rx.search(name):
+            return dim
+    return None
+
+
 def _doc_units(fn) -> dict:
     """Parameter -> unit from docstring lines like ``size: (3,) box size [m]``."""
     out = {}
@@ -532,7 +547,8 @@ class Study:
             if k not in params:
                 raise ConfigError(f"scene.{k}: {fn.__name__}() has no argument {k!r}{_suggest(k, params)}; "
                                   f"arguments: {sorted(params)}")
-            kw[k], resolved[k] = self._scene_value(k, v, units.get(k), params[k], f"scene.{k}")
+            dim = units.get(k) or _name_dim(k)
+            kw[k], resolved[k] = self._scene_value(k, v, dim, params[k], f"scene.{k}")
         if "psd" in params and "psd" not in kw and self.psd is not None:
             kw["psd"], resolved["psd"] = self.psd, "psd"
         for name in ("seed", "rng"):
@@ -576,8 +592,10 @@ class Study:
 
     # ---------------------------------------------------------------- building
     def scene(self):
-        """Build the :class:`~taichidem.Scene` (pair overrides applied)."""
+        """Build the :class:`~taichidem.Scene` (pair overrides applied). When the builder returns a
+        study object (``spreading.SpreadingStudy``), it is kept as ``self.builder_result``."""
         out = self._builder_fn(**self._builder_kw)
+        self.builder_result = out
         sc = out if hasattr(out, "add_particles") else (getattr(out, "scene", None) or out[0])
         for p in self.config["pairs"]:
             props = {k: v for k, v in p.items() if k not in ("a", "b")}
@@ -600,9 +618,19 @@ class Study:
         from .. import Simulation
         self._init_runtime()
         s = self.config["simulation"]
-        sim = Simulation(self.scene(), self.model, dt=s["dt"], dt_fraction=s["dt_fraction"],
-                         impact_velocity=s["impact_velocity"], skin=s["skin"], strict=s["strict"],
-                         capacity=s["capacity"], reserve=s["reserve"], max_radius=s["max_radius"])
+        scene = self.scene()
+        res = self.builder_result
+        if hasattr(res, "build") and hasattr(res, "scene"):
+            # a spreading study builds its own Simulation (its defaults for reserve, impact velocity)
+            kw = {k: s[k] for k in ("dt", "dt_fraction", "impact_velocity", "skin", "strict", "capacity",
+                                    "max_radius") if s[k] is not None}
+            if s["reserve"]:
+                kw["reserve"] = s["reserve"]
+            sim = res.build(self.model, **kw)
+        else:
+            sim = Simulation(scene, self.model, dt=s["dt"], dt_fraction=s["dt_fraction"],
+                             impact_velocity=s["impact_velocity"], skin=s["skin"], strict=s["strict"],
+                             capacity=s["capacity"], reserve=s["reserve"], max_radius=s["max_radius"])
         r = self.config["run"]
         self.steps = r["steps"] if r["steps"] is not None else int(math.ceil(r["duration"] / sim.dt - 1e-9))
         if outputs:
