@@ -1,0 +1,157 @@
+"""Viewer (viser): bind-address policy, lazy import, live streaming cadence, and a replay server
+rendered by a real headless Chromium (screenshots not blank and different between two frames)."""
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import urllib.request
+
+import numpy as np
+import pytest
+
+import taichidem as td
+from taichidem.app import viewer as V
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def tiny_scene(n=50, seed=0):
+    """50 spheres (35–45 µm) above a floor in a periodic strip, with a blade moving along +x."""
+    from taichidem.geometry import WallBox, WallPlane
+    from taichidem.geometry.motion import MotionLinear
+    rng = np.random.default_rng(seed)
+    mat = td.Material("steel", density=7800.0, youngs_modulus=2.1e9, poisson_ratio=0.3, restitution=0.5, friction=0.3)
+    wm = mat.replace(name="wall")
+    sc = td.Scene(bounds=([0, 0, 0], [1e-3, 0.5e-3, 1e-3]), periodic=(False, True, False))
+    g = np.stack(np.meshgrid(np.arange(10), np.arange(5), np.arange(1)), -1).reshape(-1, 3)[:n]
+    pos = (g + 0.5) * 1e-4 + [0, 0, 1e-4] + rng.normal(scale=5e-6, size=(n, 3))
+    sc.add_particles(positions=pos, radii=rng.uniform(35e-6, 45e-6, n), material=mat,
+                     velocities=rng.normal(scale=0.05, size=(n, 3)))
+    sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=wm, name="floor")
+    sc.add_wall(WallBox(lo=[-1.2e-4, -np.inf, 5e-5], hi=[-2e-5, np.inf, 4e-4], inside=False), material=wm,
+                motion=MotionLinear([0.5, 0, 0]), name="blade")
+    return sc
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return td.Simulation(tiny_scene(), td.models.hertz_mindlin())
+
+
+@pytest.fixture(scope="module")
+def run_file(sim, tmp_path_factory):
+    from taichidem.io import WriterHDF5
+    path = str(tmp_path_factory.mktemp("viewer") / "run.h5")
+    assert sim.step == 0
+    # At(...) fires for the last time at step 1000, so the closed writer is never called again
+    w = sim.add_operation(WriterHDF5(path, trigger=td.At(range(100, 1001, 100))))
+    sim.run(steps=1000)
+    w.close()
+    return path
+
+
+# ---------------------------------------------------------------------- policy and import
+def test_import_taichidem_does_not_import_viser():
+    code = "import taichidem, taichidem.app, sys; assert 'viser' not in sys.modules, 'viser imported'"
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_default_bind_is_loopback_and_remote_needs_the_flag(tmp_path, capsys):
+    assert V.ViewerOperation().host == "127.0.0.1"
+    import inspect
+    assert inspect.signature(V.serve_replay).parameters["host"].default == "127.0.0.1"
+    for host in ("0.0.0.0", "192.168.1.10", "::", "example.org"):
+        with pytest.raises(ValueError, match="allow_remote"):
+            V.ViewerOperation(host=host)
+        with pytest.raises(ValueError, match="allow_remote"):
+            V.serve_replay(tmp_path / "missing.h5", host=host)    # refused before the file is opened
+    for host in ("127.0.0.1", "localhost", "::1", "127.0.0.5"):
+        assert V.check_host(host) is True
+    assert V.check_host("0.0.0.0", allow_remote=True) is False
+    V._announce("test", "0.0.0.0", 8080, False)
+    assert "NO authentication" in capsys.readouterr().err
+    V._announce("test", "127.0.0.1", 8123, True)
+    assert "ssh -L 8123:127.0.0.1:8123" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------- live
+def test_live_streaming_cadence(sim, run_file):
+    # run_file first: it writes steps 0–1000 of the same simulation (one compile for the module)
+    view = V.ViewerOperation(port=0, every=td.Every(steps=50), max_fps=None, verbose=False)
+    sim.add_operation(view)
+    try:
+        s0 = sim.step
+        sim.run(steps=1000)
+        triggers = (sim.step - s0) // 50
+        assert view.frames_pushed + view.frames_dropped == triggers == 20
+        assert view.frames_pushed >= 1
+        view.show(sim)
+        assert view.view.n_shown == sim.n_particles
+        assert view.error is None
+        html = urllib.request.urlopen(view.url, timeout=10).read().decode()
+        assert "<html" in html.lower()
+    finally:
+        view.close()
+
+
+def test_live_drops_instead_of_blocking():
+    """A full slot, or a trigger sooner than 1/max_fps, drops the frame (no server needed)."""
+    view = V.ViewerOperation(port=0, max_fps=1e-3, verbose=False)
+
+    class S:            # a minimal simulation-like object for _grab's snapshot path
+        time, step, n_particles = 0.0, 0, 3
+
+        def snapshot(self):
+            return {"position": np.zeros((3, 3)), "velocity": np.ones((3, 3)), "radius": np.ones(3),
+                    "material": np.zeros(3, np.int32)}
+
+    s = S()
+    for _ in range(5):
+        view(s)
+    assert (view.frames_pushed, view.frames_dropped) == (1, 4)
+    view.max_fps = None
+    view(s)                                   # slot still holds the first frame: dropped
+    assert (view.frames_pushed, view.frames_dropped) == (1, 5)
+
+
+# ---------------------------------------------------------------------- replay in a real browser
+def _screenshot(url, out):
+    d = tempfile.mkdtemp(prefix="chromium-")
+    try:
+        subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                        f"--user-data-dir={d}", "--window-size=1024,768", "--virtual-time-budget=8000",
+                        f"--screenshot={out}", url], capture_output=True, timeout=120)
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    from PIL import Image
+    return np.asarray(Image.open(out).convert("RGB"), np.float64)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install -y chromium)")
+def test_replay_served_and_rendered_by_chromium(run_file, tmp_path):
+    rs = V.serve_replay(run_file, port=0, block=False, verbose=False)
+    port = rs.port
+    try:
+        assert rs.run.n_frames == 11
+        html = urllib.request.urlopen(rs.url, timeout=10).read().decode()
+        assert "<html" in html.lower()
+        rs.frame_slider.value = 0
+        assert rs.frame_index == 0
+        a = _screenshot(rs.url, str(tmp_path / "f0.png"))
+        rs.frame_slider.value = rs.run.n_frames - 1          # server-side slider drives the frame
+        assert rs.frame_index == rs.run.n_frames - 1
+        assert rs.view.frame["step"] == 1000
+        b = _screenshot(rs.url, str(tmp_path / "f1.png"))
+    finally:
+        rs.stop()
+    for img in (a, b):
+        assert img.shape == (768, 1024, 3)
+        assert img.var() > 100.0, "blank screenshot"
+    # the 3-D canvas (left of the control panel) changes between the two frames
+    diff = np.abs(a[150:, :650] - b[150:, :650]).mean(axis=2)
+    assert (diff > 30).mean() > 0.002, "frame 0 and the last frame render the same"
+    with socket.socket() as s:      # torn down: the port no longer accepts connections
+        assert s.connect_ex(("127.0.0.1", port)) != 0
