@@ -129,7 +129,7 @@ class ViewerOperation:
 
     Counters: ``frames_pushed`` (frames handed to the server thread), ``frames_dropped``;
     ``frames_pushed + frames_dropped`` equals the number of times the trigger fired. ``frames_drawn``:
-    frames the server thread has drawn. ``copy_time`` [s]: time spent copying state in the run's thread.
+    frames the server thread has drawn. ``copy_time`` [s]: time the triggers spent copying state in the run's thread.
     """
 
     def __init__(self, *, host: str = "127.0.0.1", port: int = 8080, every=None, max_fps: float | None = 10.0,
@@ -186,6 +186,7 @@ class ViewerOperation:
         self.view = SceneView(self.server, walls=walls, bounds=extent, first=first, follow=follow,
                               has_coordination=self.contacts, title="taichidem — live")
         self.frames_drawn += 1
+        self.copy_time = 0.0        # count the copies made by triggers only (the first one compiles)
         self._thread = threading.Thread(target=self._serve, name="taichidem-viewer", daemon=True)
         self._thread.start()
         if self.verbose:
