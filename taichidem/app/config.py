@@ -46,6 +46,7 @@ compression, initial.  ``[output.checkpoint]`` directory, every_steps, keep, for
 from __future__ import annotations
 
 import copy
+import decimal
 import difflib
 import inspect
 import math
@@ -113,7 +114,12 @@ def parse_quantity(value, dim: str, key: str = "value") -> float:
         other = _UNIT_TO_DIM.get(unit)
         why = f" ({unit!r} is a {other})" if other else (f" (did you mean {near[0]!r}?)" if near else "")
         raise ConfigError(f"{key}: unit {unit!r} is not a {dim} unit{why}; use one of {[u for u in tab if u]}")
-    return num * tab[unit]
+    fac = tab[unit]
+    e = round(math.log10(fac))
+    if 10.0 ** e == fac and m.group(1).lstrip("+-") != "inf":
+        # decimal scaling, so that "40 um" is exactly the float 40e-6 (not 40 * 1e-6)
+        return float(decimal.Decimal(m.group(1)).scaleb(e))
+    return num * fac
 
 
 # ---------------------------------------------------------------------------------------------- schema
