@@ -1,0 +1,88 @@
+"""Spreading workflow: blade and roller runs, layers, particle accounting, bad input."""
+import math
+
+import numpy as np
+import pytest
+
+import taichidem as td
+from taichidem import psd
+from taichidem.spreading import blade_scene, roller_scene
+
+# softened powder (E = 0.21 GPa) keeps these smoke runs to seconds; the physics tests use real moduli
+POWDER = td.Material("powder", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.4,
+                     friction=0.5)
+PSD = psd.TruncatedNormal(50e-6, 6e-6, 40e-6, 65e-6)
+SMALL = dict(plate_length=0.6e-3, width=0.2e-3, heap_length=0.5e-3, heap_height=0.45e-3, heap_fraction=0.3)
+
+
+def test_blade_run_forms_layer_and_conserves_particles():
+    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, **SMALL)
+    res = st.run(settle_time=4e-3)
+    m = res.metrics
+    sim = st.sim
+    assert m["n_on_plate"] >= 5
+    # a layer, not a few stray grains: at gap/D ≈ 2.2 and 0.15 m/s the seeds report sparse layers
+    # (seed 002: φ̄ = 0.15 at a 50 µm layer of 48 µm powder), so ask for more than 0.05
+    assert m["phi_mean"] > 0.05
+    # inserted = on the bed + in the heap + anywhere else in the domain + removed
+    assert st.n_inserted == sim.n_particles + sim.n_removed
+    assert sum(len(r["ids"]) for r in sim.removed) == sim.n_removed
+    # the blade ended beyond the plate
+    assert sim.wall_pose("blade")["t"][0] > st.plate_length - st.recoater_start
+
+
+def test_roller_moves_as_prescribed_and_drags_powder_forward():
+    omega = -2 * math.pi * 200 / 60
+    st = roller_scene(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
+                      angular_velocity=omega, **SMALL)
+    sim = st.build(td.models.hertz_mindlin())
+    st.settle(max_time=3e-3)
+    t0 = sim.time
+    s0 = sim.snapshot()
+    x0 = dict(zip(s0["id"].tolist(), s0["position"][:, 0]))
+    st.motion.add_stroke(start=t0, duration=2e-3, velocity=[0.15, 0, 0], spin=omega)
+    sim.run(until=t0 + 2e-3)
+    pose = sim.wall_pose("roller")
+    # translation of the axis and rotation angle after 2 ms
+    R = pose["R"]
+    ang = math.atan2(R[0, 2], R[0, 0])
+    tau = min(sim.time - t0, 2e-3)           # the stroke ends at t0 + 2 ms; sim.time is on the dt grid
+    assert ang == pytest.approx(omega * tau, rel=1e-9)
+    c = R @ np.array(st.motion.center) + pose["t"]
+    assert c[0] - st.motion.center[0] == pytest.approx(0.15 * tau, rel=1e-9)
+    s1 = sim.snapshot()
+    moved = np.array([x - x0[i] for i, x in zip(s1["id"].tolist(), s1["position"][:, 0]) if i in x0])
+    # powder pushed by the roller moves forward (+x) on average (removed ones fell off ahead of it)
+    assert len(moved) > 0 and moved.mean() > 0
+
+
+def test_two_layers_platform_moves_by_layer_thickness():
+    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, layers=2, layer_thickness=60e-6,
+                     **SMALL)
+    res = st.run(settle_time=3e-3)
+    sim = st.sim
+    assert sim.wall_pose("platform")["t"][2] == pytest.approx(-60e-6, rel=1e-9)
+    l1, l2 = res.layers
+    assert l2["n_inserted"] > l1["n_inserted"]            # re-dosed
+    assert st.n_inserted == sim.n_particles + sim.n_removed
+    # the second layer lies on the first: powder on the plate after pass 2 ≥ after pass 1
+    assert l2["n_on_plate"] >= l1["n_on_plate"]
+
+
+@pytest.mark.parametrize("kw,match", [(dict(gap=30e-6), "gap"), (dict(layer_thickness=0.0), "layer_thickness"),
+                                      (dict(blade_speed=-0.1), "speed"), (dict(width=-1e-3), "width")])
+def test_bad_inputs(kw, match):
+    args = dict(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
+    args.update(kw)
+    with pytest.raises(ValueError, match=match):
+        blade_scene(**args)
+
+
+def test_insert_outside_capacity_or_material_errors():
+    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
+    sim = st.build(td.models.hertz_mindlin(), reserve=2)
+    other = POWDER.replace(name="other")
+    with pytest.raises(ValueError, match="material"):
+        sim.insert_particles(positions=[[0, 0, 1e-4]], radii=25e-6, material=other)
+    with pytest.raises(ValueError, match="capacity"):
+        sim.insert_particles(positions=np.zeros((5, 3)), radii=25e-6, material=POWDER)
