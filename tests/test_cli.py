@@ -66,6 +66,7 @@ def test_help_everywhere(sub, capsys):
     assert "usage: taichidem" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_run_sigint_then_info_export_repair_plot(tmp_path):
     (tmp_path / "study.toml").write_text(CONFIG)
     env = dict(os.environ, PYTHONUNBUFFERED="1")

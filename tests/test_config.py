@@ -101,6 +101,7 @@ def test_units_and_overrides():
         load_config(BOX, {"run.duration": "1 ms"})
 
 
+@pytest.mark.slow
 def test_api_and_toml_give_identical_snapshots(tmp_path, f64):
     path = tmp_path / "small.toml"
     path.write_text(SMALL)
