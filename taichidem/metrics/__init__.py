@@ -17,6 +17,7 @@ from taichidem.metrics.packing import (
     sphere_box_volume,
     void_fraction_box,
 )
+from taichidem.metrics.operations import MetricRecorder, evaluate_run
 from taichidem.metrics.repose import HeapAngles, heap_repose_angle, recoater_heap_repose_angle, slope_angle
 from taichidem.metrics.stress import axial_stresses, bin_stress, particle_stress
 from taichidem.metrics.structure import (
@@ -44,6 +45,7 @@ from taichidem.metrics.surface import (
 )
 
 __all__ = [
+    "MetricRecorder", "evaluate_run",
     "Agglomeration", "agglomeration",
     "contact_overlaps", "max_relative_overlap", "rotational_kinetic_energy", "translational_kinetic_energy",
     "count_in_box", "heap_mass", "in_box", "mass_flow_rate", "mass_in_box", "removed_fraction",
