@@ -383,6 +383,18 @@ class Simulation:
             self.time = self.step * self.dt
             k -= kk
 
+    def close(self) -> None:
+        """Finalise every operation (writers flush and close their files)."""
+        for op, _, _ in self.operations:
+            fin = getattr(op, "finalize", None)
+            if fin is not None:
+                fin(self)
+
+    def restore(self, path) -> "Simulation":
+        """Continue from a checkpoint file written by ``io.save_checkpoint`` / ``io.Checkpointer``."""
+        from .io.checkpoint import restore
+        return restore(self, path)
+
     def _check_alive(self):
         if runtime.generation() != self._generation:
             raise RuntimeError("Simulation: taichidem.init() was called again; this simulation is gone")

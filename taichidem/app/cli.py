@@ -193,9 +193,11 @@ def _cmd_view(args) -> int:
     except ImportError as e:
         print(f"taichidem view: error: the viewer is not available ({e})", file=sys.stderr)
         return 1
-    print(f"serving {args.run} on http://{args.host}:{args.port} (from another machine: "
-          f"ssh -L {args.port}:localhost:{args.port} <this host>)", flush=True)
-    viewer.serve_replay(args.run, host=args.host, port=args.port)
+    try:
+        viewer.serve_replay(args.run, host=args.host, port=args.port, allow_remote=args.allow_remote)
+    except ValueError as e:
+        print(f"taichidem view: error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -219,9 +221,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_demo)
     v = sub.add_parser("view", help="replay a run in the browser (viser)",
                        description="Replay a run in the browser. Binds 127.0.0.1 by default; from another "
-                                   "machine use an SSH tunnel: ssh -L 8080:localhost:8080 host.")
+                                   "machine use an SSH tunnel: ssh -L 8080:127.0.0.1:8080 user@host.")
     v.add_argument("run")
     v.add_argument("--host", default="127.0.0.1")
+    v.add_argument("--allow-remote", action="store_true",
+                   help="allow binding a non-loopback address (viser has no authentication)")
     v.add_argument("--port", type=int, default=8080)
     v.set_defaults(func=_cmd_view)
     i = sub.add_parser("info", help="summary of a run file", description="Summary of a run file.")
