@@ -360,7 +360,7 @@ class Simulation:
             times = (self.step + np.arange(kk + 1)) * self.dt
             self._set_poses(times)
             e.k_kick_drift()
-            meshes = bool(self._meshes)
+            meshes = any(self.scene.walls[wi].motion is not None for wi, _ in self._meshes)
             if self.serial_steps and not meshes and not self.body_forces:
                 s = 1
                 while s <= kk:
