@@ -62,11 +62,12 @@ class WallPlane(Wall):
     def __init__(self, *, origin, normal):
         self.origin = _vec("WallPlane", "origin", origin)
         self.normal = _unit("WallPlane", "normal", normal)
+        self._n, self._o = [float(v) for v in self.normal], [float(v) for v in self.origin]
 
     @ti.func
     def feature(self, k: ti.template(), xb):
-        n = ti.Vector(self.normal.tolist())
-        o = ti.Vector(self.origin.tolist())
+        n = ti.Vector(self._n)
+        o = ti.Vector(self._o)
         return (xb - o).dot(n), n
 
     def trimesh(self, extent=None):
@@ -98,12 +99,14 @@ class WallBox(Wall):
             raise ValueError(f"WallBox: hi={self.hi.tolist()} must exceed lo={self.lo.tolist()} [m] on every axis")
         self.inside = bool(inside)
         self.n_features = 6 if self.inside else 1
+        self._lo = [max(-1e30, float(v)) for v in self.lo]
+        self._hi = [min(1e30, float(v)) for v in self.hi]
 
     @ti.func
     def feature(self, k: ti.template(), xb):
         big = 1e30
-        lo = ti.Vector([max(-big, v) for v in self.lo.tolist()])
-        hi = ti.Vector([min(big, v) for v in self.hi.tolist()])
+        lo = ti.Vector(self._lo)
+        hi = ti.Vector(self._hi)
         gap = 0.0
         n = ti.Vector([0.0, 0.0, 0.0])
         if ti.static(self.inside):
@@ -164,11 +167,12 @@ class WallCylinder(Wall):
         if not length > 0:
             raise ValueError(f"WallCylinder: length={length} [m] must be > 0")
         self.radius, self.length, self.inside = float(radius), float(length), bool(inside)
+        self._c, self._a = [float(v) for v in self.center], [float(v) for v in self.axis]
 
     @ti.func
     def feature(self, k: ti.template(), xb):
-        c = ti.Vector(self.center.tolist())
-        a = ti.Vector(self.axis.tolist())
+        c = ti.Vector(self._c)
+        a = ti.Vector(self._a)
         u = xb - c
         s = u.dot(a)
         rho = u - s * a

@@ -24,6 +24,7 @@ Coulomb and rolling limits (``|fn + fn_off|``: cohesive terms add their attracti
 """
 from __future__ import annotations
 
+import copy
 import math
 from typing import ClassVar, Sequence
 
@@ -118,6 +119,11 @@ class ContactModel:
         for term in coh:
             if not isinstance(term, Term) or term.slot != "cohesion":
                 raise TypeError(f"ContactModel: cohesion={term!r} is not a cohesion term")
+        # each model owns copies of its terms: a term object given to two models must not share the
+        # history offset (hoff) or the coefficient table of one of them
+        cp = lambda t: None if t is None else copy.copy(t)  # noqa: E731
+        normal, damping, tangential, rolling, twisting = map(cp, (normal, damping, tangential, rolling, twisting))
+        coh = tuple(copy.copy(t) for t in coh)
         self.normal, self.damping, self.tangential = normal, damping, tangential
         self.rolling, self.twisting, self.cohesion = rolling, twisting, coh
         ordered = [normal, damping, *coh, tangential, rolling, twisting]
