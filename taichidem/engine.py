@@ -393,39 +393,51 @@ class Engine:
                         self.whist[a, slot] = ti.Vector([0.0] * self.H, dt=self.real)
         return F, T
 
+    @ti.func
+    def _particle_forces(self, a, s: ti.template(), sidx, g):
+        F, T = self._pair_forces(a, s, 1.0)
+        if ti.static(self.nw > 0):
+            Fw, Tw = self._wall_forces(a, sidx)
+            F += Fw
+            T += Tw
+        for bf in ti.static(self.body_forces):
+            F += bf.force(self, a)
+        self.f[a] = F + self.m[a] * g
+        self.tq[a] = T
+
+    @ti.func
+    def _kick(self, a, dt, drift):
+        # closing half kick; when the block goes on, the next opening half kick and the drift follow. Two
+        # separate half kicks (never one full kick) keep the arithmetic identical whether or not a block
+        # boundary falls here, so restarts and trigger splits are bit-for-bit.
+        self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
+        if ti.static(self.rotation):
+            self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
+        if drift:
+            self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
+            if ti.static(self.rotation):
+                self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
+            self._drift(a, dt)
+
+    @ti.func
+    def _zero_reactions(self):
+        for wi in range(self.wforce.shape[0]):
+            self.wforce[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+            self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+
     @ti.kernel
     def k_step(self, s: ti.template(), sidx: ti.i32, kick: ti.template(), drift: ti.template()):
         n = self.np_[None]
         dt = self.dt[None]
         g = ti.Vector(self.gravity, dt=self.real)
-        for wi in range(self.wforce.shape[0]):
-            self.wforce[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-            self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        self._zero_reactions()
         for a in range(n):
             if self.fixed[a] == 0:
-                F, T = self._pair_forces(a, s, 1.0)
-                if ti.static(self.nw > 0):
-                    Fw, Tw = self._wall_forces(a, sidx)
-                    F += Fw
-                    T += Tw
-                for bf in ti.static(self.body_forces):
-                    F += bf.force(self, a)
-                self.f[a] = F + self.m[a] * g
-                self.tq[a] = T
+                self._particle_forces(a, s, sidx, g)
         if ti.static(kick > 0):
             for a in range(n):
                 if self.fixed[a] == 0:
-                    # closing half kick; when the block goes on, the next opening half kick follows. Two
-                    # separate half kicks (never one full kick) keep the arithmetic identical whether or
-                    # not a block boundary falls here, so restarts and trigger splits are bit-for-bit.
-                    self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
-                    if ti.static(self.rotation):
-                        self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
-                    if ti.static(drift):
-                        self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
-                        if ti.static(self.rotation):
-                            self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
-                        self._drift(a, dt)
+                    self._kick(a, dt, drift)
 
     @ti.kernel
     def k_multi(self, s: ti.template(), s0: ti.i32, kk: ti.i32, half_skin: ti.f64) -> ti.i32:
@@ -443,30 +455,13 @@ class Engine:
                 if self.maxdisp[None] > half_skin:
                     stop = sidx
                 else:
-                    for wi in range(self.wforce.shape[0]):
-                        self.wforce[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-                        self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                    self._zero_reactions()
                     for a in range(n):
                         if self.fixed[a] == 0:
-                            F, T = self._pair_forces(a, s, 1.0)
-                            if ti.static(self.nw > 0):
-                                Fw, Tw = self._wall_forces(a, sidx)
-                                F += Fw
-                                T += Tw
-                            for bf in ti.static(self.body_forces):
-                                F += bf.force(self, a)
-                            self.f[a] = F + self.m[a] * g
-                            self.tq[a] = T
+                            self._particle_forces(a, s, sidx, g)
                     for a in range(n):
                         if self.fixed[a] == 0:
-                            self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
-                            if ti.static(self.rotation):
-                                self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
-                            if sidx < kk:
-                                self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
-                                if ti.static(self.rotation):
-                                    self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
-                                self._drift(a, dt)
+                            self._kick(a, dt, sidx < kk)
         return stop
 
     @ti.func
