@@ -12,7 +12,7 @@ from . import runtime
 from .engine import Engine, NeighbourStore
 from .models.base import ContactModel
 from .scene import Scene
-from .triggers import Every, Trigger
+from .triggers import Trigger
 
 __all__ = ["Simulation", "rayleigh_time", "hertz_contact_time"]
 
@@ -442,7 +442,6 @@ class Simulation:
         rank = np.empty(len(order), np.int64)
         rank[order] = np.arange(len(order))
         i, j = rank[oi], rank[oj]
-        fixed_rows = np.zeros(0, bool)
         fx = e.fixed.to_numpy()[: self.n_particles] == 1
         active = (fl & 3) > 0
         # each pair is listed from both sides unless one partner is fixed (fixed particles have no row)
@@ -552,7 +551,6 @@ class Simulation:
         M = int(sc["total"])
         if M > self._store.capacity:
             self._store = NeighbourStore(int(max(1.5 * M, 1024)), e.H, self.real)
-        nr = self._np_real()
         for k in ("j", "pid", "hist"):
             full = getattr(self._store, k).to_numpy()
             full[:M] = st["store"][k]

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -156,12 +156,6 @@ class SpreadingStudy:
             if sim.kinetic_energy() < ke_per_particle * max(sim.n_particles, 1):
                 break
         return sim.time - t0
-
-    def _travel(self) -> float:
-        return self.plate_length + (self.recoater_start_x_gap()) + 2e-4
-
-    def recoater_start_x_gap(self) -> float:
-        return -self.recoater_start
 
     def spread_layer(self):
         """One pass: the recoater travels from its start to beyond the end of the plate."""
