@@ -128,7 +128,6 @@ class Engine:
         self.wtorque = ti.Vector.field(3, real, nwf)
         self.wmat = [int(mi) for _, mi in walls]
         self.dt = ti.field(real, ())
-        self.kinetic = ti.field(real, ())
         self.meshes = [w for w in self.wall_objs if getattr(w, "kind", "") == "mesh"]
         for msh in self.meshes:
             msh._allocate(N, real, self.H, mesh_bin_size)
@@ -319,7 +318,7 @@ class Engine:
         return c
 
     @ti.func
-    def _pair_forces(self, a, s: ti.template(), dt_factor):
+    def _pair_forces(self, a, s: ti.template()):
         xa, va, ra = self.x[a], self.vp[a], self.r[a]
         wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         if ti.static(self.rotation):
@@ -342,10 +341,8 @@ class Engine:
                 Rs = ra * rb / (ra + rb)
                 ms = 1.0 / (self.inv_m[a] + self.inv_m[b])
                 c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
-                c.dt *= dt_factor
                 c, h = self.model.evaluate(c, s.hist[k])
-                if dt_factor > 0:
-                    s.hist[k] = h
+                s.hist[k] = h
                 F += c.fn * n + c.ft
                 T += (-ra * n).cross(c.ft) + c.torque
             else:
@@ -395,7 +392,7 @@ class Engine:
 
     @ti.func
     def _particle_forces(self, a, s: ti.template(), sidx, g):
-        F, T = self._pair_forces(a, s, 1.0)
+        F, T = self._pair_forces(a, s)
         if ti.static(self.nw > 0):
             Fw, Tw = self._wall_forces(a, sidx)
             F += Fw
