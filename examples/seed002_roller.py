@@ -1,0 +1,435 @@
+"""Gallery, seed 002: roller spreading of Al2O3 powder (EDEM, Hertz–Mindlin + JKR), at reduced scale.
+
+Seed: /work/shared/seeds/002_672f3cd77c779318.txt (Table 2 materials, Table 3 parameters, eqs 12–14).
+A roller translating at V_s and counter-rotating at ω spreads one layer of thickness H over a build
+platform; the layer's grid packing fraction (mean φ̄, standard deviation S with N−1), the number of
+particles in the layer zone, the three zones (free flow / compression / layer) and the roller's
+vertical force F_z(t) are measured.
+
+Reductions (all stated in results.json["setup"] and docs/gallery/seed002_roller.md):
+* particle sizes ×1.5: D10/D50/D90 = 36/72/108 µm (seed 24/48/72), psd.FromPercentiles with the tails
+  bounded to [27, 150] µm (protects the time step); layer thicknesses scaled by the same factor so that
+  H/D50 is the seed's (seed H = 50/100/150 µm → model 75/150/225 µm); roller diameters are the seed's
+  absolute values (3 and 5 mm; 8 mm left out for time);
+* Young's modulus of the powder 0.05 GPa (seed 3 GPa, real Al2O3 ~ 300 GPa); dt = 0.3 T_Rayleigh;
+* build platform 1.0 mm × 0.4 mm (periodic in y) instead of 10 mm × 2 mm, feed box (``feed="piston"``)
+  0.7 mm long; the grid has 4 × 2 cells of 0.2 mm × 0.2 mm (seed: 20 × 4 cells of 0.5 mm) over
+  x ∈ [0.1, 0.9] mm;
+* the ω, H and D sweeps run at V_s = 120 mm/s instead of the seed's 80 mm/s (half the cost);
+* a few hundred particles instead of 10,000;
+* one compiled Simulation per roller diameter: the feed is settled and the piston raised once, the
+  state saved, and every (V_s, ω, H) point restarts from it (the roller is parked at the smallest gap
+  and raised by a jump to larger gaps before its stroke).
+
+Units: SI inside (m, s, kg, N); tables print µm, mm/s, rpm.
+
+Usage::
+
+    python examples/seed002_roller.py --smoke          # tiny, ≤ 90 s
+    python examples/seed002_roller.py                  # gallery scale (≈ 20 min on 2 shared cores)
+"""
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+NAME = "seed002_roller"
+SEED_FILE = "/work/shared/seeds/002_672f3cd77c779318.txt"
+SCALE = 1.5                       # particle-size (and layer-thickness) scale factor vs the seed
+RPM = 2 * math.pi / 60            # rad/s per rpm
+
+#: the seed's base case (Figs 6, 10, 12, 16): D = 5 mm, V_s = 80 mm/s, ω = 200 rpm, H = 150 µm
+BASE = {"V_s": 0.08, "omega_rpm": 200.0, "D_roller": 5e-3, "H_seed": 150e-6}
+#: the gallery's base: the seed's except V_s = 120 mm/s (one of the seed's values; halves the cost of
+#: the ω, D and H sweeps against 80 mm/s)
+GALLERY_BASE = {"V_s": 0.12, "omega_rpm": 200.0, "D_roller": 5e-3, "H_seed": 150e-6}
+#: the smoke run's base (a small roller over a short plate)
+SMOKE_BASE = {"V_s": 0.25, "omega_rpm": 200.0, "D_roller": 1e-3, "H_seed": 100e-6}
+
+GALLERY = {
+    "E": 0.05e9, "dt_fraction": 0.3, "plate_length": 1.0e-3, "width": 0.4e-3, "heap_length": 0.7e-3,
+    "heap_height": 0.8e-3, "heap_fraction": 0.35, "settle_time": 5e-3, "cell": 0.2e-3, "grid_x": (0.1e-3, 0.9e-3),
+    "feed": "piston", "dose_factor": 4.0, "piston_speed": 0.05, "base": GALLERY_BASE,
+    "sweeps": {"V_s": [0.08, 0.12, 0.16], "omega_rpm": [80.0, 200.0], "H_seed": [50e-6, 100e-6, 150e-6],
+               "D_roller": [3e-3, 5e-3]},
+}
+SMOKE = {
+    "E": 0.05e9, "dt_fraction": 0.3, "plate_length": 0.4e-3, "width": 0.4e-3, "heap_length": 0.5e-3,
+    "heap_height": 0.5e-3, "heap_fraction": 0.3, "settle_time": 1.5e-3, "cell": 0.2e-3, "grid_x": (0.0, 0.4e-3),
+    "feed": "piston", "dose_factor": 2.0, "piston_speed": 0.2,
+    "sweeps": {"V_s": [0.25, 0.3]}, "base": SMOKE_BASE,
+}
+
+
+# ---------------------------------------------------------------------------------------------- set-up
+def materials(E: float):
+    """Table 2 of seed 002 (E reduced): Al2O3 powder and the steel roller/plates [SI]."""
+    import taichidem as td
+    al = td.Material("Al2O3", density=3820.0, youngs_modulus=E, poisson_ratio=0.3, restitution=0.50,
+                     friction=0.34, rolling_friction=0.05, surface_energy=0.15e-3)
+    # roller shear modulus 80 GPa, ν = 0.3 → E = 208 GPa (effectively rigid next to the powder)
+    steel = td.Material("roller_steel", density=7800.0, youngs_modulus=2 * 1.3 * 80e9, poisson_ratio=0.3,
+                        restitution=0.52, friction=0.20, rolling_friction=0.05, surface_energy=0.17e-3)
+    return al, steel
+
+
+def powder_psd():
+    """D10/D50/D90 = 24/48/72 µm × SCALE, number basis, tails bounded to [27, 150] µm."""
+    from taichidem import psd
+    return psd.FromPercentiles(24e-6 * SCALE, 48e-6 * SCALE, 72e-6 * SCALE, lo=27e-6, hi=150e-6)
+
+
+def contact_model():
+    """EDEM Hertz–Mindlin with JKR (V1: attraction up to the critical gap) + standard rolling friction."""
+    import taichidem as td
+    m = td.models
+    return m.ContactModel(normal=m.NormalJKR(), damping=m.DampingRestitution(), tangential=m.TangentialMindlin(),
+                          rolling=m.RollingConstantTorque())
+
+
+def _supports(fn, name):
+    return name in inspect.signature(fn).parameters
+
+
+def build_study(p: dict, cfg: dict, seed: int):
+    from taichidem.spreading import roller_scene
+    al, steel = materials(cfg["E"])
+    H = p["H_seed"] * SCALE
+    kw = dict(material=al, psd=powder_psd(), gap=H, roller_speed=p["V_s"], roller_diameter=p["D_roller"],
+              angular_velocity=-p["omega_rpm"] * RPM,            # counter-rotation (see roller_scene)
+              plate_length=cfg["plate_length"], width=cfg["width"], heap_length=cfg["heap_length"],
+              heap_height=cfg["heap_height"], heap_fraction=cfg["heap_fraction"], wall_material=steel, seed=seed)
+    feed = cfg.get("feed", "heap")
+    if _supports(roller_scene, "feed"):
+        kw["feed"] = feed
+        if feed == "piston":
+            kw.update(dose_factor=cfg.get("dose_factor", 2.0), piston_speed=cfg.get("piston_speed", 0.05))
+    else:
+        feed = "heap (no gate: roller_scene without feed=)"
+    st = roller_scene(**kw)
+    # particle–wall properties of Table 2 (not the mixing rules)
+    st.scene.set_pair(al, steel, friction=0.20, restitution=0.52, rolling_friction=0.05, surface_energy=0.17e-3)
+    return st, feed
+
+
+class RollerRecorder:
+    """Operation: roller vertical force F_z [N] (force of the particles on the roller, +z up) and the
+    roller axis position x [m] every ``every`` steps; one snapshot with contacts when the roller axis
+    passes ``x_snap`` [m] (for the three zones)."""
+
+    def __init__(self, every: int, x_snap: float, center):
+        from taichidem.triggers import Every
+        self.trigger = Every(steps=every)
+        self.x_snap, self.center = x_snap, np.asarray(center, float)
+        self.t, self.x, self.fz = [], [], []
+        self.snap = None
+
+    def __call__(self, sim):
+        pose = sim.wall_pose("roller")
+        xc = float((pose["R"] @ self.center + pose["t"])[0])
+        F, _ = sim.wall_reactions()["roller"]
+        self.t.append(sim.time)
+        self.x.append(xc)
+        self.fz.append(float(F[2]))
+        if self.snap is None and xc >= self.x_snap:
+            self.snap = sim.snapshot(contacts=True)
+
+
+def save_motions(st) -> list:
+    """Copies of the strokes and jumps of every moving wall (recoater, platform, gate, piston)."""
+    out = []
+    for w in st.scene.walls:
+        m = w.motion
+        if m is not None and hasattr(m, "strokes"):
+            out.append((m, list(m.strokes), list(getattr(m, "jumps", []))))
+    gate = dict(st.gate) if getattr(st, "gate", None) else None
+    return [out, gate, getattr(st, "_gate_open", None), dict(st.piston) if getattr(st, "piston", None) else None]
+
+
+def restore_motions(st, saved) -> None:
+    motions, gate, gate_open, piston = saved
+    for m, strokes, jumps in motions:
+        m.strokes[:] = strokes
+        if hasattr(m, "jumps"):
+            m.jumps[:] = jumps
+    if gate is not None:
+        st.gate.clear()
+        st.gate.update(gate)
+        st._gate_open = gate_open
+    if piston is not None:
+        st.piston.clear()
+        st.piston.update(piston)
+
+
+def roller_axis_x(st, sim) -> float:
+    c = np.asarray(st.motion.center, float)
+    pose = sim.wall_pose("roller")
+    return float((pose["R"] @ c + pose["t"])[0])
+
+
+class Group:
+    """One compiled Simulation per geometry (roller diameter, layer thickness): the heap is settled
+    once, its state saved, and every (V_s, ω) point of the group restarts from that state (the
+    recoater motions are reset), so the V_s and ω sweeps share one compile and one settle."""
+
+    def __init__(self, p: dict, cfg: dict, seed: int):
+        """``p``: the point that sets the geometry: roller diameter and the smallest layer thickness of
+        the group (the roller is parked at that gap; larger layers raise it by a jump before the stroke)."""
+        self.t0 = time.perf_counter()
+        self.cfg, self.seed = cfg, seed
+        self.st, self.feed = build_study(p, cfg, seed)
+        self.gap0 = self.st.gap
+        # dt is fixed by the Rayleigh time (dt_fraction); impact_velocity only caps it (same for all V_s)
+        self.sim = self.st.build(contact_model(), dt_fraction=cfg["dt_fraction"], impact_velocity=0.25)
+        self.rec = RollerRecorder(every=2000, x_snap=0.5 * self.st.plate_length, center=self.st.motion.center)
+        self.sim.add_operation(self.rec)
+        self.t_settle = self.st.settle(max_time=cfg["settle_time"])
+        if getattr(self.st, "piston", None) is not None:
+            self.st.raise_piston(0)                      # feed box: lift the powder above the plate level
+        self.state = self.sim.state_dict()
+        self.saved = save_motions(self.st)
+        self.setup_wall = time.perf_counter() - self.t0
+        self.n_points = 0
+
+    def run(self, p: dict) -> dict:
+        """One stroke from the settled state; returns the metrics of the layer (SI units)."""
+        from taichidem import metrics
+        from taichidem.triggers import Every
+        t0 = time.perf_counter()
+        st, sim, rec = self.st, self.sim, self.rec
+        if self.n_points:
+            sim.load_state_dict(self.state)
+            restore_motions(st, self.saved)
+        self.n_points += 1
+        step0 = sim.step
+        st.speed, st.spin = p["V_s"], -p["omega_rpm"] * RPM
+        H = p["H_seed"] * SCALE
+        if H > self.gap0 * (1 + 1e-12):
+            # raise the roller to this layer's gap (a jump away from the powder: no overlap is created)
+            st.motion.add_jump(time=sim.time, displacement=[0.0, 0.0, H - self.gap0])
+        rec.trigger = Every(steps=max(1, int(2e-5 / p["V_s"] / sim.dt)))
+        sim.operations[-1][2] = rec.trigger.next_step(sim.step, sim.dt)
+        rec.t, rec.x, rec.fz, rec.snap = [], [], [], None
+        L = st.plate_length
+        # the stroke: open the heap's gate, then translate (and spin) until the roller axis, its lowest
+        # point, is 0.3 mm past the plate end (the builder's pass goes on for 4 gaps more: not needed)
+        if hasattr(st, "open_gate"):
+            st.open_gate()
+        dist = (L + 0.3e-3) - roller_axis_x(st, sim)
+        st.motion.add_stroke(start=sim.time, duration=dist / st.speed, velocity=[st.speed, 0, 0], spin=st.spin)
+        sim.run(until=st.motion.end_time())
+        sim.run(until=sim.time + 1e-3)                 # let the last grains come to rest
+        snap = sim.snapshot(contacts=True)
+        x, r = snap["position"], snap["radius"]
+        y0 = -0.5 * st.width
+        cfg = self.cfg
+        ny = max(1, int(round(st.width / cfg["cell"])))
+        gx = cfg["grid_x"]
+        nx = max(1, int(round((gx[1] - gx[0]) / cfg["cell"])))
+        g = metrics.packing_fraction_grid(x, r, x_edges=np.linspace(gx[0], gx[1], nx + 1),
+                                          y_edges=np.linspace(y0, y0 + st.width, ny + 1), z_edges=[0.0, H],
+                                          periodic_y=st.width)
+        # powder layer zone: centres over the measured part of the plate, below the layer top
+        n_layer = metrics.count_in_box(x, lo=[gx[0], y0, 0.0], hi=[gx[1], y0 + st.width, H], periodic_y=st.width)
+        on_plate = int(np.count_nonzero((x[:, 0] >= 0) & (x[:, 0] <= L)))
+        out = {"phi_mean": float(g.mean), "phi_std": float(g.std), "phi_cells": g.phi[:, :, 0].tolist(),
+               "n_layer_zone": int(n_layer), "n_on_plate": on_plate, "n_inserted": int(st.n_inserted),
+               "n_in_domain": int(sim.n_particles), "n_removed": int(sim.n_removed),
+               "settle_time": float(self.t_settle), "feed": self.feed}
+        # three zones at mid-stroke (seed 002 Fig 5): force threshold = the seed's 1e-7 N scaled with the
+        # particle weight (×SCALE³), speed threshold = V_s / 4 (the seed gives none)
+        if rec.snap is not None:
+            s = rec.snap
+            z = metrics.classify_zones(s["velocity"], s["contact_pairs"], s["contact_normal_force"],
+                                       speed_threshold=0.25 * p["V_s"], force_threshold=1e-7 * SCALE ** 3)
+            out["zones"] = {k.name.lower(): int(np.count_nonzero(z == k)) for k in metrics.Zone}
+            out["zones_time"] = float(s["time"])
+        fz, xs = np.asarray(rec.fz), np.asarray(rec.x)
+        over = (xs >= 0) & (xs <= L)
+        out["Fz_mean_over_plate"] = float(fz[over].mean()) if over.any() else float("nan")
+        out["Fz_max"] = float(fz.max()) if fz.size else float("nan")
+        out["Fz_series"] = {"x_axis": [round(float(v), 7) for v in xs], "Fz": [float(v) for v in fz]}
+        # accounting: every inserted particle is in the domain or was removed (fell off the plate end)
+        out["conserved"] = bool(st.n_inserted == sim.n_particles + sim.n_removed)
+        out["steps"] = int(sim.step - step0)
+        out["dt"] = float(sim.dt)
+        out["n_particles"] = int(st.n_inserted)
+        out["wall_time_s"] = time.perf_counter() - t0 + (self.setup_wall if self.n_points == 1 else 0.0)
+        out["group_setup_wall_s"] = self.setup_wall
+        return out
+
+    def close(self):
+        self.sim.close()
+
+
+# ---------------------------------------------------------------------------------------------- sweep
+def sweep_points(cfg: dict) -> list:
+    """One-factor-at-a-time sweeps around BASE; the base point is shared."""
+    pts, seen = [], set()
+    for key, values in cfg["sweeps"].items():
+        for v in values:
+            p = dict(cfg.get("base", BASE))
+            p[key] = v
+            tag = tuple(sorted(p.items()))
+            if tag not in seen:
+                seen.add(tag)
+                pts.append(p)
+    return pts
+
+
+def _trend(results, base, key, metric, sign, label):
+    """PASS if the seed-averaged metric moves in direction ``sign`` (+1 up, −1 down, 0 flat within
+    ±0.05 absolute) from the smallest to the largest value of ``key`` in its sweep."""
+    rows = [r for r in results if all(r["params"][k] == base[k] for k in base if k != key)]
+    vals = sorted({r["params"][key] for r in rows})
+    if len(vals) < 2:
+        return None
+    mean = lambda v: float(np.mean([r["metrics"][metric] for r in rows if r["params"][key] == v]))  # noqa: E731
+    lo, hi = mean(vals[0]), mean(vals[-1])
+    if sign == 0:
+        ok = abs(hi - lo) <= 0.05
+    else:
+        ok = (hi - lo) * sign > 0
+    return {"trend": label, "key": key, "metric": metric, "from": vals[0], "to": vals[-1], "value_from": lo,
+            "value_to": hi, "result": "PASS" if ok else "FAIL"}
+
+
+TRENDS = [("V_s", "phi_mean", -1, "phi_mean falls with V_s"),
+          ("V_s", "phi_std", +1, "S rises with V_s"),
+          ("V_s", "n_layer_zone", -1, "particles in the layer zone fall with V_s"),
+          ("omega_rpm", "phi_mean", 0, "omega barely changes phi_mean (|dphi| <= 0.05)"),
+          ("H_seed", "phi_mean", +1, "phi_mean rises with layer thickness"),
+          ("D_roller", "phi_mean", +1, "phi_mean rises with roller diameter"),
+          ("D_roller", "Fz_mean_over_plate", +1, "roller vertical force rises with diameter")]
+
+
+def figures(results, out_dir, img_dir=None, base=BASE):
+    try:
+        import matplotlib
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return []
+    paths = []
+    panels = [("V_s", 1e3, "V_s [mm/s]"), ("omega_rpm", 1.0, "ω [rpm]"), ("D_roller", 1e3, "roller D [mm]"),
+              ("H_seed", 1e6, "seed layer H [µm] (model: ×1.5)")]
+    panels = [pp for pp in panels if len({r["params"][pp[0]] for r in results}) > 1] or panels[:1]
+    fig, axes = plt.subplots(2, len(panels), figsize=(3.2 * len(panels), 5.2), squeeze=False)
+    for j, (key, fac, lab) in enumerate(panels):
+        rows = [r for r in results if all(r["params"][k] == base[k] for k in base if k != key)]
+        xs = sorted({r["params"][key] for r in rows})
+        for i, (met, ylab) in enumerate([("phi_mean", "φ̄"), ("phi_std", "S")]):
+            ax = axes[i][j]
+            for r in rows:
+                ax.plot(r["params"][key] * fac, r["metrics"][met], "o", color="0.6", ms=3)
+            ax.plot([v * fac for v in xs],
+                    [np.mean([r["metrics"][met] for r in rows if r["params"][key] == v]) for v in xs], "-s", color="C0")
+            ax.set_xlabel(lab)
+            ax.set_ylabel(ylab)
+            ax.grid(alpha=0.3)
+    fig.suptitle("seed 002 roller, reduced scale: grid packing fraction of the layer")
+    fig.tight_layout()
+    p1 = os.path.join(out_dir, "seed002_phi.png")
+    fig.savefig(p1, dpi=80)
+    plt.close(fig)
+    paths.append(p1)
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    for r in results:
+        if all(r["params"][k] == base[k] for k in base if k != "D_roller") and r["seed"] == results[0]["seed"]:
+            s = r["metrics"]["Fz_series"]
+            ax.plot(np.asarray(s["x_axis"]) * 1e3, np.asarray(s["Fz"]) * 1e6, lw=0.8,
+                    label=f"D = {r['params']['D_roller'] * 1e3:.0f} mm")
+    ax.axvspan(0, results[0]["setup"]["plate_length_mm"], color="0.9")
+    ax.set_xlabel("roller axis x [mm] (plate: shaded)")
+    ax.set_ylabel("F_z on roller [µN]")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    p2 = os.path.join(out_dir, "seed002_fz.png")
+    fig.savefig(p2, dpi=80)
+    plt.close(fig)
+    paths.append(p2)
+    if img_dir:
+        import shutil
+        os.makedirs(img_dir, exist_ok=True)
+        for pth in paths:
+            shutil.copy(pth, os.path.join(img_dir, os.path.basename(pth)))
+    return paths
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--smoke", action="store_true", help="tiny run for CI (≤ 90 s)")
+    ap.add_argument("--out", default=os.path.join("examples", "out", NAME))
+    ap.add_argument("--seeds", type=int, default=1, help="random seeds per sweep point")
+    ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
+    ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
+    ap.add_argument("--feed", default=None, choices=["heap", "piston"],
+                    help="roller_scene feed: seed 002's feed box with a rising piston (default) or a heap behind a gate")
+    ap.add_argument("--only", default=None, help="comma-separated sweep keys to run (e.g. V_s,omega_rpm)")
+    a = ap.parse_args(argv)
+    from taichidem import runtime
+    if not (runtime.is_initialized() and runtime.precision() == a.precision):
+        runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
+    cfg = dict(SMOKE if a.smoke else GALLERY)
+    if a.feed:
+        cfg["feed"] = a.feed
+    if a.only:
+        cfg["sweeps"] = {k: v for k, v in cfg["sweeps"].items() if k in a.only.split(",")}
+    os.makedirs(a.out, exist_ok=True)
+    setup = {"seed_file": SEED_FILE, "mode": "smoke" if a.smoke else "gallery", "precision": a.precision,
+             "arch": "cpu", "size_scale": SCALE, "psd_um": [24 * SCALE, 48 * SCALE, 72 * SCALE],
+             "psd_bounds_um": [27, 150], "E_powder_Pa": cfg["E"], "dt_fraction_of_rayleigh": cfg["dt_fraction"],
+             "plate_length_mm": cfg["plate_length"] * 1e3, "width_mm": cfg["width"] * 1e3,
+             "cell_mm": cfg["cell"] * 1e3, "grid_x_mm": [v * 1e3 for v in cfg["grid_x"]],
+             "heap_mm": [cfg["heap_length"] * 1e3, cfg["heap_height"] * 1e3], "heap_fraction": cfg["heap_fraction"],
+             "model": "NormalJKR + DampingRestitution + TangentialMindlin + RollingConstantTorque",
+             "base": cfg.get("base", BASE), "seeds_per_point": a.seeds, "feed": cfg.get("feed", "heap")}
+    results = []
+    t_all = time.perf_counter()
+    pts = sweep_points(cfg)
+    groups = {}
+    for p in pts:
+        groups.setdefault(p["D_roller"], []).append(p)
+    todo = [(p, k) for key in groups for k in range(a.seeds) for p in groups[key]]
+    group = None
+    for p, k in todo:
+        gkey = (p["D_roller"], k)
+        if group is None or group.key != gkey:
+            if group is not None:
+                group.close()
+            hmin = min(q["H_seed"] for q in groups[p["D_roller"]])
+            group = Group(dict(p, H_seed=hmin), cfg, seed=k)
+            group.key = gkey
+        m = group.run(p)
+        row = {"params": p, "seed": k, "metrics": m, "setup": setup}
+        results.append(row)
+        with open(os.path.join(a.out, "results_partial.json"), "w") as fh:   # survives an interrupted sweep
+            json.dump({"name": NAME, "setup": setup, "partial": True,
+                       "points": [{k2: v for k2, v in r.items() if k2 != "setup"} for r in results]}, fh)
+        print(f"[{NAME}] V_s={p['V_s'] * 1e3:.0f} mm/s ω={p['omega_rpm']:.0f} rpm D={p['D_roller'] * 1e3:.0f} mm "
+              f"H={p['H_seed'] * SCALE * 1e6:.0f} µm seed={k}: φ̄={m['phi_mean']:.3f} S={m['phi_std']:.3f} "
+              f"layer={m['n_layer_zone']} N={m['n_particles']} steps={m['steps']} wall={m['wall_time_s']:.0f} s",
+              flush=True)
+    if group is not None:
+        group.close()
+    trends = [t for t in (_trend(results, cfg.get("base", BASE), *tr) for tr in TRENDS) if t is not None]
+    for t in trends:
+        print(f"[{NAME}] {t['result']}: {t['trend']} ({t['metric']} {t['value_from']:.4g} -> {t['value_to']:.4g})")
+    figs = figures(results, a.out, a.img_dir, base=cfg.get("base", BASE))
+    summary = {"name": NAME, "setup": setup, "points": [{k: v for k, v in r.items() if k != "setup"} for r in results],
+               "trends": trends, "figures": figs, "wall_time_s": time.perf_counter() - t_all}
+    with open(os.path.join(a.out, "results.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    return summary
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

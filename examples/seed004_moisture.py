@@ -1,0 +1,390 @@
+"""Gallery, seed 004: moisture (Mikami liquid bridges) and argon shield-gas flow in blade spreading.
+
+Seed: /work/shared/seeds/004_26d1f33251edf6e8.txt (thesis, EDEM + OpenFOAM). 316L spheres of radius
+60 µm, Hertz–Mindlin (no slip) + Mikami liquid bridge + standard rolling friction; relative humidity
+RH → moisture content w_c (seed eq 2.36, porosity 0.48, 25 °C) → bridge volume per contact (Shi &
+McCarthy, seed eq 2.24); a blade spreads one layer; with and without an argon cross-flow of 1.5 m/s
+(one-way Gidaspow drag, ``models.GasDrag``).
+
+Measured per point: void fraction of the layer (seed eq 4.1, as a fraction), mass flow rate through a
+sensor attached to the blade (seed §4.2; absolute velocities, positive along the blade motion), surface
+profile roughness R_q and kurtosis R_ku (eqs 4.3–4.4), bin stresses in two bins by the blade (eqs
+4.5–4.7, compression positive) and the agglomeration percentage (§4.5: particles with more than two
+enduring contacts, a contact enduring while its bridge force exceeds its repulsive force, i.e. while
+the net normal force is attractive).
+
+Choices the seed does not state (all in results.json["setup"]): water γ_l = 0.072 N/m, contact angle
+10°, restitution 0.5, blade speed 0.2 m/s, gap 2.5 D = 300 µm, blade 0.2 mm thick; the gas profile is
+a linear boundary layer u_y(z) = 1.5 m/s · min(1, z/2 mm) over the no-slip plate (the seed's CFD has a
+no-slip bottom wall; a uniform 1.5 m/s through the heap would blow the powder sideways through the
+periodic width). Reductions: plate 1.5 mm × 0.6 mm periodic width (12.5 D × 5 D; seed 350 D × 20 D),
+about 250 particles (seed 31,600). E = 2.1 GPa as in the seed (not reduced further: the bridge force,
+~2.7e-5 N ≈ 380 particle weights, would otherwise cause overlaps above 5 % of R).
+
+Units: SI inside (m, s, kg, N, Pa).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+NAME = "seed004_moisture"
+SEED_FILE = "/work/shared/seeds/004_26d1f33251edf6e8.txt"
+R_P = 60e-6                       # particle radius [m]
+D_P = 2 * R_P
+
+GALLERY = {"plate_length": 1.5e-3, "width": 0.6e-3, "heap_length": 1.2e-3, "heap_height": 1.0e-3,
+           "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 5e-3, "dt_fraction": 0.3,
+           "rh": {False: [0.0, 0.1, 0.5, 0.9], True: [0.0, 0.9]}}
+SMOKE = {"plate_length": 0.6e-3, "width": 0.5e-3, "heap_length": 0.5e-3, "heap_height": 0.5e-3,
+         "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 2e-3, "dt_fraction": 0.3,
+         "rh": {False: [0.0, 0.9]}}
+GAS_SPEED = 1.5                   # argon inlet velocity [m/s] (seed Table 3.3, along y)
+GAS_BL = 2e-3                     # boundary-layer thickness of the assumed profile [m]
+SURFACE_TENSION = 0.072           # water [N/m] (assumed)
+CONTACT_ANGLE = math.radians(10)  # [rad] (assumed)
+
+
+def bridge_volumes(rh: float):
+    """(w_c [-], V_b particle–particle [m³], V_b particle–wall [m³]) for relative humidity ``rh`` in [0, 1]."""
+    from taichidem.models import moisture_to_bridge_volume, relative_humidity_to_moisture
+    w = relative_humidity_to_moisture(rh, porosity=0.48, temperature=298.15)
+    return w, moisture_to_bridge_volume(w, R_P), moisture_to_bridge_volume(w, R_P, math.inf)
+
+
+def materials(rh_build: float):
+    import taichidem as td
+    _, vpp, vpw = bridge_volumes(rh_build)
+    ss = td.Material("316L", density=7980.0, youngs_modulus=2.1e9, poisson_ratio=0.3, restitution=0.5,
+                     friction=0.5, rolling_friction=0.01, surface_tension=SURFACE_TENSION,
+                     contact_angle=CONTACT_ANGLE, liquid_volume=vpp)
+    wall = ss.replace(name="steel_wall")
+    return ss, wall, vpw
+
+
+def gas_drag():
+    """One-way argon drag with the boundary-layer profile u = (0, U min(1, z/δ), 0)."""
+    import taichi as ti
+    from taichidem.models import GasDrag
+    U, dl = GAS_SPEED, GAS_BL
+
+    @ti.func
+    def profile(x):
+        s = ti.min(ti.max(x[2] / dl, 0.0), 1.0)
+        return ti.Vector([0.0, U * s, 0.0])
+
+    return GasDrag.argon(profile=profile, cell_size=3 * D_P)
+
+
+class BladeRecorder:
+    """Mass flow rate through a sensor box attached to the blade (2 D long, plate to gap, full width) and
+    one snapshot with contacts when the blade front passes mid-plate (bin stresses)."""
+
+    def __init__(self, st, every: int):
+        from taichidem.triggers import Every
+        self.st, self.trigger = st, Every(steps=every)
+        self.x_front0 = float(st.recoater_start)
+        self.reset()
+
+    def reset(self):
+        self.x, self.mdot, self.snap = [], [], None
+
+    def front(self, sim):
+        return self.x_front0 + float(sim.wall_pose("blade")["t"][0])
+
+    def __call__(self, sim):
+        from taichidem import metrics
+        st = self.st
+        xf = self.front(sim)
+        if xf <= 0.0:
+            return
+        s = sim.snapshot()
+        y0 = -0.5 * st.width
+        # the sensor sits under the blade, its box ends at the blade's leading face
+        lo, hi = [xf - 2 * D_P, y0, 0.0], [xf, y0 + st.width, st.gap]
+        self.x.append(xf)
+        self.mdot.append(metrics.mass_flow_rate(s["position"], s["velocity"], s["mass"], lo=lo, hi=hi, axis="x",
+                                                periodic_y=st.width))
+        if self.snap is None and xf >= 0.5 * st.plate_length:
+            self.snap = sim.snapshot(contacts=True)
+            self.snap["x_front"] = xf
+
+
+def bin_stresses(snap, st):
+    """Axial stresses T_x, T_y, T_z [Pa] (compression positive) of bin V1 (ahead of the blade, above the
+    gap: the heap being pushed) and V2 (under the blade, plate to gap), 3 D long each, full width."""
+    from taichidem import metrics
+    x, r = snap["position"], snap["radius"]
+    pairs = snap["contact_pairs"]
+    f = snap["contact_normal_force"][:, None] * snap["contact_normal"] + snap["contact_tangential_force"]
+    sig = metrics.particle_stress(x, r, pairs, f, periodic_y=st.width)
+    xf = snap["x_front"]
+    y0 = -0.5 * st.width
+    out = {}
+    for name, lo, hi in (("V1", [xf, y0, st.gap], [xf + 3 * D_P, y0 + st.width, st.gap + 3 * D_P]),
+                         ("V2", [xf - 3 * D_P, y0, 0.0], [xf, y0 + st.width, st.gap])):
+        b = metrics.bin_stress(x, r, sig, lo=lo, hi=hi, periodic_y=st.width)
+        out[name] = {"tensor": b.tolist(), "T": metrics.axial_stresses(b).tolist()}
+    return out
+
+
+def layer_metrics(snap, st):
+    """Void fraction of the layer, R_q and R_ku of its top profile, agglomeration [SI, fractions, %]."""
+    from taichidem import metrics
+    x, r = snap["position"], snap["radius"]
+    L, W, y0 = st.plate_length, st.width, -0.5 * st.width
+    x0, x1 = 0.1 * L, 0.9 * L
+    void = metrics.void_fraction_box(x, r, lo=[x0, y0, 0.0], hi=[x1, y0 + W, st.gap], periodic_y=W)
+    sel = (x[:, 0] > x0 - D_P) & (x[:, 0] < x1 + D_P) & (x[:, 2] < 2 * st.gap)
+    nb = max(4, int(round((x1 - x0) / (0.5 * R_P))))
+    H = metrics.surface_profile(x[sel], r[sel], x_edges=np.linspace(x0, x1, nb + 1), y_edges=[y0, y0 + W], floor=0.0,
+                                periodic_y=W)
+    rough = metrics.roughness(H)
+    bed = (x[:, 0] >= 0) & (x[:, 0] <= L) & (x[:, 2] < 2 * st.gap)
+    enduring = snap["contact_bond"] & (snap["contact_normal_force"] < 0)
+    ag = metrics.agglomeration(snap["contact_pairs"], len(r), enduring=enduring, mask=bed)
+    return {"void_fraction": float(void), "Rq": float(rough.rq), "Rku": float(rough.rku),
+            "surface_mean": float(rough.mean), "profile": [float(h) for h in H],
+            "agglomerated_pct": float(ag.percent_agglomerated) if bed.any() else 0.0,
+            "in_clusters_pct": float(ag.percent_in_clusters) if bed.any() else 0.0,
+            "n_bed": int(bed.sum()), "n_bonds": int(np.count_nonzero(snap["contact_bond"]))}
+
+
+def save_motions(st) -> list:
+    """Copies of the strokes and jumps of every moving wall (blade, platform, gate)."""
+    out = []
+    for w in st.scene.walls:
+        m = w.motion
+        if m is not None and hasattr(m, "strokes"):
+            out.append((m, list(m.strokes), list(getattr(m, "jumps", []))))
+    gate = dict(st.gate) if getattr(st, "gate", None) else None
+    return [out, gate, getattr(st, "_gate_open", None)]
+
+
+def restore_motions(st, saved) -> None:
+    motions, gate, gate_open = saved
+    for m, strokes, jumps in motions:
+        m.strokes[:] = strokes
+        if hasattr(m, "jumps"):
+            m.jumps[:] = jumps
+    if gate is not None:
+        st.gate.clear()
+        st.gate.update(gate)
+        st._gate_open = gate_open
+
+
+class GasGroup:
+    """One compiled Simulation per gas setting (drag is a compile-time body force); the RH points restart
+    from the unsettled initial heap with new bridge volumes (``Simulation.set_pair``, no recompile). The
+    simulation is built with the largest RH so that the neighbour reach covers every bridge."""
+
+    def __init__(self, cfg, gas: bool, rh_max: float, seed: int):
+        from taichidem.spreading import blade_scene
+        import taichidem as td
+        self.t0 = time.perf_counter()
+        self.cfg, self.gas = cfg, gas
+        self.ss, self.wall, vpw = materials(rh_max)
+        from taichidem import psd
+        self.st = blade_scene(material=self.ss, psd=psd.Monodisperse(D_P), gap=cfg["gap"], blade_speed=cfg["speed"],
+                              plate_length=cfg["plate_length"], width=cfg["width"], heap_length=cfg["heap_length"],
+                              heap_height=cfg["heap_height"], heap_fraction=cfg["heap_fraction"],
+                              wall_material=self.wall, seed=seed)
+        self.st.scene.set_pair(self.ss, self.wall, liquid_volume=vpw)
+        model = td.models.hertz_mindlin(cohesion=td.models.CohesionLiquidBridge(),
+                                        rolling=td.models.RollingConstantTorque())
+        bf = [gas_drag()] if gas else []
+        self.sim = self.st.build(model, dt_fraction=cfg["dt_fraction"], body_forces=bf, impact_velocity=0.25)
+        self.rec = BladeRecorder(self.st, every=max(1, int(0.25 * D_P / cfg["speed"] / self.sim.dt)))
+        self.sim.add_operation(self.rec)
+        self.state = self.sim.state_dict()
+        self.saved = save_motions(self.st)
+        self.setup_wall = time.perf_counter() - self.t0
+        self.n_points = 0
+
+    def run(self, rh: float) -> dict:
+        t0 = time.perf_counter()
+        st, sim, rec = self.st, self.sim, self.rec
+        if self.n_points:
+            sim.load_state_dict(self.state)
+            restore_motions(st, self.saved)
+        self.n_points += 1
+        w, vpp, vpw = bridge_volumes(rh)
+        sim.set_pair(self.ss, self.ss, liquid_volume=vpp)
+        sim.set_pair(self.ss, self.wall, liquid_volume=vpw)
+        rec.reset()
+        step0 = sim.step
+        t_settle = st.settle(max_time=self.cfg["settle_time"])
+        # the stroke: open the heap's gate, push until the blade front is 2 D past the plate end (the
+        # builder's pass goes on for 4 gaps more, which this measurement does not need)
+        if hasattr(st, "open_gate"):
+            st.open_gate()
+        dist = st.plate_length + 2 * D_P - rec.front(sim)
+        st.motion.add_stroke(start=sim.time, duration=dist / st.speed, velocity=[st.speed, 0, 0])
+        sim.run(until=st.motion.end_time())
+        sim.run(until=sim.time + 1e-3)
+        snap = sim.snapshot(contacts=True)
+        m = layer_metrics(snap, st)
+        xs, md = np.asarray(rec.x), np.asarray(rec.mdot)
+        over = (xs >= 0) & (xs <= st.plate_length)
+        m["mass_flow_rate"] = float(md[over].mean()) if over.any() else float("nan")
+        m["mass_flow_series"] = {"x_front": xs.tolist(), "mdot": md.tolist()}
+        if rec.snap is not None:
+            m["bin_stress"] = bin_stresses(rec.snap, st)
+            m["T_x_V1"] = m["bin_stress"]["V1"]["T"][0]
+        m.update({"moisture_content": w, "bridge_volume_pp": vpp, "bridge_volume_pw": vpw,
+                  "V_hat": vpp / R_P ** 3, "settle_time": float(t_settle), "steps": int(sim.step - step0),
+                  "dt": float(sim.dt), "n_particles": int(st.n_inserted), "n_removed": int(sim.n_removed),
+                  "n_in_domain": int(sim.n_particles),
+                  "conserved": bool(st.n_inserted == sim.n_particles + sim.n_removed)})
+        m["wall_time_s"] = time.perf_counter() - t0 + (self.setup_wall if self.n_points == 1 else 0.0)
+        return m
+
+    def close(self):
+        self.sim.close()
+
+
+def _mean(results, gas, rh, key):
+    v = [r["metrics"][key] for r in results if r["params"]["gas"] == gas and r["params"]["RH"] == rh]
+    return float(np.mean(v)) if v else float("nan")
+
+
+def trends(results):
+    out = []
+
+    def add(label, ok, detail):
+        out.append({"trend": label, "result": "PASS" if ok else "FAIL", **detail})
+
+    for gas in (False, True):
+        rhs = sorted({r["params"]["RH"] for r in results if r["params"]["gas"] == gas})
+        if len(rhs) < 2:
+            continue
+        lo, hi = rhs[0], rhs[-1]
+        tag = "gas" if gas else "no gas"
+        for key, lab in (("void_fraction", "void fraction"), ("Rq", "R_q")):
+            a, b = _mean(results, gas, lo, key), _mean(results, gas, hi, key)
+            add(f"{lab} rises with RH ({tag})", b > a, {"metric": key, "RH_from": lo, "RH_to": hi, "value_from": a,
+                                                       "value_to": b})
+        moist = [rh for rh in rhs if rh > 0]
+        if moist and lo == 0:
+            ag = [_mean(results, gas, rh, "agglomerated_pct") for rh in moist]
+            a0 = _mean(results, gas, 0.0, "agglomerated_pct")
+            add(f"agglomeration 0 % when dry and 25-75 % once moist ({tag})",
+                a0 == 0.0 and all(25.0 <= v <= 75.0 for v in ag),
+                {"metric": "agglomerated_pct", "dry": a0, "moist": dict(zip(moist, ag))})
+    common = sorted({r["params"]["RH"] for r in results if r["params"]["gas"]} &
+                    {r["params"]["RH"] for r in results if not r["params"]["gas"]})
+    if common:
+        d = [_mean(results, True, rh, "void_fraction") - _mean(results, False, rh, "void_fraction") for rh in common]
+        add("shield gas lowers the void fraction (mean over RH)", float(np.mean(d)) < 0,
+            {"metric": "void_fraction", "delta_gas_minus_nogas": dict(zip(common, d))})
+    return out
+
+
+def figures(results, out_dir, img_dir=None):
+    try:
+        import matplotlib
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return []
+    keys = [("void_fraction", "void fraction [-]"), ("Rq", "R_q [µm]"), ("Rku", "R_ku [-]"),
+            ("agglomerated_pct", "agglomerated [%]"), ("mass_flow_rate", "mass flow [mg/s]"), ("T_x_V1", "T_x bin V1 [Pa]")]
+    scale = {"Rq": 1e6, "mass_flow_rate": 1e6}
+    fig, axes = plt.subplots(2, 3, figsize=(9.5, 5.4))
+    for ax, (k, lab) in zip(axes.ravel(), keys):
+        for gas, c in ((False, "C0"), (True, "C3")):
+            rows = [r for r in results if r["params"]["gas"] == gas and k in r["metrics"]]
+            rhs = sorted({r["params"]["RH"] for r in rows})
+            if not rhs:
+                continue
+            ys = [_mean(results, gas, rh, k) * scale.get(k, 1.0) for rh in rhs]
+            ax.plot([100 * v for v in rhs], ys, "-o", color=c, label="argon 1.5 m/s" if gas else "no gas")
+        ax.set_xlabel("RH [%]")
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("seed 004 moisture, reduced scale (316L, r = 60 µm)")
+    fig.tight_layout()
+    p1 = os.path.join(out_dir, "seed004_moisture.png")
+    fig.savefig(p1, dpi=80)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 3))
+    for r in results:
+        if not r["params"]["gas"] and r["seed"] == 0:
+            H = np.asarray(r["metrics"]["profile"]) * 1e6
+            ax.plot(np.arange(H.size) * 0.5 * R_P * 1e3, H, lw=1, label=f"RH {100 * r['params']['RH']:.0f} %")
+    ax.set_xlabel("x from 0.1 L [mm]")
+    ax.set_ylabel("surface height H [µm]")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    p2 = os.path.join(out_dir, "seed004_profiles.png")
+    fig.savefig(p2, dpi=80)
+    plt.close(fig)
+    paths = [p1, p2]
+    if img_dir:
+        import shutil
+        os.makedirs(img_dir, exist_ok=True)
+        for pth in paths:
+            shutil.copy(pth, os.path.join(img_dir, os.path.basename(pth)))
+    return paths
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--smoke", action="store_true", help="tiny run for CI (≤ 90 s)")
+    ap.add_argument("--out", default=os.path.join("examples", "out", NAME))
+    ap.add_argument("--seeds", type=int, default=1, help="random seeds (heap packings) per sweep point")
+    ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
+    ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
+    a = ap.parse_args(argv)
+    from taichidem import runtime
+    if not (runtime.is_initialized() and runtime.precision() == a.precision):
+        runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
+    cfg = SMOKE if a.smoke else GALLERY
+    os.makedirs(a.out, exist_ok=True)
+    setup = {"seed_file": SEED_FILE, "mode": "smoke" if a.smoke else "gallery", "precision": a.precision, "arch": "cpu",
+             "radius_um": R_P * 1e6, "E_Pa": 2.1e9, "density": 7980.0, "friction": 0.5, "rolling_friction": 0.01,
+             "restitution_assumed": 0.5, "surface_tension_N_per_m": SURFACE_TENSION,
+             "contact_angle_deg": math.degrees(CONTACT_ANGLE), "porosity_eq_2_36": 0.48, "temperature_K": 298.15,
+             "gap_um": cfg["gap"] * 1e6, "blade_speed_m_s": cfg["speed"], "plate_mm": cfg["plate_length"] * 1e3,
+             "width_mm": cfg["width"] * 1e3, "heap_mm": [cfg["heap_length"] * 1e3, cfg["heap_height"] * 1e3],
+             "gas": f"argon, u_y(z) = {GAS_SPEED} m/s * min(1, z / {GAS_BL * 1e3} mm), Gidaspow one-way, cells 3 D",
+             "dt_fraction_of_rayleigh": cfg["dt_fraction"], "seeds_per_point": a.seeds,
+             "model": "hertz_mindlin + CohesionLiquidBridge + RollingConstantTorque"}
+    results = []
+    t_all = time.perf_counter()
+    for k in range(a.seeds):
+        for gas, rhs in cfg["rh"].items():
+            rhs = sorted(rhs, reverse=True)          # build with the largest bridge first (reach)
+            g = GasGroup(cfg, gas, rhs[0], seed=k)
+            for rh in rhs:
+                m = g.run(rh)
+                results.append({"params": {"RH": rh, "gas": gas}, "seed": k, "metrics": m})
+                with open(os.path.join(a.out, "results_partial.json"), "w") as fh:   # survives an interruption
+                    json.dump({"name": NAME, "setup": setup, "partial": True, "points": results}, fh)
+                print(f"[{NAME}] RH={100 * rh:.0f} % gas={gas} seed={k}: void={m['void_fraction']:.3f} "
+                      f"Rq={m['Rq'] * 1e6:.1f} µm Rku={m['Rku']:.2f} agg={m['agglomerated_pct']:.0f} % "
+                      f"mdot={m['mass_flow_rate'] * 1e6:.2f} mg/s N={m['n_particles']} steps={m['steps']} "
+                      f"wall={m['wall_time_s']:.0f} s", flush=True)
+            g.close()
+    tr = trends(results)
+    for t in tr:
+        print(f"[{NAME}] {t['result']}: {t['trend']}")
+    figs = figures(results, a.out, a.img_dir)
+    summary = {"name": NAME, "setup": setup, "points": results, "trends": tr, "figures": figs,
+               "wall_time_s": time.perf_counter() - t_all}
+    with open(os.path.join(a.out, "results.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    return summary
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
