@@ -44,6 +44,15 @@ class RecoaterMotion(Motion):
         a = np.asarray(axis, float)
         self.axis = a / np.linalg.norm(a)
         self.strokes: list[tuple[float, float, np.ndarray, float]] = []
+        self.jumps: list[tuple[float, np.ndarray]] = []
+
+    def add_jump(self, *, time: float, displacement):
+        """Move the body by ``displacement`` (3,) [m] at ``time`` [s] without a velocity (a gate that is
+        taken out of the scene, or put back): contacts see the new position, never a huge speed."""
+        d = np.asarray(displacement, float).reshape(3)
+        if not np.all(np.isfinite(d)):
+            raise ValueError(f"RecoaterMotion.add_jump: displacement={d.tolist()} [m] must be finite")
+        self.jumps.append((float(time), d))
 
     def add_stroke(self, *, start: float, duration: float, velocity, spin: float = 0.0):
         if duration <= 0:
@@ -57,6 +66,9 @@ class RecoaterMotion(Motion):
 
     def pose(self, time: float) -> Pose:
         disp = np.zeros(3)
+        for tj, dj in self.jumps:
+            if time >= tj:
+                disp += dj
         theta = 0.0
         v = np.zeros(3)
         spin = 0.0
@@ -121,8 +133,14 @@ class SpreadingStudy:
     def __init__(self, *, scene: Scene, recoater: str, motion: RecoaterMotion, platform_motion: RecoaterMotion,
                  material: Material, psd, gap: float, speed: float, spin: float, plate_length: float,
                  width: float, heap_lo, heap_hi, heap_fraction: float, recoater_start: float,
-                 layers: int, layer_thickness: float, seed: int, lift: float, periodic: bool):
+                 layers: int, layer_thickness: float, seed: int, lift: float, periodic: bool,
+                 gate: dict | None = None, piston: dict | None = None):
         self.scene, self.recoater = scene, recoater
+        # gate: {"motion", "x0", "x1", "bottom", "top", "open_dz"} holds the heap until the stroke starts
+        self.gate = gate
+        self._gate_open = False
+        # piston: {"motion", "x0", "x1", "rises" (per layer, m), "speed" (m/s)} of a feed box (seed 002)
+        self.piston = piston
         self.motion, self.platform_motion = motion, platform_motion
         self.material, self.psd = material, psd
         self.gap, self.speed, self.spin = gap, speed, spin
@@ -142,24 +160,80 @@ class SpreadingStudy:
         self.sim = Simulation(self.scene, model, **sim_kw)
         return self.sim
 
-    def settle(self, *, max_time: float = 0.02, ke_per_particle: float | None = None, check_every: int = 500) -> float:
+    def settle(self, *, max_time: float = 0.02, ke_per_particle: float | None = None, check_every: int = 500,
+               min_time: float | None = None) -> float:
         """Run with the recoater parked until the kinetic energy per particle falls below
         ``ke_per_particle`` [J] (default: that of the median particle moving at 1 mm/s) or ``max_time``
-        [s] of simulated time has passed. Returns the settling time [s]."""
+        [s] of simulated time has passed. The criterion is only checked after ``min_time`` [s]
+        (default: the time a loose heap of ``heap_fraction`` needs to fall to a packing of 0.6,
+        √(2 Δh / g) with Δh = (1 − heap_fraction/0.6) × heap height): powder released at rest has a
+        small kinetic energy at first without being settled. Returns the settling time [s]."""
         sim = self.sim
         if ke_per_particle is None:
             rm = float(np.median(sim.snapshot()["radius"]))
             ke_per_particle = 0.5 * 4 / 3 * math.pi * rm ** 3 * self.material.density * 1e-3 ** 2
+        if min_time is None:
+            g = float(np.linalg.norm(self.scene.gravity)) or 9.81
+            dh = max(0.0, 1.0 - self.heap_fraction / 0.6) * float(self.heap_hi[2] - self.heap_lo[2])
+            min_time = math.sqrt(2.0 * dh / g)
+        min_time = min(float(min_time), float(max_time))
         t0 = sim.time
+        if min_time > 0:
+            sim.run(until=t0 + min_time)
         while sim.time - t0 < max_time:
-            sim.run(steps=check_every)
             if sim.kinetic_energy() < ke_per_particle * max(sim.n_particles, 1):
                 break
+            sim.run(steps=check_every)
         return sim.time - t0
+
+    def open_gate(self):
+        """Take the heap's gate out of the scene (a jump upward, no velocity) so the recoater can push."""
+        g = self.gate
+        if g is None or self._gate_open:
+            return
+        g["motion"].add_jump(time=self.sim.time, displacement=[0.0, 0.0, g["open_dz"]])
+        g["offset"] = g.get("offset", 0.0) + g["open_dz"]
+        self._gate_open = True
+
+    def close_gate(self):
+        """Put the gate back at the front of the heap region, its lower edge just above any powder
+        under it (the spread layer), so that a new dose can settle against it."""
+        g = self.gate
+        if g is None or not self._gate_open:
+            return
+        snap = self.sim.snapshot()
+        x, r = snap["position"], snap["radius"]
+        under = (x[:, 0] + r > g["x0"]) & (x[:, 0] - r < g["x1"])
+        bottom = g["bottom"]
+        if under.any():
+            bottom = max(bottom, float((x[under, 2] + r[under]).max()) + 1e-6)
+        want = bottom - g["bottom"]          # offset that puts the lower edge at `bottom`
+        g["motion"].add_jump(time=self.sim.time, displacement=[0.0, 0.0, want - g["offset"]])
+        g["offset"] = want
+        self._gate_open = False
+
+    def raise_piston(self, k: int):
+        """Raise the feed piston by the dose of layer ``k`` (seed 002's feed box)."""
+        if self.piston is None:
+            return
+        pz = self.piston
+        rise = pz["rises"][k]
+        if k == 0:
+            # first bring the settled powder's surface up to the plate level
+            snap = self.sim.snapshot()
+            x, r = snap["position"], snap["radius"]
+            inside = (x[:, 0] > pz["x0"]) & (x[:, 0] < pz["x1"]) & (x[:, 2] < 0.0)
+            if inside.any():
+                rise += max(0.0, -float(np.percentile(x[inside, 2] + r[inside], 90)))
+        dur = rise / pz["speed"]
+        pz["motion"].add_stroke(start=self.sim.time, duration=dur, velocity=[0.0, 0.0, pz["speed"]])
+        pz["raised"] = pz.get("raised", 0.0) + rise
+        self.sim.run(until=pz["motion"].end_time())
 
     def spread_layer(self):
         """One pass: the recoater travels from its start to beyond the end of the plate."""
         sim = self.sim
+        self.open_gate()
         dist = self.plate_length - self.recoater_start + 4 * self.gap + 1e-4
         dur = dist / self.speed
         self.motion.add_stroke(start=sim.time, duration=dur, velocity=[self.speed, 0, 0], spin=self.spin)
@@ -182,8 +256,12 @@ class SpreadingStudy:
         sim.run(until=self.motion.end_time())
 
     def dose(self):
-        """Insert a fresh heap ahead of the recoater (between layers)."""
+        """Insert a fresh heap ahead of the recoater (between layers); with a feed piston nothing is
+        inserted (the piston is raised before the pass)."""
+        if self.piston is not None:
+            return
         sim = self.sim
+        self.close_gate()
         snap = sim.snapshot()
         x, pr = fill_box(self.heap_lo, self.heap_hi, self.psd, volume_fraction=self.heap_fraction,
                          rng=self.seed + 1000 + len(getattr(self, "_doses", [])),
@@ -194,6 +272,7 @@ class SpreadingStudy:
         self.n_inserted += len(pr)
 
     def layer_metrics(self, k: int) -> dict:
+        self.sim._rebuild()   # count the particles pushed out of the domain at once
         snap = self.sim.snapshot(contacts=True)
         floor = -k * self.layer_thickness
         top = self.gap
@@ -202,6 +281,8 @@ class SpreadingStudy:
         m = bed_metrics(snap, x_range=(x0, x1), width=self.width, layer_top=top, floor=floor,
                         periodic_y=self.width if self.periodic else None)
         heap = snap["position"][:, 0] < 0
+        if self.piston is not None:
+            m["piston_raised"] = float(self.piston.get("raised", 0.0))
         on_plate = (snap["position"][:, 0] >= 0) & (snap["position"][:, 0] <= self.plate_length)
         m.update({"n_particles": int(len(snap["radius"])), "n_removed": int(self.sim.n_removed),
                   "n_inserted": int(self.n_inserted), "n_on_plate": int(on_plate.sum()),
@@ -222,6 +303,7 @@ class SpreadingStudy:
                 self._return_and_lower()
                 self.dose()
                 self.settle(max_time=settle_time)
+            self.raise_piston(k)
             self.spread_layer()
             layers.append(self.layer_metrics(k))
             if callback is not None:
@@ -256,12 +338,26 @@ def _common(material, psd, gap, speed, plate_length, width, heap_length, heap_he
     return wall_material or material.replace(name=material.name + "_wall")
 
 
+def _add_gate(sc, wmat, *, x0, bottom, top, lift):
+    """A thin box at x0 ≤ x ≤ x0 + 20 µm holding the heap until the first stroke (moved out by a jump)."""
+    gm = RecoaterMotion()
+    inf = math.inf
+    x1 = x0 + 20e-6
+    sc.add_wall(WallBox(lo=[x0, -inf, bottom], hi=[x1, inf, top], inside=False), material=wmat, motion=gm,
+                name="gate")
+    return {"motion": gm, "x0": x0, "x1": x1, "bottom": bottom, "top": top, "open_dz": lift}
+
+
+def _d_max(psd) -> float:
+    return float(psd.support()[1]) if hasattr(psd, "support") else float(psd.ppf(1.0))
+
+
 def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plate_length: float = 2e-3,
                 width: float = 0.3e-3, heap_length: float = 0.6e-3, heap_height: float = 0.4e-3,
                 heap_fraction: float = 0.3, blade_thickness: float = 0.2e-3, blade_height: float = 1e-3,
                 step_height: float = 0.0, layers: int = 1, layer_thickness: float | None = None,
                 wall_material: Material | None = None, periodic: bool = True, substrate=None,
-                seed: int = 0, gravity=(0.0, 0.0, -9.81)) -> SpreadingStudy:
+                seed: int = 0, gravity=(0.0, 0.0, -9.81), gate: bool = True) -> SpreadingStudy:
     """A blade spreading a heap over a build plate (seeds 001, 003, 004).
 
     Lengths in m, speed in m/s. ``gap``: blade edge height above the plate; ``heap_*``: the powder box
@@ -269,7 +365,10 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
     settled by gravity); ``step_height``: the feed plate under the heap is raised by this much (stepped
     bed); ``substrate``: optional (positions, radii) of fixed spheres (rough plate, see
     ``geometry.builders.rough_substrate``); ``layers`` > 1 lowers the platform by ``layer_thickness``
-    (default: the gap) and re-doses between passes.
+    (default: the gap) and re-doses between passes. ``gate``: a thin wall at x = 0 holds the heap
+    while it settles and is taken out when the stroke starts (without it a loose heap slumps over a
+    short plate before the blade arrives). The domain ends a little beyond the plate: powder pushed
+    off the end leaves it and is removed and counted.
     """
     layer_thickness = gap if layer_thickness is None else layer_thickness
     wmat = _common(material, psd, gap, blade_speed, plate_length, width, heap_length, heap_height,
@@ -281,7 +380,7 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
         raise ValueError(f"blade_scene: step_height={step_height} m must be below gap={gap} m")
     x_start = -heap_length - 0.5 * blade_thickness
     lo = np.array([x_start - blade_thickness - 1e-4, -0.5 * width, -0.5e-3 - layers * layer_thickness])
-    hi = np.array([plate_length + 4 * gap + blade_thickness + 3e-4, 0.5 * width,
+    hi = np.array([plate_length + 2 * _d_max(psd), 0.5 * width,
                    gap + blade_height + heap_height + (layers) * 0.5e-3])
     sc = Scene(bounds=(lo, hi), periodic=(False, periodic, False), gravity=gravity)
     inf = math.inf
@@ -304,65 +403,112 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
     x, r = fill_box(heap_lo, heap_hi, psd, volume_fraction=heap_fraction, rng=seed, periodic=(False, periodic, False),
                     avoid_positions=avoid[0], avoid_radii=avoid[1])
     sc.add_particles(positions=x, radii=r, material=material)
+    g = None
+    if gate:
+        g = _add_gate(sc, wmat, x0=0.0, bottom=-1e-4, top=step_height + heap_height + 2 * _d_max(psd),
+                      lift=hi[2] - lo[2] + 2 * heap_height + 1e-3)
     return SpreadingStudy(scene=sc, recoater="blade", motion=blade_motion, platform_motion=platform, material=material,
                           psd=psd, gap=gap, speed=blade_speed, spin=0.0, plate_length=plate_length, width=width,
                           heap_lo=heap_lo, heap_hi=heap_hi, heap_fraction=heap_fraction, recoater_start=x_start,
                           layers=layers, layer_thickness=layer_thickness, seed=seed, lift=2 * gap + heap_height,
-                          periodic=periodic)
+                          periodic=periodic, gate=g)
 
 
 def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, roller_diameter: float = 3e-3,
                  angular_velocity: float = -2 * math.pi * 100 / 60, plate_length: float = 2e-3, width: float = 0.3e-3,
                  heap_length: float = 0.6e-3, heap_height: float = 0.4e-3, heap_fraction: float = 0.3,
                  layers: int = 1, layer_thickness: float | None = None, wall_material: Material | None = None,
-                 periodic: bool = True, seed: int = 0, gravity=(0.0, 0.0, -9.81)) -> SpreadingStudy:
+                 periodic: bool = True, seed: int = 0, gravity=(0.0, 0.0, -9.81), gate: bool = True,
+                 feed: str = "heap", dose_factor: float = 2.0, piston_speed: float = 0.05) -> SpreadingStudy:
     """A roller translating at ``roller_speed`` [m/s] along +x and spinning at ``angular_velocity``
     [rad/s] about +y (seed 002). With the roller moving along +x, ω > 0 is forward rolling (bottom
     surface speed V − ωR); counter-rotation (seed 002) is ω < 0 (bottom surface speed V + |ω|R). The
     default −100 rpm is counter-rotating. The roller is an exact analytic cylinder, infinite along y.
+
+    ``feed="heap"``: a heap on a feed plate ahead of the roller (held by a gate until the stroke, as in
+    :func:`blade_scene`), re-dosed between layers. ``feed="piston"``: seed 002's feed box, a pocket
+    ``heap_length`` long [m] between the roller's start and the build platform, filled with powder; its
+    piston rises before every pass by ``dose_factor`` × layer volume / pocket length (the first rise
+    also lifts the settled powder to the plate level) at ``piston_speed`` [m/s]; no powder is inserted
+    between layers. The pocket is deep enough for all ``layers``.
     """
     layer_thickness = gap if layer_thickness is None else layer_thickness
     wmat = _common(material, psd, gap, roller_speed, plate_length, width, heap_length, heap_height,
                    layer_thickness, layers, wall_material)
     Rr = 0.5 * _check_pos("roller_diameter", roller_diameter)
-    x_start = -heap_length - Rr * 0.6
-    lo = np.array([x_start - Rr - 2e-4, -0.5 * width, -0.5e-3 - layers * layer_thickness])
-    hi = np.array([plate_length + Rr + 4 * gap + 3e-4, 0.5 * width, gap + 2 * Rr + heap_height + layers * 0.5e-3])
-    sc = Scene(bounds=(lo, hi), periodic=(False, periodic, False), gravity=gravity)
+    if feed not in ("heap", "piston"):
+        raise ValueError(f"roller_scene: feed={feed!r} must be 'heap' or 'piston'")
+    dose_factor = _check_pos("dose_factor", dose_factor, "(dimensionless)")
+    piston_speed = _check_pos("piston_speed", piston_speed, "m/s")
+    dmax = _d_max(psd)
     inf = math.inf
+    piston = None
+    if feed == "piston":
+        # pocket [xf0, xf1] × [-depth, 0]; a 3 d_max ridge between the pocket and the platform
+        xf1 = -3 * dmax
+        xf0 = xf1 - heap_length
+        rises = [dose_factor * (gap if k == 0 else layer_thickness) * plate_length / heap_length
+                 for k in range(layers)]
+        depth = 2.2 * sum(rises) + 4 * dmax
+        x_start = xf0 - 2 * dmax - Rr * 0.0
+        floor_lo = -depth - 0.3e-3
+    else:
+        x_start = -heap_length - Rr * 0.6
+        floor_lo = -0.3e-3
+    lo = np.array([x_start - Rr - 2e-4, -0.5 * width, min(-0.5e-3, floor_lo - 1e-4) - layers * layer_thickness])
+    hi = np.array([plate_length + 2 * dmax, 0.5 * width, gap + 2 * Rr + heap_height + layers * 0.5e-3])
+    sc = Scene(bounds=(lo, hi), periodic=(False, periodic, False), gravity=gravity)
     platform = RecoaterMotion()
     sc.add_wall(WallBox(lo=[0.0, -inf, -0.3e-3], hi=[plate_length, inf, 0.0], inside=False), material=wmat,
                 motion=platform, name="platform")
-    sc.add_wall(WallBox(lo=[lo[0] - 1e-4, -inf, -0.3e-3], hi=[0.0, inf, 0.0], inside=False), material=wmat, name="feed")
+    if feed == "piston":
+        sc.add_wall(WallBox(lo=[lo[0] - 1e-4, -inf, floor_lo], hi=[xf0, inf, 0.0], inside=False), material=wmat,
+                    name="feed")
+        sc.add_wall(WallBox(lo=[xf1, -inf, floor_lo], hi=[0.0, inf, 0.0], inside=False), material=wmat,
+                    name="ridge")
+        pm = RecoaterMotion()
+        sc.add_wall(WallBox(lo=[xf0, -inf, floor_lo], hi=[xf1, inf, -depth], inside=False), material=wmat,
+                    motion=pm, name="piston")
+        piston = {"motion": pm, "x0": xf0, "x1": xf1, "rises": rises, "speed": piston_speed, "depth": depth}
+        heap_lo = [xf0 + 2e-6, -0.5 * width, -depth]
+        heap_hi = [xf1 - 2e-6, 0.5 * width, 0.0]
+    else:
+        sc.add_wall(WallBox(lo=[lo[0] - 1e-4, -inf, -0.3e-3], hi=[0.0, inf, 0.0], inside=False), material=wmat,
+                    name="feed")
+        heap_lo = [x_start + Rr * 0.6 + 2e-6, -0.5 * width, 0.0]
+        heap_hi = [-2e-6, 0.5 * width, heap_height]
     center = [x_start, 0.0, gap + Rr]
     rm = RecoaterMotion(center=center, axis=(0, 1, 0))
     sc.add_wall(WallCylinder(center=center, axis=[0, 1, 0], radius=Rr, length=inf), material=wmat, motion=rm,
                 name="roller")
-    heap_lo = [x_start + Rr * 0.6 + 2e-6, -0.5 * width, 0.0]
-    heap_hi = [-2e-6, 0.5 * width, heap_height]
     x, r = fill_box(heap_lo, heap_hi, psd, volume_fraction=heap_fraction, rng=seed, periodic=(False, periodic, False))
     sc.add_particles(positions=x, radii=r, material=material)
+    g = None
+    if gate and feed == "heap":
+        g = _add_gate(sc, wmat, x0=0.0, bottom=-1e-4, top=heap_height + 2 * dmax,
+                      lift=hi[2] - lo[2] + 2 * heap_height + 1e-3)
     st = SpreadingStudy(scene=sc, recoater="roller", motion=rm, platform_motion=platform, material=material, psd=psd,
                         gap=gap, speed=roller_speed, spin=float(angular_velocity), plate_length=plate_length,
                         width=width, heap_lo=heap_lo, heap_hi=heap_hi, heap_fraction=heap_fraction,
-                        recoater_start=x_start + Rr, layers=layers, layer_thickness=layer_thickness, seed=seed,
-                        lift=2 * gap + heap_height, periodic=periodic)
+                        recoater_start=x_start, layers=layers, layer_thickness=layer_thickness, seed=seed,
+                        lift=2 * gap + heap_height, periodic=periodic, gate=g, piston=piston)
     return st
 
 
 def demo_study(*, smoke: bool = False) -> SpreadingStudy:
-    """The built-in default scene: 316L-like steel powder with E reduced to 2.1 GPa (as the seeds do),
-    truncated-normal PSD 60 ± 8 µm (45–80 µm), a blade at 0.2 m/s spreading a 120 µm layer over a
-    plate 2 mm long (smoke: 1 mm) in a periodic strip 0.3 mm wide."""
+    """The built-in default scene: 316L-like steel powder with E reduced to 0.21 GPa (reduced moduli are
+    the seeds' practice too: 2.1 GPa in seed 001), truncated-normal PSD 60 ± 8 µm (45–80 µm), a blade
+    at 0.2 m/s spreading a 150 µm layer (2.5 D) over a plate 2 mm long (smoke: 1 mm) in a periodic
+    strip 0.3 mm wide; the heap sits on a feed step 60 µm high."""
     from .psd import TruncatedNormal
-    steel = Material("316L", density=7980.0, youngs_modulus=2.1e9, poisson_ratio=0.3, restitution=0.5,
+    steel = Material("316L", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.5,
                      friction=0.5, rolling_friction=0.05)
     psd = TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6)
     if smoke:
-        return blade_scene(material=steel, psd=psd, gap=120e-6, blade_speed=0.2, plate_length=1.0e-3,
-                           width=0.3e-3, heap_length=0.6e-3, heap_height=0.5e-3)
-    return blade_scene(material=steel, psd=psd, gap=120e-6, blade_speed=0.2, plate_length=2e-3, width=0.3e-3,
-                       heap_length=1.0e-3, heap_height=0.6e-3)
+        return blade_scene(material=steel, psd=psd, gap=150e-6, blade_speed=0.2, plate_length=1.0e-3,
+                           width=0.3e-3, heap_length=0.8e-3, heap_height=0.7e-3, step_height=60e-6)
+    return blade_scene(material=steel, psd=psd, gap=150e-6, blade_speed=0.2, plate_length=2e-3, width=0.3e-3,
+                       heap_length=1.2e-3, heap_height=0.9e-3, step_height=60e-6)
 
 
 def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=print) -> dict:
@@ -372,8 +518,8 @@ def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=p
     import os
     os.makedirs(out_dir, exist_ok=True)
     st = demo_study(smoke=smoke)
-    from .models import hertz_mindlin
-    sim = st.build(hertz_mindlin())
+    from .models import RollingEPSD, hertz_mindlin
+    sim = st.build(hertz_mindlin(rolling=RollingEPSD()))
     writer = None
     try:
         from .io import WriterHDF5
@@ -384,7 +530,7 @@ def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=p
         pass
     if progress:
         progress(f"taichidem demo: {sim.n_particles} particles, dt = {sim.dt:.3e} s, writing to {out_dir}/")
-    res = st.run(settle_time=0.004 if smoke else 0.01)
+    res = st.run(settle_time=0.02)
     if writer is not None and hasattr(writer, "close"):
         writer.close()
     m = dict(res.metrics)

@@ -37,6 +37,7 @@ def test_roller_moves_as_prescribed_and_drags_powder_forward():
                       angular_velocity=omega, **SMALL)
     sim = st.build(td.models.hertz_mindlin())
     st.settle(max_time=3e-3)
+    st.open_gate()                       # the heap's gate is taken out when the stroke starts
     t0 = sim.time
     s0 = sim.snapshot()
     x0 = dict(zip(s0["id"].tolist(), s0["position"][:, 0]))
