@@ -87,3 +87,39 @@ def test_insert_outside_capacity_or_material_errors():
         sim.insert_particles(positions=[[0, 0, 1e-4]], radii=25e-6, material=other)
     with pytest.raises(ValueError, match="capacity"):
         sim.insert_particles(positions=np.zeros((5, 3)), radii=25e-6, material=POWDER)
+
+
+def test_gate_holds_the_heap_until_the_stroke():
+    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, **SMALL)
+    sim = st.build(td.models.hertz_mindlin())
+    st.settle(max_time=3e-3)
+    s = sim.snapshot()
+    # the gate's face is at x = 0: no sphere may reach beyond it by more than a (tiny, < 1 % R) overlap
+    assert (s["position"][:, 0] + s["radius"]).max() < 0.01 * s["radius"].min()
+    gz = sim.wall_pose("gate")["t"][2]
+    assert gz == 0.0
+    st.open_gate()
+    sim.run(steps=1)
+    # taken out by a pure jump: displaced, no velocity
+    pose = sim.wall_pose("gate")
+    assert pose["t"][2] == pytest.approx(st.gate["open_dz"], rel=1e-12)
+    assert np.all(pose["v"] == 0.0)
+
+
+def test_roller_feed_piston_rises_by_the_dose_and_feeds_the_plate():
+    st = roller_scene(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
+                      feed="piston", plate_length=0.4e-3, width=0.2e-3, heap_length=0.4e-3, dose_factor=1.5)
+    # dose = dose_factor × gap × plate length / pocket length; the pocket holds 2.2 doses + 4 d_max
+    assert st.piston["rises"][0] == pytest.approx(1.5 * 110e-6 * 0.4e-3 / 0.4e-3, rel=1e-12)
+    assert st.piston["depth"] == pytest.approx(2.2 * st.piston["rises"][0] + 4 * 65e-6, rel=1e-12)
+    sim = st.build(td.models.hertz_mindlin())
+    st.settle(max_time=10e-3)           # the loose fill (φ 0.3) needs ≈ 8 ms to fall to φ ≈ 0.6
+    n0 = sim.n_particles
+    st.raise_piston(0)
+    z = sim.wall_pose("piston")["t"][2]
+    # the piston moved up by the dose plus the lift that brings the settled surface to the plate level
+    assert z == pytest.approx(st.piston["raised"], rel=1e-9) and z >= st.piston["rises"][0] * (1 - 1e-9)
+    s = sim.snapshot()
+    top = np.percentile(s["position"][:, 2] + s["radius"], 95)
+    assert top > 0.0                    # powder now stands above the plate level, ready for the roller
+    assert sim.n_particles + sim.n_removed == n0
