@@ -1,0 +1,63 @@
+"""Gallery example seed003_blade_adhesion (GranOO blade, linear spring + constant adhesion): the --smoke run writes its outputs,
+every metric is finite and the particles are accounted for."""
+import importlib.util
+import json
+import math
+import os
+
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+EXAMPLE = os.path.join(HERE, "..", "examples", "seed003_blade_adhesion.py")
+
+
+def load_example():
+    spec = importlib.util.spec_from_file_location("seed003_blade_adhesion", EXAMPLE)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seed003")
+    res = load_example().main(["--smoke", "--out", str(out)])
+    return out, res
+
+
+def test_outputs_exist_and_metrics_finite(smoke):
+    out, res = smoke
+    assert os.path.isfile(out / "results.json")
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["mode"] == "smoke" and on_disk["points"]
+    assert res["figures"] and all(os.path.getsize(out / f) > 0 for f in res["figures"])
+    for p in on_disk["points"]:
+        assert p["metrics"], "no metrics"
+        for k, v in p["metrics"].items():
+            assert isinstance(v, (int, float)) and math.isfinite(v), (k, v)
+        for k in ("packing_fraction", "coordination", "mean_diameter", "max_overlap_rel"):
+            assert k in p["metrics"], k
+        assert 0.0 <= p["metrics"]["packing_fraction"] < 0.75
+        assert p["n_particles"] > 0 and all(s > 0 for s in p["steps"])
+    assert {t["status"] for t in on_disk["trends"]} <= {"PASS", "FAIL", "SKIP"}
+
+
+def test_particles_accounted_for(smoke):
+    # inserted = on the plate + in the heap region + elsewhere in the domain + removed (fell off the end)
+    _, res = smoke
+    for p in res["points"]:
+        for run in p["runs"]:
+            a = run["accounting"]
+            assert a["balanced"], a
+            assert a["inserted"] == a["on_plate"] + a["in_heap"] + a["elsewhere"] + a["removed"]
+            assert a["removed"] > 0 or a["on_plate"] > 0   # the blade moved powder
+
+
+def test_substrate_fixed_and_cells(smoke):
+    # the rough plate's fixed spheres are not counted as powder and the cell profiles have one value per cell
+    _, res = smoke
+    for p in res["points"]:
+        run = p["runs"][0]
+        assert run["accounting"]["fixed"] == run["n_substrate"] > 0
+        n = len(run["cells"]["x_center"])
+        assert n >= 2 and all(len(run["cells"][k]) == n for k in ("phi", "Z", "d_mean", "count"))
