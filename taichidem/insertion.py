@@ -37,6 +37,7 @@ __all__ = [
     "lattice_fill",
     "heap_box",
     "PourSource",
+    "Pour",
     "PourBatch",
     "rain_source",
     "InsertionJammedError",
@@ -853,6 +854,55 @@ class PourSource:
                        partial=True)
         vel = np.tile(np.asarray(self.velocity), (int(ok.sum()), 1))
         return PourBatch(pos[ok], 0.5 * d[ok], vel, d[~ok])
+
+
+class Pour:
+    """An operation that pours a :class:`PourSource` into a running simulation (``sim.add_operation``).
+
+    At every ``trigger`` (default ``Every(time=1e-3)``, simulated seconds) it asks the source for its
+    next batch, avoiding the particles already there, and inserts it with the source's velocity, until
+    ``total`` particles (None: no limit) were inserted. Diameters that did not fit are carried over to
+    the next batch. ``material`` must be one the simulation was built with; the simulation needs the
+    room (``reserve=`` at construction), or insertion raises with the numbers. Attributes:
+    ``inserted`` (particles so far), ``batches`` (list of counts), ``ids`` (new particle ids).
+    """
+
+    def __init__(self, source: PourSource, *, material, trigger=None, total: int | None = None):
+        if not isinstance(source, PourSource):
+            raise TypeError(f"Pour: source={source!r} must be a PourSource")
+        if total is not None:
+            _count("Pour", "total", total)
+        if trigger is None:
+            from .triggers import Every
+            trigger = Every(time=1e-3)
+        self.source, self.material, self.trigger = source, material, trigger
+        self.total = None if total is None else int(total)
+        self.inserted = 0
+        self.batches: list[int] = []
+        self.ids: list[np.ndarray] = []
+        self._carry = np.zeros(0)
+
+    @property
+    def done(self) -> bool:
+        """True once ``total`` particles were inserted."""
+        return self.total is not None and self.inserted >= self.total
+
+    def __call__(self, sim):
+        if self.done:
+            return
+        snap = sim.snapshot()
+        b = self.source.batch(len(self.batches), existing_positions=snap["position"],
+                              existing_radii=snap["radius"], carry_over=self._carry)
+        pos, rad, vel = b.positions, b.radii, b.velocities
+        if self.total is not None and self.inserted + len(rad) > self.total:
+            k = self.total - self.inserted
+            pos, rad, vel = pos[:k], rad[:k], vel[:k]
+        self._carry = b.unplaced_diameters
+        if len(rad):
+            self.ids.append(sim.insert_particles(positions=pos, radii=rad, material=self.material,
+                                                 velocities=vel))
+        self.inserted += len(rad)
+        self.batches.append(int(len(rad)))
 
 
 def rain_source(domain_lo, domain_hi, psd, *, z_bottom, thickness, x_range=None, y_range=None,

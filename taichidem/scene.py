@@ -50,6 +50,7 @@ class Scene:
         self._pos, self._rad, self._vel, self._omg, self._mat, self._fixed = [], [], [], [], [], []
         self.walls: list[WallEntry] = []
         self.pair_overrides: dict = {}
+        self.insert_materials: set = set()      # material indices declared for later insertion
 
     # materials -----------------------------------------------------------------------------------
     def _material_index(self, material: Material) -> int:
@@ -62,6 +63,13 @@ class Scene:
                 return k
         self.materials.append(material)
         return len(self.materials) - 1
+
+    def add_material(self, material: Material) -> int:
+        """Declare a particle material that is not in the scene yet but will be inserted during the run
+        (pouring, dosing): its contact pairs are compiled. Returns its index."""
+        k = self._material_index(material)
+        self.insert_materials.add(k)
+        return k
 
     def set_pair(self, a: Material | str, b: Material | str, **properties) -> None:
         """Override mixed pair properties (e.g. ``friction=0.3``) for materials ``a`` and ``b``

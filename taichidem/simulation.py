@@ -65,7 +65,7 @@ class Simulation:
         pairs = scene.pair_properties()
         self._pairs = pairs
         P = scene.particle_arrays()
-        pm = set(P["material"].tolist())
+        pm = set(P["material"].tolist()) | set(getattr(scene, "insert_materials", ()))
         nm = len(scene.materials)
         self._active_pairs = [[(a in pm) or (b in pm) for b in range(nm)] for a in range(nm)]
         self._tables = self.model._tables(pairs, self._active_pairs)
@@ -473,7 +473,8 @@ class Simulation:
         mi = names.index(material.name)
         if not any(self._active_pairs[mi]):
             raise ValueError(f"Simulation.insert_particles: material {material.name!r} was a wall-only material "
-                             f"at build time; its particle pairs were not compiled")
+                             f"at build time; its particle pairs were not compiled (declare it with scene.add_material before "
+                             f"building)")
         if k == 0:
             return np.zeros(0, np.int64)
         if np.any(~np.isfinite(r)) or np.any(r <= 0):

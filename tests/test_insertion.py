@@ -284,3 +284,25 @@ def test_heap_box_ahead_of_blade(direction):
     assert min_clearance(pos, r, lo, hi, (False, True, False)) >= 0.0
     V = 1e-3 * 1e-3 * 0.6e-3
     assert abs(np.sum(4 / 3 * np.pi * r ** 3) - 0.3 * V) <= 4 / 3 * np.pi * r.max() ** 3
+
+
+def test_pour_operation_inserts_batches_into_a_run():
+    # a periodic box with a floor; 3 batches of 40 spheres poured from a region above it
+    import taichidem as td
+    from taichidem.insertion import Pour
+    mat = td.Material("p", density=2500.0, youngs_modulus=5e7, poisson_ratio=0.3, restitution=0.5, friction=0.5)
+    sc = td.Scene(bounds=([0, 0, 0], [0.6e-3, 0.6e-3, 1.5e-3]), periodic=(True, True, False))
+    sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="floor")
+    sc.add_material(mat)                            # poured later: declare it so its pairs are compiled
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), capacity=200, max_radius=30 * UM)
+    src = PourSource((0, 0, 0.9e-3), (0.6e-3, 0.6e-3, 1.4e-3), Monodisperse(50 * UM), count=40, seed=3,
+                     periodic=(True, True, False))
+    pour = sim.add_operation(Pour(src, material=mat, trigger=td.Every(time=2e-3), total=100))
+    sim.run(until=9e-3)
+    # triggers at 2, 4, 6, 8 ms: 40 + 40 + 20 (total reached) + nothing
+    assert pour.batches == [40, 40, 20, 0][:len(pour.batches)] and pour.inserted == 100
+    assert sim.n_particles + sim.n_removed == 100
+    s = sim.snapshot()
+    assert (s["position"][:, 2] > 0).all()          # nothing fell through the floor
+    ids = np.concatenate(pour.ids)
+    assert len(np.unique(ids)) == 100
