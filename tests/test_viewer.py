@@ -155,3 +155,34 @@ def test_replay_served_and_rendered_by_chromium(run_file, tmp_path):
     assert (diff > 30).mean() > 0.002, "frame 0 and the last frame render the same"
     with socket.socket() as s:      # torn down: the port no longer accepts connections
         assert s.connect_ex(("127.0.0.1", port)) != 0
+
+
+# ---------------------------------------------------------------------- large particle counts
+def test_large_counts_switch_to_points_and_decimate():
+    """Spheres up to SPHERE_LIMIT shown particles, float32 points above, decimated to ≤ POINT_LIMIT."""
+    import time
+
+    import viser
+
+    from taichidem.app import _viewer_scene as VS
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        view = VS.SceneView(server, walls=[], bounds=([0, 0, 0], [1e-2, 1e-2, 1e-2]), first=None)
+        rng = np.random.default_rng(0)
+        times = {}
+        for n, kind, shown in ((20_000, "spheres", 20_000), (150_000, "points", 150_000),
+                               (1_500_000, "points", 750_000)):
+            fr = {"time": 0.0, "step": 0, "position": rng.uniform(0, 1e-2, (n, 3)),
+                  "radius": np.full(n, 2e-5), "speed": rng.uniform(0, 0.1, n).astype(np.float32),
+                  "material": np.zeros(n, np.int32), "walls": {}}
+            t0 = time.perf_counter()
+            view.update(fr)
+            times[n] = time.perf_counter() - t0
+            assert view._kind == kind and view.n_shown == shown
+            # every 2nd particle of 1.5e6: ceil(1.5e6 / 1e6) = 2 → 750,000 ≤ POINT_LIMIT
+            assert view.n_shown <= VS.POINT_LIMIT
+            if kind == "points":
+                assert view._handle.points.dtype == np.float32
+        print("viewer update time [s]:", {k: round(v, 3) for k, v in times.items()})
+    finally:
+        server.stop()
