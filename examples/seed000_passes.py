@@ -39,18 +39,18 @@ D_MEAN = 80e-6
 
 GALLERY = {
     "E": 0.2e9, "dt_fraction": 0.3,
-    "box": {"nx_d": 8, "fill_d": 12, "settle_time": 0.02, "fraction": 0.35},
+    "box": {"nx_d": 8, "fill_d": 12, "settle_time": 0.015, "fraction": 0.35},
     "gamma": [0.0, 1e-3, 5e-3], "mu": [0.0, 0.3, 0.8], "mu_base": 0.3,
-    "passes": {"layers": 4, "plate_length": 1.5e-3, "width": 0.4e-3, "gap": 2 * D_MEAN, "speed": 0.2,
-               "heap_length": 1.0e-3, "heap_height": 0.8e-3, "heap_fraction": 0.33, "settle_time": 6e-3,
+    "passes": {"layers": 4, "plate_length": 1.2e-3, "width": 0.4e-3, "gap": 2 * D_MEAN, "speed": 0.3,
+               "heap_length": 0.8e-3, "heap_height": 0.8e-3, "heap_fraction": 0.33, "settle_time": 4e-3,
                "roller_diameter": 1e-3, "omega_rpm": 200.0},
 }
 SMOKE = {
     "E": 0.2e9, "dt_fraction": 0.3,
-    "box": {"nx_d": 5, "fill_d": 8, "settle_time": 0.006, "fraction": 0.3},
+    "box": {"nx_d": 5, "fill_d": 8, "settle_time": 0.004, "fraction": 0.3},
     "gamma": [0.0, 5e-3], "mu": [0.3], "mu_base": 0.3,
-    "passes": {"layers": 2, "plate_length": 0.6e-3, "width": 0.4e-3, "gap": 2 * D_MEAN, "speed": 0.3,
-               "heap_length": 0.5e-3, "heap_height": 0.5e-3, "heap_fraction": 0.3, "settle_time": 2e-3,
+    "passes": {"layers": 2, "plate_length": 0.4e-3, "width": 0.4e-3, "gap": 2 * D_MEAN, "speed": 0.4,
+               "heap_length": 0.4e-3, "heap_height": 0.5e-3, "heap_fraction": 0.3, "settle_time": 1.5e-3,
                "roller_diameter": 1e-3, "omega_rpm": 200.0, "recoaters": ["blade"]},
 }
 

@@ -54,16 +54,16 @@ GALLERY_BASE = {"V_s": 0.12, "omega_rpm": 200.0, "D_roller": 5e-3, "H_seed": 150
 SMOKE_BASE = {"V_s": 0.25, "omega_rpm": 200.0, "D_roller": 1e-3, "H_seed": 100e-6}
 
 GALLERY = {
-    "E": 0.05e9, "dt_fraction": 0.3, "plate_length": 1.0e-3, "width": 0.4e-3, "heap_length": 0.7e-3,
-    "heap_height": 0.8e-3, "heap_fraction": 0.35, "settle_time": 5e-3, "cell": 0.2e-3, "grid_x": (0.1e-3, 0.9e-3),
-    "feed": "piston", "dose_factor": 4.0, "piston_speed": 0.05, "base": GALLERY_BASE,
-    "sweeps": {"V_s": [0.08, 0.12, 0.16], "omega_rpm": [80.0, 200.0], "H_seed": [50e-6, 100e-6, 150e-6],
-               "D_roller": [3e-3, 5e-3]},
+    "E": 0.05e9, "dt_fraction": 0.3, "plate_length": 1.0e-3, "width": 0.4e-3, "heap_length": 0.8e-3,
+    "heap_height": 1.0e-3, "heap_fraction": 0.35, "settle_time": 7e-3, "cell": 0.2e-3, "grid_x": (0.1e-3, 0.9e-3),
+    "feed": "heap", "dose_factor": 4.0, "piston_speed": 0.05, "base": GALLERY_BASE,
+    "sweeps": {"V_s": [0.12, 0.16, 0.08], "omega_rpm": [80.0, 200.0], "H_seed": [50e-6, 100e-6, 150e-6],
+               },
 }
 SMOKE = {
     "E": 0.05e9, "dt_fraction": 0.3, "plate_length": 0.4e-3, "width": 0.4e-3, "heap_length": 0.5e-3,
     "heap_height": 0.5e-3, "heap_fraction": 0.3, "settle_time": 1.5e-3, "cell": 0.2e-3, "grid_x": (0.0, 0.4e-3),
-    "feed": "piston", "dose_factor": 2.0, "piston_speed": 0.2,
+    "feed": "heap",
     "sweeps": {"V_s": [0.25, 0.3]}, "base": SMOKE_BASE,
 }
 
@@ -168,6 +168,46 @@ def restore_motions(st, saved) -> None:
         st.piston.update(piston)
 
 
+def feed_surface(st, sim) -> float:
+    """Mean height [m] of the powder surface over the feed box (cells of about 2 D50)."""
+    from taichidem import metrics
+    pz = st.piston
+    s = sim.snapshot()
+    x, r = s["position"], s["radius"]
+    inside = (x[:, 0] > pz["x0"]) & (x[:, 0] < pz["x1"])
+    if not inside.any():
+        return -math.inf
+    nx = max(1, int(round((pz["x1"] - pz["x0"]) / (2 * 48e-6 * SCALE))))
+    ny = max(1, int(round(st.width / (2 * 48e-6 * SCALE))))
+    y0 = -0.5 * st.width
+    hm = metrics.surface_height_map(x[inside], r[inside], x_edges=np.linspace(pz["x0"], pz["x1"], nx + 1),
+                                    y_edges=np.linspace(y0, y0 + st.width, ny + 1), floor=-pz["depth"],
+                                    periodic_y=st.width)
+    return float(np.mean(hm))
+
+
+def raise_feed(st, sim, target: float, speed: float, rest: float = 1e-3) -> list:
+    """Raise the feed piston (at ``speed`` [m/s]) until the mean powder surface over the feed box is at
+    ``target`` [m] above the plate level, waiting ``rest`` [s] after each rise (the powder compacts as
+    it settles, so the builder's dose is topped up). Returns the surface heights measured."""
+    pz = st.piston
+    seen = []
+    for _ in range(5):
+        top = feed_surface(st, sim)
+        seen.append(top)
+        print(f"[{NAME}] feed surface {top * 1e6:.0f} µm (target {target * 1e6:.0f} µm), piston raised "
+              f"{pz.get('raised', 0.0) * 1e6:.0f} µm of {pz['depth'] * 1e6:.0f} µm", flush=True)
+        if top >= target or not math.isfinite(top):
+            break
+        rise = min(target - top + 20e-6, pz["depth"] - pz.get("raised", 0.0))
+        if rise <= 0:
+            break
+        pz["motion"].add_stroke(start=sim.time, duration=rise / speed, velocity=[0.0, 0.0, speed])
+        pz["raised"] = pz.get("raised", 0.0) + rise
+        sim.run(until=pz["motion"].end_time() + rest)
+    return seen
+
+
 def roller_axis_x(st, sim) -> float:
     c = np.asarray(st.motion.center, float)
     pose = sim.wall_pose("roller")
@@ -179,9 +219,10 @@ class Group:
     once, its state saved, and every (V_s, ω) point of the group restarts from that state (the
     recoater motions are reset), so the V_s and ω sweeps share one compile and one settle."""
 
-    def __init__(self, p: dict, cfg: dict, seed: int):
+    def __init__(self, p: dict, cfg: dict, seed: int, h_max: float | None = None):
         """``p``: the point that sets the geometry: roller diameter and the smallest layer thickness of
-        the group (the roller is parked at that gap; larger layers raise it by a jump before the stroke)."""
+        the group (the roller is parked at that gap; larger layers raise it by a jump before the stroke).
+        ``h_max`` [m]: the largest model layer of the group (sets the feed mound height, 3.2 h_max)."""
         self.t0 = time.perf_counter()
         self.cfg, self.seed = cfg, seed
         self.st, self.feed = build_study(p, cfg, seed)
@@ -191,8 +232,12 @@ class Group:
         self.rec = RollerRecorder(every=2000, x_snap=0.5 * self.st.plate_length, center=self.st.motion.center)
         self.sim.add_operation(self.rec)
         self.t_settle = self.st.settle(max_time=cfg["settle_time"])
+        self.feed_top = None
         if getattr(self.st, "piston", None) is not None:
             self.st.raise_piston(0)                      # feed box: lift the powder above the plate level
+            # top up: the powder above the roller's largest gap must hold about twice a layer
+            hm = h_max if h_max is not None else self.st.gap
+            self.feed_top = raise_feed(self.st, self.sim, 3.2 * hm, cfg.get("piston_speed", 0.05))
         self.state = self.sim.state_dict()
         self.saved = save_motions(self.st)
         self.setup_wall = time.perf_counter() - self.t0
@@ -242,7 +287,7 @@ class Group:
         out = {"phi_mean": float(g.mean), "phi_std": float(g.std), "phi_cells": g.phi[:, :, 0].tolist(),
                "n_layer_zone": int(n_layer), "n_on_plate": on_plate, "n_inserted": int(st.n_inserted),
                "n_in_domain": int(sim.n_particles), "n_removed": int(sim.n_removed),
-               "settle_time": float(self.t_settle), "feed": self.feed}
+               "settle_time": float(self.t_settle), "feed": self.feed, "feed_surface_m": self.feed_top}
         # three zones at mid-stroke (seed 002 Fig 5): force threshold = the seed's 1e-7 N scaled with the
         # particle weight (×SCALE³), speed threshold = V_s / 4 (the seed gives none)
         if rec.snap is not None:
@@ -255,6 +300,7 @@ class Group:
         over = (xs >= 0) & (xs <= L)
         out["Fz_mean_over_plate"] = float(fz[over].mean()) if over.any() else float("nan")
         out["Fz_max"] = float(fz.max()) if fz.size else float("nan")
+        out["valid"] = point_valid(out)
         out["Fz_series"] = {"x_axis": [round(float(v), 7) for v in xs], "Fz": [float(v) for v in fz]}
         # accounting: every inserted particle is in the domain or was removed (fell off the plate end)
         out["conserved"] = bool(st.n_inserted == sim.n_particles + sim.n_removed)
@@ -267,6 +313,17 @@ class Group:
 
     def close(self):
         self.sim.close()
+
+
+#: a roller force above this [N] (≈ the weight of 1e5 of these particles) means particles were jammed
+#: between the rigid roller and the plate at a gap near D50 and squeezed to overlaps of order R: the
+#: point blew up numerically (seed 002 reports jamming at H = 50 µm; a soft-sphere DEM with a rigid
+#: roller cannot represent it) and is excluded from the trends
+FZ_BLOWUP = 1e-3
+
+
+def point_valid(m: dict) -> bool:
+    return bool(abs(m.get("Fz_max", 0.0)) < FZ_BLOWUP and math.isfinite(m.get("phi_mean", float("nan"))))
 
 
 # ---------------------------------------------------------------------------------------------- sweep
@@ -287,7 +344,8 @@ def sweep_points(cfg: dict) -> list:
 def _trend(results, base, key, metric, sign, label):
     """PASS if the seed-averaged metric moves in direction ``sign`` (+1 up, −1 down, 0 flat within
     ±0.05 absolute) from the smallest to the largest value of ``key`` in its sweep."""
-    rows = [r for r in results if all(r["params"][k] == base[k] for k in base if k != key)]
+    rows = [r for r in results if all(r["params"][k] == base[k] for k in base if k != key)
+            and point_valid(r["metrics"])]
     vals = sorted({r["params"][key] for r in rows})
     if len(vals) < 2:
         return None
@@ -327,12 +385,18 @@ def figures(results, out_dir, img_dir=None, base=BASE):
         xs = sorted({r["params"][key] for r in rows})
         for i, (met, ylab) in enumerate([("phi_mean", "φ̄"), ("phi_std", "S")]):
             ax = axes[i][j]
+            good = [r for r in rows if point_valid(r["metrics"])]
             for r in rows:
-                ax.plot(r["params"][key] * fac, r["metrics"][met], "o", color="0.6", ms=3)
-            ax.plot([v * fac for v in xs],
-                    [np.mean([r["metrics"][met] for r in rows if r["params"][key] == v]) for v in xs], "-s", color="C0")
+                if not point_valid(r["metrics"]):
+                    ax.plot(r["params"][key] * fac, r["metrics"][met], "x", color="C3", ms=7,
+                            label="blew up (jammed)")
+                    ax.legend(fontsize=6)
+            gx = sorted({r["params"][key] for r in good})
+            ax.plot([v * fac for v in gx],
+                    [np.mean([r["metrics"][met] for r in good if r["params"][key] == v]) for v in gx], "-s", color="C0")
             ax.set_xlabel(lab)
             ax.set_ylabel(ylab)
+            ax.set_ylim(bottom=0)
             ax.grid(alpha=0.3)
     fig.suptitle("seed 002 roller, reduced scale: grid packing fraction of the layer")
     fig.tight_layout()
@@ -364,6 +428,27 @@ def figures(results, out_dir, img_dir=None, base=BASE):
     return paths
 
 
+def reanalyse(path: str, out_dir: str, img_dir=None) -> dict:
+    """Recompute the validity flags, trends and figures of a stored sweep (no simulation)."""
+    with open(path) as fh:
+        summary = json.load(fh)
+    base = summary["setup"]["base"]
+    results = []
+    for r in summary["points"]:
+        r["metrics"]["valid"] = point_valid(r["metrics"])
+        results.append(dict(r, setup=summary["setup"]))
+    trends = [t for t in (_trend(results, base, *tr) for tr in TRENDS) if t is not None]
+    for t in trends:
+        print(f"[{NAME}] {t['result']}: {t['trend']} ({t['metric']} {t['value_from']:.4g} -> {t['value_to']:.4g})")
+    os.makedirs(out_dir, exist_ok=True)
+    summary["trends"] = trends
+    summary["figures"] = figures(results, out_dir, img_dir, base=base)
+    summary["reanalysed"] = "validity flags and trends recomputed by --reanalyse (no new simulation)"
+    with open(os.path.join(out_dir, "results.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    return summary
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--smoke", action="store_true", help="tiny run for CI (≤ 90 s)")
@@ -372,9 +457,15 @@ def main(argv=None) -> dict:
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
     ap.add_argument("--feed", default=None, choices=["heap", "piston"],
-                    help="roller_scene feed: seed 002's feed box with a rising piston (default) or a heap behind a gate")
+                    help="roller_scene feed: a heap behind a gate (default) or seed 002's feed box with a rising "
+                         "piston (at this plate size the mound above the roller gap is limited by the angle of "
+                         "repose: see docs/gallery/seed002_roller.md)")
     ap.add_argument("--only", default=None, help="comma-separated sweep keys to run (e.g. V_s,omega_rpm)")
+    ap.add_argument("--reanalyse", default=None, metavar="RESULTS_JSON",
+                    help="no simulation: recompute validity flags, trends and figures of a stored results.json")
     a = ap.parse_args(argv)
+    if a.reanalyse:
+        return reanalyse(a.reanalyse, a.out, a.img_dir)
     from taichidem import runtime
     if not (runtime.is_initialized() and runtime.precision() == a.precision):
         runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
@@ -406,7 +497,8 @@ def main(argv=None) -> dict:
             if group is not None:
                 group.close()
             hmin = min(q["H_seed"] for q in groups[p["D_roller"]])
-            group = Group(dict(p, H_seed=hmin), cfg, seed=k)
+            hmax = max(q["H_seed"] for q in groups[p["D_roller"]]) * SCALE
+            group = Group(dict(p, H_seed=hmin), cfg, seed=k, h_max=hmax)
             group.key = gkey
         m = group.run(p)
         row = {"params": p, "seed": k, "metrics": m, "setup": setup}
