@@ -64,7 +64,7 @@ SCALES = {
     # plate 15 D x periodic width 4 D (seed: 600 D x 10 D); a long, low accumulation bed ahead of the blade
     "gallery": dict(plate_length=15 * D, width=4 * D, heap_length=1.4e-3, heap_height=0.65e-3,
                     heap_fraction=0.35, settle_time=0.004, sample_dt=1e-3),
-    "smoke": dict(plate_length=8 * D, width=4 * D, heap_length=0.55e-3, heap_height=0.42e-3,
+    "smoke": dict(plate_length=6 * D, width=4 * D, heap_length=0.45e-3, heap_height=0.4e-3,
                   heap_fraction=0.33, settle_time=0.003, sample_dt=0.5e-3),
 }
 
@@ -143,11 +143,9 @@ def check_trends(points: list) -> list:
     gs = sorted({r["params"]["gap_D"] for r in points if r["params"]["group"] == "gap_speed"})
     vs = sorted({r["params"]["speed"] for r in points if r["params"]["group"] == "gap_speed"})
     core = [r for r in points if r["params"]["group"] == "gap_speed"]
-    # average only over the speeds run at every gap (and the gaps run at every speed)
+    # gap trends: average over the speeds run at every gap; speed trends: the slowest and fastest of those
     common_v = [v for v in vs if all(_find(core, gap_D=g, speed=v) for g in gs)]
-    common_g = [g for g in gs if all(_find(core, gap_D=g, speed=v) for v in vs)]
     cv = lambda rows: [r for r in rows if r["params"]["speed"] in common_v]  # noqa: E731
-    cg = lambda rows: [r for r in rows if r["params"]["gap_D"] in common_g]  # noqa: E731
     if len(gs) >= 2:
         lo, hi = _mean(cv(_find(core, gap_D=gs[0])), "packing_density"), _mean(cv(_find(core, gap_D=gs[-1])), "packing_density")
         T.append(G.trend("packing density rises with gap", hi > lo,
@@ -157,13 +155,14 @@ def check_trends(points: list) -> list:
                          f"MFR(gap {gs[0]}D) = {lo*1e3:.3g} g/s, MFR(gap {gs[-1]}D) = {hi*1e3:.3g} g/s"))
     else:
         T.append(G.trend("packing density rises with gap", None, "one gap only"))
-    if len(vs) >= 2:
-        lo, hi = _mean(cg(_find(core, speed=vs[0])), "packing_density"), _mean(cg(_find(core, speed=vs[-1])), "packing_density")
+    if len(common_v) >= 2:
+        v0, v1 = common_v[0], common_v[-1]
+        lo, hi = _mean(_find(core, speed=v0), "packing_density"), _mean(_find(core, speed=v1), "packing_density")
         T.append(G.trend("packing density falls with blade speed", hi < lo,
-                         f"PD({vs[0]} m/s) = {lo:.3f}, PD({vs[-1]} m/s) = {hi:.3f} (mean over gaps {common_g} D)"))
-        lo, hi = _mean(cg(_find(core, speed=vs[0])), "mfr_abs"), _mean(cg(_find(core, speed=vs[-1])), "mfr_abs")
+                         f"PD({v0} m/s) = {lo:.3f}, PD({v1} m/s) = {hi:.3f} (mean over gaps {gs} D)"))
+        lo, hi = _mean(_find(core, speed=v0), "mfr_abs"), _mean(_find(core, speed=v1), "mfr_abs")
         T.append(G.trend("mass flow rate rises with blade speed", hi > lo,
-                         f"MFR({vs[0]} m/s) = {lo*1e3:.3g} g/s, MFR({vs[-1]} m/s) = {hi*1e3:.3g} g/s"))
+                         f"MFR({v0} m/s) = {lo*1e3:.3g} g/s, MFR({v1} m/s) = {hi*1e3:.3g} g/s (mean over gaps {gs} D)"))
     else:
         T.append(G.trend("packing density falls with blade speed", None, "one speed only"))
     ref = _find(core, gap_D=REF_GAP, speed=REF_SPEED)
@@ -180,9 +179,10 @@ def check_trends(points: list) -> list:
         a, b = coh[0.0]["metrics"]["packing_density"], coh[1.6e-3]["metrics"]["packing_density"]
         T.append(G.trend("cohesion lowers packing (gamma 0 -> 1.6 mJ/m2)", b < a, f"PD(0) = {a:.3f}, PD(1.6) = {b:.3f}"))
         g = sorted(coh)
-        T.append(G.trend("packing falls with surface energy 1.2 -> 1.6 mJ/m2",
-                         coh[1.6e-3]["metrics"]["packing_density"] < coh[1.2e-3]["metrics"]["packing_density"]
-                         if 1.2e-3 in coh else None,
+        hi2 = [x for x in g if x > 0][-2:]
+        T.append(G.trend(f"packing falls with surface energy {hi2[0]*1e3:g} -> {hi2[-1]*1e3:g} mJ/m2",
+                         coh[hi2[-1]]["metrics"]["packing_density"] < coh[hi2[0]]["metrics"]["packing_density"]
+                         if len(hi2) == 2 else None,
                          ", ".join(f"PD({x*1e3:.1f}) = {coh[x]['metrics']['packing_density']:.3f}" for x in g)))
         ra, rb = coh[0.0]["metrics"].get("repose_deg"), coh[1.6e-3]["metrics"].get("repose_deg")
         T.append(G.trend("cohesion raises the heap repose angle", (rb > ra) if (ra is not None and rb is not None) else None,
@@ -263,7 +263,20 @@ def main(argv=None) -> dict:
                     help="mu_s: 'table' = 0.5 (seed table 4.1, default), 'text' = 0.05 (seed section 4.1)")
     ap.add_argument("--dt-fraction", type=float, default=0.3, help="dt as a fraction of the Rayleigh time")
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
+    ap.add_argument("--only", default="", help="comma-separated groups to run (gap_speed, cor, cohesion, psd; "
+                    "'reference' = the gap 4 D, 0.05 m/s point alone); default: all")
+    ap.add_argument("--from-results", action="store_true",
+                    help="no simulation: re-evaluate the trends and figures of OUT/results.json")
     a = ap.parse_args(argv)
+    if a.from_results:
+        import json
+        path = os.path.join(a.out, "results.json")
+        with open(path) as fh:
+            result = json.load(fh)
+        result["trends"] = check_trends(result["points"])
+        result["figures"] = [os.path.basename(f) for f in figures(result["points"], a.out)]
+        G.write_json(path, result)
+        return result
     import taichidem as td
     from taichidem import runtime
     if not runtime.is_initialized():
@@ -272,13 +285,20 @@ def main(argv=None) -> dict:
     scale = SCALES["smoke" if a.smoke else "gallery"]
     mu = FRICTION_PRESETS[a.friction_preset]
     t0 = time.perf_counter()
+    groups = {g for g in a.only.split(",") if g}
+
+    def wanted(p):
+        is_ref = p["group"] == "gap_speed" and p["gap_D"] == REF_GAP and p["speed"] == REF_SPEED
+        return not groups or p["group"] in groups or ("reference" in groups and is_ref)
     pts = []
     for p in sweep_points(a.smoke):
+        if not wanted(p):
+            continue
         for k in range(a.seeds):
             pts.append(run_point(p, scale, seed=1 + k, friction=mu, dt_fraction=a.dt_fraction))
     # average over seeds: one entry per sweep point with the per-seed rows kept
     merged = []
-    for p in sweep_points(a.smoke):
+    for p in filter(wanted, sweep_points(a.smoke)):
         rows = [r for r in pts if all(r["params"][k] == v for k, v in p.items())]
         keys = sorted(set().union(*[r["metrics"] for r in rows]))
         m = {k: float(np.mean([r["metrics"][k] for r in rows if k in r["metrics"]])) for k in keys}
@@ -291,7 +311,7 @@ def main(argv=None) -> dict:
     figs = figures(merged, a.out)
     wall = time.perf_counter() - t0
     result = {"example": NAME, "seed_file": "001_56a4aa710273bd22.txt", "mode": "smoke" if a.smoke else "gallery",
-              "seeds_per_point": a.seeds, "friction_preset": a.friction_preset, "mu_s": mu,
+              "seeds_per_point": a.seeds, "groups": sorted(groups) or "all", "friction_preset": a.friction_preset, "mu_s": mu,
               "precision": a.precision, "arch": "cpu", "dt_fraction_rayleigh": a.dt_fraction,
               "scale": {k: v for k, v in scale.items()}, "D_nominal_m": D,
               "points": merged, "trends": trends, "figures": [os.path.basename(f) for f in figs],

@@ -23,6 +23,7 @@ import math
 import os
 import sys
 import time
+import warnings
 
 import numpy as np
 
@@ -67,14 +68,13 @@ SCALES = {
     # seed: plate 4 mm x 300 um periodic, ~10000 grains per layer
     "gallery": dict(plate_length=0.5e-3, width=0.15e-3, heap_length=0.5e-3, heap_height=0.24e-3,
                     heap_fraction=0.35, settle_time=0.002, sample_dt=0.4e-3, cells=5),
-    "smoke": dict(plate_length=0.3e-3, width=0.15e-3, heap_length=0.3e-3, heap_height=0.2e-3,
+    "smoke": dict(plate_length=0.25e-3, width=0.15e-3, heap_length=0.25e-3, heap_height=0.18e-3,
                   heap_fraction=0.33, settle_time=0.001, sample_dt=0.4e-3, cells=3),
 }
 
 
 def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: float) -> dict:
     """One pass for ``p`` (speed [m/s], mu, gamma [J/m^2], rough: substrate sphere diameter [m] or 0)."""
-    import warnings
     from taichidem.geometry.builders import rough_substrate
     from taichidem.spreading import blade_scene
     from taichidem.triggers import Every
@@ -108,9 +108,10 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
                               z_range=(0.0, gap))
     acc = G.accounting(st, sim)
     nan_mean = lambda a: float(np.nanmean(a)) if np.isfinite(a).any() else float("nan")  # noqa: E731
+    nan_std = lambda a: float(np.nanstd(a, ddof=1)) if np.isfinite(a).sum() > 1 else float("nan")  # noqa: E731
     m = {"packing_fraction": box["phi_avail"], "packing_fraction_raw": box["phi_box"],
          "substrate_fraction": box["substrate_fraction"], "coordination": nan_mean(cm["Z"][inner]),
-         "mean_diameter": nan_mean(cm["d_mean"][inner]), "phi_cell_std": float(np.nanstd(cm["phi"][inner], ddof=1)),
+         "mean_diameter": nan_mean(cm["d_mean"][inner]), "phi_cell_std": nan_std(cm["phi"][inner]),
          "bed_Rq": lm.get("Rq", float("nan"))}
     s = sampler.summary()
     m.update({"repose_deg": s["repose_deg"], "max_overlap_rel": s["max_overlap_rel"],
@@ -243,6 +244,8 @@ def main(argv=None) -> dict:
                     help="contact stiffness k [N/m] (seed: 0.1 N/m, which overlaps far beyond 1 %% of R here)")
     ap.add_argument("--psd-lo", type=float, default=15e-6, help="lower PSD cut [m] (seed: 7e-6)")
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
+    ap.add_argument("--only", default="", help="comma-separated groups to run (reference, speed, adhesion, "
+                    "friction, roughness); default: all")
     a = ap.parse_args(argv)
     import taichidem as td
     from taichidem import runtime
@@ -252,13 +255,18 @@ def main(argv=None) -> dict:
     scale = SCALES["smoke" if a.smoke else "gallery"]
     t0 = time.perf_counter()
     merged = []
+    groups = {g for g in a.only.split(",") if g}
     for p in sweep_points(a.smoke):
+        if groups and p["group"] not in groups:
+            continue
         rows = [run_point(p, scale, seed=1 + k, stiffness=a.stiffness, lo_cut=a.psd_lo) for k in range(a.seeds)]
         keys = sorted(set().union(*[r["metrics"] for r in rows]))
         m = {k: float(np.mean([r["metrics"][k] for r in rows if k in r["metrics"]])) for k in keys}
         sd = {k: (float(np.std([r["metrics"][k] for r in rows if k in r["metrics"]], ddof=1)) if len(rows) > 1 else None)
               for k in keys}
-        cells = {k: np.nanmean(np.array([r["cells"][k] for r in rows], float), axis=0) for k in rows[0]["cells"]}
+        with warnings.catch_warnings():       # all-NaN cells (no grain) stay NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            cells = {k: np.nanmean(np.array([r["cells"][k] for r in rows], float), axis=0) for k in rows[0]["cells"]}
         merged.append({"params": dict(rows[0]["params"], seed=[r["params"]["seed"] for r in rows]), "metrics": m,
                        "metrics_std_over_seeds": sd, "cells": cells, "runs": rows,
                        "wall_time_s": sum(r["wall_time_s"] for r in rows), "n_particles": rows[0]["n_particles"],
@@ -267,6 +275,7 @@ def main(argv=None) -> dict:
     figs = figures(merged, a.out)
     wall = time.perf_counter() - t0
     result = {"example": NAME, "seed_file": "003_edbaee6be5415005.txt", "mode": "smoke" if a.smoke else "gallery",
+              "groups": sorted(groups) or "all",
               "seeds_per_point": a.seeds, "stiffness_N_per_m": a.stiffness, "seed_stiffness_N_per_m": K_SEED,
               "psd": {"mean": 30e-6, "std": 10e-6, "lo": a.psd_lo, "hi": 70e-6}, "layer_above_substrate_m": LAYER,
               "precision": a.precision, "arch": "cpu", "scale": scale, "points": merged, "trends": trends,
