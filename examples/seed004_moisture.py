@@ -270,8 +270,16 @@ def trends(results):
             a, b = _mean(results, gas, lo, key), _mean(results, gas, hi, key)
             add(f"{lab} rises with RH ({tag})", b > a, {"metric": key, "RH_from": lo, "RH_to": hi, "value_from": a,
                                                        "value_to": b})
+        a, b = _mean(results, gas, lo, "T_x_V1"), _mean(results, gas, hi, "T_x_V1")
+        add(f"bin stress T_x (bin V1, ahead of the blade) rises with RH ({tag})", b > a,
+            {"metric": "T_x_V1", "RH_from": lo, "RH_to": hi, "value_from": a, "value_to": b})
         moist = [rh for rh in rhs if rh > 0]
         if moist and lo == 0:
+            cl = [_mean(results, gas, rh, "in_clusters_pct") for rh in moist]
+            c0 = _mean(results, gas, 0.0, "in_clusters_pct")
+            add(f"particles in bridge clusters: 0 % when dry, 25-75 % once moist ({tag}; looser than the seed's "
+                f">2-contacts rule)", c0 == 0.0 and all(25.0 <= v <= 75.0 for v in cl),
+                {"metric": "in_clusters_pct", "dry": c0, "moist": dict(zip(moist, cl))})
             ag = [_mean(results, gas, rh, "agglomerated_pct") for rh in moist]
             a0 = _mean(results, gas, 0.0, "agglomerated_pct")
             add(f"agglomeration 0 % when dry and 25-75 % once moist ({tag})",
@@ -294,7 +302,7 @@ def figures(results, out_dir, img_dir=None):
     except ImportError:
         return []
     keys = [("void_fraction", "void fraction [-]"), ("Rq", "R_q [µm]"), ("Rku", "R_ku [-]"),
-            ("agglomerated_pct", "agglomerated [%]"), ("mass_flow_rate", "mass flow [mg/s]"), ("T_x_V1", "T_x bin V1 [Pa]")]
+            ("agglomerated_pct", "agglomerated (>2 enduring) [%]"), ("mass_flow_rate", "mass flow [mg/s]"), ("T_x_V1", "T_x bin V1 [Pa]")]
     scale = {"Rq": 1e6, "mass_flow_rate": 1e6}
     fig, axes = plt.subplots(2, 3, figsize=(9.5, 5.4))
     for ax, (k, lab) in zip(axes.ravel(), keys):
@@ -305,6 +313,11 @@ def figures(results, out_dir, img_dir=None):
                 continue
             ys = [_mean(results, gas, rh, k) * scale.get(k, 1.0) for rh in rhs]
             ax.plot([100 * v for v in rhs], ys, "-o", color=c, label="argon 1.5 m/s" if gas else "no gas")
+            if k == "agglomerated_pct":
+                ys = [_mean(results, gas, rh, "in_clusters_pct") for rh in rhs]
+                ax.plot([100 * v for v in rhs], ys, "--^", color=c, ms=4,
+                        label="in clusters (argon)" if gas else "in clusters (no gas)")
+                ax.legend(fontsize=6)
         ax.set_xlabel("RH [%]")
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
@@ -337,6 +350,22 @@ def figures(results, out_dir, img_dir=None):
     return paths
 
 
+def reanalyse(path: str, out_dir: str, img_dir=None) -> dict:
+    """Recompute trends and figures of a stored results.json (no simulation)."""
+    with open(path) as fh:
+        summary = json.load(fh)
+    tr = trends(summary["points"])
+    for t in tr:
+        print(f"[{NAME}] {t['result']}: {t['trend']}")
+    os.makedirs(out_dir, exist_ok=True)
+    summary["trends"] = tr
+    summary["figures"] = figures(summary["points"], out_dir, img_dir)
+    summary["reanalysed"] = "trends and figures recomputed by --reanalyse (no new simulation)"
+    with open(os.path.join(out_dir, "results.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    return summary
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--smoke", action="store_true", help="tiny run for CI (≤ 90 s)")
@@ -344,7 +373,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--seeds", type=int, default=1, help="random seeds (heap packings) per sweep point")
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
+    ap.add_argument("--reanalyse", default=None, metavar="RESULTS_JSON",
+                    help="no simulation: recompute the trends and figures of a stored results.json")
     a = ap.parse_args(argv)
+    if a.reanalyse:
+        return reanalyse(a.reanalyse, a.out, a.img_dir)
     from taichidem import runtime
     if not (runtime.is_initialized() and runtime.precision() == a.precision):
         runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
