@@ -114,6 +114,7 @@ def test_live_drops_instead_of_blocking():
     view.max_fps = None
     view(s)                                   # slot still holds the first frame: dropped
     assert (view.frames_pushed, view.frames_dropped) == (1, 5)
+    view.finalize(s)                          # what Simulation.close() calls: must not raise
 
 
 # ---------------------------------------------------------------------- replay in a real browser

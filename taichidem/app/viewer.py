@@ -279,7 +279,9 @@ class ViewerOperation:
             self.server.stop()
             self.server = None
 
-    finalize = close
+    def finalize(self, sim=None) -> None:
+        """Called by ``Simulation.close()``: stop the server."""
+        self.close()
 
     def __enter__(self):
         return self
