@@ -50,7 +50,7 @@ SMOKE = {
     "box": {"nx_d": 5, "fill_d": 8, "settle_time": 0.004, "fraction": 0.3},
     "gamma": [0.0, 5e-3], "mu": [0.3], "mu_base": 0.3,
     "passes": {"layers": 2, "plate_length": 0.4e-3, "width": 0.4e-3, "gap": 2 * D_MEAN, "speed": 0.4,
-               "heap_length": 0.4e-3, "heap_height": 0.5e-3, "heap_fraction": 0.3, "settle_time": 1.5e-3,
+               "heap_length": 0.4e-3, "heap_height": 0.5e-3, "heap_fraction": 0.22, "settle_time": 1.5e-3,
                "roller_diameter": 1e-3, "omega_rpm": 200.0, "recoaters": ["blade"]},
 }
 
@@ -182,8 +182,10 @@ def run_passes(cfg, recoater, seed):
                        "n_inserted": int(lm["n_inserted"]), "n_removed": int(lm["n_removed"]),
                        "n_particles": int(lm["n_particles"]), "time": float(lm["time"])})
 
+    # max_radius: later doses draw from the PSD and may hold a sphere larger than any in the first heap
+    # (SpreadingStudy.build does not pass the PSD's upper bound to the Simulation)
     res = st.run(model=contact_model(), settle_time=pc["settle_time"], callback=after_pass,
-                 dt_fraction=cfg["dt_fraction"])
+                 dt_fraction=cfg["dt_fraction"], max_radius=0.5 * float(powder_psd().support()[1]))
     sim = st.sim
     out = {"recoater": recoater, "passes": passes, "steps": int(res.steps), "dt": float(sim.dt),
            "n_particles": int(st.n_inserted), "n_removed": int(sim.n_removed), "dx": dx,
@@ -281,6 +283,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--seeds", type=int, default=1, help="random seeds per sweep point")
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
     ap.add_argument("--skip-passes", action="store_true", help="only the packed beds (i)")
+    ap.add_argument("--beds-from", default=None, metavar="JSON",
+                    help="take the packed beds (i) from a stored results(_partial).json instead of running them")
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
     a = ap.parse_args(argv)
     from taichidem import runtime
@@ -296,7 +300,11 @@ def main(argv=None) -> dict:
     t_all = time.perf_counter()
     pts = [(cfg["mu_base"], g) for g in cfg["gamma"]] + [(m, 0.0) for m in cfg["mu"] if (m, 0.0) != (cfg["mu_base"], 0.0)]
     beds = []
-    for k in range(a.seeds):
+    if a.beds_from:
+        with open(a.beds_from) as fh:
+            beds = json.load(fh)["beds"]
+        print(f"[{NAME}] packed beds read from {a.beds_from} ({len(beds)} points, not re-run)")
+    for k in range(0 if a.beds_from else a.seeds):
         bs = BedStudy(cfg, seed=k)
         for mu, g in pts:
             m = bs.run(mu, g)
