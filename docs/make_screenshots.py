@@ -43,10 +43,20 @@ def screenshot(url, out, size=(1280, 800), budget_ms=12000):
     return a
 
 
+def replay_shot(serve_replay, run_path, out):
+    rs = serve_replay(run_path, port=0, block=False, verbose=False)
+    try:
+        rs.frame_slider.value = int(0.8 * (rs.run.n_frames - 1))
+        screenshot(rs.url, os.path.join(out, "replay.png"))
+    finally:
+        rs.stop()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--full", action="store_true", help="the full-size demo scene (default: smoke size)")
     ap.add_argument("--out", default=os.path.join(HERE, "img"))
+    ap.add_argument("--replay-only", metavar="RUN_H5", help="only photograph the replay of this run file")
     args = ap.parse_args(argv)
     if CHROMIUM is None:
         sys.exit("chromium not found (apt-get install -y chromium)")
@@ -58,6 +68,9 @@ def main(argv=None):
     from taichidem.spreading import demo_study
     td.init(arch="cpu")
     os.makedirs(args.out, exist_ok=True)
+    if args.replay_only:
+        replay_shot(serve_replay, args.replay_only, args.out)
+        return
     work = tempfile.mkdtemp(prefix="taichidem-shots-")
     st = demo_study(smoke=not args.full)
     sim = st.build(hertz_mindlin(rolling=RollingEPSD()))
@@ -77,12 +90,7 @@ def main(argv=None):
     sim.run(until=t1)
     sim.close()
     view.close()
-    rs = serve_replay(run_path, port=0, block=False, verbose=False)
-    try:
-        rs.frame_slider.value = int(0.8 * (rs.run.n_frames - 1))
-        screenshot(rs.url, os.path.join(args.out, "replay.png"))
-    finally:
-        rs.stop()
+    replay_shot(serve_replay, run_path, args.out)
     shutil.rmtree(work, ignore_errors=True)
     _ = writer
 

@@ -187,3 +187,18 @@ def test_large_counts_switch_to_points_and_decimate():
         print("viewer update time [s]:", {k: round(v, 3) for k, v in times.items()})
     finally:
         server.stop()
+
+
+def test_replay_plot_ranges_have_no_nan_and_cover_tiny_or_constant_series():
+    """uPlot takes NaN into its range and then draws nothing: the marker series must be NaN-free and
+    the fixed y range must contain the data (energies of 1e-12 J, a constant particle count)."""
+    R = V.ReplayServer
+    for y in (np.array([1e-12, 3e-12, 2e-12]), np.full(4, 448.0), np.array([0.0, np.nan, 1.0])):
+        lo, hi = R._y_range(y)
+        f = y[np.isfinite(y)]
+        assert lo < f.min() <= f.max() < hi
+        for k in range(len(y)):
+            m = R._marker(y, k, hi)
+            assert np.all(np.isfinite(m))
+            shown = (m >= lo) & (m <= hi)             # only the current frame lies inside the range
+            assert shown.sum() == (1 if np.isfinite(y[k]) else 0) and (not shown.any() or shown[k])

@@ -373,20 +373,43 @@ class ReplayServer:
             return
         with gui.add_folder("Observables", order=2):
             for name, y in series[:6]:
+                # scale tiny or huge values (energies of 1e-12 J) by a power of 1000 so the axis
+                # labels (uPlot's default format) are readable; the factor is in the title
+                f = np.abs(y[np.isfinite(y)])
+                big = float(f.max()) if len(f) else 0.0
+                ex = int(3 * np.floor(np.log10(big) / 3)) if big > 0 else 0
+                if ex != 0:
+                    y = y / 10.0 ** ex
+                    name = f"{name} [×1e{ex}]"
+                lo, hi = self._y_range(y)
                 h = gui.add_uplot(
-                    (t, y, self._marker(y, 0)),
+                    (t, y, self._marker(y, 0, hi)),
                     (uplot.Series(label="t [ms]"),
                      uplot.Series(label=name, stroke="#3070b0", width=1.5),
                      uplot.Series(label="frame", stroke="#d03020", width=0,
                                   points={"show": True, "size": 9, "fill": "#d03020"})),
-                    title=name, scales={"x": {"time": False}}, aspect=2.0,
-                    legend={"show": False})
-                self._plots.append((h, t, y))
+                    title=name, scales={"x": {"time": False}, "y": {"auto": False, "range": [lo, hi]}},
+                    aspect=2.0, legend={"show": False})
+                self._plots.append((h, t, y, hi))
 
     @staticmethod
-    def _marker(y, k):
-        m = np.full(len(y), np.nan)
-        if 0 <= k < len(y):
+    def _y_range(y):
+        """Fixed y range of a plot: the finite data padded by 5 % (tiny values like energies of 1e-12 J
+        and constant series included)."""
+        f = y[np.isfinite(y)]
+        if len(f) == 0:
+            return 0.0, 1.0
+        lo, hi = float(f.min()), float(f.max())
+        pad = 0.05 * (hi - lo) if hi > lo else max(0.05 * abs(lo), 1e-300)
+        return lo - pad, hi + pad
+
+    @staticmethod
+    def _marker(y, k, hi):
+        # the current-frame marker series: y[k] at k and, elsewhere, a value far above the fixed y
+        # range (clipped, so not drawn). NaN gaps would poison uPlot's range and blank the plot.
+        span = abs(hi) + 1.0
+        m = np.full(len(y), hi + 1e6 * span)
+        if 0 <= k < len(y) and np.isfinite(y[k]):
             m[k] = y[k]
         return m
 
@@ -396,8 +419,8 @@ class ReplayServer:
             return
         self.frame_index = k
         self.view.update(self._load(k))
-        for h, t, y in self._plots:
-            h.data = (t, y, self._marker(y, k))
+        for h, t, y, hi in self._plots:
+            h.data = (t, y, self._marker(y, k, hi))
 
     def set_frame(self, k: int) -> None:
         """Show frame ``k`` (through the slider, so every browser follows)."""
