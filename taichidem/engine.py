@@ -24,22 +24,36 @@ __all__ = ["Engine", "NeighbourStore"]
 
 @ti.data_oriented
 class NeighbourStore:
-    """CSR neighbour entries (current and previous build) with per-entry contact history."""
+    """CSR neighbour entries (current and previous build) with per-entry contact history.
 
-    def __init__(self, capacity: int, hsize: int, real):
+    With the pair buffer (``pairbuf``), each row holds first the entries the particle owns (partner
+    index greater, or a fixed partner without a row), then the others; ``mate[k]`` of a non-owned entry
+    is the partner's owned entry of the same pair. Per owned entry: the pair force on the owner ``pf``,
+    ``pm = n x F_t`` (the torque on either side is ``-R pm``) and ``act`` (1: evaluated in range this
+    step, so ``pf``/``pm`` are valid and the history may be non-zero; 0: out of range, history zero).
+    The history of a non-owned entry is only brought up to date (mirrored from its mate) by
+    :meth:`Engine.k_sync_hist`, before a rebuild, a contact report or a checkpoint."""
+
+    def __init__(self, capacity: int, hsize: int, real, pairbuf: bool = False):
         self.capacity = int(capacity)
         self.j = ti.field(ti.i32, self.capacity)
         self.pid = ti.field(ti.i32, self.capacity)
         self.hist = ti.Vector.field(hsize, real, self.capacity)
         self.pid_old = ti.field(ti.i32, self.capacity)
         self.hist_old = ti.Vector.field(hsize, real, self.capacity)
+        self.pairbuf = bool(pairbuf)
+        if self.pairbuf:
+            self.pf = ti.Vector.field(3, real, self.capacity)
+            self.pm = ti.Vector.field(3, real, self.capacity)
+            self.mate = ti.field(ti.i32, self.capacity)
+            self.act = ti.field(ti.i32, self.capacity)
 
 
 @ti.data_oriented
 class Engine:
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
                  cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
-                 mesh_bin_size: float = 1e-4):
+                 mesh_bin_size: float = 1e-4, pair_buffer=None):
         self.real = real
         self.N = int(capacity)
         self.model = model
@@ -49,6 +63,15 @@ class Engine:
         self.rotation = bool(model.needs_rotation)
         self.H = max(1, model.history_size)
         self.has_history = model.history_size > 0
+        # pair buffer: each pair evaluated once (by its owner) and gathered with the opposite sign by
+        # the partner; only for models whose terms are pair-symmetric (no per-side torque)
+        if pair_buffer is None:
+            pair_buffer = bool(model.pair_symmetric)
+        if pair_buffer and not model.pair_symmetric:
+            raise ValueError("Engine: pair_buffer=True needs a model whose terms are all pair-symmetric "
+                             "(rolling and twisting terms are evaluated from both sides)")
+        self.pairbuf = bool(pair_buffer)
+        self.parity = tuple(model.history_parity()) if self.pairbuf else ()
         self.lo = [float(v) for v in lo]
         self.hi = [float(v) for v in hi]
         self.L = [h - l for l, h in zip(self.lo, self.hi)]
@@ -94,6 +117,7 @@ class Engine:
         self.cell = ti.field(ti.i32, N)
         self.perm = ti.field(ti.i32, N)
         self.nb_cnt = ti.field(ti.i32, N)
+        self.nb_own = ti.field(ti.i32, N)      # owned entries at the start of each row (pair buffer)
         self.nb_start = ti.field(ti.i32, N + 1)
         self.nb_start_old = ti.field(ti.i32, N + 1)
         self.cell_start = ti.field(ti.i32, self.NC + 1)
@@ -131,6 +155,9 @@ class Engine:
         self.meshes = [w for w in self.wall_objs if getattr(w, "kind", "") == "mesh"]
         for msh in self.meshes:
             msh._allocate(N, real, self.H, mesh_bin_size)
+
+    def new_store(self, capacity: int) -> NeighbourStore:
+        return NeighbourStore(capacity, self.H, self.real, self.pairbuf)
 
     # ------------------------------------------------------------------ helpers
     @ti.func
@@ -237,11 +264,15 @@ class Engine:
         xa = self.x[a]
         ra = self.r[a]
         cnt = 0
+        cown = 0
         base = 0
+        nown = 0
         pa = 0
         if ti.static(fill):
             base = self.nb_start[a]
             pa = self.perm[a]
+            if ti.static(self.pairbuf):
+                nown = self.nb_own[a]
         c, out = self.cell_coords(xa)
         for ox in ti.static(self.offs[0]):
             for oy in ti.static(self.offs[1]):
@@ -261,8 +292,13 @@ class Engine:
                                 d = self.min_image(self.x[b] - xa)
                                 cut = ra + self.r[b] + self.cut_extra
                                 if d.dot(d) < cut * cut:
+                                    own = 1
+                                    if ti.static(self.pairbuf):
+                                        own = ti.select(b > a or self.fixed[b] != 0, 1, 0)
                                     if ti.static(fill):
                                         k = base + cnt
+                                        if ti.static(self.pairbuf):
+                                            k = ti.select(own != 0, base + cown, base + nown + cnt - cown)
                                         s.j[k] = b
                                         pb = self.pid[b]
                                         s.pid[k] = pb
@@ -273,16 +309,18 @@ class Engine:
                                                     h = s.hist_old[ko]
                                         s.hist[k] = h
                                     cnt += 1
-        return cnt
+                                    cown += own
+        return cnt, cown
 
     @ti.kernel
     def k_count(self, s: ti.template()) -> ti.i32:
         n = self.np_[None]
         for a in range(n):
-            cnt = 0
+            cnt, cown = 0, 0
             if self.fixed[a] == 0:
-                cnt = self._scan_cells(a, s, False)
+                cnt, cown = self._scan_cells(a, s, False)
             self.nb_cnt[a] = cnt
+            self.nb_own[a] = cown
         acc = 0
         ti.loop_config(serialize=True)
         for a in range(n):
@@ -300,6 +338,48 @@ class Engine:
                 self._scan_cells(a, s, True)
         self.n_built[None] = n
         self.maxdisp[None] = 0.0
+
+    @ti.kernel
+    def k_mate(self, s: ti.template()):
+        """Pair buffer: owned-entry counts (rows are partitioned: owned entries first), the mate of every
+        non-owned entry, and ``act = 1`` on every owned entry (its history may be non-zero)."""
+        n = self.n_built[None]
+        for a in range(n):
+            c = 0
+            if self.fixed[a] == 0:
+                for k in range(self.nb_start[a], self.nb_start[a + 1]):
+                    b = s.j[k]
+                    if b > a or self.fixed[b] != 0:
+                        c += 1
+            self.nb_own[a] = c
+        for a in range(n):
+            if self.fixed[a] == 0:
+                s0 = self.nb_start[a]
+                for k in range(s0, s0 + self.nb_own[a]):
+                    s.act[k] = 1
+                for k in range(s0 + self.nb_own[a], self.nb_start[a + 1]):
+                    b = s.j[k]
+                    q = -1
+                    for kb in range(self.nb_start[b], self.nb_start[b] + self.nb_own[b]):
+                        if s.j[kb] == a:
+                            q = kb
+                    s.mate[k] = q
+
+    @ti.kernel
+    def k_sync_hist(self, s: ti.template()):
+        """Pair buffer: mirror the history of every owned entry into its non-owned mate entry."""
+        n = self.n_built[None]
+        for a in range(n):
+            if self.fixed[a] == 0:
+                for k in range(self.nb_start[a] + self.nb_own[a], self.nb_start[a + 1]):
+                    q = s.mate[k]
+                    h = ti.Vector([0.0] * self.H, dt=self.real)
+                    if q >= 0:
+                        h = s.hist[q]
+                    for i in ti.static(range(len(self.parity))):
+                        if ti.static(self.parity[i] < 0):
+                            h[i] = -h[i]
+                    s.hist[k] = h
 
     @ti.kernel
     def k_copy_old(self, src: ti.template(), dst: ti.template(), count: ti.i32):
@@ -351,6 +431,67 @@ class Engine:
         return F, T
 
     @ti.func
+    def _pair_eval(self, a, s: ti.template()):
+        """Pair buffer, pass 1: evaluate each pair owned by ``a`` once, into ``pf``/``pm``/``act``."""
+        xa, va, ra = self.x[a], self.vp[a], self.r[a]
+        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.rotation):
+            wa = self.wp[a]
+        Ia = 0.4 * self.m[a] * ra * ra
+        for k in range(self.nb_start[a], self.nb_start[a] + self.nb_own[a]):
+            b = s.j[k]
+            d = self.min_image(xa - self.x[b])
+            rb = self.r[b]
+            d2 = d.dot(d)
+            cut = ra + rb + ti.static(self.reach)
+            inr = 0
+            # squared-distance test first (most entries are out of range); the margin keeps the exact
+            # test below decisive, so the in-range decision is the same as without it
+            if d2 < cut * cut * ti.static(1.0 + 1e-4):
+                dist = ti.sqrt(d2)
+                delta = ra + rb - dist
+                if delta > -self.reach and dist > 0:
+                    inr = 1
+                    n = d / dist
+                    wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                    if ti.static(self.rotation):
+                        wb = self.wp[b]
+                    vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
+                    Rs = ra * rb / (ra + rb)
+                    ms = 1.0 / (self.inv_m[a] + self.inv_m[b])
+                    c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
+                    c, h = self.model.evaluate(c, s.hist[k])
+                    s.hist[k] = h
+                    s.pf[k] = c.fn * n + c.ft
+                    s.pm[k] = n.cross(c.ft)
+                    s.act[k] = 1
+            if not inr:
+                if s.act[k]:
+                    if ti.static(self.has_history):
+                        s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
+                    s.act[k] = 0
+
+    @ti.func
+    def _pair_gather(self, a, s: ti.template()):
+        """Pair buffer, pass 2: sum the pair forces of ``a``'s row (owned: +, non-owned: - of the mate)."""
+        ra = self.r[a]
+        F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        s0 = self.nb_start[a]
+        so = s0 + self.nb_own[a]
+        for k in range(s0, so):
+            if s.act[k]:
+                F += s.pf[k]
+                T -= ra * s.pm[k]
+        for k in range(so, self.nb_start[a + 1]):
+            q = s.mate[k]
+            if q >= 0:
+                if s.act[q]:
+                    F -= s.pf[q]
+                    T -= ra * s.pm[q]
+        return F, T
+
+    @ti.func
     def _wall_forces(self, a, sidx):
         xa, va, ra = self.x[a], self.vp[a], self.r[a]
         wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
@@ -392,7 +533,12 @@ class Engine:
 
     @ti.func
     def _particle_forces(self, a, s: ti.template(), sidx, g):
-        F, T = self._pair_forces(a, s)
+        F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.pairbuf):
+            F, T = self._pair_gather(a, s)
+        else:
+            F, T = self._pair_forces(a, s)
         if ti.static(self.nw > 0):
             Fw, Tw = self._wall_forces(a, sidx)
             F += Fw
@@ -428,13 +574,24 @@ class Engine:
         dt = self.dt[None]
         g = ti.Vector(self.gravity, dt=self.real)
         self._zero_reactions()
-        for a in range(n):
-            if self.fixed[a] == 0:
-                self._particle_forces(a, s, sidx, g)
-        if ti.static(kick > 0):
+        if ti.static(self.pairbuf):
             for a in range(n):
                 if self.fixed[a] == 0:
-                    self._kick(a, dt, drift)
+                    self._pair_eval(a, s)
+            # the gather reads only a's own row and state: forces and kick fuse into one loop
+            for a in range(n):
+                if self.fixed[a] == 0:
+                    self._particle_forces(a, s, sidx, g)
+                    if ti.static(kick > 0):
+                        self._kick(a, dt, drift)
+        else:
+            for a in range(n):
+                if self.fixed[a] == 0:
+                    self._particle_forces(a, s, sidx, g)
+            if ti.static(kick > 0):
+                for a in range(n):
+                    if self.fixed[a] == 0:
+                        self._kick(a, dt, drift)
 
     @ti.kernel
     def k_multi(self, s: ti.template(), s0: ti.i32, kk: ti.i32, half_skin: ti.f64) -> ti.i32:
@@ -453,6 +610,10 @@ class Engine:
                     stop = sidx
                 else:
                     self._zero_reactions()
+                    if ti.static(self.pairbuf):
+                        for a in range(n):
+                            if self.fixed[a] == 0:
+                                self._pair_eval(a, s)
                     for a in range(n):
                         if self.fixed[a] == 0:
                             self._particle_forces(a, s, sidx, g)

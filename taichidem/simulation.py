@@ -45,12 +45,15 @@ class Simulation:
     body_forces: extra per-particle forces (e.g. ``models.GasDrag``): objects with ``_prepare(sim)``
         (allocate fields), ``_update(sim)`` (called after every neighbour rebuild) and a ``@ti.func
         force(engine, a)`` returning the force [N] on particle ``a``.
+    pair_buffer: evaluate each particle pair once and apply it to both partners (``None``, the
+        default: whenever every term of the model is pair-symmetric, see ``models.Term.pair_symmetric``;
+        ``False``: evaluate every pair from both sides, as models with rolling or twisting need).
     """
 
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
-                 pose_block: int = 128, body_forces=(), serial_below: int = 1500):
+                 pose_block: int = 128, body_forces=(), serial_below: int = 1500, pair_buffer=None):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
@@ -96,7 +99,8 @@ class Simulation:
                              n_materials=self.n_materials, lo=scene.lo, hi=scene.hi, periodic=per,
                              gravity=scene.gravity, cell_size=2 * self.r_max + self.skin + self.reach,
                              cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block,
-                             body_forces=body_forces, mesh_bin_size=2 * (self.r_max + self.skin + self.reach))
+                             body_forces=body_forces, mesh_bin_size=2 * (self.r_max + self.skin + self.reach),
+                             pair_buffer=pair_buffer)
         self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
         self._mesh_ref = {}
         self.body_forces = tuple(body_forces)
@@ -111,7 +115,7 @@ class Simulation:
         self.n_removed = 0
         self.n_rebuilds = 0
         self.operations = []        # [operation, trigger, next_step]
-        self._store = NeighbourStore(1, self.engine.H, self.real)
+        self._store = self.engine.new_store(1)
         self._upload(P)
         self._set_poses(np.array([0.0]))
         self._rebuild(initial=True)
@@ -216,6 +220,7 @@ class Simulation:
         e = self.engine
         n_before = int(e.np_[None])
         old_total = int(e.total[None])
+        self._sync_history()
         e.k_save_old(self._store)
         n_keep = int(e.k_sort())
         e.k_permute()
@@ -228,11 +233,13 @@ class Simulation:
         total = int(e.k_count(self._store))
         if total > self._store.capacity:
             new_cap = int(max(1.5 * total, 12 * self.capacity, 1024))
-            new = NeighbourStore(new_cap, e.H, self.real)
+            new = e.new_store(new_cap)
             if old_total > 0 and self._store.capacity > 1:
                 e.k_copy_old(self._store, new, old_total)
             self._store = new
         e.k_fill(self._store)
+        if e.pairbuf:
+            e.k_mate(self._store)
         self.n_rebuilds += 1
         for wi, msh in self._meshes:
             R, t = self._pose_at(wi)
@@ -352,6 +359,13 @@ class Simulation:
         self.wall_time += _time.perf_counter() - t0
         return self
 
+    def _sync_history(self):
+        """With the pair buffer, only the owner entry of a pair keeps its history up to date: mirror it
+        into the partner's entry (before a rebuild, a contact report or a checkpoint)."""
+        e = self.engine
+        if e.pairbuf and e.has_history and int(e.total[None]) > 0:
+            e.k_sync_hist(self._store)
+
     def _advance(self, k: int):
         e = self.engine
         half_skin = 0.5 * self.skin
@@ -438,6 +452,7 @@ class Simulation:
         on, oft = np.zeros((M, 3), nr), np.zeros((M, 3), nr)
         fl = np.zeros(M, np.int32)
         if M:
+            self._sync_history()
             e.k_contacts(self._store, oi, oj, od, on, ofn, oft, fl)
         rank = np.empty(len(order), np.int64)
         rank[order] = np.arange(len(order))
@@ -522,6 +537,7 @@ class Simulation:
         e = self.engine
         st = {"fields": {k: getattr(e, k).to_numpy() for k in self._ENGINE_FIELDS}}
         M = int(e.total[None])
+        self._sync_history()
         st["store"] = {"j": self._store.j.to_numpy()[:M], "pid": self._store.pid.to_numpy()[:M],
                        "hist": self._store.hist.to_numpy()[:M]}
         st["meshes"] = {str(wi): {"cand": m.cand.to_numpy(), "cnt": m.cnt.to_numpy(), "hist": m.hist.to_numpy(),
@@ -550,10 +566,20 @@ class Simulation:
             fld.from_numpy(np.ascontiguousarray(arr))
         M = int(sc["total"])
         if M > self._store.capacity:
-            self._store = NeighbourStore(int(max(1.5 * M, 1024)), e.H, self.real)
+            self._store = e.new_store(int(max(1.5 * M, 1024)))
+        rows_st = {k: np.asarray(st["store"][k]) for k in ("j", "pid", "hist")}
+        if e.pairbuf and M:
+            # the pair buffer needs each row partitioned, owned entries first (a no-op for checkpoints
+            # written with the pair buffer; a stable reorder for ones written without it)
+            nbs = np.asarray(st["fields"]["nb_start"])[: int(sc["n_built"]) + 1]
+            rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
+            jj = rows_st["j"]
+            own = (jj > rows) | (np.asarray(st["fields"]["fixed"])[jj] != 0)
+            order = np.lexsort((~own, rows))
+            rows_st = {k: v[order] for k, v in rows_st.items()}
         for k in ("j", "pid", "hist"):
             full = getattr(self._store, k).to_numpy()
-            full[:M] = st["store"][k]
+            full[:M] = rows_st[k]
             getattr(self._store, k).from_numpy(full)
         for wi, m in self._meshes:
             d = st["meshes"][str(wi)]
@@ -561,6 +587,8 @@ class Simulation:
             self._mesh_ref[wi] = (np.asarray(d["R0"]), np.asarray(d["t0"]))
         e.np_[None] = int(sc["np"]); e.n_built[None] = int(sc["n_built"])
         e.maxdisp[None] = sc["maxdisp"]; e.total[None] = M
+        if e.pairbuf:
+            e.k_mate(self._store)
         self.step, self.time = int(sc["step"]), float(sc["time"])
         self._next_pid, self.n_removed, self.n_rebuilds = int(sc["next_pid"]), int(sc["n_removed"]), int(sc["n_rebuilds"])
         self.removed = [dict(r) for r in st.get("removed", [])]

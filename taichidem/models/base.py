@@ -64,6 +64,16 @@ class Term:
     needs_rotation: ClassVar[bool] = False
     #: True if the term can attract (normal cohesion or a cohesion term)
     cohesive: ClassVar[bool] = False
+    #: True if evaluating the term from the side of j gives exactly the mirrored result: it reads only
+    #: pair-symmetric inputs (delta, Rs, ms, vn, dt, is_wall, the normal/cohesion outputs) or ones
+    #: that flip sign with the side (n, vt, ft, the history of parity -1), writes no ``c.torque`` and
+    #: does not read ``Ri``, ``Ii``, ``wi`` or ``wrel``. A model whose terms are all pair-symmetric
+    #: is evaluated once per pair (engine pair buffer); otherwise from both sides.
+    pair_symmetric: ClassVar[bool] = False
+
+    def history_parity(self) -> tuple:
+        """Sign of each history real seen from the other side of a pair (+1 symmetric, -1 flips)."""
+        return (1,) * self.history_size
 
     def coefficients(self, pair: PairProperties) -> Sequence[float]:
         """Per-pair coefficients (same order as :attr:`coefficient_names`) from mixed properties."""
@@ -146,6 +156,22 @@ class ContactModel:
     @property
     def cohesive(self) -> bool:
         return any(t.cohesive for t in self.terms)
+
+    @property
+    def pair_symmetric(self) -> bool:
+        """True if every term is pair-symmetric (see :attr:`Term.pair_symmetric`)."""
+        return all(t.pair_symmetric for t in self.terms)
+
+    def history_parity(self) -> tuple:
+        """Sign of each real of the contact history seen from the other side of a pair."""
+        out = ()
+        for t in self.terms:
+            par = tuple(int(v) for v in t.history_parity())
+            if len(par) != t.history_size:
+                raise RuntimeError(f"{type(t).__name__}.history_parity has {len(par)} entries, "
+                                   f"expected {t.history_size}")
+            out += par
+        return out
 
     def required_properties(self) -> dict:
         return {type(t).__name__: tuple(t.requires) for t in self.terms}

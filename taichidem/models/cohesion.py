@@ -85,6 +85,7 @@ class NormalJKR(Term):
     rolling limits use |F_n + 2 F_pull-off|, which stays > 0 on the whole stable branch).
     ``reach`` = |δ_c| for the largest R* (a sphere against a wall: R* = radius_max).
     """
+    pair_symmetric = True
     slot = "normal"
     requires = ("effective_modulus", "surface_energy")
     coefficient_names = ("E_star", "gamma")
@@ -184,6 +185,7 @@ class NormalDMT(Term):
     ``bond = 1`` while the attraction acts; ``fn_off += 4πγR*`` so the friction limits see the Hertz
     part. No history. ``reach = gap``.
     """
+    pair_symmetric = True
     slot = "normal"
     requires = ("effective_modulus", "surface_energy")
     coefficient_names = ("E_star", "gamma")
@@ -233,6 +235,7 @@ class CohesionConstantAdhesion(Term):
     Pair the term with a non-clipping damping (``DampingRestitution(clip=False)``) if the damping must
     not be clipped before the adhesion is added (the clip happens in the damping slot, before cohesion).
     """
+    pair_symmetric = True
     slot = "cohesion"
     requires = ("surface_energy",)
     coefficient_names = ("gamma",)
@@ -271,6 +274,7 @@ class CohesionSJKR(Term):
     known through R*, and recovering it breaks bit-identical pair arithmetic). ``fn -= F``,
     ``fn_off += F``, ``bond = 1``. Not JKR: no pull-off at touch.
     """
+    pair_symmetric = True
     slot = "cohesion"
     cohesive = True
 

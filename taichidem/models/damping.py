@@ -23,6 +23,7 @@ class DampingRestitution(Term):
     force may turn slightly attractive near separation, which also returns the input e exactly.
     For cohesive normal terms (JKR, DMT) the force is never clipped.
     """
+    pair_symmetric = True
     slot = "damping"
     requires = ("restitution",)
     coefficient_names = ("C",)

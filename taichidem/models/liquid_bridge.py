@@ -39,6 +39,7 @@ class CohesionLiquidBridge(Term):
     (valid for size ratios up to 1:100; beyond, a bridge would be cut slightly early by the neighbour
     cut-off).
     """
+    pair_symmetric = True
     slot = "cohesion"
     requires = ("surface_tension", "contact_angle", "liquid_volume")
     coefficient_names = ("gamma_l", "theta", "V_b")

@@ -14,6 +14,7 @@ class NormalHertz(Term):
 
     Needs the pair property ``effective_modulus`` E* [Pa] (from the materials' E and ν).
     """
+    pair_symmetric = True
     slot = "normal"
     requires = ("effective_modulus",)
     coefficient_names = ("E_star",)
@@ -37,6 +38,7 @@ class NormalHertz(Term):
 @ti.data_oriented
 class NormalHooke(Term):
     """Linear spring ``F_n = k δ`` [N] (seed 003, GranOO), with k the pair property ``stiffness`` [N/m]."""
+    pair_symmetric = True
     slot = "normal"
     requires = ("stiffness",)
     coefficient_names = ("k",)

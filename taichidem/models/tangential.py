@@ -23,6 +23,7 @@ class TangentialMindlin(Term):
     cleared when the contact ends. Pair properties: ``effective_shear_modulus`` G* [Pa], ``friction``
     μ [-], ``restitution`` e [-]. Set ``damping=False`` to drop the tangential dashpot.
     """
+    pair_symmetric = True
     slot = "tangential"
     requires = ("effective_shear_modulus", "friction", "restitution")
     coefficient_names = ("G_star", "mu", "C_t")
@@ -31,6 +32,9 @@ class TangentialMindlin(Term):
 
     def __init__(self, *, damping: bool = True):
         self.damping = bool(damping)
+
+    def history_parity(self):
+        return (-1, -1, -1)        # the tangential displacement flips with the side
 
     def coefficients(self, pair):
         ct = -2.0 * math.sqrt(5.0 / 6.0) * beta(pair["restitution"]) if self.damping else 0.0
@@ -72,6 +76,7 @@ class TangentialMindlin(Term):
 class TangentialRegularizedCoulomb(Term):
     """History-free regularised Coulomb friction (seed 003, GranOO):
     ``F_t = -μ tanh(|v_t| / v_reg) |F_n + F_off| v_t/|v_t|`` [N]. ``v_reg`` [m/s] sets the regularisation."""
+    pair_symmetric = True
     slot = "tangential"
     requires = ("friction",)
     coefficient_names = ("mu",)

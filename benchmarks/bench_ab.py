@@ -1,0 +1,95 @@
+"""Side-by-side (A/B) throughput of two versions of taichidem in ONE process, on the cached dense bed.
+
+The machine is shared and noisy, so both versions run in the same process on the same Taichi runtime
+and their timed chunks alternate (A, B, A, B, ...). Version B is the ``taichidem`` on ``sys.path``;
+version A is a copy of another tree's package renamed ``taichidem_base`` (made by this script from
+``--base``, e.g. ``git archive HEAD | tar -x -C /tmp/base``).
+
+    PYTHONPATH=. python benchmarks/bench_ab.py --base /tmp/base --precision f64 --steps 100 --rounds 5
+
+Prints the per-chunk times, the ratio B/A of the summed and of the best chunks, and the largest force
+difference between A and B after the warm-up (same initial state: the same physics must agree to
+round-off). ``--n`` keeps only the n lowest particles of the bed (a smaller settled bed).
+"""
+import argparse
+import importlib
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import bench_throughput as bt  # noqa: E402
+
+
+def load_base(base_dir):
+    tmp = tempfile.mkdtemp(prefix="td_base_")
+    shutil.copytree(os.path.join(base_dir, "taichidem"), os.path.join(tmp, "taichidem_base"))
+    sys.path.insert(0, tmp)
+    return importlib.import_module("taichidem_base")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--base", required=True)
+    ap.add_argument("--precision", default="f64")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--steps", type=int, default=100, help="steps per timed chunk")
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--warmup", type=int, default=50)
+    ap.add_argument("--n", type=int, default=0)
+    ap.add_argument("--only-new", action="store_true")
+    args = ap.parse_args()
+    import warnings
+    warnings.filterwarnings("ignore")
+    import taichidem as tdB
+    tdA = None if args.only_new else load_base(args.base)
+    tdB.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
+    if tdA is not None:
+        tdA.runtime._state.update(initialized=True, arch="cpu", precision=args.precision)
+    x, r = bt.load_bed()
+    if args.n:
+        keep = np.argsort(x[:, 2])[: args.n]
+        x, r = x[keep], r[keep]
+    sims = {}
+    t0 = time.perf_counter()
+    for name, td in (("A", tdA), ("B", tdB)):
+        if td is None:
+            continue
+        sims[name] = td.Simulation(bt._scene(td, x, r), td.models.hertz_mindlin(), dt=bt.DT)
+        sims[name].run(steps=args.warmup)
+    print(f"setup {time.perf_counter() - t0:.1f} s; n = {len(r)}; {bt.machine()}", flush=True)
+    if "A" in sims:
+        sa, sb = sims["A"].snapshot(), sims["B"].snapshot()
+        fs = np.abs(sa["force"]).max()
+        print(f"after warm-up: max |F_A - F_B| / max|F| = {np.abs(sa['force'] - sb['force']).max() / fs:.3e}; "
+              f"max |x_A - x_B| = {np.abs(sa['position'] - sb['position']).max():.3e} m", flush=True)
+    times = {k: [] for k in sims}
+    for _ in range(args.rounds):
+        for k, s in sims.items():
+            t0 = time.perf_counter()
+            s.run(steps=args.steps)
+            times[k].append(time.perf_counter() - t0)
+    n = len(r)
+    for k, ts in times.items():
+        print(f"{k}: chunks [ms/step] " + " ".join(f"{1e3 * t / args.steps:.2f}" for t in ts)
+              + f"  total {n * args.steps * len(ts) / sum(ts) / 1e6:.3f}e6 p-steps/s"
+              + f"  best {n * args.steps / min(ts) / 1e6:.3f}e6", flush=True)
+    if "A" in times:
+        rt = sum(times["B"]) / sum(times["A"])
+        rb = min(times["B"]) / min(times["A"])
+        rm = float(np.median(np.array(times["B"]) / np.array(times["A"])))
+        print(f"RATIO B/A time: total {rt:.3f}  best {rb:.3f}  median-of-pairs {rm:.3f}  "
+              f"(speed-up {1 / rt:.2f}x)", flush=True)
+        sa, sb = sims["A"].snapshot(), sims["B"].snapshot()
+        fs = np.abs(sa["force"]).max()
+        print(f"after timed steps: max |F_A - F_B| / max|F| = {np.abs(sa['force'] - sb['force']).max() / fs:.3e}",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,133 @@
+"""Pair buffer (each pair evaluated once, gathered with ± by both partners) against brute force and
+against the evaluation from both sides."""
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import taichidem as td
+from taichidem.insertion import fill_box
+
+E_Y, NU, RHO = 1e8, 0.3, 2500.0
+L = np.array([0.6e-3, 0.5e-3, 0.55e-3])
+
+
+def _mat(mu=0.5):
+    return td.Material("m", density=RHO, youngs_modulus=E_Y, poisson_ratio=NU, restitution=0.5, friction=mu)
+
+
+def _box(seed=3, grow=1.08, n=2500):
+    """A random polydisperse periodic packing, radii then grown by ``grow`` so that many pairs overlap."""
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(20e-6, 50e-6, n)
+    x, r = fill_box([0, 0, 0], L, d, rng=seed, periodic=(True, True, True))
+    return x, r * grow
+
+
+def _sim(x, r, v=None, w=None, model=None, walls=False, **kw):
+    mat = _mat()
+    per = (True, True, not walls)
+    sc = td.Scene(bounds=([0, 0, 0], L), periodic=per, gravity=(0, 0, -9.81 if walls else 0.0))
+    sc.add_particles(positions=x, radii=r, material=mat, velocities=v, angular_velocities=w)
+    if walls:
+        sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat)
+        sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
+    return td.Simulation(sc, model or td.models.hertz_mindlin(), dt=2e-8, **kw)
+
+
+def _brute_hertz(x, r):
+    """Net Hertz force on every sphere of a static periodic configuration (zero velocity, zero history:
+    damping and friction vanish), by brute force over all overlapping pairs."""
+    Es = E_Y / (2 * (1 - NU ** 2))
+    tree = cKDTree(np.mod(x, L), boxsize=L)
+    pairs = tree.query_pairs(2 * r.max(), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = x[i] - x[j]
+    d -= L * np.round(d / L)
+    dist = np.linalg.norm(d, axis=1)
+    delta = r[i] + r[j] - dist
+    t = delta > 0
+    i, j, d, dist, delta = i[t], j[t], d[t], dist[t], delta[t]
+    Rs = r[i] * r[j] / (r[i] + r[j])
+    fn = 4.0 / 3.0 * Es * np.sqrt(Rs) * delta ** 1.5
+    fv = (fn / dist)[:, None] * d
+    F = np.zeros_like(x)
+    np.add.at(F, i, fv)
+    np.add.at(F, j, -fv)
+    return F, float(fn.max()), int(t.sum())
+
+
+def test_static_forces_equal_brute_force_and_both_sides(f64):
+    x, r = _box()
+    Fref, fscale, npairs = _brute_hertz(x, r)
+    assert npairs > 500
+    got = {}
+    for pb in (True, False):
+        sim = _sim(x, r, pair_buffer=pb)
+        assert sim.engine.pairbuf is pb
+        s = sim.snapshot()
+        got[pb] = s
+        np.testing.assert_allclose(s["force"], Fref, rtol=0, atol=1e-11 * fscale)
+        assert np.abs(s["torque"]).max() == 0.0
+    np.testing.assert_allclose(got[True]["force"], got[False]["force"], rtol=0, atol=1e-13 * fscale)
+
+
+def test_dynamic_run_with_rebuilds_matches_both_sides(f64):
+    """Moving, rotating, frictional spheres between two walls: the pair buffer and the two-sided
+    evaluation agree to round-off, with neighbour rebuilds (history carried over) on the way."""
+    x, r = _box(seed=5, grow=1.02, n=1400)
+    rng = np.random.default_rng(1)
+    v = rng.normal(0, 0.5, x.shape)
+    w = rng.normal(0, 2e4, x.shape)
+    out = {}
+    for pb in (True, False):
+        sim = _sim(x, r, v, w, walls=True, pair_buffer=pb, serial_below=0)
+        sim.run(steps=600)
+        assert sim.n_rebuilds > 2
+        out[pb] = (sim.snapshot(contacts=True), sim)
+    a, b = out[True][0], out[False][0]
+    assert np.abs(a["position"] - b["position"]).max() < 1e-9 * r.min()
+    fs = np.abs(b["contact_normal_force"]).max()
+    assert fs > 0
+    oa = np.lexsort(a["contact_pairs"].T[::-1])     # the order of the list rows may differ
+    ob = np.lexsort(b["contact_pairs"].T[::-1])
+    np.testing.assert_array_equal(a["contact_pairs"][oa], b["contact_pairs"][ob])
+    np.testing.assert_allclose(a["contact_normal_force"][oa], b["contact_normal_force"][ob], rtol=0,
+                               atol=1e-6 * fs)
+    # the tangential history of the reported side (mirrored from the pair owner) is the same
+    assert np.abs(b["contact_tangential_force"]).max() > 0
+    np.testing.assert_allclose(a["contact_tangential_force"][oa], b["contact_tangential_force"][ob], rtol=0,
+                               atol=1e-6 * fs)
+
+
+def test_serial_multi_step_path_bit_identical(f64):
+    x, r = _box(seed=9, grow=1.02, n=1000)
+    rng = np.random.default_rng(2)
+    v = rng.normal(0, 0.5, x.shape)
+    snaps = []
+    for serial_below in (10_000, 0):
+        sim = _sim(x, r, v, walls=True, serial_below=serial_below)
+        assert sim.engine.pairbuf
+        assert sim.serial_steps is (serial_below > 0)
+        sim.run(steps=400)
+        assert sim.n_rebuilds > 1
+        snaps.append(sim.snapshot())
+    for k in ("position", "velocity", "angular_velocity", "force", "torque"):
+        np.testing.assert_array_equal(snaps[0][k], snaps[1][k])
+
+
+def test_models_with_per_side_torque_use_two_sided_evaluation(f64):
+    x, r = _box(seed=4, grow=1.0, n=300)
+    model = td.models.ContactModel(normal=td.models.NormalHertz(), damping=td.models.DampingRestitution(),
+                                   tangential=td.models.TangentialMindlin(),
+                                   rolling=td.models.RollingConstantTorque())
+    assert not model.pair_symmetric
+    mat = td.Material("m", density=RHO, youngs_modulus=E_Y, poisson_ratio=NU, restitution=0.5, friction=0.5,
+                      rolling_friction=0.1)
+    sc = td.Scene(bounds=([0, 0, 0], L), periodic=(True, True, True), gravity=(0, 0, 0))
+    sc.add_particles(positions=x, radii=r, material=mat)
+    assert not td.Simulation(sc, model, dt=2e-8).engine.pairbuf
+    with pytest.raises(ValueError, match="pair-symmetric"):
+        td.Simulation(sc, model, dt=2e-8, pair_buffer=True)
+    assert td.models.hertz_mindlin().history_parity() == (-1, -1, -1)
