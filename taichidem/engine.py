@@ -27,10 +27,12 @@ class NeighbourStore:
     """CSR neighbour entries (current and previous build) with per-entry contact history.
 
     With the pair buffer (``pairbuf``), each row holds first the entries the particle owns (partner
-    index greater, or a fixed partner without a row), then the others; ``mate[k]`` of a non-owned entry
-    is the partner's owned entry of the same pair. Per owned entry: the pair force on the owner ``pf``,
-    ``pm = n x F_t`` (the torque on either side is ``-R pm``) and ``act`` (1: evaluated in range this
-    step, so ``pf``/``pm`` are valid and the history may be non-zero; 0: out of range, history zero).
+    index greater, or a fixed partner without a row), then the others; ``mate[k]`` is the partner's
+    entry of the same pair (-1 for a fixed partner). The owner evaluates the pair and writes, into the
+    partner's (non-owned) entry, the pair force on the owner ``pf`` and ``pm = n x F_t`` (the torque on
+    either side is ``-R pm``), so that the partner reads its own row sequentially. ``act``: on an owned
+    entry, 1 if the pair was in range at the last evaluation (then the history may be non-zero; 0: it
+    is zero); on a non-owned entry, the same flag copied by the owner (``pf``/``pm`` valid).
     The history of a non-owned entry is only brought up to date (mirrored from its mate) by
     :meth:`Engine.k_sync_hist`, before a rebuild, a contact report or a checkpoint."""
 
@@ -46,7 +48,7 @@ class NeighbourStore:
             self.pf = ti.Vector.field(3, real, self.capacity)
             self.pm = ti.Vector.field(3, real, self.capacity)
             self.mate = ti.field(ti.i32, self.capacity)
-            self.act = ti.field(ti.i32, self.capacity)
+            self.act = ti.field(ti.i8, self.capacity)
 
 
 @ti.data_oriented
@@ -118,6 +120,10 @@ class Engine:
         self.perm = ti.field(ti.i32, N)
         self.nb_cnt = ti.field(ti.i32, N)
         self.nb_own = ti.field(ti.i32, N)      # owned entries at the start of each row (pair buffer)
+        if self.pairbuf:
+            # pair buffer: per particle, the sums over its owned pairs of F and of n x F_t (pass 1)
+            self.f_own = ti.Vector.field(3, real, N)
+            self.m_own = ti.Vector.field(3, real, N)
         self.nb_start = ti.field(ti.i32, N + 1)
         self.nb_start_old = ti.field(ti.i32, N + 1)
         self.cell_start = ti.field(ti.i32, self.NC + 1)
@@ -342,7 +348,7 @@ class Engine:
     @ti.kernel
     def k_mate(self, s: ti.template()):
         """Pair buffer: owned-entry counts (rows are partitioned: owned entries first), the mate of every
-        non-owned entry, and ``act = 1`` on every owned entry (its history may be non-zero)."""
+        entry, and ``act = 1`` everywhere (conservative: the first evaluation sets the true state)."""
         n = self.n_built[None]
         for a in range(n):
             c = 0
@@ -355,15 +361,21 @@ class Engine:
         for a in range(n):
             if self.fixed[a] == 0:
                 s0 = self.nb_start[a]
-                for k in range(s0, s0 + self.nb_own[a]):
-                    s.act[k] = 1
-                for k in range(s0 + self.nb_own[a], self.nb_start[a + 1]):
+                so = s0 + self.nb_own[a]
+                for k in range(s0, self.nb_start[a + 1]):
+                    s.act[k] = ti.cast(1, ti.i8)
                     b = s.j[k]
                     q = -1
-                    for kb in range(self.nb_start[b], self.nb_start[b] + self.nb_own[b]):
-                        if s.j[kb] == a:
-                            q = kb
+                    if self.fixed[b] == 0:
+                        lo, hi = self.nb_start[b], self.nb_start[b] + self.nb_own[b]   # owned part of b
+                        if k < so:
+                            lo, hi = hi, self.nb_start[b + 1]                           # non-owned part
+                        for kb in range(lo, hi):
+                            if s.j[kb] == a:
+                                q = kb
                     s.mate[k] = q
+                    if k >= so and q < 0:
+                        s.act[k] = ti.cast(0, ti.i8)            # no owner entry (cannot happen for a symmetric list)
 
     @ti.kernel
     def k_sync_hist(self, s: ti.template()):
@@ -438,6 +450,8 @@ class Engine:
         if ti.static(self.rotation):
             wa = self.wp[a]
         Ia = 0.4 * self.m[a] * ra * ra
+        Fo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        Mo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         for k in range(self.nb_start[a], self.nb_start[a] + self.nb_own[a]):
             b = s.j[k]
             d = self.min_image(xa - self.x[b])
@@ -462,34 +476,39 @@ class Engine:
                     c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
                     c, h = self.model.evaluate(c, s.hist[k])
                     s.hist[k] = h
-                    s.pf[k] = c.fn * n + c.ft
-                    s.pm[k] = n.cross(c.ft)
-                    s.act[k] = 1
+                    Fc = c.fn * n + c.ft
+                    Mc = n.cross(c.ft)
+                    Fo += Fc
+                    Mo += Mc
+                    q = s.mate[k]
+                    if q >= 0:                   # written into the partner's entry (no conflicts)
+                        s.pf[q] = Fc
+                        s.pm[q] = Mc
+                        if s.act[k] == 0:
+                            s.act[q] = ti.cast(1, ti.i8)
+                    s.act[k] = ti.cast(1, ti.i8)
             if not inr:
-                if s.act[k]:
+                if s.act[k] != 0:
                     if ti.static(self.has_history):
                         s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
-                    s.act[k] = 0
+                    q = s.mate[k]
+                    if q >= 0:
+                        s.act[q] = ti.cast(0, ti.i8)
+                    s.act[k] = ti.cast(0, ti.i8)
+        self.f_own[a] = Fo
+        self.m_own[a] = Mo
 
     @ti.func
     def _pair_gather(self, a, s: ti.template()):
-        """Pair buffer, pass 2: sum the pair forces of ``a``'s row (owned: +, non-owned: - of the mate)."""
-        ra = self.r[a]
-        F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        s0 = self.nb_start[a]
-        so = s0 + self.nb_own[a]
-        for k in range(s0, so):
-            if s.act[k]:
-                F += s.pf[k]
-                T -= ra * s.pm[k]
-        for k in range(so, self.nb_start[a + 1]):
-            q = s.mate[k]
-            if q >= 0:
-                if s.act[q]:
-                    F -= s.pf[q]
-                    T -= ra * s.pm[q]
-        return F, T
+        """Pair buffer, pass 2: the owned pairs' sums from pass 1, minus the pair forces that the owners
+        wrote into ``a``'s non-owned entries; torque ``-R_a`` times the sum of ``n x F_t``."""
+        F = self.f_own[a]
+        M = self.m_own[a]
+        for k in range(self.nb_start[a] + self.nb_own[a], self.nb_start[a + 1]):
+            if s.act[k] != 0:
+                F -= s.pf[k]
+                M += s.pm[k]
+        return F, -self.r[a] * M
 
     @ti.func
     def _wall_forces(self, a, sidx):
