@@ -175,6 +175,17 @@ class Engine:
         return d
 
     @ti.func
+    def min_image_near(self, d):
+        """:meth:`min_image` for the pair loop: the division runs only for components of at least half a
+        box (pairs across a periodic boundary); the same result as :meth:`min_image` otherwise."""
+        for ax in ti.static(range(3)):
+            if ti.static(self.periodic[ax]):
+                L = ti.static(self.L[ax])
+                if ti.abs(d[ax]) >= ti.static(0.5 * self.L[ax]):
+                    d[ax] -= L * ti.round(d[ax] / L)
+        return d
+
+    @ti.func
     def cell_coords(self, xa):
         c = ti.Vector([0, 0, 0])
         out = 0
@@ -454,7 +465,7 @@ class Engine:
         Mo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         for k in range(self.nb_start[a], self.nb_start[a] + self.nb_own[a]):
             b = s.j[k]
-            d = self.min_image(xa - self.x[b])
+            d = self.min_image_near(xa - self.x[b])
             rb = self.r[b]
             d2 = d.dot(d)
             cut = ra + rb + ti.static(self.reach)
@@ -466,7 +477,7 @@ class Engine:
                 delta = ra + rb - dist
                 if delta > -self.reach and dist > 0:
                     inr = 1
-                    n = d / dist
+                    n = d * (1.0 / dist)
                     wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
                     if ti.static(self.rotation):
                         wb = self.wp[b]

@@ -49,20 +49,22 @@ class TangentialMindlin(Term):
             G = self.table[c.mi, c.mj, 0]
             mu = self.table[c.mi, c.mj, 1]
             Ct = self.table[c.mi, c.mj, 2]
-            len0 = s.norm()
-            s -= s.dot(c.n) * c.n
-            len1 = s.norm()
-            if len1 > 0:
-                s *= len0 / len1
+            # rotate the spring onto the current tangent plane keeping its length (one square root)
+            l0 = s.dot(s)
+            if l0 > 0:
+                s -= s.dot(c.n) * c.n
+                l1 = s.dot(s)
+                if l1 > 0:
+                    s *= ti.sqrt(l0 / l1)
             s += c.vt * c.dt
             kt = 8.0 * G * c.a
             ft = -kt * s - Ct * ti.sqrt(kt * c.ms) * c.vt
             lim = mu * ti.abs(c.fn + c.fn_off)
-            fm = ft.norm()
-            if fm > lim:
-                ft *= lim / fm
+            f2 = ft.dot(ft)
+            if f2 > lim * lim:          # Coulomb test on squares: a sticking contact needs no norm
+                ft *= lim / ti.sqrt(f2)
                 if kt > 0:
-                    s = -ft / kt
+                    s = ft * (-1.0 / kt)
                 else:
                     s *= 0.0
         else:
