@@ -7,9 +7,13 @@ axes): everything a scene does not use is excluded at compile time with ``ti.sta
 Data layout: structure of arrays with a capacity and a count. Neighbours are a full (both directions)
 CSR list with a Verlet skin, rebuilt when the largest displacement since the last build exceeds half the
 skin. Particles are re-sorted by cell at every rebuild (counting sort; serial scans on the CPU path).
-Forces are gathered per particle (no float atomics); both halves of a pair evaluate bit-identical
-arithmetic, so forces are exactly antisymmetric and runs are deterministic on the CPU. Contact history
-is stored per list entry and carried over by partner id at each rebuild.
+Forces are gathered per particle (no float atomics), so runs are deterministic on the CPU. With the pair
+buffer (models whose terms are all pair-symmetric, e.g. Hertz-Mindlin) each row lists first the entries
+the particle owns (partner index greater): pass 1 evaluates each owned pair once and writes its result
+into the partner's entry, pass 2 gathers the partner's own row (forces exactly antisymmetric, each pair
+evaluated once), fused with the kick. Otherwise (rolling, twisting: torques differ by side) both halves
+of a pair evaluate bit-identical arithmetic. Contact history is stored per list entry (with the pair
+buffer only the owner's entry is current between syncs) and carried over by partner id at each rebuild.
 """
 
 import math
