@@ -7,9 +7,13 @@ axes): everything a scene does not use is excluded at compile time with ``ti.sta
 Data layout: structure of arrays with a capacity and a count. Neighbours are a full (both directions)
 CSR list with a Verlet skin, rebuilt when the largest displacement since the last build exceeds half the
 skin. Particles are re-sorted by cell at every rebuild (counting sort; serial scans on the CPU path).
-Forces are gathered per particle (no float atomics); both halves of a pair evaluate bit-identical
-arithmetic, so forces are exactly antisymmetric and runs are deterministic on the CPU. Contact history
-is stored per list entry and carried over by partner id at each rebuild.
+Forces are gathered per particle (no float atomics), so runs are deterministic on the CPU. With the pair
+buffer (models whose terms are all pair-symmetric, e.g. Hertz-Mindlin) each row lists first the entries
+the particle owns (partner index greater): pass 1 evaluates each owned pair once and writes its result
+into the partner's entry, pass 2 gathers the partner's own row (forces exactly antisymmetric, each pair
+evaluated once), fused with the kick. Otherwise (rolling, twisting: torques differ by side) both halves
+of a pair evaluate bit-identical arithmetic. Contact history is stored per list entry (with the pair
+buffer only the owner's entry is current between syncs) and carried over by partner id at each rebuild.
 """
 
 import math
@@ -24,22 +28,38 @@ __all__ = ["Engine", "NeighbourStore"]
 
 @ti.data_oriented
 class NeighbourStore:
-    """CSR neighbour entries (current and previous build) with per-entry contact history."""
+    """CSR neighbour entries (current and previous build) with per-entry contact history.
 
-    def __init__(self, capacity: int, hsize: int, real):
+    With the pair buffer (``pairbuf``), each row holds first the entries the particle owns (partner
+    index greater, or a fixed partner without a row), then the others; ``mate[k]`` is the partner's
+    entry of the same pair (-1 for a fixed partner). The owner evaluates the pair and writes, into the
+    partner's (non-owned) entry, the pair force on the owner ``pf`` and ``pm = n x F_t`` (the torque on
+    either side is ``-R pm``), so that the partner reads its own row sequentially. ``act``: on an owned
+    entry, 1 if the pair was in range at the last evaluation (then the history may be non-zero; 0: it
+    is zero); on a non-owned entry, the same flag copied by the owner (``pf``/``pm`` valid).
+    The history of a non-owned entry is only brought up to date (mirrored from its mate) by
+    :meth:`Engine.k_sync_hist`, before a rebuild, a contact report or a checkpoint."""
+
+    def __init__(self, capacity: int, hsize: int, real, pairbuf: bool = False):
         self.capacity = int(capacity)
         self.j = ti.field(ti.i32, self.capacity)
         self.pid = ti.field(ti.i32, self.capacity)
         self.hist = ti.Vector.field(hsize, real, self.capacity)
         self.pid_old = ti.field(ti.i32, self.capacity)
         self.hist_old = ti.Vector.field(hsize, real, self.capacity)
+        self.pairbuf = bool(pairbuf)
+        if self.pairbuf:
+            self.pf = ti.Vector.field(3, real, self.capacity)
+            self.pm = ti.Vector.field(3, real, self.capacity)
+            self.mate = ti.field(ti.i32, self.capacity)
+            self.act = ti.field(ti.i8, self.capacity)
 
 
 @ti.data_oriented
 class Engine:
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
                  cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
-                 mesh_bin_size: float = 1e-4):
+                 mesh_bin_size: float = 1e-4, pair_buffer=None):
         self.real = real
         self.N = int(capacity)
         self.model = model
@@ -49,6 +69,15 @@ class Engine:
         self.rotation = bool(model.needs_rotation)
         self.H = max(1, model.history_size)
         self.has_history = model.history_size > 0
+        # pair buffer: each pair evaluated once (by its owner) and gathered with the opposite sign by
+        # the partner; only for models whose terms are pair-symmetric (no per-side torque)
+        if pair_buffer is None:
+            pair_buffer = bool(model.pair_symmetric)
+        if pair_buffer and not model.pair_symmetric:
+            raise ValueError("Engine: pair_buffer=True needs a model whose terms are all pair-symmetric "
+                             "(rolling and twisting terms are evaluated from both sides)")
+        self.pairbuf = bool(pair_buffer)
+        self.parity = tuple(model.history_parity()) if self.pairbuf else ()
         self.lo = [float(v) for v in lo]
         self.hi = [float(v) for v in hi]
         self.L = [h - l for l, h in zip(self.lo, self.hi)]
@@ -94,6 +123,11 @@ class Engine:
         self.cell = ti.field(ti.i32, N)
         self.perm = ti.field(ti.i32, N)
         self.nb_cnt = ti.field(ti.i32, N)
+        self.nb_own = ti.field(ti.i32, N)      # owned entries at the start of each row (pair buffer)
+        if self.pairbuf:
+            # pair buffer: per particle, the sums over its owned pairs of F and of n x F_t (pass 1)
+            self.f_own = ti.Vector.field(3, real, N)
+            self.m_own = ti.Vector.field(3, real, N)
         self.nb_start = ti.field(ti.i32, N + 1)
         self.nb_start_old = ti.field(ti.i32, N + 1)
         self.cell_start = ti.field(ti.i32, self.NC + 1)
@@ -132,6 +166,9 @@ class Engine:
         for msh in self.meshes:
             msh._allocate(N, real, self.H, mesh_bin_size)
 
+    def new_store(self, capacity: int) -> NeighbourStore:
+        return NeighbourStore(capacity, self.H, self.real, self.pairbuf)
+
     # ------------------------------------------------------------------ helpers
     @ti.func
     def min_image(self, d):
@@ -139,6 +176,17 @@ class Engine:
             if ti.static(self.periodic[ax]):
                 L = ti.static(self.L[ax])
                 d[ax] -= L * ti.round(d[ax] / L)
+        return d
+
+    @ti.func
+    def min_image_near(self, d):
+        """:meth:`min_image` for the pair loop: the division runs only for components of at least half a
+        box (pairs across a periodic boundary); the same result as :meth:`min_image` otherwise."""
+        for ax in ti.static(range(3)):
+            if ti.static(self.periodic[ax]):
+                L = ti.static(self.L[ax])
+                if ti.abs(d[ax]) >= ti.static(0.5 * self.L[ax]):
+                    d[ax] -= L * ti.round(d[ax] / L)
         return d
 
     @ti.func
@@ -237,11 +285,15 @@ class Engine:
         xa = self.x[a]
         ra = self.r[a]
         cnt = 0
+        cown = 0
         base = 0
+        nown = 0
         pa = 0
         if ti.static(fill):
             base = self.nb_start[a]
             pa = self.perm[a]
+            if ti.static(self.pairbuf):
+                nown = self.nb_own[a]
         c, out = self.cell_coords(xa)
         for ox in ti.static(self.offs[0]):
             for oy in ti.static(self.offs[1]):
@@ -261,8 +313,13 @@ class Engine:
                                 d = self.min_image(self.x[b] - xa)
                                 cut = ra + self.r[b] + self.cut_extra
                                 if d.dot(d) < cut * cut:
+                                    own = 1
+                                    if ti.static(self.pairbuf):
+                                        own = ti.select(b > a or self.fixed[b] != 0, 1, 0)
                                     if ti.static(fill):
                                         k = base + cnt
+                                        if ti.static(self.pairbuf):
+                                            k = ti.select(own != 0, base + cown, base + nown + cnt - cown)
                                         s.j[k] = b
                                         pb = self.pid[b]
                                         s.pid[k] = pb
@@ -273,16 +330,18 @@ class Engine:
                                                     h = s.hist_old[ko]
                                         s.hist[k] = h
                                     cnt += 1
-        return cnt
+                                    cown += own
+        return cnt, cown
 
     @ti.kernel
     def k_count(self, s: ti.template()) -> ti.i32:
         n = self.np_[None]
         for a in range(n):
-            cnt = 0
+            cnt, cown = 0, 0
             if self.fixed[a] == 0:
-                cnt = self._scan_cells(a, s, False)
+                cnt, cown = self._scan_cells(a, s, False)
             self.nb_cnt[a] = cnt
+            self.nb_own[a] = cown
         acc = 0
         ti.loop_config(serialize=True)
         for a in range(n):
@@ -300,6 +359,54 @@ class Engine:
                 self._scan_cells(a, s, True)
         self.n_built[None] = n
         self.maxdisp[None] = 0.0
+
+    @ti.kernel
+    def k_mate(self, s: ti.template()):
+        """Pair buffer: owned-entry counts (rows are partitioned: owned entries first), the mate of every
+        entry, and ``act = 1`` everywhere (conservative: the first evaluation sets the true state)."""
+        n = self.n_built[None]
+        for a in range(n):
+            c = 0
+            if self.fixed[a] == 0:
+                for k in range(self.nb_start[a], self.nb_start[a + 1]):
+                    b = s.j[k]
+                    if b > a or self.fixed[b] != 0:
+                        c += 1
+            self.nb_own[a] = c
+        for a in range(n):
+            if self.fixed[a] == 0:
+                s0 = self.nb_start[a]
+                so = s0 + self.nb_own[a]
+                for k in range(s0, self.nb_start[a + 1]):
+                    s.act[k] = ti.cast(1, ti.i8)
+                    b = s.j[k]
+                    q = -1
+                    if self.fixed[b] == 0:
+                        lo, hi = self.nb_start[b], self.nb_start[b] + self.nb_own[b]   # owned part of b
+                        if k < so:
+                            lo, hi = hi, self.nb_start[b + 1]                           # non-owned part
+                        for kb in range(lo, hi):
+                            if s.j[kb] == a:
+                                q = kb
+                    s.mate[k] = q
+                    if k >= so and q < 0:
+                        s.act[k] = ti.cast(0, ti.i8)            # no owner entry (cannot happen for a symmetric list)
+
+    @ti.kernel
+    def k_sync_hist(self, s: ti.template()):
+        """Pair buffer: mirror the history of every owned entry into its non-owned mate entry."""
+        n = self.n_built[None]
+        for a in range(n):
+            if self.fixed[a] == 0:
+                for k in range(self.nb_start[a] + self.nb_own[a], self.nb_start[a + 1]):
+                    q = s.mate[k]
+                    h = ti.Vector([0.0] * self.H, dt=self.real)
+                    if q >= 0:
+                        h = s.hist[q]
+                    for i in ti.static(range(len(self.parity))):
+                        if ti.static(self.parity[i] < 0):
+                            h[i] = -h[i]
+                    s.hist[k] = h
 
     @ti.kernel
     def k_copy_old(self, src: ti.template(), dst: ti.template(), count: ti.i32):
@@ -351,6 +458,74 @@ class Engine:
         return F, T
 
     @ti.func
+    def _pair_eval(self, a, s: ti.template()):
+        """Pair buffer, pass 1: evaluate each pair owned by ``a`` once, into ``pf``/``pm``/``act``."""
+        xa, va, ra = self.x[a], self.vp[a], self.r[a]
+        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.rotation):
+            wa = self.wp[a]
+        Ia = 0.4 * self.m[a] * ra * ra
+        Fo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        Mo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        for k in range(self.nb_start[a], self.nb_start[a] + self.nb_own[a]):
+            b = s.j[k]
+            d = self.min_image_near(xa - self.x[b])
+            rb = self.r[b]
+            d2 = d.dot(d)
+            cut = ra + rb + ti.static(self.reach)
+            inr = 0
+            # squared-distance test first (most entries are out of range); the margin keeps the exact
+            # test below decisive, so the in-range decision is the same as without it
+            if d2 < cut * cut * ti.static(1.0 + 1e-4):
+                dist = ti.sqrt(d2)
+                delta = ra + rb - dist
+                if delta > -self.reach and dist > 0:
+                    inr = 1
+                    n = d * (1.0 / dist)
+                    wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                    if ti.static(self.rotation):
+                        wb = self.wp[b]
+                    vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
+                    Rs = ra * rb / (ra + rb)
+                    ms = 1.0 / (self.inv_m[a] + self.inv_m[b])
+                    c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
+                    c, h = self.model.evaluate(c, s.hist[k])
+                    s.hist[k] = h
+                    Fc = c.fn * n + c.ft
+                    Mc = n.cross(c.ft)
+                    Fo += Fc
+                    Mo += Mc
+                    q = s.mate[k]
+                    if q >= 0:                   # written into the partner's entry (no conflicts)
+                        s.pf[q] = Fc
+                        s.pm[q] = Mc
+                        if s.act[k] == 0:
+                            s.act[q] = ti.cast(1, ti.i8)
+                    s.act[k] = ti.cast(1, ti.i8)
+            if not inr:
+                if s.act[k] != 0:
+                    if ti.static(self.has_history):
+                        s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
+                    q = s.mate[k]
+                    if q >= 0:
+                        s.act[q] = ti.cast(0, ti.i8)
+                    s.act[k] = ti.cast(0, ti.i8)
+        self.f_own[a] = Fo
+        self.m_own[a] = Mo
+
+    @ti.func
+    def _pair_gather(self, a, s: ti.template()):
+        """Pair buffer, pass 2: the owned pairs' sums from pass 1, minus the pair forces that the owners
+        wrote into ``a``'s non-owned entries; torque ``-R_a`` times the sum of ``n x F_t``."""
+        F = self.f_own[a]
+        M = self.m_own[a]
+        for k in range(self.nb_start[a] + self.nb_own[a], self.nb_start[a + 1]):
+            if s.act[k] != 0:
+                F -= s.pf[k]
+                M += s.pm[k]
+        return F, -self.r[a] * M
+
+    @ti.func
     def _wall_forces(self, a, sidx):
         xa, va, ra = self.x[a], self.vp[a], self.r[a]
         wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
@@ -392,7 +567,12 @@ class Engine:
 
     @ti.func
     def _particle_forces(self, a, s: ti.template(), sidx, g):
-        F, T = self._pair_forces(a, s)
+        F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.pairbuf):
+            F, T = self._pair_gather(a, s)
+        else:
+            F, T = self._pair_forces(a, s)
         if ti.static(self.nw > 0):
             Fw, Tw = self._wall_forces(a, sidx)
             F += Fw
@@ -428,13 +608,24 @@ class Engine:
         dt = self.dt[None]
         g = ti.Vector(self.gravity, dt=self.real)
         self._zero_reactions()
-        for a in range(n):
-            if self.fixed[a] == 0:
-                self._particle_forces(a, s, sidx, g)
-        if ti.static(kick > 0):
+        if ti.static(self.pairbuf):
             for a in range(n):
                 if self.fixed[a] == 0:
-                    self._kick(a, dt, drift)
+                    self._pair_eval(a, s)
+            # the gather reads only a's own row and state: forces and kick fuse into one loop
+            for a in range(n):
+                if self.fixed[a] == 0:
+                    self._particle_forces(a, s, sidx, g)
+                    if ti.static(kick > 0):
+                        self._kick(a, dt, drift)
+        else:
+            for a in range(n):
+                if self.fixed[a] == 0:
+                    self._particle_forces(a, s, sidx, g)
+            if ti.static(kick > 0):
+                for a in range(n):
+                    if self.fixed[a] == 0:
+                        self._kick(a, dt, drift)
 
     @ti.kernel
     def k_multi(self, s: ti.template(), s0: ti.i32, kk: ti.i32, half_skin: ti.f64) -> ti.i32:
@@ -453,6 +644,10 @@ class Engine:
                     stop = sidx
                 else:
                     self._zero_reactions()
+                    if ti.static(self.pairbuf):
+                        for a in range(n):
+                            if self.fixed[a] == 0:
+                                self._pair_eval(a, s)
                     for a in range(n):
                         if self.fixed[a] == 0:
                             self._particle_forces(a, s, sidx, g)

@@ -23,6 +23,7 @@ class TangentialMindlin(Term):
     cleared when the contact ends. Pair properties: ``effective_shear_modulus`` G* [Pa], ``friction``
     μ [-], ``restitution`` e [-]. Set ``damping=False`` to drop the tangential dashpot.
     """
+    pair_symmetric = True
     slot = "tangential"
     requires = ("effective_shear_modulus", "friction", "restitution")
     coefficient_names = ("G_star", "mu", "C_t")
@@ -31,6 +32,9 @@ class TangentialMindlin(Term):
 
     def __init__(self, *, damping: bool = True):
         self.damping = bool(damping)
+
+    def history_parity(self):
+        return (-1, -1, -1)        # the tangential displacement flips with the side
 
     def coefficients(self, pair):
         ct = -2.0 * math.sqrt(5.0 / 6.0) * beta(pair["restitution"]) if self.damping else 0.0
@@ -45,20 +49,22 @@ class TangentialMindlin(Term):
             G = self.table[c.mi, c.mj, 0]
             mu = self.table[c.mi, c.mj, 1]
             Ct = self.table[c.mi, c.mj, 2]
-            len0 = s.norm()
-            s -= s.dot(c.n) * c.n
-            len1 = s.norm()
-            if len1 > 0:
-                s *= len0 / len1
+            # rotate the spring onto the current tangent plane keeping its length (one square root)
+            l0 = s.dot(s)
+            if l0 > 0:
+                s -= s.dot(c.n) * c.n
+                l1 = s.dot(s)
+                if l1 > 0:
+                    s *= ti.sqrt(l0 / l1)
             s += c.vt * c.dt
             kt = 8.0 * G * c.a
             ft = -kt * s - Ct * ti.sqrt(kt * c.ms) * c.vt
             lim = mu * ti.abs(c.fn + c.fn_off)
-            fm = ft.norm()
-            if fm > lim:
-                ft *= lim / fm
+            f2 = ft.dot(ft)
+            if f2 > lim * lim:          # Coulomb test on squares: a sticking contact needs no norm
+                ft *= lim / ti.sqrt(f2)
                 if kt > 0:
-                    s = -ft / kt
+                    s = ft * (-1.0 / kt)
                 else:
                     s *= 0.0
         else:
@@ -72,6 +78,7 @@ class TangentialMindlin(Term):
 class TangentialRegularizedCoulomb(Term):
     """History-free regularised Coulomb friction (seed 003, GranOO):
     ``F_t = -μ tanh(|v_t| / v_reg) |F_n + F_off| v_t/|v_t|`` [N]. ``v_reg`` [m/s] sets the regularisation."""
+    pair_symmetric = True
     slot = "tangential"
     requires = ("friction",)
     coefficient_names = ("mu",)
