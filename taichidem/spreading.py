@@ -335,6 +335,12 @@ def _common(material, psd, gap, speed, plate_length, width, heap_length, heap_he
     dmin = float(psd.support()[0]) if hasattr(psd, "support") else float(psd.ppf(0.0))
     if gap <= dmin:
         raise ValueError(f"spreading: gap={gap} m is not larger than the smallest particle diameter {dmin} m")
+    dmax = _d_max(psd)
+    if math.isfinite(dmax) and gap < dmax:
+        import warnings
+        warnings.warn(f"spreading: gap={gap} m is below the largest particle diameter {dmax} m: such particles "
+                      f"can jam between the recoater and the plate (a rigid recoater then squeezes them to "
+                      f"overlaps of order R)", stacklevel=3)
     return wall_material or material.replace(name=material.name + "_wall")
 
 

@@ -123,3 +123,9 @@ def test_roller_feed_piston_rises_by_the_dose_and_feeds_the_plate():
     top = np.percentile(s["position"][:, 2] + s["radius"], 95)
     assert top > 0.0                    # powder now stands above the plate level, ready for the roller
     assert sim.n_particles + sim.n_removed == n0
+
+
+def test_gap_below_the_largest_particle_warns_of_jamming():
+    # PSD 40–65 µm: a 60 µm gap passes the smallest particles but can jam the largest
+    with pytest.warns(UserWarning, match="jam"):
+        blade_scene(material=POWDER, psd=PSD, gap=60e-6, blade_speed=0.1, **SMALL)
