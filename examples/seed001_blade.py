@@ -259,6 +259,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--smoke", action="store_true", help="tiny CI run (< 90 s): two points")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "out", NAME))
     ap.add_argument("--seeds", type=int, default=1, help="random seeds per sweep point")
+    ap.add_argument("--first-seed", type=int, default=1, help="first random seed (seeds first..first+seeds-1)")
     ap.add_argument("--friction-preset", choices=sorted(FRICTION_PRESETS), default="table",
                     help="mu_s: 'table' = 0.5 (seed table 4.1, default), 'text' = 0.05 (seed section 4.1)")
     ap.add_argument("--dt-fraction", type=float, default=0.3, help="dt as a fraction of the Rayleigh time")
@@ -295,7 +296,7 @@ def main(argv=None) -> dict:
         if not wanted(p):
             continue
         for k in range(a.seeds):
-            pts.append(run_point(p, scale, seed=1 + k, friction=mu, dt_fraction=a.dt_fraction))
+            pts.append(run_point(p, scale, seed=a.first_seed + k, friction=mu, dt_fraction=a.dt_fraction))
     # average over seeds: one entry per sweep point with the per-seed rows kept
     merged = []
     for p in filter(wanted, sweep_points(a.smoke)):

@@ -51,3 +51,9 @@ def test_particles_accounted_for(smoke):
             assert a["balanced"], a
             assert a["inserted"] == a["on_plate"] + a["in_heap"] + a["elsewhere"] + a["removed"]
             assert a["removed"] > 0 or a["on_plate"] > 0   # the blade moved powder
+
+
+def test_config_loads():
+    from taichidem.app.config import load_config
+    study = load_config(os.path.join(HERE, "..", "examples", "configs", "seed001_blade.toml"))
+    assert study.config["scene"]["builder"] == "blade" and study.config["scene"]["gap"] > 0

@@ -61,3 +61,9 @@ def test_substrate_fixed_and_cells(smoke):
         assert run["accounting"]["fixed"] == run["n_substrate"] > 0
         n = len(run["cells"]["x_center"])
         assert n >= 2 and all(len(run["cells"][k]) == n for k in ("phi", "Z", "d_mean", "count"))
+
+
+def test_config_loads():
+    from taichidem.app.config import load_config
+    study = load_config(os.path.join(HERE, "..", "examples", "configs", "seed003_blade_adhesion.toml"))
+    assert study.config["scene"]["builder"] == "blade" and study.config["scene"]["gap"] > 0
