@@ -146,10 +146,14 @@ class Simulation:
             v_imp = max(v0, vg, vw, 0.1)
         t_r, t_c = math.inf, math.inf
         is_hooke = type(self.model.normal).__name__ == "NormalHooke"
-        used = set(P["material"].tolist()) if n else set(range(len(mats)))
+        # fixed particles (a rough substrate) never move: their own Rayleigh time does not limit dt
+        mob = np.asarray(P.get("fixed", np.zeros(n)), bool) == 0 if n else np.zeros(0, bool)
+        if n and not mob.any():
+            mob = np.ones(n, bool)
+        used = set(P["material"][mob].tolist()) if n else set(range(len(mats)))
         for mi in used:
             m = mats[mi]
-            rmin = float(P["radius"][P["material"] == mi].min()) if n else self.r_min
+            rmin = float(P["radius"][mob & (P["material"] == mi)].min()) if n else self.r_min
             mass = 4.0 / 3.0 * math.pi * rmin ** 3 * m.density
             if is_hooke:
                 k = self._pairs[mi][mi]["stiffness"]
@@ -277,9 +281,13 @@ class Simulation:
         for wi, entry in enumerate(self.scene.walls):
             if entry.motion is None:
                 continue
-            for k, tt in enumerate(times):
-                p = entry.motion.pose(float(tt))
-                R[k, wi], t[k, wi], v[k, wi], w[k, wi] = p.R, p.t, p.v, p.omega
+            if hasattr(entry.motion, "poses"):          # vectorised (every taichidem Motion)
+                nt = len(times)
+                R[:nt, wi], t[:nt, wi], v[:nt, wi], w[:nt, wi] = entry.motion.poses(np.asarray(times, float))
+            else:                                        # a duck-typed motion with pose(t) only
+                for k, tt in enumerate(times):
+                    p = entry.motion.pose(float(tt))
+                    R[k, wi], t[k, wi], v[k, wi], w[k, wi] = p.R, p.t, p.v, p.omega
         nr = self._np_real()
         e.wR.from_numpy(R.astype(nr))
         e.wt.from_numpy(t.astype(nr))

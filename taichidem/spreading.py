@@ -64,25 +64,28 @@ class RecoaterMotion(Motion):
     def end_time(self) -> float:
         return self.strokes[-1][1] if self.strokes else 0.0
 
-    def pose(self, time: float) -> Pose:
-        disp = np.zeros(3)
+    def _poses(self, times: np.ndarray):
+        """Vectorised poses at ``times`` (K,) [s] (the base class validates and wraps them)."""
+        T = np.asarray(times, float).reshape(-1)
+        K = len(T)
+        disp = np.zeros((K, 3))
+        theta = np.zeros(K)
+        v = np.zeros((K, 3))
+        spin = np.zeros(K)
         for tj, dj in self.jumps:
-            if time >= tj:
-                disp += dj
-        theta = 0.0
-        v = np.zeros(3)
-        spin = 0.0
+            disp += (T >= tj)[:, None] * dj
         for t0, t1, vel, om in self.strokes:
-            dt = min(max(time - t0, 0.0), t1 - t0)
-            disp += vel * dt
+            dt = np.clip(T - t0, 0.0, t1 - t0)
+            disp += dt[:, None] * vel
             theta += om * dt
-            if t0 <= time < t1:
-                v, spin = vel.copy(), om
-        R = rotation_matrix(self.axis, theta)
-        c = self.center + disp
-        t = c - R @ self.center
-        omega = spin * self.axis
-        return Pose(R=R, t=t, v=v - np.cross(omega, R @ self.center), omega=omega)
+            act = (T >= t0) & (T < t1)
+            v[act] = vel
+            spin[act] = om
+        R = rotation_matrix(self.axis, theta)                     # (K, 3, 3)
+        Rc = R @ self.center                                      # (K, 3)
+        t = self.center + disp - Rc
+        omega = spin[:, None] * self.axis
+        return R, t, v - np.cross(omega, Rc), omega
 
 
 @dataclass
@@ -103,6 +106,13 @@ def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: f
     R_ku of the top profile, coverage, coordination number (if contacts are in ``snap``)."""
     x, r = snap["position"], snap["radius"]
     y0 = -0.5 * width
+    if len(r) == 0:                      # everything left the domain: an empty bed, said as such
+        out = {k: 0.0 for k in ("phi_mean", "phi_std", "packing_density", "surface_mean", "Rq", "Rku",
+                                "coverage")}
+        out["Rku"] = float("nan")
+        if "contact_pairs" in snap:
+            out["coordination"] = float("nan")
+        return out
     xe = np.linspace(x_range[0], x_range[1], cells_x + 1)
     ye = np.linspace(y0, y0 + width, cells_y + 1)
     ze = np.array([floor, layer_top])
@@ -123,6 +133,23 @@ def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: f
         inlayer = (x[:, 0] >= x_range[0]) & (x[:, 0] <= x_range[1]) & (x[:, 2] < layer_top)
         z = _metrics.coordination_numbers(snap["contact_pairs"][snap["contact_touching"]], len(r))
         out["coordination"] = float(z[inlayer].mean()) if inlayer.any() else float("nan")
+    return out
+
+
+def _free_only(snap: dict) -> dict:
+    """The snapshot restricted to the mobile particles (contacts with fixed ones dropped)."""
+    keep = ~np.asarray(snap["fixed"], bool)
+    out = {k: (v[keep] if isinstance(v, np.ndarray) and v.shape[:1] == keep.shape else v)
+           for k, v in snap.items() if not k.startswith("contact_")}
+    if "contact_pairs" in snap:
+        new = np.full(len(keep), -1)
+        new[keep] = np.arange(int(keep.sum()))
+        p = snap["contact_pairs"]
+        ok = keep[p[:, 0]] & keep[p[:, 1]] if len(p) else np.zeros(0, bool)
+        for k, v in snap.items():
+            if k.startswith("contact_"):
+                out[k] = v[ok]
+        out["contact_pairs"] = new[p[ok]] if len(p) else p
     return out
 
 
@@ -156,6 +183,9 @@ class SpreadingStudy:
         """Build the Simulation (``sim_kw`` go to :class:`Simulation`: dt, skin, ...)."""
         n = self.scene.n_particles
         sim_kw.setdefault("reserve", int(n * (self.layers - 1) * 1.2) + 16)
+        if self.layers > 1 or self.piston is not None:
+            # later doses may draw larger spheres than the first heap holds
+            sim_kw.setdefault("max_radius", 0.5 * _d_max(self.psd))
         sim_kw.setdefault("impact_velocity", max(self.speed + abs(self.spin) * 1e-3, 0.1))
         self.sim = Simulation(self.scene, model, **sim_kw)
         return self.sim
@@ -263,10 +293,23 @@ class SpreadingStudy:
         sim = self.sim
         self.close_gate()
         snap = sim.snapshot()
-        x, pr = fill_box(self.heap_lo, self.heap_hi, self.psd, volume_fraction=self.heap_fraction,
-                         rng=self.seed + 1000 + len(getattr(self, "_doses", [])),
-                         periodic=(False, self.periodic, False), avoid_positions=snap["position"],
-                         avoid_radii=snap["radius"])
+        from .insertion import InsertionJammedError
+        frac = self.heap_fraction
+        for attempt in range(4):
+            try:
+                x, pr = fill_box(self.heap_lo, self.heap_hi, self.psd, volume_fraction=frac,
+                                 rng=self.seed + 1000 + len(getattr(self, "_doses", [])),
+                                 periodic=(False, self.periodic, False), avoid_positions=snap["position"],
+                                 avoid_radii=snap["radius"])
+                break
+            except InsertionJammedError:
+                # powder left in the heap region: dose less (said, never silently)
+                if attempt == 3:
+                    raise
+                frac *= 0.7
+                import warnings
+                warnings.warn(f"SpreadingStudy.dose: the heap region still holds powder; dosing at volume "
+                              f"fraction {frac:.3g} instead of {self.heap_fraction:.3g}", stacklevel=2)
         self._doses = getattr(self, "_doses", []) + [len(pr)]
         sim.insert_particles(positions=x, radii=pr, material=self.material)
         self.n_inserted += len(pr)
@@ -274,6 +317,8 @@ class SpreadingStudy:
     def layer_metrics(self, k: int) -> dict:
         self.sim._rebuild()   # count the particles pushed out of the domain at once
         snap = self.sim.snapshot(contacts=True)
+        if snap["fixed"].any():
+            snap = _free_only(snap)      # a rough substrate's fixed spheres are not powder
         floor = -k * self.layer_thickness
         top = self.gap
         x0 = 0.1 * self.plate_length
@@ -355,7 +400,12 @@ def _add_gate(sc, wmat, *, x0, bottom, top, lift):
 
 
 def _d_max(psd) -> float:
-    return float(psd.support()[1]) if hasattr(psd, "support") else float(psd.ppf(1.0))
+    """Largest diameter [m] the PSD can draw; for an unbounded PSD (Normal, LogNormal) its
+    1 − 1e-6 quantile (what a heap of 10^5 particles practically reaches)."""
+    d = float(psd.support()[1]) if hasattr(psd, "support") else float(psd.ppf(1.0))
+    if not math.isfinite(d):
+        d = float(psd.ppf(1.0 - 1e-6))
+    return d
 
 
 def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plate_length: float = 2e-3,

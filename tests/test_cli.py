@@ -120,3 +120,53 @@ def test_run_sigint_then_info_export_repair_plot(tmp_path):
 def test_run_bad_config_exit_code(tmp_path):
     (tmp_path / "bad.toml").write_text(CONFIG.replace("density = 7800", "densty = 7800"))
     assert cli.main(["run", str(tmp_path / "bad.toml")]) == 2
+
+
+BLADE_CONFIG = """
+[materials.powder]
+density = 7980
+youngs_modulus = "0.2 GPa"
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+[psd]
+type = "TruncatedNormal"
+mean = "50 um"
+std = "5 um"
+lo = "40 um"
+hi = "60 um"
+[model]
+normal = "NormalHertz"
+damping = "DampingRestitution"
+tangential = "TangentialMindlin"
+[scene]
+builder = "blade"
+material = "powder"
+gap = "110 um"
+blade_speed = "0.3 m/s"
+plate_length = "0.5 mm"
+width = "0.2 mm"
+heap_length = "0.3 mm"
+heap_height = "0.3 mm"
+[run]
+duration = "3 ms"
+[output.hdf5]
+path = "blade.h5"
+every_time = "1 ms"
+"""
+
+
+def test_run_blade_config_runs_the_spreading_schedule(tmp_path):
+    """`taichidem run` on a blade study settles, opens the gate, strokes the blade and writes the layer
+    metrics (it used to only settle: the blade never moved)."""
+    cfg = tmp_path / "blade.toml"
+    cfg.write_text(BLADE_CONFIG)
+    rc = cli.main(["run", str(cfg), "--out", str(tmp_path / "out"), "--plain"])
+    assert rc == 0
+    m = json.load(open(tmp_path / "out" / "metrics.json"))
+    (layer,) = m["layers"]
+    # settling is capped at 3 ms; the stroke (0.3 m/s over ≥ 0.8 mm) adds ≥ 2.6 ms
+    assert layer["time"] > 3e-3 + 0.8e-3 / 0.3
+    assert layer["n_inserted"] == layer["n_particles"] + layer["n_removed"]
+    with open_run(str(tmp_path / "out" / "blade.h5")) as r:
+        assert r.n_frames >= 5

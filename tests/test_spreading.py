@@ -129,3 +129,28 @@ def test_gap_below_the_largest_particle_warns_of_jamming():
     # PSD 40–65 µm: a 60 µm gap passes the smallest particles but can jam the largest
     with pytest.warns(UserWarning, match="jam"):
         blade_scene(material=POWDER, psd=PSD, gap=60e-6, blade_speed=0.1, **SMALL)
+
+
+def test_unbounded_psd_gives_a_finite_domain():
+    # psd.Normal has no upper bound: the domain ends at its 1 − 1e-6 quantile beyond the plate
+    st = blade_scene(material=POWDER, psd=psd.Normal(50e-6, 5e-6), gap=110e-6, blade_speed=0.1, **SMALL)
+    hi = st.scene.hi
+    assert np.all(np.isfinite(hi))
+    assert hi[0] == pytest.approx(SMALL["plate_length"] + 2 * psd.Normal(50e-6, 5e-6).ppf(1 - 1e-6), rel=1e-12)
+
+
+def test_bed_metrics_empty_bed_and_fixed_spheres_excluded():
+    from taichidem.spreading import _free_only, bed_metrics
+    empty = {"position": np.zeros((0, 3)), "radius": np.zeros(0)}
+    m = bed_metrics(empty, x_range=(0, 1e-3), width=1e-4, layer_top=1e-4)
+    assert m["phi_mean"] == 0.0 and m["packing_density"] == 0.0
+    # one free sphere fully inside the measuring box and one fixed substrate sphere: only the free counts
+    r = 20e-6
+    snap = {"position": np.array([[0.5e-3, 0.0, 50e-6], [0.2e-3, 0.0, 50e-6]]), "radius": np.array([r, r]),
+            "fixed": np.array([False, True]), "contact_pairs": np.array([[0, 1]]),
+            "contact_touching": np.array([True])}
+    free = _free_only(snap)
+    assert len(free["radius"]) == 1 and len(free["contact_pairs"]) == 0
+    m = bed_metrics(free, x_range=(0, 1e-3), width=1e-4, layer_top=1e-4)
+    vol = 1e-3 * 1e-4 * 1e-4
+    assert m["packing_density"] == pytest.approx(4 / 3 * math.pi * r ** 3 / vol, rel=1e-12)

@@ -83,6 +83,10 @@ def _cmd_run(args) -> int:
     except ConfigError as e:
         print(f"taichidem run: error: {e}", file=sys.stderr)
         return 2
+    from ..spreading import SpreadingStudy
+    spread = getattr(study, "builder_result", None)
+    if isinstance(spread, SpreadingStudy):
+        return _run_spreading(args, study, sim, spread)
     total = study.steps
     stop = {"flag": False}
 
@@ -125,6 +129,33 @@ def _cmd_run(args) -> int:
     if study.writer is not None:
         print(f"wrote {study.writer.path} ({study.writer.n_frames} frames)", flush=True)
     return 130 if interrupted else 0
+
+
+def _run_spreading(args, study, sim, spread) -> int:
+    """A blade/roller study runs its whole schedule (settle behind the gate, strokes, layers); the
+    config's run length caps the settling time of each layer."""
+    import json
+    if args.resume:
+        print("taichidem run: error: --resume is not supported for blade/roller spreading schedules "
+              "(restart the study, or drive SpreadingStudy from Python with checkpoints)", file=sys.stderr)
+        return 2
+    settle = study.steps * sim.dt
+    print(f"taichidem run: spreading study, {sim.n_particles} particles, dt = {sim.dt:.3e} s, "
+          f"{spread.layers} layer(s), settle ≤ {settle:.3g} s each", flush=True)
+    try:
+        res = spread.run(settle_time=settle)
+    finally:
+        study.close(sim)
+    out = args.out or study.base_dir
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, "metrics.json")
+    with open(path, "w") as fh:
+        json.dump({"layers": res.layers, "wall_time_s": res.wall_time, "steps": res.steps}, fh, indent=2)
+    for k, v in res.metrics.items():
+        print(f"  {k:>22s} = {v:.6g}" if isinstance(v, float) else f"  {k:>22s} = {v}")
+    print(f"wrote {path}" + (f" and {study.writer.path} ({study.writer.n_frames} frames)"
+                             if study.writer is not None else ""), flush=True)
+    return 0
 
 
 def _cmd_info(args) -> int:
