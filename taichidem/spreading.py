@@ -486,7 +486,10 @@ def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, ro
     ``heap_length`` long [m] between the roller's start and the build platform, filled with powder; its
     piston rises before every pass by ``dose_factor`` × layer volume / pocket length (the first rise
     also lifts the settled powder to the plate level) at ``piston_speed`` [m/s]; no powder is inserted
-    between layers. The pocket is deep enough for all ``layers``.
+    between layers. The pocket is deep enough for all ``layers``. Limitation: the roller's gap is
+    measured from the plate and the feed-box top alike, so only powder raised above ``gap`` is fed; in
+    seed 002 the roller runs at the feed level and the build platform is lowered by the layer
+    thickness instead (for thick layers and short feed boxes, ``feed="heap"`` feeds better).
     """
     layer_thickness = gap if layer_thickness is None else layer_thickness
     wmat = _common(material, psd, gap, roller_speed, plate_length, width, heap_length, heap_height,
