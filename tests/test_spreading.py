@@ -66,8 +66,18 @@ def test_two_layers_platform_moves_by_layer_thickness():
     l1, l2 = res.layers
     assert l2["n_inserted"] > l1["n_inserted"]            # re-dosed
     assert st.n_inserted == sim.n_particles + sim.n_removed
-    # the second layer lies on the first: powder on the plate after pass 2 ≥ after pass 1
-    assert l2["n_on_plate"] >= l1["n_on_plate"]
+    # the second layer lands on the first: after pass 2 the plate holds powder of the second dose
+    # (ids ≥ the first heap's count), and powder stands above the first layer's band (platform top
+    # now at −60 µm: the second pass leaves powder up to the blade edge, 110 µm above the old plate
+    # level). A sparse layer may lose some of its first-pass grains to the second heap, so the count
+    # on the plate alone is no test.
+    s = sim.snapshot()
+    x, r = s["position"], s["radius"]
+    on = (x[:, 0] >= 0) & (x[:, 0] <= st.plate_length)
+    new = on & (s["id"] >= l1["n_inserted"])
+    assert new.any()
+    # and nothing sank into the lowered platform (top at −60 µm) by more than a contact overlap
+    assert (x[on, 2] - r[on]).min() > -60e-6 - 0.01 * r.min()
 
 
 @pytest.mark.parametrize("kw,match", [(dict(gap=30e-6), "gap"), (dict(layer_thickness=0.0), "layer_thickness"),
