@@ -1,6 +1,6 @@
 """Gallery, seed 000: packed beds vs cohesion and friction, and 4 passes of a slider vs a roller.
 
-Seed: /work/shared/seeds/000_28f4152c2a7bdf49.txt (slides, LAMMPS granular: gran/hertz, dmt/rolling,
+Seed: ../shared/seeds/000_28f4152c2a7bdf49.txt (slides, LAMMPS granular: gran/hertz, dmt/rolling,
 jkr/rolling). Two studies, at reduced scale:
 
 (i) Packed beds. Spheres poured (random sequential addition at φ = 0.35, then settled under gravity) in
@@ -34,7 +34,7 @@ import time
 import numpy as np
 
 NAME = "seed000_passes"
-SEED_FILE = "/work/shared/seeds/000_28f4152c2a7bdf49.txt"
+SEED_FILE = "../shared/seeds/000_28f4152c2a7bdf49.txt"
 D_MEAN = 80e-6
 
 GALLERY = {

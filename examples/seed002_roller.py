@@ -1,6 +1,6 @@
 """Gallery, seed 002: roller spreading of Al2O3 powder (EDEM, Hertz–Mindlin + JKR), at reduced scale.
 
-Seed: /work/shared/seeds/002_672f3cd77c779318.txt (Table 2 materials, Table 3 parameters, eqs 12–14).
+Seed: ../shared/seeds/002_672f3cd77c779318.txt (Table 2 materials, Table 3 parameters, eqs 12–14).
 A roller translating at V_s and counter-rotating at ω spreads one layer of thickness H over a build
 platform; the layer's grid packing fraction (mean φ̄, standard deviation S with N−1), the number of
 particles in the layer zone, the three zones (free flow / compression / layer) and the roller's
@@ -41,7 +41,7 @@ import time
 import numpy as np
 
 NAME = "seed002_roller"
-SEED_FILE = "/work/shared/seeds/002_672f3cd77c779318.txt"
+SEED_FILE = "../shared/seeds/002_672f3cd77c779318.txt"
 SCALE = 1.5                       # particle-size (and layer-thickness) scale factor vs the seed
 RPM = 2 * math.pi / 60            # rad/s per rpm
 

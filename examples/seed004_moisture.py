@@ -1,6 +1,6 @@
 """Gallery, seed 004: moisture (Mikami liquid bridges) and argon shield-gas flow in blade spreading.
 
-Seed: /work/shared/seeds/004_26d1f33251edf6e8.txt (thesis, EDEM + OpenFOAM). 316L spheres of radius
+Seed: ../shared/seeds/004_26d1f33251edf6e8.txt (thesis, EDEM + OpenFOAM). 316L spheres of radius
 60 µm, Hertz–Mindlin (no slip) + Mikami liquid bridge + standard rolling friction; relative humidity
 RH → moisture content w_c (seed eq 2.36, porosity 0.48, 25 °C) → bridge volume per contact (Shi &
 McCarthy, seed eq 2.24); a blade spreads one layer; with and without an argon cross-flow of 1.5 m/s
@@ -35,7 +35,7 @@ import time
 import numpy as np
 
 NAME = "seed004_moisture"
-SEED_FILE = "/work/shared/seeds/004_26d1f33251edf6e8.txt"
+SEED_FILE = "../shared/seeds/004_26d1f33251edf6e8.txt"
 R_P = 60e-6                       # particle radius [m]
 D_P = 2 * R_P
 
