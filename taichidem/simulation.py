@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 
 from . import runtime
-from .engine import Engine, NeighbourStore
+from .engine import Engine
 from .models.base import ContactModel
 from .scene import Scene
 from .triggers import Trigger

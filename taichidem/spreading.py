@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import metrics as _metrics
-from .geometry.motion import Motion, Pose, rotation_matrix
+from .geometry.motion import Motion, rotation_matrix
 from .geometry.walls import WallBox, WallCylinder
 from .insertion import fill_box
 from .materials import Material

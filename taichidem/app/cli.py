@@ -70,7 +70,7 @@ class _Progress:
 
 
 def _cmd_run(args) -> int:
-    from ..io import Checkpointer, load_checkpoint, save_checkpoint
+    from ..io import load_checkpoint, save_checkpoint
     from .config import ConfigError, load_config, parse_override
     try:
         overrides = dict(parse_override(s) for s in args.set)
