@@ -142,32 +142,6 @@ class RollerRecorder:
             self.snap = sim.snapshot(contacts=True)
 
 
-def save_motions(st) -> list:
-    """Copies of the strokes and jumps of every moving wall (recoater, platform, gate, piston)."""
-    out = []
-    for w in st.scene.walls:
-        m = w.motion
-        if m is not None and hasattr(m, "strokes"):
-            out.append((m, list(m.strokes), list(getattr(m, "jumps", []))))
-    gate = dict(st.gate) if getattr(st, "gate", None) else None
-    return [out, gate, getattr(st, "_gate_open", None), dict(st.piston) if getattr(st, "piston", None) else None]
-
-
-def restore_motions(st, saved) -> None:
-    motions, gate, gate_open, piston = saved
-    for m, strokes, jumps in motions:
-        m.strokes[:] = strokes
-        if hasattr(m, "jumps"):
-            m.jumps[:] = jumps
-    if gate is not None:
-        st.gate.clear()
-        st.gate.update(gate)
-        st._gate_open = gate_open
-    if piston is not None:
-        st.piston.clear()
-        st.piston.update(piston)
-
-
 def feed_surface(st, sim) -> float:
     """Mean height [m] of the powder surface over the feed box (cells of about 2 D50)."""
     from taichidem import metrics
@@ -238,8 +212,7 @@ class Group:
             # top up: the powder above the roller's largest gap must hold about twice a layer
             hm = h_max if h_max is not None else self.st.gap
             self.feed_top = raise_feed(self.st, self.sim, 3.2 * hm, cfg.get("piston_speed", 0.05))
-        self.state = self.sim.state_dict()
-        self.saved = save_motions(self.st)
+        self.state = self.st.state_dict()             # simulation + strokes, jumps, gate, piston
         self.setup_wall = time.perf_counter() - self.t0
         self.n_points = 0
 
@@ -250,8 +223,7 @@ class Group:
         t0 = time.perf_counter()
         st, sim, rec = self.st, self.sim, self.rec
         if self.n_points:
-            sim.load_state_dict(self.state)
-            restore_motions(st, self.saved)
+            st.load_state_dict(self.state)
         self.n_points += 1
         step0 = sim.step
         st.speed, st.spin = p["V_s"], -p["omega_rpm"] * RPM

@@ -156,29 +156,6 @@ def layer_metrics(snap, st):
             "n_bed": int(bed.sum()), "n_bonds": int(np.count_nonzero(snap["contact_bond"]))}
 
 
-def save_motions(st) -> list:
-    """Copies of the strokes and jumps of every moving wall (blade, platform, gate)."""
-    out = []
-    for w in st.scene.walls:
-        m = w.motion
-        if m is not None and hasattr(m, "strokes"):
-            out.append((m, list(m.strokes), list(getattr(m, "jumps", []))))
-    gate = dict(st.gate) if getattr(st, "gate", None) else None
-    return [out, gate, getattr(st, "_gate_open", None)]
-
-
-def restore_motions(st, saved) -> None:
-    motions, gate, gate_open = saved
-    for m, strokes, jumps in motions:
-        m.strokes[:] = strokes
-        if hasattr(m, "jumps"):
-            m.jumps[:] = jumps
-    if gate is not None:
-        st.gate.clear()
-        st.gate.update(gate)
-        st._gate_open = gate_open
-
-
 class GasGroup:
     """One compiled Simulation per gas setting (drag is a compile-time body force); the RH points restart
     from the unsettled initial heap with new bridge volumes (``Simulation.set_pair``, no recompile). The
@@ -202,8 +179,7 @@ class GasGroup:
         self.sim = self.st.build(model, dt_fraction=cfg["dt_fraction"], body_forces=bf, impact_velocity=0.25)
         self.rec = BladeRecorder(self.st, every=max(1, int(0.25 * D_P / cfg["speed"] / self.sim.dt)))
         self.sim.add_operation(self.rec)
-        self.state = self.sim.state_dict()
-        self.saved = save_motions(self.st)
+        self.state = self.st.state_dict()             # simulation + strokes, jumps, gate, piston
         self.setup_wall = time.perf_counter() - self.t0
         self.n_points = 0
 
@@ -211,8 +187,7 @@ class GasGroup:
         t0 = time.perf_counter()
         st, sim, rec = self.st, self.sim, self.rec
         if self.n_points:
-            sim.load_state_dict(self.state)
-            restore_motions(st, self.saved)
+            st.load_state_dict(self.state)
         self.n_points += 1
         w, vpp, vpw = bridge_volumes(rh)
         sim.set_pair(self.ss, self.ss, liquid_volume=vpp)

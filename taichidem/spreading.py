@@ -216,6 +216,38 @@ class SpreadingStudy:
             sim.run(steps=check_every)
         return sim.time - t0
 
+    def state_dict(self) -> dict:
+        """The study's schedule state — the strokes and jumps of every ``RecoaterMotion`` (recoater,
+        platform, gate, piston), the gate and piston bookkeeping, the dose counts — plus the
+        Simulation's ``state_dict()`` once built. :meth:`load_state_dict` goes back to it (e.g. to run
+        several strokes from one settled heap)."""
+        motions = [(list(w.motion.strokes), list(w.motion.jumps)) if isinstance(w.motion, RecoaterMotion)
+                   else None for w in self.scene.walls]
+        return {"motions": motions, "gate": dict(self.gate) if self.gate is not None else None,
+                "gate_open": self._gate_open, "piston": dict(self.piston) if self.piston is not None else None,
+                "n_inserted": self.n_inserted, "doses": list(getattr(self, "_doses", [])),
+                "sim": self.sim.state_dict() if self.sim is not None else None}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore what :meth:`state_dict` returned (the Simulation's state too, if it was saved)."""
+        for w, m in zip(self.scene.walls, state["motions"]):
+            if m is not None:
+                w.motion.strokes[:] = m[0]
+                w.motion.jumps[:] = m[1]
+        if state["gate"] is not None:
+            self.gate.clear()
+            self.gate.update(state["gate"])
+        self._gate_open = state["gate_open"]
+        if state["piston"] is not None:
+            self.piston.clear()
+            self.piston.update(state["piston"])
+        self.n_inserted = state["n_inserted"]
+        self._doses = list(state["doses"])
+        if state["sim"] is not None:
+            if self.sim is None:
+                raise RuntimeError("SpreadingStudy.load_state_dict: build() the Simulation first")
+            self.sim.load_state_dict(state["sim"])
+
     def open_gate(self):
         """Take the heap's gate out of the scene (a jump upward, no velocity) so the recoater can push."""
         g = self.gate

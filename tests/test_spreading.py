@@ -164,3 +164,18 @@ def test_bed_metrics_empty_bed_and_fixed_spheres_excluded():
     m = bed_metrics(free, x_range=(0, 1e-3), width=1e-4, layer_top=1e-4)
     vol = 1e-3 * 1e-4 * 1e-4
     assert m["packing_density"] == pytest.approx(4 / 3 * math.pi * r ** 3 / vol, rel=1e-12)
+
+
+def test_study_state_dict_restores_the_schedule():
+    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
+    st.motion.add_stroke(start=0.0, duration=1e-3, velocity=[0.1, 0, 0])
+    state = st.state_dict()                      # not built yet: schedule only
+    assert state["sim"] is None
+    st.motion.add_stroke(start=2e-3, duration=1e-3, velocity=[-0.1, 0, 0])
+    st.gate["motion"].add_jump(time=1e-3, displacement=[0, 0, 1e-3])
+    st._gate_open, st.gate["offset"] = True, 1e-3
+    st.load_state_dict(state)
+    assert len(st.motion.strokes) == 1 and st.gate["motion"].jumps == [] and not st._gate_open
+    assert "offset" not in st.gate
+    # the restored motion gives the poses of the saved schedule
+    assert st.motion.pose(5e-3).t[0] == pytest.approx(0.1 * 1e-3, rel=1e-12)
