@@ -74,3 +74,14 @@ def multi_impact(cases, *, v0, wall, steps_per_contact=100, extra=1.6, record=Fa
         sim.add_operation(rec, td.Every(steps=1))
     sim.run(steps=int((extra + 0.1) * steps_per_contact))
     return sim, rec, ref
+
+
+def load_example(name: str):
+    """Import ``examples/<name>.py`` as a module (the gallery scripts are not a package)."""
+    import importlib.util
+    import os
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples", f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod

@@ -1,26 +1,21 @@
 """Gallery example seed000_passes (packed beds vs cohesion/friction, recoater passes, seed 000) in
 --smoke mode: outputs exist, every metric is finite, particles are conserved in the box and over the
 passes, and the ACF starts at 1."""
-import importlib.util
 import json
 import math
 import os
 
 import pytest
+from helpers import load_example
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def load(name):
-    spec = importlib.util.spec_from_file_location(name, os.path.join(HERE, "..", "examples", f"{name}.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.mark.slow
 def test_seed000_passes_smoke(tmp_path, f64):
-    mod = load("seed000_passes")
+    mod = load_example("seed000_passes")
     mod.main(["--smoke", "--out", str(tmp_path)])
     data = json.loads((tmp_path / "results.json").read_text())
     assert len(data["beds"]) >= 2

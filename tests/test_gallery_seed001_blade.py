@@ -1,27 +1,21 @@
 """Gallery example seed001_blade (EDEM blade, Hertz-Mindlin + JKR): the --smoke run writes its outputs,
 every metric is finite and the particles are accounted for."""
-import importlib.util
 import json
 import math
 import os
 
 import pytest
+from helpers import load_example
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-EXAMPLE = os.path.join(HERE, "..", "examples", "seed001_blade.py")
 
 
-def load_example():
-    spec = importlib.util.spec_from_file_location("seed001_blade", EXAMPLE)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     out = tmp_path_factory.mktemp("seed001")
-    res = load_example().main(["--smoke", "--out", str(out)])
+    res = load_example("seed001_blade").main(["--smoke", "--out", str(out)])
     return out, res
 
 

@@ -1,25 +1,20 @@
 """Gallery example seed002_roller (roller spreading, seed 002) in --smoke mode: outputs exist, every
 metric is finite, and particles are conserved (inserted = in the domain + removed off the plate end)."""
-import importlib.util
 import json
 import math
 import os
 
 import pytest
+from helpers import load_example
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def load(name):
-    spec = importlib.util.spec_from_file_location(name, os.path.join(HERE, "..", "examples", f"{name}.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.mark.slow
 def test_seed002_roller_smoke(tmp_path, f64):
-    mod = load("seed002_roller")
+    mod = load_example("seed002_roller")
     out = mod.main(["--smoke", "--out", str(tmp_path)])
     assert (tmp_path / "results.json").exists()
     data = json.loads((tmp_path / "results.json").read_text())

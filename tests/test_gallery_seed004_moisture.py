@@ -1,26 +1,21 @@
 """Gallery example seed004_moisture (liquid bridges + argon drag, seed 004) in --smoke mode: outputs
 exist, every metric is finite, particles are conserved, and dry powder has no bridges (so no
 agglomeration) while moist powder does."""
-import importlib.util
 import json
 import math
 import os
 
 import pytest
+from helpers import load_example
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def load(name):
-    spec = importlib.util.spec_from_file_location(name, os.path.join(HERE, "..", "examples", f"{name}.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.mark.slow
 def test_seed004_moisture_smoke(tmp_path, f64):
-    mod = load("seed004_moisture")
+    mod = load_example("seed004_moisture")
     mod.main(["--smoke", "--out", str(tmp_path)])
     data = json.loads((tmp_path / "results.json").read_text())
     pts = data["points"]
