@@ -55,6 +55,13 @@ class NeighbourStore:
             self.act = ti.field(ti.i8, self.capacity)
 
 
+#: Neighbour-rebuild sort and prefix sums: ``None`` = parallel (atomic counting sort, block scan) on GPU
+#: backends and serial on the CPU (a serial counting sort of 1e6 particles takes a few ms on one CPU
+#: core but seconds on one GPU thread); ``True``/``False`` force a path (tests). Both paths give the
+#: same permutation and lists bit for bit (within a cell, particles keep their index order).
+PARALLEL_REBUILD = None
+SCAN_BLOCK = 1024
+
 @ti.data_oriented
 class Engine:
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
@@ -132,6 +139,10 @@ class Engine:
         self.nb_start_old = ti.field(ti.i32, N + 1)
         self.cell_start = ti.field(ti.i32, self.NC + 1)
         self.cell_cur = ti.field(ti.i32, self.NC + 1)
+        from . import runtime
+        par = PARALLEL_REBUILD
+        self.parallel_rebuild = bool(runtime.arch_name() != "cpu" if par is None else par)
+        self.scan_blk = ti.field(ti.i32, max(self.N, self.NC) // SCAN_BLOCK + 2)
         self.np_ = ti.field(ti.i32, ())
         self.n_built = ti.field(ti.i32, ())
         self.maxdisp = ti.field(real, ())
@@ -221,6 +232,29 @@ class Engine:
             s.pid_old[k] = s.pid[k]
             s.hist_old[k] = s.hist[k]
 
+    @ti.func
+    def _xscan(self, arr: ti.template(), m):
+        """Exclusive prefix sum of ``arr[0:m]`` in place (three parallel phases: serial scans of blocks
+        of SCAN_BLOCK entries, a serial scan of the block sums, the offsets added); returns the total."""
+        B = ti.static(SCAN_BLOCK)
+        nb = (m + B - 1) // B
+        for b in range(nb):
+            acc = 0
+            for i in range(b * B, ti.min((b + 1) * B, m)):
+                v = arr[i]
+                arr[i] = acc
+                acc += v
+            self.scan_blk[b] = acc
+        tot = 0
+        ti.loop_config(serialize=True)
+        for b in range(nb):
+            v = self.scan_blk[b]
+            self.scan_blk[b] = tot
+            tot += v
+        for i in range(m):
+            arr[i] += self.scan_blk[i // B]
+        return tot
+
     @ti.kernel
     def k_sort(self) -> ti.i32:
         n = self.np_[None]
@@ -229,21 +263,46 @@ class Engine:
         for a in range(n):
             c, out = self.cell_coords(self.x[a])
             self.cell[a] = self.NC if out else self.cell_id(c)
-        ti.loop_config(serialize=True)
-        for a in range(n):
-            self.cell_start[self.cell[a]] += 1
-        acc = 0
-        ti.loop_config(serialize=True)
-        for c in range(self.NC + 1):
-            cnt = self.cell_start[c]
-            self.cell_start[c] = acc
-            self.cell_cur[c] = acc
-            acc += cnt
-        ti.loop_config(serialize=True)
-        for a in range(n):
-            c = self.cell[a]
-            self.perm[self.cell_cur[c]] = a
-            self.cell_cur[c] += 1
+        if ti.static(self.parallel_rebuild):
+            for a in range(n):
+                ti.atomic_add(self.cell_start[self.cell[a]], 1)
+            self._xscan(self.cell_start, self.NC + 1)
+            for c in range(self.NC + 1):
+                self.cell_cur[c] = self.cell_start[c]
+            for a in range(n):
+                slot = ti.atomic_add(self.cell_cur[self.cell[a]], 1)
+                self.perm[slot] = a
+            # the scatter order within a cell depends on thread timing: restore index order (cells
+            # hold a handful of particles; insertion sort)
+            for c in range(self.NC + 1):
+                lo = self.cell_start[c]
+                hi = self.cell_cur[c]
+                for i in range(lo + 1, hi):
+                    v = self.perm[i]
+                    j = i - 1
+                    while j >= lo:
+                        if self.perm[j] > v:
+                            self.perm[j + 1] = self.perm[j]
+                            j -= 1
+                        else:
+                            break
+                    self.perm[j + 1] = v
+        else:
+            ti.loop_config(serialize=True)
+            for a in range(n):
+                self.cell_start[self.cell[a]] += 1
+            acc = 0
+            ti.loop_config(serialize=True)
+            for c in range(self.NC + 1):
+                cnt = self.cell_start[c]
+                self.cell_start[c] = acc
+                self.cell_cur[c] = acc
+                acc += cnt
+            ti.loop_config(serialize=True)
+            for a in range(n):
+                c = self.cell[a]
+                self.perm[self.cell_cur[c]] = a
+                self.cell_cur[c] += 1
         return self.cell_start[self.NC]
 
     @ti.kernel
@@ -343,10 +402,15 @@ class Engine:
             self.nb_cnt[a] = cnt
             self.nb_own[a] = cown
         acc = 0
-        ti.loop_config(serialize=True)
-        for a in range(n):
-            self.nb_start[a] = acc
-            acc += self.nb_cnt[a]
+        if ti.static(self.parallel_rebuild):
+            for a in range(n):
+                self.nb_start[a] = self.nb_cnt[a]
+            acc = self._xscan(self.nb_start, n)
+        else:
+            ti.loop_config(serialize=True)
+            for a in range(n):
+                self.nb_start[a] = acc
+                acc += self.nb_cnt[a]
         self.nb_start[n] = acc
         self.total[None] = acc
         return acc

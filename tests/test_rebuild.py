@@ -1,0 +1,54 @@
+"""The parallel neighbour rebuild (atomic counting sort + block prefix sums, the GPU path) against the
+serial one (the CPU path): the same permutation, lists and trajectories bit for bit."""
+import numpy as np
+import pytest
+
+import taichidem as td
+from taichidem import engine
+from taichidem.insertion import fill_box
+
+L = np.array([0.6e-3, 0.5e-3, 0.55e-3])
+
+
+def _run(parallel, monkeypatch, steps=1500):
+    monkeypatch.setattr(engine, "PARALLEL_REBUILD", parallel)
+    # blocks of 64 entries: the 1,000-odd particles and cells span many blocks of the scan
+    monkeypatch.setattr(engine, "SCAN_BLOCK", 64)
+    rng = np.random.default_rng(5)
+    d = rng.uniform(20e-6, 60e-6, 1400)               # D90/D10 ~ 2.5: cells hold 0 to ~10 spheres
+    x, r = fill_box([0, 0, 0], L, d, rng=5, periodic=(True, True, False))
+    v = rng.normal(0.0, 0.6, (len(r), 3))            # fast enough for tens of rebuilds
+    mat = td.Material("m", density=2500.0, youngs_modulus=1e8, poisson_ratio=0.3, restitution=0.5,
+                      friction=0.5)
+    sc = td.Scene(bounds=([0, 0, 0], L), periodic=(True, True, False), gravity=(0, 0, -9.81))
+    sc.add_particles(positions=x, radii=r, material=mat, velocities=v)
+    sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat)
+    sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=2e-8)
+    assert sim.engine.parallel_rebuild is parallel
+    sim.run(steps=steps)
+    e = sim.engine
+    n = sim.n_particles
+    tot = int(e.total[None])
+    return {"snap": sim.snapshot(), "rebuilds": sim.n_rebuilds, "perm": e.perm.to_numpy()[:n],
+            "nb_start": e.nb_start.to_numpy()[: n + 1], "j": sim._store.j.to_numpy()[:tot],
+            "cell_start": e.cell_start.to_numpy()}
+
+
+def test_parallel_rebuild_matches_serial_bit_for_bit(monkeypatch):
+    a = _run(False, monkeypatch)
+    b = _run(True, monkeypatch)
+    assert a["rebuilds"] == b["rebuilds"] >= 10
+    for k in ("perm", "nb_start", "j", "cell_start"):
+        assert np.array_equal(a[k], b[k]), k
+    for k in ("position", "velocity", "angular_velocity", "force", "torque"):
+        assert np.array_equal(a["snap"][k], b["snap"][k]), k
+
+
+def test_block_scan_totals(monkeypatch):
+    """nb_start is the exclusive prefix sum of the row lengths and ends at the list size."""
+    b = _run(True, monkeypatch, steps=10)
+    st = b["nb_start"]
+    assert st[0] == 0 and np.all(np.diff(st) >= 0) and st[-1] == len(b["j"])
+    cs = b["cell_start"]
+    assert cs[0] == 0 and np.all(np.diff(cs) >= 0) and cs[-1] <= len(b["perm"])
