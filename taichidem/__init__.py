@@ -1,7 +1,7 @@
 """taichidem: discrete element method for powder spreading in powder-bed additive manufacturing, on Taichi.
 
 Public entry points: :func:`init`, :class:`Material`, :class:`Scene`, :class:`Simulation`,
-:class:`Every`, and the subpackages ``models``, ``geometry``, ``metrics``, ``io``.
+:class:`Every`, :class:`Sleep`, and the subpackages ``models``, ``geometry``, ``metrics``, ``io``.
 """
 __version__ = "0.1.0"
 
@@ -10,6 +10,7 @@ from .materials import Material
 from .scene import Scene
 from .simulation import Simulation
 from .triggers import Every, At
+from .sleep import Sleep
 from . import models, geometry
 
-__all__ = ["init", "Material", "Scene", "Simulation", "Every", "At", "models", "geometry", "__version__"]
+__all__ = ["init", "Material", "Scene", "Simulation", "Every", "At", "Sleep", "models", "geometry", "__version__"]

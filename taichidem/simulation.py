@@ -115,6 +115,9 @@ class Simulation:
         self.n_removed = 0
         self.n_rebuilds = 0
         self.operations = []        # [operation, trigger, next_step]
+        #: operations reporting contacts the engine's list does not hold (``frozen_contacts()``: pairs
+        #: between two rowless particles, e.g. two sleepers, see ``taichidem.sleep``)
+        self._contact_sources = []
         self._store = self.engine.new_store(1)
         self._upload(P)
         self._set_poses(np.array([0.0]))
@@ -430,8 +433,10 @@ class Simulation:
         """Numpy copy of the state, ordered by particle id.
 
         Keys: ``id`` (N,), ``position`` (N,3) [m], ``velocity`` (N,3) [m/s], ``angular_velocity`` (N,3)
-        [rad/s], ``radius`` (N,) [m], ``mass`` (N,) [kg], ``material`` (N,), ``fixed`` (N,) bool,
-        ``force`` (N,3) [N], ``torque`` (N,3) [N m], ``time`` [s], ``step``. With ``contacts=True`` also
+        [rad/s], ``radius`` (N,) [m], ``mass`` (N,) [kg], ``material`` (N,), ``fixed`` (N,) bool (fixed by
+        the user, e.g. substrate spheres), ``sleeping`` (N,) bool (put to sleep by ``taichidem.Sleep``:
+        powder at rest, velocities zero; ``fixed`` is False for it), ``force`` (N,3) [N], ``torque``
+        (N,3) [N m] (a sleeper's are those of the step it fell asleep), ``time`` [s], ``step``. With ``contacts=True`` also
         ``contact_pairs`` (M,2) snapshot indices i<j, ``contact_overlap`` (M,) [m] (negative: gap of a
         cohesive bond), ``contact_normal`` (M,3) unit vector from j to i, ``contact_normal_force`` (M,)
         [N] on i along the normal (positive repulsive), ``contact_tangential_force`` (M,3) [N] on i,
@@ -443,15 +448,19 @@ class Simulation:
         pid = e.pid.to_numpy()[:n]
         order = np.argsort(pid, kind="stable")
         g = lambda fld: fld.to_numpy()[:n][order].astype(np.float64)  # noqa: E731
+        flag = e.fixed.to_numpy()[:n][order]
         snap = {"id": pid[order].astype(np.int64), "position": g(e.x), "velocity": g(e.v),
                 "angular_velocity": g(e.w), "radius": g(e.r), "mass": g(e.m),
-                "material": e.mat.to_numpy()[:n][order], "fixed": e.fixed.to_numpy()[:n][order] == 1,
+                "material": e.mat.to_numpy()[:n][order], "fixed": flag == 1, "sleeping": flag == 2,
                 "force": g(e.f), "torque": g(e.tq), "time": self.time, "step": self.step}
         if contacts:
             snap.update(self._contacts(order))
         return snap
 
-    def _contacts(self, order):
+    def _raw_contacts(self):
+        """Every neighbour entry evaluated for output (no history change): row index, partner index,
+        overlap [m], normal (j to i), normal force [N], tangential force [N], flag (bit 0 touching, bit 1
+        bond); the history is synchronised first (pair buffer)."""
         e = self.engine
         M = int(e.total[None])
         nr = self._np_real()
@@ -462,23 +471,48 @@ class Simulation:
         if M:
             self._sync_history()
             e.k_contacts(self._store, oi, oj, od, on, ofn, oft, fl)
+        return oi, oj, od, on, ofn, oft, fl
+
+    def _contacts(self, order):
+        e = self.engine
+        oi, oj, od, on, ofn, oft, fl = self._raw_contacts()
+        nr = self._np_real()
         rank = np.empty(len(order), np.int64)
         rank[order] = np.arange(len(order))
         i, j = rank[oi], rank[oj]
-        fx = e.fixed.to_numpy()[: self.n_particles] == 1
+        # rowless partners: user-fixed (1) and sleeping (2) particles have no row
+        fx = e.fixed.to_numpy()[: self.n_particles] != 0
         active = (fl & 3) > 0
-        # each pair is listed from both sides unless one partner is fixed (fixed particles have no row)
+        # each pair is listed from both sides unless one partner is rowless
         keep = active & ((i < j) | fx[oj])
-        a, b = i[keep], j[keep]
+        i, j, od, on, ofn, oft, fl = i[keep], j[keep], od[keep], on[keep], ofn[keep], oft[keep], fl[keep]
+        # pairs between two rowless particles (two sleepers) from the operations that froze them
+        for src in self._contact_sources:
+            fz = src.frozen_contacts()
+            if not len(fz["pi"]):
+                continue
+            spid = e.pid.to_numpy()[: self.n_particles][order].astype(np.int64)   # sorted ids
+            pos_i = np.searchsorted(spid, fz["pi"])
+            pos_j = np.searchsorted(spid, fz["pj"])
+            ok = (pos_i < len(spid)) & (pos_j < len(spid))
+            ok[ok] &= (spid[pos_i[ok]] == fz["pi"][ok]) & (spid[pos_j[ok]] == fz["pj"][ok])
+            i = np.concatenate([i, pos_i[ok]])
+            j = np.concatenate([j, pos_j[ok]])
+            od = np.concatenate([od, fz["d"][ok].astype(nr)])
+            on = np.concatenate([on, fz["n"][ok].astype(nr)])
+            ofn = np.concatenate([ofn, fz["fn"][ok].astype(nr)])
+            oft = np.concatenate([oft, fz["ft"][ok].astype(nr)])
+            fl = np.concatenate([fl, fz["flag"][ok]])
+        a, b = i, j
         sw = a > b
-        nrm = on[keep].astype(float)
-        ft = oft[keep].astype(float)
+        nrm = on.astype(float)
+        ft = oft.astype(float)
         nrm[sw] *= -1.0
         ft[sw] *= -1.0
-        pairs = np.stack([np.where(sw, b, a), np.where(sw, a, b)], axis=1) if keep.any() else np.zeros((0, 2), np.int64)
-        return {"contact_pairs": pairs, "contact_overlap": od[keep].astype(float), "contact_normal": nrm,
-                "contact_normal_force": ofn[keep].astype(float), "contact_tangential_force": ft,
-                "contact_touching": (fl[keep] & 1) > 0, "contact_bond": (fl[keep] & 2) > 0}
+        pairs = np.stack([np.where(sw, b, a), np.where(sw, a, b)], axis=1) if len(a) else np.zeros((0, 2), np.int64)
+        return {"contact_pairs": pairs, "contact_overlap": od.astype(float), "contact_normal": nrm,
+                "contact_normal_force": ofn.astype(float), "contact_tangential_force": ft,
+                "contact_touching": (fl & 1) > 0, "contact_bond": (fl & 2) > 0}
 
     def insert_particles(self, *, positions, radii, material, velocities=None, angular_velocities=None) -> np.ndarray:
         """Insert spheres during a run (dosing): positions (K,3) [m], radii (K,) [m], velocities (K,3)
@@ -609,7 +643,8 @@ class Simulation:
         # wall reactions of the last step are recomputed by the next step
 
     def kinetic_energy(self) -> float:
-        """Translational plus rotational kinetic energy of the mobile particles [J]."""
+        """Translational plus rotational kinetic energy of the mobile particles [J] (sleeping particles
+        are at rest: they add nothing)."""
         return float(self.engine.k_energy())
 
     def parameters(self) -> dict:

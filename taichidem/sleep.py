@@ -1,0 +1,494 @@
+"""Sleeping particles: freeze what has come to rest, wake it when something disturbs it (issue #9).
+
+A particle whose speed ``|v|`` and rim speed ``|ω| R`` stayed below ``speed`` [m/s] for ``checks``
+consecutive checks is put to sleep: the engine flag ``fixed`` becomes 2 and its velocities are zeroed.
+The engine treats any non-zero flag as "rowless": no neighbour row, no force evaluation, no kick, no
+wall contact; an awake particle in contact with a sleeper owns the pair and evaluates it alone (the
+reduced mass stays the true one: ``inv_m``/``inv_I`` are kept). A step with everything asleep costs
+almost nothing (the neighbour list is empty).
+
+A sleeper wakes (flag 0, at rest) when
+
+* **disturbance**: an awake particle whose neighbour row holds it moves faster than ``wake_speed``
+  [m/s] (|v| or |ω| R); with ``wake_hops > 1`` the wake also spreads that many contact hops into the
+  sleeping region along the sleeper–sleeper contacts frozen at sleep time (a push through a sleeping
+  pile then propagates ``wake_hops`` particles per check instead of one);
+* **moving wall**: a wall with a motion moves between the previous and the next check (sampled poses)
+  and comes within one radius plus the skin and the interaction reach of it (a platform lowered
+  between layers, a gate taken out by a jump);
+* **active window**: it lies within ``window`` [m] (centre-to-surface distance minus its radius) of
+  one of the ``recoater`` walls anywhere along the wall's path from the previous to the next check,
+  extended by ``lookahead`` [m] along the wall's current direction of motion (the powder the recoater
+  is about to push: a touching pack ahead of a blade moves as a block, so all of it must be awake
+  before the blade touches it). Nothing sleeps inside these regions either.
+
+Waking cascades over successive checks: a woken particle that starts to move faster than
+``wake_speed`` wakes its own sleeping neighbours at the next check.
+
+Accuracy costs (documented limitations)
+
+* A sleeper acts as an immobile sphere until the next check: pick the check interval (the trigger)
+  well below the time a disturbance needs to cross a particle, and ``window`` larger than the distance
+  the recoater travels per check plus a few diameters. A disturbance crosses one neighbour per check
+  (``wake_hops`` along frozen contacts): an awake particle pushed into a *touching* sleeper squeezes
+  it for up to one check interval (overlap growth ≈ push speed × interval); ``lookahead`` keeps what
+  a recoater pushes awake in advance.
+* Contact history: the history of a pair between two sleepers (or a sleeper and a user-fixed sphere)
+  leaves the engine's neighbour list at the rebuild; this operation keeps it (``keep_history=True``,
+  the default) and puts it back when one of them wakes. A pair awake–sleeper keeps its history in the
+  awake particle's row; when the sleeper wakes it takes it over (with the history's pair parity).
+  Mesh-wall contact history of a sleeper is lost (analytic walls keep theirs). A woken particle's
+  first half kick uses the force it had when it fell asleep.
+* Sleepers exert no wall reaction (``Simulation.wall_reactions``) and their ``force``/``torque`` in
+  snapshots are those of the step they fell asleep. Contacts between two sleepers are reported by
+  ``Simulation.snapshot(contacts=True)`` as they were at sleep time with zero velocities (they do not
+  change while both sleep).
+
+``Simulation.close()`` does not wake anything (the state is valid as it is, and a run may go on after
+a close); call :meth:`Sleep.wake_all` to wake everything (e.g. before taking the operation out, or
+before handing a ``state_dict`` to a simulation without a ``Sleep`` operation: flag 2 is saved and
+restored as "sleeping", and nothing wakes a sleeper without this operation).
+
+Usage::
+
+    sim.add_operation(td.Sleep(speed=1e-3, checks=3, recoater="blade", window=0.3e-3),
+                      td.Every(steps=200))
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["Sleep", "wall_distance"]
+
+_SHIFT = np.int64(31)          # pair key = pid_row << 31 | pid_partner
+
+
+def _pos(cls, name, value, unit, *, allow_zero=False, allow_none=False):
+    if value is None and allow_none:
+        return None
+    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool) \
+        and math.isfinite(float(value)) and (float(value) > 0 or (allow_zero and float(value) == 0))
+    if not ok:
+        raise ValueError(f"{cls}: {name}={value!r} [{unit}] must be a finite number "
+                         f"{'>= 0' if allow_zero else '> 0'}")
+    return float(value)
+
+
+def wall_distance(wall, R, t, x) -> np.ndarray:
+    """Unsigned distance [m] from points ``x`` (N,3) [m] to the surface of ``wall`` at pose (R, t)
+    (0 inside a solid wall). Exact for ``WallPlane``, ``WallBox`` and ``WallCylinder``; the body-frame
+    bounding box of the vertices for a ``WallMesh``."""
+    xb = (np.asarray(x, float) - np.asarray(t, float)) @ np.asarray(R, float)      # R^T (x - t) per row
+    kind = type(wall).__name__
+    if kind == "WallPlane":
+        return np.abs((xb - wall.origin) @ wall.normal)
+    if kind == "WallBox" or getattr(wall, "kind", "") == "mesh":
+        if kind == "WallBox":
+            lo, hi, inside = np.asarray(wall.lo, float), np.asarray(wall.hi, float), wall.inside
+        else:
+            v = np.asarray(wall.vertices, float)
+            lo, hi, inside = v.min(axis=0), v.max(axis=0), False
+        with np.errstate(invalid="ignore"):
+            if inside:
+                d = np.minimum((xb - lo).min(axis=1), (hi - xb).min(axis=1))
+                return np.maximum(d, 0.0)
+            out = np.maximum(np.maximum(lo - xb, xb - hi), 0.0)
+            out = np.where(np.isfinite(out), out, 0.0)
+        return np.sqrt((out ** 2).sum(axis=1))
+    if kind == "WallCylinder":
+        u = xb - wall.center
+        s = u @ wall.axis
+        rho = np.linalg.norm(u - s[:, None] * wall.axis, axis=1)
+        if wall.inside:
+            return np.maximum(wall.radius - rho, 0.0)
+        h = 0.5 * wall.length
+        dr = np.maximum(rho - wall.radius, 0.0)
+        ds = np.maximum(np.abs(s) - h, 0.0) if math.isfinite(h) else 0.0 * s
+        return np.sqrt(dr ** 2 + ds ** 2)
+    raise TypeError(f"Sleep: no distance for a wall of type {kind}")
+
+
+class Sleep:
+    """Operation putting particles at rest to sleep and waking them when disturbed (see the module
+    docstring for the rules and their accuracy costs). Attach it with a trigger, e.g.
+    ``sim.add_operation(Sleep(speed=1e-3), Every(steps=200))`` (or give ``every=`` steps).
+
+    Parameters
+    ----------
+    speed: [m/s] a particle with ``|v| < speed`` and ``|ω| R < speed`` is at rest.
+    checks: consecutive checks at rest before it sleeps (integer ≥ 1; default 3).
+    wake_speed: [m/s] an awake particle faster than this (|v| or |ω| R) wakes the sleepers in its
+        neighbour row (default ``2 × speed``).
+    wake_hops: how many sleeper–sleeper contact hops a disturbance wakes per check (integer ≥ 1;
+        default 1: only the disturbing particle's neighbours).
+    recoater: name (or list of names) of walls with an active window (e.g. ``"blade"``).
+    window: [m] distance from a recoater wall (along its path until the next check) inside which
+        nothing sleeps and sleepers wake; required with ``recoater``.
+    lookahead: [m] the window also covers the recoater moved this much further along its current
+        velocity (default 0; e.g. the length of the heap a blade pushes).
+    keep_history: keep the contact history of pairs whose rows vanish while both sleep (default True).
+    every: [steps] optional default trigger (``Every(steps=every)``).
+    """
+
+    def __init__(self, *, speed: float, checks: int = 3, wake_speed: float | None = None, wake_hops: int = 1,
+                 recoater=None, window: float | None = None, lookahead: float = 0.0, keep_history: bool = True,
+                 every: int | None = None):
+        self.speed = _pos("Sleep", "speed", speed, "m/s")
+        if isinstance(checks, bool) or int(checks) != checks or checks < 1:
+            raise ValueError(f"Sleep: checks={checks!r} must be an integer >= 1")
+        self.checks = int(checks)
+        self.wake_speed = _pos("Sleep", "wake_speed", 2 * self.speed if wake_speed is None else wake_speed, "m/s")
+        if isinstance(wake_hops, bool) or int(wake_hops) != wake_hops or wake_hops < 1:
+            raise ValueError(f"Sleep: wake_hops={wake_hops!r} must be an integer >= 1")
+        self.wake_hops = int(wake_hops)
+        if recoater is None:
+            self.recoater = ()
+        elif isinstance(recoater, str):
+            self.recoater = (recoater,)
+        else:
+            self.recoater = tuple(recoater)
+            if not all(isinstance(n, str) for n in self.recoater):
+                raise ValueError(f"Sleep: recoater={recoater!r} must be a wall name or a list of wall names")
+        self.window = _pos("Sleep", "window", window, "m", allow_zero=True, allow_none=True)
+        if self.recoater and self.window is None:
+            raise ValueError(f"Sleep: recoater={list(self.recoater)} needs window= [m] (the distance from the "
+                             f"wall inside which nothing sleeps)")
+        self.lookahead = _pos("Sleep", "lookahead", lookahead, "m", allow_zero=True)
+        if self.window is not None and not self.recoater:
+            raise ValueError(f"Sleep: window={self.window} [m] needs recoater= (the wall(s) it follows)")
+        self.keep_history = bool(keep_history)
+        if every is not None:
+            from .triggers import Every
+            self.trigger = Every(steps=every)
+        self._sim = None
+        self._reset_state()
+
+    # ------------------------------------------------------------------ state
+    def _reset_state(self):
+        self.count = np.zeros(0, np.int32)        # consecutive at-rest checks, indexed by particle id
+        self.last_step = None                     # step of the previous check
+        self.n_checks = 0
+        self.history = []                         # per check: (step, awake, asleep, slept, woken)
+        self._bank_key = np.zeros(0, np.int64)    # banked contact history (sorted keys)
+        self._bank_hist = np.zeros((0, 1))
+        self._frozen = self._empty_frozen()
+
+    @staticmethod
+    def _empty_frozen():
+        return {"pi": np.zeros(0, np.int64), "pj": np.zeros(0, np.int64), "d": np.zeros(0), "n": np.zeros((0, 3)),
+                "fn": np.zeros(0), "ft": np.zeros((0, 3)), "flag": np.zeros(0, np.int32)}
+
+    def state_dict(self) -> dict:
+        return {"count": self.count.copy(), "last_step": self.last_step, "n_checks": self.n_checks,
+                "history": [tuple(h) for h in self.history], "bank_key": self._bank_key.copy(),
+                "bank_hist": self._bank_hist.copy(), "frozen": {k: v.copy() for k, v in self._frozen.items()}}
+
+    def load_state_dict(self, st: dict) -> None:
+        self.count = np.asarray(st["count"], np.int32).copy()
+        self.last_step = None if st["last_step"] is None else int(st["last_step"])
+        self.n_checks = int(st["n_checks"])
+        self.history = [tuple(h) for h in st["history"]]
+        self._bank_key = np.asarray(st["bank_key"], np.int64).copy()
+        self._bank_hist = np.asarray(st["bank_hist"]).copy()
+        self._frozen = {k: np.asarray(v).copy() for k, v in st["frozen"].items()}
+
+    # ------------------------------------------------------------------ attach
+    def attach(self, sim) -> None:
+        names = [w.name for w in sim.scene.walls]
+        self._rec = []
+        for nm in self.recoater:
+            if nm not in names:
+                raise ValueError(f"Sleep: recoater={nm!r} is not a wall of the scene (walls: {names})")
+            self._rec.append(names.index(nm))
+        for k, w in enumerate(sim.scene.walls):
+            if w.motion is not None:
+                try:
+                    wall_distance(w.wall, np.eye(3), np.zeros(3), np.zeros((1, 3)))
+                except TypeError:
+                    raise TypeError(f"Sleep: moving wall {w.name!r} of type {type(w.wall).__name__} has no distance "
+                                    f"function; sleeping next to it is not supported") from None
+        self._sim = sim
+        if self not in getattr(sim, "_contact_sources", []):
+            sim._contact_sources.append(self)
+
+    # ------------------------------------------------------------------ helpers
+    def _grow(self, n_ids):
+        if len(self.count) < n_ids:
+            self.count = np.concatenate([self.count, np.zeros(n_ids - len(self.count), np.int32)])
+
+    def _next_step(self, sim):
+        for op, trig, _ in sim.operations:
+            if op is self:
+                return int(trig.next_step(sim.step, sim.dt))
+        return sim.step
+
+    def _wall_near(self, sim, x, r):
+        """Particles near a moving wall (contact margin) or inside a recoater's window, anywhere on the
+        walls' paths from the previous check to the next one."""
+        near = np.zeros(len(x), bool)
+        if not len(x):
+            return near
+        t0 = (self.last_step if self.last_step is not None else sim.step) * sim.dt
+        t1 = self._next_step(sim) * sim.dt
+        t_now = sim.time
+        margin = r + sim.skin + sim.reach
+        for wi, w in enumerate(sim.scene.walls):
+            rec = wi in self._rec
+            if w.motion is None:
+                if rec:
+                    R, t = np.eye(3), np.zeros(3)
+                    near |= wall_distance(w.wall, R, t, x) - r < self.window
+                continue
+            ts = np.unique(np.concatenate([np.linspace(min(t0, t_now), max(t1, t_now), 33), [t_now]]))
+            if hasattr(w.motion, "poses"):
+                Rs, tt, _, om = w.motion.poses(ts)
+            else:
+                ps = [w.motion.pose(float(s)) for s in ts]
+                Rs, tt, om = (np.array([p.R for p in ps]), np.array([p.t for p in ps]),
+                              np.array([p.omega for p in ps]))
+            moved = (np.abs(tt - tt[0]).max() > 0) or (np.abs(Rs - Rs[0]).max() > 0)
+            if not moved and not rec:
+                continue
+            # a wall point may move up to the sample spacing between samples (plus rotation x extent)
+            step = float(np.linalg.norm(np.diff(tt, axis=0), axis=1).max()) if len(tt) > 1 else 0.0
+            if len(tt) > 1 and np.abs(Rs - Rs[0]).max() > 0:
+                ext = float(np.linalg.norm(sim.scene.hi - sim.scene.lo))
+                step += float(np.linalg.norm(np.diff(Rs, axis=0), axis=(1, 2)).max()) * ext
+            if rec and self.lookahead > 0:
+                # the powder ahead: the wall translated along its velocity (now, or at the next check if
+                # it is at rest now) by up to `lookahead`, samples a quarter window apart
+                Rv, tv, vv, _ = w.motion.poses(np.array([t_now, max(t1, t_now)]))
+                kv = 0 if np.linalg.norm(vv[0]) > 0 else 1
+                sp = float(np.linalg.norm(vv[kv]))
+                if sp > 0:
+                    m = int(min(256, math.ceil(self.lookahead / max(0.25 * self.window, 1e-300))))
+                    ext = np.linspace(0.0, self.lookahead, m + 1)[1:, None] * (vv[kv] / sp)
+                    step = max(step, self.lookahead / m)
+                    tt = np.concatenate([tt, tv[kv] + ext])
+                    Rs = np.concatenate([Rs, np.repeat(Rv[kv:kv + 1], len(ext), axis=0)])
+                    moved = True
+            reach = (self.window + r if rec else margin) + 0.5 * step
+            sel = ~near
+            if not moved:
+                Rs, tt = Rs[:1], tt[:1]
+            for k in range(len(tt)):
+                idx = np.flatnonzero(sel)
+                if not len(idx):
+                    break
+                d = wall_distance(w.wall, Rs[k], tt[k], x[idx])
+                hit = d < reach[idx]
+                near[idx[hit]] = True
+                sel[idx[hit]] = False
+        return near
+
+    def _graph_spread(self, seed_pid, asleep_pid, hops):
+        """Sleepers reachable from ``seed_pid`` within ``hops`` hops along frozen sleeper contacts."""
+        if hops <= 0 or not len(self._frozen["pi"]) or not len(seed_pid):
+            return np.zeros(0, np.int64)
+        pi, pj = self._frozen["pi"], self._frozen["pj"]
+        front = np.unique(seed_pid)
+        got = set()
+        allowed = np.asarray(asleep_pid)
+        for _ in range(hops):
+            a = np.concatenate([pj[np.isin(pi, front)], pi[np.isin(pj, front)]])
+            a = np.unique(a[np.isin(a, allowed)])
+            a = a[~np.isin(a, list(got))] if got else a
+            if not len(a):
+                break
+            got.update(a.tolist())
+            front = a
+        return np.array(sorted(got), np.int64)
+
+    # ------------------------------------------------------------------ the check
+    def __call__(self, sim) -> None:
+        e = sim.engine
+        n = sim.n_particles
+        self.n_checks += 1
+        if n == 0:
+            self.last_step = sim.step
+            return
+        fixed = e.fixed.to_numpy()[:n]
+        pid = e.pid.to_numpy()[:n].astype(np.int64)
+        v = e.v.to_numpy()[:n].astype(np.float64)
+        w = e.w.to_numpy()[:n].astype(np.float64)
+        r = e.r.to_numpy()[:n].astype(np.float64)
+        x = e.x.to_numpy()[:n].astype(np.float64)
+        self._grow(int(sim._next_pid))
+        awake = fixed == 0
+        asleep = fixed == 2
+        sp = np.linalg.norm(v, axis=1)
+        rim = np.linalg.norm(w, axis=1) * r
+        rest = awake & (sp < self.speed) & (rim < self.speed)
+        fast = awake & ((sp > self.wake_speed) | (rim > self.wake_speed))
+        # disturbance: entries of fast awake rows (every non-empty row belongs to an awake particle)
+        disturbed = np.zeros(n, bool)
+        M = int(e.total[None])
+        if M and fast.any():
+            nbs = e.nb_start.to_numpy()[: int(e.n_built[None]) + 1]
+            rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
+            j = sim._store.j.to_numpy()[:M]
+            disturbed[j[fast[rows]]] = True
+        near = self._wall_near(sim, x, r)
+        wake = asleep & (disturbed | near)
+        if self.wake_hops > 1 and wake.any():
+            extra = self._graph_spread(pid[wake], pid[asleep], self.wake_hops - 1)
+            if len(extra):
+                wake |= asleep & np.isin(pid, extra)
+        # at-rest counters (by id); disturbed or windowed particles start again
+        c = self.count
+        c[pid[awake & ~rest]] = 0
+        c[pid[rest]] += 1
+        c[pid[awake & (disturbed | near)]] = 0
+        c[pid[wake]] = 0
+        go = awake & rest & ~disturbed & ~near & (c[pid] >= self.checks)
+        self.last_step = sim.step
+        n_go, n_wake = int(go.sum()), int(wake.sum())
+        if n_go or n_wake:
+            self._transition(sim, fixed, pid, go, wake)
+        self.history.append((int(sim.step), int(awake.sum()) - n_go + n_wake, int(asleep.sum()) + n_go - n_wake,
+                             n_go, n_wake))
+
+    def _transition(self, sim, fixed, pid, go, wake):
+        e = sim.engine
+        n = len(fixed)
+        H = e.H
+        has_h = e.has_history and self.keep_history
+        new_fixed = fixed.copy()
+        new_fixed[go] = 2
+        new_fixed[wake] = 0
+        rowless_after = new_fixed != 0
+        # zero the velocities of the new sleepers first: the frozen contact records see them at rest
+        if go.any():
+            nr = sim._np_real()
+            for name in ("v", "vp", "w", "wp"):
+                fld = getattr(e, name)
+                a = fld.to_numpy()
+                a[:n][go] = 0.0
+                fld.from_numpy(a.astype(nr))
+        M = int(e.total[None])
+        woken_pid = pid[wake]
+        # frozen contact records: drop those of woken particles (the engine reports them again)
+        fz = self._frozen
+        if len(fz["pi"]) and len(woken_pid):
+            keep = ~(np.isin(fz["pi"], woken_pid) | np.isin(fz["pj"], woken_pid))
+            self._frozen = fz = {k: v[keep] for k, v in fz.items()}
+        if M and go.any():
+            nbs = e.nb_start.to_numpy()[: int(e.n_built[None]) + 1]
+            rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
+            raw = sim._raw_contacts()                      # syncs the history (pair buffer)
+            oi, oj, od, on, ofn, oft, fl = raw
+            # entries of new sleepers' rows whose partner is rowless afterwards vanish from the list
+            gone = go[oi] & rowless_after[oj]
+            # keep one entry per pair (both rows hold it when both fall asleep now)
+            dup = gone & go[oj] & (pid[oi] > pid[oj])
+            rec = gone & ~dup & ((fl & 3) > 0)
+            if rec.any():
+                for k, val in (("pi", pid[oi[rec]]), ("pj", pid[oj[rec]]), ("d", od[rec].astype(float)),
+                               ("n", on[rec].astype(float)), ("fn", ofn[rec].astype(float)),
+                               ("ft", oft[rec].astype(float)), ("flag", fl[rec].astype(np.int32))):
+                    fz[k] = np.concatenate([fz[k], val])
+            if has_h:
+                hist = sim._store.hist.to_numpy()[:M].reshape(M, H)
+                bank = gone & np.any(hist != 0, axis=1)
+                if bank.any():
+                    keys = (pid[oi[bank]] << _SHIFT) | pid[oj[bank]]
+                    self._bank_add(keys, hist[bank])
+        e.fixed.from_numpy(np.concatenate([new_fixed, e.fixed.to_numpy()[n:]]).astype(np.int32))
+        sim._rebuild()
+        if has_h and len(woken_pid):
+            self._restore_history(sim, woken_pid)
+
+    def _bank_add(self, keys, hist):
+        if self._bank_hist.shape[1] != hist.shape[1]:
+            self._bank_hist = np.zeros((0, hist.shape[1]))
+        k = np.concatenate([self._bank_key, keys])
+        h = np.concatenate([self._bank_hist, hist.astype(float)])
+        k, first = np.unique(k[::-1], return_index=True)     # newest wins
+        self._bank_key, self._bank_hist = k, h[::-1][first]
+
+    def _restore_history(self, sim, woken_pid):
+        """After the rebuild: the rows of woken particles take the history of their pairs over, from
+        the awake partner's entry (with the pair parity) or from the bank."""
+        e = sim.engine
+        n = sim.n_particles
+        M = int(e.total[None])
+        if M == 0:
+            self._bank_drop(woken_pid)
+            return
+        H = e.H
+        pid = e.pid.to_numpy()[:n].astype(np.int64)
+        nbs = e.nb_start.to_numpy()[: n + 1]
+        rows = np.repeat(np.arange(n), np.diff(nbs))
+        j = sim._store.j.to_numpy()[:M]
+        woke = np.isin(pid, woken_pid)
+        fixed = e.fixed.to_numpy()[:n]
+        ent = np.flatnonzero(woke[rows])
+        if not len(ent):
+            self._bank_drop(woken_pid)
+            return
+        full = sim._store.hist.to_numpy()
+        hist = full[:M].reshape(M, H)
+        keys = (pid[rows] << _SHIFT) | pid[j]
+        order = np.argsort(keys, kind="stable")
+        sk = keys[order]
+        partner_awake = (fixed[j[ent]] == 0) & ~woke[j[ent]]
+        par = np.asarray(sim.model.history_parity() or (1,) * H, float)[:H]
+        changed = False
+        # 1) partner stayed awake: its entry is current
+        e1 = ent[partner_awake]
+        if len(e1):
+            rk = (pid[j[e1]] << _SHIFT) | pid[rows[e1]]
+            pos = np.searchsorted(sk, rk)
+            ok = (pos < len(sk)) & (sk[np.minimum(pos, len(sk) - 1)] == rk)
+            hist[e1[ok]] = hist[order[pos[ok]]] * par
+            changed |= bool(ok.any())
+        # 2) partner asleep, fixed, or woken now: from the bank
+        e2 = ent[~partner_awake]
+        if len(e2) and len(self._bank_key):
+            pos = np.searchsorted(self._bank_key, keys[e2])
+            ok = (pos < len(self._bank_key)) & (self._bank_key[np.minimum(pos, len(self._bank_key) - 1)] == keys[e2])
+            hist[e2[ok]] = self._bank_hist[pos[ok]][:, :H]
+            changed |= bool(ok.any())
+        if changed:
+            full[:M] = hist.reshape(full[:M].shape)
+            sim._store.hist.from_numpy(full)
+        self._bank_drop(woken_pid)
+
+    def _bank_drop(self, woken_pid):
+        if len(self._bank_key):
+            keep = ~np.isin(self._bank_key >> _SHIFT, woken_pid)
+            self._bank_key, self._bank_hist = self._bank_key[keep], self._bank_hist[keep]
+
+    # ------------------------------------------------------------------ public helpers
+    def wake_all(self, sim=None) -> int:
+        """Wake every sleeping particle now (rebuilds the neighbour list). Returns how many woke."""
+        sim = sim or self._sim
+        if sim is None:
+            raise RuntimeError("Sleep.wake_all: the operation is not attached to a Simulation")
+        e = sim.engine
+        n = sim.n_particles
+        fixed = e.fixed.to_numpy()[:n]
+        wake = fixed == 2
+        if wake.any():
+            pid = e.pid.to_numpy()[:n].astype(np.int64)
+            self.count[pid[wake]] = 0
+            self._transition(sim, fixed, pid, np.zeros(n, bool), wake)
+        return int(wake.sum())
+
+    def frozen_contacts(self):
+        """Contacts between rowless partners (both asleep, or asleep and user-fixed) as recorded at sleep
+        time: dict of ``pi``, ``pj`` (particle ids; normal from j to i), ``d`` overlap [m], ``n`` (M,3),
+        ``fn`` [N], ``ft`` (M,3) [N], ``flag`` (bit 0 touching, bit 1 bond)."""
+        return self._frozen
+
+    def n_sleeping(self, sim=None) -> int:
+        """Particles asleep now."""
+        sim = sim or self._sim
+        return int((sim.engine.fixed.to_numpy()[: sim.n_particles] == 2).sum())
+
+    def __repr__(self):
+        return (f"Sleep(speed={self.speed}, checks={self.checks}, wake_speed={self.wake_speed}, "
+                f"wake_hops={self.wake_hops}, recoater={list(self.recoater)}, window={self.window}, "
+                f"lookahead={self.lookahead})")
