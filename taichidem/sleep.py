@@ -289,15 +289,17 @@ class Sleep:
             return np.zeros(0, np.int64)
         pi, pj = self._frozen["pi"], self._frozen["pj"]
         front = np.unique(seed_pid)
-        got = set()
+        seen = set(front.tolist())
+        got = []
         allowed = np.asarray(asleep_pid)
         for _ in range(hops):
             a = np.concatenate([pj[np.isin(pi, front)], pi[np.isin(pj, front)]])
             a = np.unique(a[np.isin(a, allowed)])
-            a = a[~np.isin(a, list(got))] if got else a
+            a = a[~np.isin(a, np.fromiter(seen, np.int64, len(seen)))]
             if not len(a):
                 break
-            got.update(a.tolist())
+            seen.update(a.tolist())
+            got.extend(a.tolist())
             front = a
         return np.array(sorted(got), np.int64)
 

@@ -177,10 +177,12 @@ class SpreadingStudy:
         self.layers, self.layer_thickness = layers, layer_thickness
         self.seed, self.lift, self.periodic = seed, lift, periodic
         self.sim: Simulation | None = None
+        self.sleep = None                  # the Sleep operation, if attached (attach_sleep)
         self.n_inserted = scene.n_particles
 
-    def build(self, model, **sim_kw) -> Simulation:
-        """Build the Simulation (``sim_kw`` go to :class:`Simulation`: dt, skin, ...)."""
+    def build(self, model, *, sleep=None, **sim_kw) -> Simulation:
+        """Build the Simulation (``sim_kw`` go to :class:`Simulation`: dt, skin, ...). ``sleep``:
+        attach a :class:`~taichidem.Sleep` operation (see :meth:`attach_sleep`)."""
         n = self.scene.n_particles
         sim_kw.setdefault("reserve", int(n * (self.layers - 1) * 1.2) + 16)
         if self.layers > 1 or self.piston is not None:
@@ -188,7 +190,35 @@ class SpreadingStudy:
             sim_kw.setdefault("max_radius", 0.5 * _d_max(self.psd))
         sim_kw.setdefault("impact_velocity", max(self.speed + abs(self.spin) * 1e-3, 0.1))
         self.sim = Simulation(self.scene, model, **sim_kw)
+        if sleep:
+            self.attach_sleep(sleep)
         return self.sim
+
+    def attach_sleep(self, sleep=True):
+        """Put powder at rest to sleep with the recoater as the active window (issue #9). ``sleep``:
+        ``True`` (defaults below), a dict of :class:`~taichidem.Sleep` arguments overriding them (plus
+        ``every`` [steps] between checks, default 100), or a ready ``Sleep`` (its own ``trigger`` or
+        every 100 steps). Defaults: ``speed`` 1 % of the recoater speed [m/s], ``checks`` 3,
+        ``recoater`` this study's recoater, ``window`` 4 d_max [m], ``lookahead`` the heap length plus
+        2 d_max [m] (the heap the recoater pushes stays awake). Returns the operation."""
+        from .sleep import Sleep
+        from .triggers import Every
+        if self.sim is None:
+            raise RuntimeError("SpreadingStudy.attach_sleep: build() the Simulation first")
+        if isinstance(sleep, Sleep):
+            op, trig = sleep, getattr(sleep, "trigger", None) or Every(steps=100)
+        else:
+            kw = {} if sleep is True else dict(sleep)
+            every = kw.pop("every", 100)
+            dmax = _d_max(self.psd)
+            kw.setdefault("speed", 0.01 * self.speed)
+            kw.setdefault("checks", 3)
+            kw.setdefault("recoater", self.recoater)
+            kw.setdefault("window", 4 * dmax)
+            kw.setdefault("lookahead", float(self.heap_hi[0] - self.heap_lo[0]) + 2 * dmax)
+            op, trig = Sleep(**kw), Every(steps=every)
+        self.sleep = self.sim.add_operation(op, trig)
+        return self.sleep
 
     def settle(self, *, max_time: float = 0.02, ke_per_particle: float | None = None, check_every: int = 500,
                min_time: float | None = None) -> float:
@@ -366,13 +396,15 @@ class SpreadingStudy:
                   "n_in_heap": int(heap.sum()), "time": float(self.sim.time)})
         return m
 
-    def run(self, model=None, *, settle_time: float = 0.02, callback=None, **sim_kw) -> SpreadingResult:
+    def run(self, model=None, *, settle_time: float = 0.02, callback=None, sleep=None, **sim_kw) -> SpreadingResult:
         """Settle, spread ``layers`` layers (return, lower the platform, dose between layers) and
-        measure. ``model`` defaults to Hertz–Mindlin."""
+        measure. ``model`` defaults to Hertz–Mindlin; ``sleep`` as in :meth:`attach_sleep`."""
         from .models import hertz_mindlin
         t0 = _time.perf_counter()
         if self.sim is None:
-            self.build(model or hertz_mindlin(), **sim_kw)
+            self.build(model or hertz_mindlin(), sleep=sleep, **sim_kw)
+        elif sleep and self.sleep is None:
+            self.attach_sleep(sleep)
         self.settle(max_time=settle_time)
         layers = []
         for k in range(self.layers):

@@ -245,3 +245,27 @@ def test_bad_input(kw, msg):
     with pytest.raises(ValueError, match=msg) as ei:
         td.Sleep(**kw)
     assert "Sleep" in str(ei.value)
+
+
+def test_wake_hops_follow_frozen_contacts():
+    # a chain of sleeper contacts 0-1-2-3-4 and an isolated sleeper 9: from 0, two extra hops reach 1, 2
+    op = td.Sleep(speed=1e-3, wake_hops=3)
+    op._frozen["pi"] = np.array([0, 2, 2, 3], np.int64)
+    op._frozen["pj"] = np.array([1, 1, 3, 4], np.int64)
+    asleep = np.array([0, 1, 2, 3, 4, 9])
+    assert op._graph_spread(np.array([0]), asleep, 2).tolist() == [1, 2]
+    assert op._graph_spread(np.array([0]), asleep, 10).tolist() == [1, 2, 3, 4]
+    assert op._graph_spread(np.array([9]), asleep, 10).tolist() == []
+
+
+def test_wall_distance_shapes():
+    from taichidem.sleep import wall_distance
+    x = np.array([[0.0, 0.0, 2.0], [0.5, 0.0, 0.5], [3.0, 0.0, 0.0]])
+    box = td.geometry.WallBox(lo=[0, -math.inf, 0], hi=[1, math.inf, 1], inside=False)
+    np.testing.assert_allclose(wall_distance(box, np.eye(3), np.zeros(3), x), [1.0, 0.0, 2.0])
+    # translated by (1, 0, 0): the first point is 1 above the top face and 1 to the left
+    np.testing.assert_allclose(wall_distance(box, np.eye(3), np.array([1.0, 0, 0]), x)[0], math.sqrt(2))
+    cyl = td.geometry.WallCylinder(center=[0, 0, 0], axis=[0, 1, 0], radius=0.5)
+    np.testing.assert_allclose(wall_distance(cyl, np.eye(3), np.zeros(3), x), [1.5, 0.5 * math.sqrt(2) - 0.5, 2.5])
+    pl = td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1])
+    np.testing.assert_allclose(wall_distance(pl, np.eye(3), np.zeros(3), x), [2.0, 0.5, 0.0])
