@@ -1,7 +1,8 @@
 """Run time against error (issue #9 item 1c): time step, precision and Verlet skin vs accuracy.
 
-Run:  python benchmarks/bench_pareto.py              # the full sweep (about 30-40 min of CPU on one core)
-      python benchmarks/bench_pareto.py --quick      # a tiny subset (< 2 min), results in benchmarks/cache/
+Run:  python benchmarks/bench_pareto.py              # the full sweep (about 20 min of CPU on one core)
+      python benchmarks/bench_pareto.py --quick      # a tiny subset (~80 s of CPU, 2 workers), results in
+                                                     # benchmarks/cache/pareto_quick/
       python benchmarks/bench_pareto.py --part impact|spreading|report   # one part only / redo the report
       python benchmarks/bench_pareto.py --jobs 2     # two worker processes at a time (CPU time is measured
                                                      # per process, so the numbers do not depend on it)
@@ -360,11 +361,10 @@ def spreading_worker(args):
     sim = st.build(model, **sim_kw)
     sleep_op = None
     if args.sleep:
-        # sleeping particles (taichidem.Sleep, new in this session): at rest below 1 mm/s for 3 checks,
-        # checks every 200 steps (the blade moves 6-12 µm per check), nothing sleeps within 0.2 mm
-        # (~3 D) of the blade or 0.5 mm ahead of it
-        sleep_op = sim.add_operation(td.Sleep(speed=1e-3, checks=3, recoater="blade", window=0.2e-3,
-                                              lookahead=0.5e-3), td.Every(steps=200))
+        # sleeping particles (taichidem.Sleep, new in this session) with SpreadingStudy.attach_sleep's
+        # defaults: at rest below 1 % of the blade speed for 3 checks, a check every 100 steps, nothing
+        # sleeps within 4 d_max of the blade or a heap length + 2 d_max ahead of it
+        sleep_op = st.attach_sleep(True)
     n0 = sim.n_particles
     sim.run(steps=1)                              # compile (not timed)
     la0 = os.getloadavg()
@@ -377,8 +377,13 @@ def spreading_worker(args):
            "steps": int(res.steps), "cpu_s": cpu, "wall_s": wall, "load_start": la0, "load_end": os.getloadavg(),
            "rebuilds": int(sim.n_rebuilds), "source": _source_hash(),
            "sleep_history_tail": (sleep_op.history[-1] if sleep_op is not None and sleep_op.history else None),
+           "sleep_params": ({k: getattr(sleep_op, k) for k in ("speed", "checks", "wake_speed", "window", "lookahead")}
+                            if sleep_op is not None else None),
+           "sleep_max_asleep": (int(max(h[2] for h in sleep_op.history)) if sleep_op is not None and sleep_op.history
+                                else None),
            "metrics": {k: (float(v) if isinstance(v, (int, float)) else v)
                                                         for k, v in m.items()}}
+    out["process_cpu_s"] = time.process_time()         # the whole worker process: import, compile, run
     print(f"[spreading {args.precision} dt={args.dt_fraction} skin={args.skin} perturb={args.perturb}] "
           f"cpu {cpu:.1f} s  steps {res.steps}  phi {m['phi_mean']:.4f}  Rq {m['Rq']:.3e}", flush=True)
     with open(args.out, "w") as fh:
@@ -467,9 +472,12 @@ def spreading_jobs(cache, quick, sleep_ok):
     else:
         confs = spreading_configs()
         ref, reps, tiny, settle = SPREAD_REF, (17, 101, 203, 301), False, 0.02
-        extra = [dict(DEFAULT, perturb=17), dict(DEFAULT, perturb=101)]   # the floor at the default resolution too
+        # the floor at the default resolution too, and ensembles (5 realisations) at dt_fraction 0.2 and 0.4
+        extra = [dict(DEFAULT, perturb=k) for k in (17, 101)]
         if sleep_ok:
             extra += [dict(DEFAULT, sleep=True), dict(dt=0.4, prec="f64", skin=0.3, sleep=True)]
+        extra += [dict(DEFAULT, perturb=k) for k in (203, 301)]
+        extra += [dict(dt=0.4, prec="f64", skin=0.3, perturb=k) for k in (17, 101, 203, 301)]
     jobs = []
     allc = [dict(ref, perturb=-1)] + [dict(ref, perturb=k) for k in reps] + [dict(c, perturb=-1) for c in confs] + extra
     for c in allc:
@@ -538,11 +546,13 @@ def analyse_spreading(rows, ref):
              "rq_rel": float(np.mean(rd)) if rd else float("nan"), "rq_rel_max": float(np.max(rd)) if rd else float("nan"),
              "n_ref_runs": len(refset), "phi_values": phis.tolist(), "rq_values": rqs.tolist(),
              "phi_ref": phi_ref, "rq_ref": rq_ref}
-    # floor at the default resolution (default vs its perturbed replica)
+    # floor at the default resolution (mean pairwise difference within the default's realisations)
     dflt = [r for r in rows if match(r, DEFAULT)]
     if len(dflt) >= 2:
-        floor["phi_default_pair"] = abs(dflt[0]["metrics"]["phi_mean"] - dflt[1]["metrics"]["phi_mean"])
-        floor["rq_rel_default_pair"] = abs(dflt[0]["metrics"]["Rq"] - dflt[1]["metrics"]["Rq"]) / rq_ref
+        dp = [x["metrics"]["phi_mean"] for x in dflt]; dr = [x["metrics"]["Rq"] for x in dflt]
+        floor["phi_default"] = float(np.mean([abs(a - b) for i, a in enumerate(dp) for b in dp[i + 1:]]))
+        floor["rq_rel_default"] = float(np.mean([abs(a - b) for i, a in enumerate(dr) for b in dr[i + 1:]])) / rq_ref
+        floor["n_default_runs"] = len(dflt)
     for r in rows:
         r["is_ref_set"] = match(r, ref)
         r["dphi"] = abs(r["metrics"]["phi_mean"] - phi_ref)
@@ -550,11 +560,38 @@ def analyse_spreading(rows, ref):
         r["dphi_over_floor"] = r["dphi"] / floor["phi"] if floor["phi"] > 0 else float("inf")
         r["drq_over_floor"] = r["drq"] / floor["rq_rel"] if floor["rq_rel"] > 0 else float("inf")
         r["err"] = max(r["dphi_over_floor"], r["drq_over_floor"])       # in units of the noise floor
+    # ensembles: settings run as several realisations (unperturbed + perturbed replicas)
+    ens = {}
+    for r in rows:
+        if r.get("sleep"):
+            continue
+        ens.setdefault((r["precision"], r["dt_fraction"], r["skin"]), []).append(r)
+    ensembles = []
+    ref_e = ens.get((ref["prec"], ref["dt"], ref["skin"]), [])
+    for key, rs in sorted(ens.items()):
+        if len(rs) < 3:
+            continue
+        ph = np.array([x["metrics"]["phi_mean"] for x in rs]); rq = np.array([x["metrics"]["Rq"] for x in rs])
+        cp = np.array([x["cpu_s"] for x in rs])
+        e = {"config": key, "n": len(rs), "phi_mean": float(ph.mean()), "phi_sem": float(ph.std(ddof=1) / math.sqrt(len(ph))),
+             "rq_mean": float(rq.mean()), "rq_sem": float(rq.std(ddof=1) / math.sqrt(len(rq))),
+             "cpu_mean": float(cp.mean()), "cpu_std": float(cp.std(ddof=1))}
+        if ref_e and rs is not ref_e:
+            e["dphi_sigma"] = (e["phi_mean"] - floor["phi_ref"]) / math.hypot(e["phi_sem"], float(np.std(phis, ddof=1) / math.sqrt(len(phis))))
+            e["drq_sigma"] = (e["rq_mean"] - floor["rq_ref"]) / math.hypot(e["rq_sem"], float(np.std(rqs, ddof=1) / math.sqrt(len(rqs))))
+        ensembles.append(e)
+    floor["ensembles"] = ensembles
     cand = [i for i, r in enumerate(rows) if r["perturb"] < 0 and not match(r, ref)]
     pts = [(rows[i]["cpu_s"], rows[i]["err"]) for i in cand]
     fr = [cand[k] for k in pareto_front(pts)]
     for i, r in enumerate(rows):
         r["on_front"] = i in fr
+    # errors below the noise floor count as converged (clipped to 1 floor)
+    frc = [cand[k] for k in pareto_front([(rows[i]["cpu_s"], max(rows[i]["err"], 1.0)) for i in cand])]
+    for i, r in enumerate(rows):
+        r["on_front_clipped"] = i in frc
+    floor["front_clipped"] = [(rows[i]["precision"], rows[i]["dt_fraction"], rows[i]["skin"], rows[i].get("sleep", False))
+                              for i in frc]
     return rows, floor, fr
 
 
@@ -571,7 +608,7 @@ def machine_info():
         pass
     try:
         import taichi
-        info["taichi"] = taichi.__version__
+        info["taichi"] = ".".join(str(x) for x in taichi.__version__)
     except Exception:
         pass
     return info
@@ -581,7 +618,7 @@ def make_figure(imp, spr, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axs = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=90)
+    fig, axs = plt.subplots(1, 2, figsize=(10.5, 3.6), dpi=90)
     mk = {"f64": "o", "f32": "s"}
     col = {0.1: "tab:blue", 0.15: "tab:blue", 0.3: "tab:orange", 0.6: "tab:green", 1.0: "tab:green"}
     if imp:
@@ -607,6 +644,7 @@ def make_figure(imp, spr, path):
         ax = axs[1]
         for r in spr:
             if r["is_ref_set"]:
+                ax.scatter(r["cpu_s"], max(r["err"], 1e-2), marker="x", c="gray", s=18, zorder=2)
                 continue
             y = max(r["err"], 1e-2)
             ax.scatter(r["cpu_s"], y, marker=mk[r["precision"]], c=col.get(r["skin"], "k"), s=22,
@@ -619,7 +657,6 @@ def make_figure(imp, spr, path):
             ax.scatter(d[0]["cpu_s"], max(d[0]["err"], 1e-2), marker="*", s=160, facecolors="none", edgecolors="r",
                        zorder=4)
         ax.axhline(1.0, color="gray", ls="--", lw=0.8)
-        ax.text(ax.get_xlim()[0], 1.05, " noise floor", fontsize=7, color="gray")
         ax.set_xscale("log"); ax.set_yscale("log")
         ax.set_xlabel("CPU s (settle + stroke, 1 thread)")
         ax.set_ylabel("max(|Δφ̄|, |ΔRq|/Rq) / noise floor")
@@ -630,8 +667,10 @@ def make_figure(imp, spr, path):
          Line2D([], [], marker="o", ls="", c="tab:orange", label="skin 0.3 r"),
          Line2D([], [], marker="o", ls="", c="tab:green", label="skin 1.0/0.6 r"),
          Line2D([], [], marker="*", ls="", mfc="none", mec="r", ms=10, label="default"),
-         Line2D([], [], marker="o", ls="", mfc="w", mec="k", label="on the front")]
-    axs[1].legend(handles=h, fontsize=6, loc="upper right")
+         Line2D([], [], marker="o", ls="", mfc="w", mec="k", label="on the front"),
+         Line2D([], [], ls="--", c="gray", lw=0.8, label="noise floor (spreading)"),
+         Line2D([], [], marker="x", ls="", c="gray", label="reference set (spreading)")]
+    axs[1].legend(handles=h, fontsize=6, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     from matplotlib.ticker import NullFormatter
     for ax in axs:
         ax.xaxis.set_minor_formatter(NullFormatter())
@@ -656,19 +695,19 @@ def write_tables_md(path, imp, spr, summary, info, quick, ref):
     if imp:
         n = imp[0]["n_impacts"]
         L += [f"### Impact test ({imp[0]['n_particles']} spheres, {n} impacts per run)", "",
-              "CPU s: smallest of the repeated timed runs (n_reps in the JSON; the median is there too); err = max(mean |Δe|/e, mean |Δδ_max|/δ_max, mean |Δt_c|/t_c) "
+              "CPU ms: smallest of the repeated timed runs (n_reps in the JSON; the median is there too); err = max(mean |Δe|/e, mean |Δδ_max|/δ_max, mean |Δt_c|/t_c) "
               "over all impacts; et: mean relative error of the tangential restitution of the oblique impacts. "
               "`*` on the Pareto front of (CPU s, err); load = 1-min load average at the end of the run.", "",
-              "| prec | dt_fraction | skin/r_min | dt [ns] | steps/t_c (pair) | CPU s | CPU µs/impact | rebuilds | |Δe|/e | |Δδ_max| | |Δt_c| | t_c bias | et err | err | front | load |",
+              "| prec | dt_fraction | skin/r_min | dt [ns] | steps/t_c (pair) | CPU ms | CPU µs/impact | rebuilds | \\|Δe\\|/e | \\|Δδ_max\\| | \\|Δt_c\\| | t_c bias | et err | err | front | load |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in sorted(imp, key=lambda r: (r["precision"] != "f64", r["skin"], r["dt_fraction"])):
             L.append(f"| {r['precision']} | {r['dt_fraction']:g} | {r['skin']:g} | {1e9 * r['dt']:.2f} | "
-                     f"{r['steps_per_contact_pair']:.1f} | {r['cpu_s']:.3f} | {1e6 * r['cpu_per_impact']:.1f} | "
+                     f"{r['steps_per_contact_pair']:.1f} | {1e3 * r['cpu_s']:.2f} | {1e6 * r['cpu_per_impact']:.1f} | "
                      f"{r['rebuilds']} | {r['e_err_mean']:.1e} | {r['dmax_err_mean']:.1e} | {r['tc_err_mean']:.1e} | "
                      f"{r['tc_bias']:+.1e} | {r['et_err_mean']:.1e} | {r['err']:.1e} | "
                      f"{'*' if r['on_front'] else ''}{' **default**' if _is_default(r) else ''} | {r['load'][0]:.1f} |")
         s = summary["impact"]
-        L += ["", "Pareto front (CPU s vs err), cheapest first: " + ", ".join(_fmt_cfg(c) for c in s["front"]) +
+        L += ["", "Pareto front (CPU vs err), cheapest first: " + ", ".join(_fmt_cfg(c) for c in s["front"]) +
               " (precision/dt_fraction/skin).", "",
               f"Default (f64, 0.2, 0.3 r) on the front: **{s['default_on_front']}**." +
               ("" if s["default_on_front"] else " Dominated by: " + "; ".join(
@@ -688,11 +727,11 @@ def write_tables_md(path, imp, spr, summary, info, quick, ref):
               + ", ".join(f"{1e6 * x:.2f}" for x in fl["rq_values"]) + " µm.", "",
               f"**Noise floor** (mean pairwise difference within the reference set): |Δφ̄| = {fl['phi']:.4f} "
               f"(max {fl['phi_max']:.4f}), |ΔR_q|/R_q = {fl['rq_rel']:.3f} (max {fl['rq_rel_max']:.3f})"
-              + (f"; at the default resolution (default vs its perturbed replica): |Δφ̄| = {fl['phi_default_pair']:.4f}, "
-                 f"|ΔR_q|/R_q = {fl['rq_rel_default_pair']:.3f}" if "phi_default_pair" in fl else "") + ".", "",
+              + (f"; among the {fl['n_default_runs']} realisations at the default setting: |Δφ̄| = {fl['phi_default']:.4f}, "
+                 f"|ΔR_q|/R_q = {fl['rq_rel_default']:.3f}" if "phi_default" in fl else "") + ".", "",
               "Errors are against the mean of the reference set; `/floor` = error / noise floor (below 1: not "
               "distinguishable from chaos, i.e. converged at this resolution). `p`: perturbed replica; `z`: sleeping on.", "",
-              "| prec | dt_fraction | skin/r_min | run | dt [ns] | CPU s | steps | rebuilds | φ̄ | R_q [µm] | on plate | |Δφ̄| | |ΔR_q|/R_q | |Δφ̄|/floor | |ΔR_q|/floor | front | load |",
+              "| prec | dt_fraction | skin/r_min | run | dt [ns] | CPU s | steps | rebuilds | φ̄ | R_q [µm] | on plate | \\|Δφ̄\\| | \\|ΔR_q\\|/R_q | \\|Δφ̄\\|/floor | \\|ΔR_q\\|/floor | front | load |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in sorted(spr, key=lambda r: (r["precision"] != "f64", r["skin"], r["dt_fraction"], r["perturb"])):
             m = r["metrics"]
@@ -703,12 +742,23 @@ def write_tables_md(path, imp, spr, summary, info, quick, ref):
                      f"{r['dphi']:.4f} | {r['drq']:.3f} | {r['dphi_over_floor']:.2f} | {r['drq_over_floor']:.2f} | "
                      f"{'*' if r['on_front'] else ''}{' **default**' if _is_default(r) and r['perturb'] < 0 else ''} | "
                      f"{r['load_end'][0]:.1f} |")
+        if fl.get("ensembles"):
+            L += ["", "Ensembles (settings run as several realisations: the unperturbed run and replicas with one "
+                  "particle moved by 1e-12 m): mean ± standard error, and the difference from the reference "
+                  "ensemble in units of the combined standard error (σ).", "",
+                  "| prec/dt_fraction/skin | n | CPU s (mean ± sd) | φ̄ | R_q [µm] | Δφ̄ [σ] | ΔR_q [σ] |", "|---|---|---|---|---|---|---|"]
+            for e in fl["ensembles"]:
+                L.append(f"| {_fmt_cfg(e['config'])} | {e['n']} | {e['cpu_mean']:.1f} ± {e['cpu_std']:.1f} | "
+                         f"{e['phi_mean']:.4f} ± {e['phi_sem']:.4f} | {1e6 * e['rq_mean']:.1f} ± {1e6 * e['rq_sem']:.1f} | "
+                         + (f"{e['dphi_sigma']:+.2f} | {e['drq_sigma']:+.2f} |" if "dphi_sigma" in e else "(reference) | |"))
         L += ["", "Pareto front (CPU s vs max(|Δφ̄|/floor, |ΔR_q|/floor), reference set excluded), cheapest first: "
               + ", ".join(_fmt_cfg(c) for c in s["front"]) + " (precision/dt_fraction/skin/sleep).", "",
               f"Default on the front: **{s['default_on_front']}**."
               + ("" if s["default_on_front"] else " Dominated by: " + "; ".join(
                   f"{_fmt_cfg(d[:3])} ({d[3]:.2f}× the CPU, err {d[4]:.2f} vs {d[5]:.2f} floors)"
                   for d in s["dominating_default"])),
+              "Front with every error below the noise floor counted as converged (err clipped to 1 floor): "
+              + ", ".join(_fmt_cfg(c) for c in fl["front_clipped"]) + ".",
               f"Sleeping particles measured: {s['sleep_measured']}.",
               f"Timed CPU of the spreading sweep: {s['total_cpu_timed_s']:.0f} s.", ""]
     L.append("<!-- generated by bench_pareto.py: end -->")
@@ -727,7 +777,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--part", choices=("impact", "spreading", "report", "all"), default="all")
-    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--jobs", type=int, default=None, help="worker processes at a time (default 1; --quick: 2)")
     ap.add_argument("--force", action="store_true", help="ignore cached per-run results")
     ap.add_argument("--clear-locks", action="store_true", help="remove stale job locks of a killed runner")
     # worker options
@@ -754,6 +804,8 @@ def main():
     if args.worker == "spreading":
         return spreading_worker(args)
 
+    if args.jobs is None:
+        args.jobs = 2 if args.quick else 1
     cache = os.path.join(HERE, "cache", "pareto_quick" if args.quick else "pareto")
     os.makedirs(cache, exist_ok=True)
     if args.force:
