@@ -542,14 +542,14 @@ def main():
         if args.quick:
             args.size = "quick"
             if not args.steps:
-                args.steps = 1500
+                args.steps = 600
             args.prep_steps = min(args.prep_steps, 3600)
             if args.out == RESULTS:
                 args.out = os.path.join(CACHE, "spreading_liggghts_quick.json")
             if not args.configs:
                 args.configs = "td2,lig2"
             if not args.variants:
-                args.variants = "plain,sjkr,jkr"
+                args.variants = "plain,sjkr"
         main_all(args)
 
 
