@@ -73,9 +73,9 @@ D_MEAN, D_STD, D_LO, D_HI = 60e-6, 3e-6, 54e-6, 66e-6   # [m] diameters, truncat
 DENSITY = 7980.0                # [kg/m^3] 316L
 YOUNG = 2.1e7                   # [Pa] reduced Young's modulus (real steel ~2e11; seeds use 2.1e8-2.1e9)
 POISSON = 0.3
-RESTITUTION = 0.5
+RESTITUTION = float(os.environ.get("SPREAD_RESTITUTION", "0.5"))   # env override: diagnostics only
 FRICTION = 0.5
-ROLLING = 0.05                  # mu_r
+ROLLING = float(os.environ.get("SPREAD_ROLLING", "0.05"))   # mu_r (env override: diagnostics only)
 ROLL_DAMP = 0.3                 # eta_r (RollingEPSD damping_ratio / LIGGGHTS coefficientRollingViscousDamping)
 ROLL_STIFF_LIG = 3.375          # LIGGGHTS epsd3 prefactor = 2.25 * (2 E* a) / (4/3 E* a)
 K_COH = 3e5                     # [J/m^3] SJKR cohesion energy density (cohesive variant)
