@@ -18,7 +18,8 @@ A sleeper wakes (flag 0, at rest) when
   between layers, a gate taken out by a jump);
 * **active window**: it lies within ``window`` [m] (centre-to-surface distance minus its radius) of
   one of the ``recoater`` walls anywhere along the wall's path from the previous to the next check,
-  extended by ``lookahead`` [m] along the wall's current direction of motion (the powder the recoater
+  extended by ``lookahead`` [m] along the wall's current direction of motion (applied while it moves,
+  or will move before the next check; a parked recoater has only its window) (the powder the recoater
   is about to push: a touching pack ahead of a blade moves as a block, so all of it must be awake
   before the blade touches it). Nothing sleeps inside these regions either.
 

@@ -269,3 +269,41 @@ def test_wall_distance_shapes():
     np.testing.assert_allclose(wall_distance(cyl, np.eye(3), np.zeros(3), x), [1.5, 0.5 * math.sqrt(2) - 0.5, 2.5])
     pl = td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1])
     np.testing.assert_allclose(wall_distance(pl, np.eye(3), np.zeros(3), x), [2.0, 0.5, 0.0])
+
+
+def _small_blade_study():
+    from taichidem.psd import TruncatedNormal
+    steel = td.Material("316L", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.5,
+                        friction=0.5)
+    return spreading.blade_scene(material=steel, psd=TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6), gap=150e-6,
+                                 blade_speed=0.5, plate_length=0.6e-3, width=0.3e-3, heap_length=0.3e-3,
+                                 heap_height=0.3e-3)
+
+
+def test_pickled_study_state_keeps_the_live_gate_motion():
+    # regression: a state that went through pickle put a copy of the gate's motion into the gate dict, so
+    # open_gate() moved the copy and the real gate never opened
+    import pickle
+    a, b = _small_blade_study(), _small_blade_study()
+    st = pickle.loads(pickle.dumps(a.state_dict()))
+    b.load_state_dict(st)
+    gate = next(w for w in b.scene.walls if w.name == "gate")
+    assert b.gate["motion"] is gate.motion
+
+
+def test_spreading_study_attaches_sleep_with_the_recoater_window(f64):
+    st = _small_blade_study()
+    sim = st.build(td.models.hertz_mindlin(), sleep={"every": 50})
+    op = st.sleep
+    assert any(o[0] is op for o in sim.operations)
+    assert op.recoater == ("blade",) and op.window > 0 and op.lookahead > op.window
+    assert op.speed == pytest.approx(0.01 * 0.5)
+    n0 = sim.n_particles
+    sim.run(steps=200)                           # the checks run with the blade, gate and platform walls
+    assert op.n_checks == 4 and sim.n_particles == n0
+    # while the blade is parked only the window applies (the lookahead needs a direction of motion); once
+    # a stroke starts, the next check wakes the whole heap ahead of it (it lies inside the lookahead)
+    st.open_gate()
+    st.motion.add_stroke(start=sim.time, duration=1e-3, velocity=[0.5, 0.0, 0.0])
+    sim.run(steps=50)
+    assert not sim.snapshot()["sleeping"].any()
