@@ -409,7 +409,8 @@ class Simulation:
             k -= kk
 
     def close(self) -> None:
-        """Finalise every operation (writers flush and close their files)."""
+        """Finalise every operation (writers flush and close their files). Sleeping particles
+        (``taichidem.Sleep``) stay asleep: the state is valid as it is; ``Sleep.wake_all()`` wakes them."""
         for op, _, _ in self.operations:
             fin = getattr(op, "finalize", None)
             if fin is not None:
