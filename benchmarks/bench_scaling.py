@@ -156,20 +156,31 @@ def write_data(path, x, r, lo, hi):
         f.write("LIGGGHTS data file: bed from benchmarks/bench_scaling.py\n\n")
         f.write(f"{len(r)} atoms\n1 atom types\n\n")
         for ax, nm in enumerate("xyz"):
-            f.write(f"{lo[ax]!r} {hi[ax]!r} {nm}lo {nm}hi\n")
+            f.write(f"{float(lo[ax])!r} {float(hi[ax])!r} {nm}lo {nm}hi\n")
         f.write("\nAtoms\n\n")
         for i in range(len(r)):
             f.write("%d 1 %.17g %.17g %.17g %.17g %.17g\n" % (i + 1, 2 * r[i], bt.DENSITY, x[i, 0], x[i, 1], x[i, 2]))
 
 
 def run_liggghts(n_target, ranks, steps, warmup):
+    res = _run_liggghts(n_target, ranks, steps, warmup)
+    if ranks == 1:
+        # CPU time of the timed loop alone: the same run with two timed steps subtracted (set-up, data
+        # file and warm-up cancel); with 2 ranks the MPI ranks busy-wait, so their CPU time says nothing
+        base = _run_liggghts(n_target, ranks, 2, warmup)
+        cpu = res["cpu_s_whole_process_incl_setup"] - base["cpu_s_whole_process_incl_setup"]
+        res.update(cpu_s=cpu, cpu_over_wall=cpu / res["wall_s"],
+                   particle_steps_per_cpu_s=res["n"] * (steps - 2) / cpu if cpu > 0 else float("nan"))
+    return res
+
+
+def _run_liggghts(n_target, ranks, steps, warmup):
     x, r, lo, hi, per = make_bed(n_target)
     data = os.path.join(CACHE, f"scaling_{n_target}.data")
-    if not os.path.exists(data) or os.path.getmtime(data) < os.path.getmtime(bt.BED):
-        write_data(data, x, r, lo, hi)
+    write_data(data, x, r, lo, hi)          # always: the bed behind a size may have been re-made
     dump = os.path.join(CACHE, f"scaling_final_{n_target}_np{ranks}.txt")
     var = {"data": data, "E": bt.YOUNG, "nu": bt.POISSON, "e": bt.RESTITUTION, "mu": bt.FRICTION, "dt": bt.DT,
-           "skin": bt.SKIN, "g": bt.G, "warm": warmup, "chunk": steps, "nrest": 0, "dump": dump,
+           "skin": bt.SKIN, "g": bt.G, "warm": warmup, "chunk": steps // 2, "nrest": 1, "dump": dump,
            "bnd": "p" if per else "f"}
     cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", str(ranks), "liggghts", "-in", bt.LIGG_IN,
            "-log", os.path.join(CACHE, f"log.scaling_{n_target}_np{ranks}"), "-echo", "none"]
@@ -184,8 +195,9 @@ def run_liggghts(n_target, ranks, steps, warmup):
     if p.returncode != 0:
         raise RuntimeError("LIGGGHTS failed:\n" + txt[-3000:])
     loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", txt)
-    lt, n = float(loops[1][0]), int(loops[1][3])
-    assert int(loops[1][2]) == steps, loops
+    # two timed runs of steps/2 (in.throughput's loop needs at least one repetition)
+    lt, n = float(loops[1][0]) + float(loops[2][0]), int(loops[1][3])
+    assert int(loops[1][2]) + int(loops[2][2]) == steps, loops
     num = r"[-0-9.eE+]+"
     rows = [list(map(float, ln.split())) for ln in txt.splitlines()
             if re.match(r"^\s*\d+\s+\d+" + (r"\s+" + num) * 5 + r"\s*$", ln)]
@@ -246,14 +258,16 @@ def report(info):
     for rw in rows:
         if rw["label"] not in labels:
             labels.append(rw["label"])
-    print("\nparticle-steps/s [1e6] (wall time)")
-    print("N".rjust(9) + "".join(lb.rjust(24) for lb in labels))
-    for n in sizes:
-        line = str(n).rjust(9)
-        for lb in labels:
-            v = [rw for rw in rows if rw["n_target"] == n and rw["label"] == lb]
-            line += (f"{v[0]['particle_steps_per_s'] / 1e6:.2f}" if v else "-").rjust(24)
-        print(line)
+    for key, title in (("particle_steps_per_s", "particle-steps/s [1e6] (wall time)"),
+                       ("particle_steps_per_cpu_s", "particle-steps per CPU-second [1e6] (1 thread / 1 rank: the work done)")):
+        print("\n" + title)
+        print("N".rjust(9) + "".join(lb.rjust(24) for lb in labels))
+        for n in sizes:
+            line = str(n).rjust(9)
+            for lb in labels:
+                v = [rw for rw in rows if rw["n_target"] == n and rw["label"] == lb and key in rw]
+                line += (f"{v[0][key] / 1e6:.2f}" if v else "-").rjust(24)
+            print(line)
 
 
 def main():
