@@ -55,7 +55,8 @@ def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | 
         kwargs["device_memory_GB"] = float(device_memory_GB)
     ti_arch = {"cpu": ti.cpu, "gpu": ti.gpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "metal": ti.metal}[arch]
     ti.init(arch=ti_arch, **kwargs)
-    _state.update(initialized=True, arch=arch, precision=precision)
+    _state.update(initialized=True, arch=arch, precision=precision,
+                  cpu_threads=int(cpu_threads) if cpu_threads is not None else (os.cpu_count() or 1))
     _state["generation"] += 1
 
 
@@ -63,6 +64,12 @@ def ensure_init() -> None:
     """Initialise with defaults (``TAICHIDEM_ARCH`` or cpu, float64) if :func:`init` was not called."""
     if not _state["initialized"]:
         init()
+
+
+def cpu_threads() -> int:
+    """Threads of the CPU backend (``cpu_threads`` of :func:`init`, default: all cores)."""
+    ensure_init()
+    return int(_state.get("cpu_threads") or 1)
 
 
 def is_initialized() -> bool:

@@ -45,6 +45,8 @@ class Simulation:
     body_forces: extra per-particle forces (e.g. ``models.GasDrag``): objects with ``_prepare(sim)``
         (allocate fields), ``_update(sim)`` (called after every neighbour rebuild) and a ``@ti.func
         force(engine, a)`` returning the force [N] on particle ``a``.
+    serial_below: on the CPU, run whole blocks of steps in one serial kernel below this many particles
+        (default ``None``: 1500 with several threads, any size with ``taichidem.init(cpu_threads=1)``).
     pair_buffer: evaluate each particle pair once and apply it to both partners (``None``, the
         default: whenever every term of the model is pair-symmetric, see ``models.Term.pair_symmetric``;
         ``False``: evaluate every pair from both sides, as models with rolling or twisting need).
@@ -53,7 +55,7 @@ class Simulation:
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
-                 pose_block: int = 128, body_forces=(), serial_below: int = 1500, pair_buffer=None):
+                 pose_block: int = 128, body_forces=(), serial_below: int | None = None, pair_buffer=None):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
@@ -124,8 +126,12 @@ class Simulation:
         self._rebuild(initial=True)
         self.engine.k_step(self._store, 0, 0, False)   # forces at t = 0
         self.wall_time = 0.0
-        #: run whole blocks of steps in one serial kernel launch (automatic below ``serial_below``
-        #: particles on the CPU, where per-step launches dominate small scenes)
+        #: run whole blocks of steps in one serial kernel launch on the CPU below ``serial_below``
+        #: particles (default 1500, where per-step launches dominate small scenes, and every size on one
+        #: CPU thread, where the serial kernel takes 1.7-1.9x less CPU per step than the parallel kernel
+        #: on the same work: benchmarks/results/scaling.md)
+        if serial_below is None:
+            serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
         self.serial_steps = (runtime.arch_name() == "cpu" and n < serial_below)
 
     # ------------------------------------------------------------------ set-up helpers
@@ -305,13 +311,30 @@ class Simulation:
         return R[self._pose_index, wi], t[self._pose_index, wi]
 
     def _mesh_motion(self) -> float:
-        """Largest displacement [m] of any mesh-wall point since its candidate lists were built."""
+        """Upper bound [m] on the displacement of any mesh-wall point since its candidate lists were built.
+
+        A body point p moves by (R - R0) p + (t - t0) = (R - R0)(p - c) + [(R - R0) c + t - t0]; with c the
+        centre and ρ the radius of a sphere around the vertices (body frame) the bound is
+        |(R - R0) c + t - t0| + |R - R0|_2 ρ. It is exact for a translation and, unlike a bound about
+        the body origin, stays tight for a mesh given in world coordinates that rotates about its own
+        centre (a roller far from the origin)."""
         d = 0.0
         for wi, msh in self._meshes:
             R, t = self._pose_at(wi)
             R0, t0 = self._mesh_ref[wi]
-            d = max(d, float(np.linalg.norm(t - t0) + np.linalg.norm(R - R0, 2) * msh.bounding_radius))
+            c, rho = self._mesh_sphere(wi, msh)
+            dR = R - R0
+            d = max(d, float(np.linalg.norm(dR @ c + t - t0) + np.linalg.norm(dR, 2) * rho))
         return d
+
+    def _mesh_sphere(self, wi, msh):
+        """Centre [m] (body frame) and radius [m] of a sphere holding every vertex of mesh ``wi``."""
+        cache = self.__dict__.setdefault("_mesh_spheres", {})
+        if wi not in cache:
+            v = np.asarray(msh.vertices, dtype=np.float64)
+            c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+            cache[wi] = (c, float(np.linalg.norm(v - c, axis=1).max()))
+        return cache[wi]
 
     def wall_pose(self, name_or_index):
         """Current pose of a wall: dict with R (3,3), t [m], v [m/s], omega [rad/s]."""

@@ -266,8 +266,10 @@ class CohesionSJKR(Term):
     contact (δ > 0), with ``k_coh`` [J/m³ = N/m²] the cohesion energy density (a constructor parameter:
     there is no such pair property yet) and the contact area A [m²]:
 
-    * ``area="sjkr2"`` (default): ``A = 2π R* δ`` (LIGGGHTS sjkr2), which is the area of the
-      sphere–sphere (or sphere–plane) intersection circle of LIGGGHTS sjkr to first order in δ/R;
+    * ``area="sjkr2"`` (default): ``A = 2π R* δ``, the area of the sphere–sphere (or sphere–plane)
+      intersection circle, i.e. LIGGGHTS ``sjkr`` to first order in δ/R (the option name is historical:
+      LIGGGHTS-PUBLIC's ``sjkr2`` takes twice this area for a sphere pair; compared side by side in
+      ``benchmarks/results/spreading_liggghts.md``);
     * ``area="hertz"``: ``A = π a²`` with a the contact radius of the normal term (Hertz: π R* δ).
 
     The exact lens area of sjkr needs both radii, which the contact record does not carry (R_j is only

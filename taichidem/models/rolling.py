@@ -68,7 +68,7 @@ class RollingConstantTorque(Term):
 
 @ti.data_oriented
 class RollingEPSD(Term):
-    """Elastic–plastic spring–dashpot rolling resistance (EDEM type C, Ai et al. 2011, LIGGGHTS ``epsd2``).
+    """Elastic–plastic spring–dashpot rolling resistance (EDEM type C, Ai et al. 2011; LIGGGHTS ``epsd``-family).
 
     Spring torque ``M_k`` [N m] (3 history reals, the torque on i): each step it is projected onto the
     current tangent plane keeping its length, ``-k_r ω_r dt`` is added with
@@ -83,6 +83,9 @@ class RollingEPSD(Term):
     has wound up).
     Reset when the contact ends. Holds a sphere on an incline at rest iff tan θ ≤ μ_r (elastic
     deflection only, no creep).
+    LIGGGHTS equivalent: ``rolling_friction epsd3`` with ``rollingStiffness`` 3.375 (= 2.25 × 1.5:
+    LIGGGHTS multiplies its secant stiffness 4/3 E* a, this term the tangent stiffness 2 E* a), as
+    used in ``benchmarks/bench_spreading_liggghts.py``.
     """
     slot = "rolling"
     requires = ("rolling_friction",)
