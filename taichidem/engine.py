@@ -145,7 +145,10 @@ class Engine:
         self.scan_blk = ti.field(ti.i32, max(self.N, self.NC) // SCAN_BLOCK + 2)
         self.np_ = ti.field(ti.i32, ())
         self.n_built = ti.field(ti.i32, ())
-        self.maxdisp = ti.field(real, ())
+        # float32 in both precisions: with a float64 atomic max in its parallel loop the f64 step kernel
+        # took 14-17 ms per step at 50,000 particles on the CPU backend, with this one 9-12 ms
+        # (benchmarks/results/scaling.md); the value is rounded up, so the rebuild test stays conservative
+        self.maxdisp = ti.field(ti.f32, ())
         self.total = ti.field(ti.i32, ())
         # temporaries for the permutation
         self._vec_fields = [self.x, self.v, self.w, self.f, self.tq, self.vp, self.wp]
@@ -422,7 +425,7 @@ class Engine:
             if self.fixed[a] == 0:
                 self._scan_cells(a, s, True)
         self.n_built[None] = n
-        self.maxdisp[None] = 0.0
+        self.maxdisp[None] = ti.cast(0.0, ti.f32)
 
     @ti.kernel
     def k_mate(self, s: ti.template()):
@@ -734,7 +737,7 @@ class Engine:
                 xn[ax] = xn[ax] - L * ti.floor((xn[ax] - lo) / L)
         self.x[a] = xn
         disp = self.min_image(xn - self.x_ref[a]).norm()
-        ti.atomic_max(self.maxdisp[None], disp)
+        ti.atomic_max(self.maxdisp[None], ti.cast(disp * (1.0 + 1e-6), ti.f32))
 
     @ti.kernel
     def k_kick_drift(self):
