@@ -142,12 +142,7 @@ def td_child(args):
 
 
 def _child(argv, timeout=1800):
-    p = subprocess.run([sys.executable, os.path.abspath(__file__)] + argv, capture_output=True, text=True,
-                       timeout=timeout)
-    for ln in p.stdout.splitlines():
-        if ln.startswith("RESULT "):
-            return json.loads(ln[7:])
-    raise RuntimeError(f"child {argv} failed:\n{p.stdout[-2000:]}\n{p.stderr[-4000:]}")
+    return bt._child(argv, timeout=timeout, script=__file__)
 
 
 # ---------------------------------------------------------------------------------- LIGGGHTS

@@ -53,7 +53,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import re
 import resource
 import subprocess
@@ -61,6 +60,9 @@ import sys
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_throughput as bt  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CACHE = os.path.join(HERE, "cache")
@@ -399,16 +401,7 @@ def _child(argv, timeout=3600):
 
 
 def machine():
-    model = ""
-    with open("/proc/cpuinfo") as f:
-        for ln in f:
-            if ln.startswith("model name"):
-                model = ln.split(":", 1)[1].strip()
-                break
-    import taichi
-    return {"nproc": os.cpu_count(), "cpu_model": model, "python": platform.python_version(),
-            "taichi": ".".join(map(str, taichi.__version__)), "loadavg_before": os.getloadavg(),
-            "liggghts": "LIGGGHTS-PUBLIC 3.8.0 (Debian 3.8.0+repack1-9+b2)"}
+    return bt.machine()           # the machine description of bench_throughput.py (cores, CPU, versions)
 
 
 CONFIGS_DEFAULT = [("blade", "plain", "td1"), ("blade", "plain", "lig1"), ("blade", "plain", "td2"),

@@ -599,8 +599,10 @@ def halflist_experiment(sim):
 
 
 # ---------------------------------------------------------------------------------- driver
-def _child(argv, timeout=900):
-    p = subprocess.run([sys.executable, os.path.abspath(__file__)] + argv, capture_output=True, text=True,
+def _child(argv, timeout=900, script=None):
+    """Run ``script`` (default: this file) with ``argv`` in a fresh Python process and return the JSON of
+    its ``RESULT`` line (every configuration gets its own ``td.init``)."""
+    p = subprocess.run([sys.executable, os.path.abspath(script or __file__)] + argv, capture_output=True, text=True,
                        timeout=timeout)
     for ln in p.stdout.splitlines():
         if ln.startswith("RESULT "):
