@@ -128,7 +128,7 @@ class Simulation:
         self.wall_time = 0.0
         #: run whole blocks of steps in one serial kernel launch on the CPU below ``serial_below``
         #: particles (default 1500, where per-step launches dominate small scenes, and every size on one
-        #: CPU thread, where the serial kernel takes 1.7-1.9x less CPU per step than the parallel kernel
+        #: CPU thread, where the serial kernel took 1.5-2.2x less CPU per step (f64) than the parallel kernel
         #: on the same work: benchmarks/results/scaling.md)
         if serial_below is None:
             serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
