@@ -266,17 +266,13 @@ class SpreadingStudy:
                 w.motion.jumps[:] = m[1]
         # the gate and piston dicts hold their wall's live motion object: keep it (a state that went
         # through pickle holds a copy, and strokes added to a copy would never move the wall)
-        if state["gate"] is not None:
-            live = self.gate["motion"]
-            self.gate.clear()
-            self.gate.update(state["gate"])
-            self.gate["motion"] = live
+        for live, saved in ((self.gate, state["gate"]), (self.piston, state["piston"])):
+            if saved is not None:
+                motion = live["motion"]
+                live.clear()
+                live.update(saved)
+                live["motion"] = motion
         self._gate_open = state["gate_open"]
-        if state["piston"] is not None:
-            live = self.piston["motion"]
-            self.piston.clear()
-            self.piston.update(state["piston"])
-            self.piston["motion"] = live
         self.n_inserted = state["n_inserted"]
         self._doses = list(state["doses"])
         if state["sim"] is not None:
