@@ -61,6 +61,13 @@ class NeighbourStore:
 #: same permutation and lists bit for bit (within a cell, particles keep their index order).
 PARALLEL_REBUILD = None
 SCAN_BLOCK = 1024
+#: Partners per particle kept from the counting scan of a neighbour rebuild for the fill (4 bytes each;
+#: a dense monodisperse bed has about 11 per particle with the default skin). Longer rows are scanned
+#: twice, with the same result.
+NB_CACHE = 24
+#: Scan the three cells z-1, z, z+1 of a column as one range of the cell order when z is not periodic
+#: (same partners, same order); ``False`` scans cell by cell (tests).
+Z_COLUMN = True
 
 @ti.data_oriented
 class Engine:
@@ -108,6 +115,9 @@ class Engine:
             else:
                 offs.append([-1, 0, 1])
         self.offs = offs
+        # a non-periodic z axis of >= 3 cells: scan the three cells of a column as one range
+        self.z_column = bool(Z_COLUMN) and (not self.periodic[2]) and nc[2] >= 3
+        self.z_offs = [0] if self.z_column else offs[2]
         self.C = contact_type(real)
         self.KB = int(pose_block)
         N, v3 = self.N, ti.types.vector(3, real)
@@ -137,6 +147,10 @@ class Engine:
             self.m_own = ti.Vector.field(3, real, N)
         self.nb_start = ti.field(ti.i32, N + 1)
         self.nb_start_old = ti.field(ti.i32, N + 1)
+        # partners found by the counting scan, NB_CACHE per particle, so that the fill needs no second
+        # scan of the cells (longer rows are scanned again)
+        self.nb_cache = int(NB_CACHE)
+        self.cand = ti.field(ti.i32, max(1, self.N * self.nb_cache))
         self.cell_start = ti.field(ti.i32, self.NC + 1)
         self.cell_cur = ti.field(ti.i32, self.NC + 1)
         from . import runtime
@@ -343,23 +357,66 @@ class Engine:
             self.x_ref[a] = self.x[a]
 
     @ti.func
+    def _fill_begin(self, a):
+        """Row start, owned count and the particle's old row (start, length) for filling row ``a``."""
+        base = self.nb_start[a]
+        nown = 0
+        if ti.static(self.pairbuf):
+            nown = self.nb_own[a]
+        pa = self.perm[a]
+        olo = self.nb_start_old[pa]
+        return base, nown, olo, self.nb_start_old[pa + 1] - olo
+
+    @ti.func
+    def _put(self, s: ti.template(), a, b, base, nown, cnt, cown, olo, no, hint_own, hint_oth):
+        """Write candidate ``b`` as the ``cnt``-th entry (``cown`` owned so far) of row ``a``, with the
+        contact history carried over from the old row. Returns (owned, hint_own, hint_oth)."""
+        own = 1
+        if ti.static(self.pairbuf):
+            own = ti.select(b > a or self.fixed[b] != 0, 1, 0)
+        k = base + cnt
+        if ti.static(self.pairbuf):
+            k = ti.select(own != 0, base + cown, base + nown + cnt - cown)
+        s.j[k] = b
+        pb = self.pid[b]
+        s.pid[k] = pb
+        h = ti.Vector([0.0] * self.H, dt=self.real)
+        if ti.static(self.has_history):
+            # the old row holds the same partners mostly in the same order (owned and other entries
+            # apart): search from just after the last match of the same kind, wrapping round
+            hint = ti.select(own != 0, hint_own, hint_oth)
+            for t in range(no):
+                ko = hint + t
+                if ko >= no:
+                    ko -= no
+                if s.pid_old[olo + ko] == pb:
+                    h = s.hist_old[olo + ko]
+                    if own != 0:
+                        hint_own = ko + 1
+                    else:
+                        hint_oth = ko + 1
+                    break
+        s.hist[k] = h
+        return own, hint_own, hint_oth
+
+    @ti.func
     def _scan_cells(self, a, s: ti.template(), fill: ti.template()):
+        """Scan the cells around ``a`` for partners within the cut-off. Counting (``fill`` False): the
+        first ``NB_CACHE`` partners are also kept in ``cand`` so that the fill needs no second scan;
+        filling: every partner is written with :meth:`_put` (rows longer than the cache)."""
         xa = self.x[a]
         ra = self.r[a]
         cnt = 0
         cown = 0
-        base = 0
-        nown = 0
-        pa = 0
+        base, nown, olo, no = 0, 0, 0, 0
+        hint_own, hint_oth = 0, 0
         if ti.static(fill):
-            base = self.nb_start[a]
-            pa = self.perm[a]
-            if ti.static(self.pairbuf):
-                nown = self.nb_own[a]
+            base, nown, olo, no = self._fill_begin(a)
+        c0 = a * ti.static(self.nb_cache)
         c, out = self.cell_coords(xa)
         for ox in ti.static(self.offs[0]):
             for oy in ti.static(self.offs[1]):
-                for oz in ti.static(self.offs[2]):
+                for oz in ti.static(self.z_offs):
                     q = c + ti.Vector([ox, oy, oz])
                     ok = 1
                     for ax in ti.static(range(3)):
@@ -368,32 +425,49 @@ class Engine:
                         else:
                             if q[ax] < 0 or q[ax] >= self.nc[ax]:
                                 ok = 0
+                    cid = self.cell_id(q)
+                    b0, b1 = self.cell_start[cid], self.cell_start[cid + 1]
+                    if ti.static(self.z_column):
+                        # the cells z-1, z, z+1 of a column are consecutive in the cell order: one range
+                        # (the same partners in the same order as three cells)
+                        ok = 1
+                        for ax in ti.static(range(2)):
+                            if ti.static(not self.periodic[ax]):
+                                if q[ax] < 0 or q[ax] >= self.nc[ax]:
+                                    ok = 0
+                        col = (q[0] * self.nc[1] + q[1]) * self.nc[2]
+                        b0 = self.cell_start[col + ti.max(c[2] - 1, 0)]
+                        b1 = self.cell_start[col + ti.min(c[2] + 1, self.nc[2] - 1) + 1]
                     if ok:
-                        cid = self.cell_id(q)
-                        for b in range(self.cell_start[cid], self.cell_start[cid + 1]):
+                        for b in range(b0, b1):
                             if b != a:
-                                d = self.min_image(self.x[b] - xa)
+                                d = self.min_image_near(self.x[b] - xa)
                                 cut = ra + self.r[b] + self.cut_extra
                                 if d.dot(d) < cut * cut:
                                     own = 1
-                                    if ti.static(self.pairbuf):
-                                        own = ti.select(b > a or self.fixed[b] != 0, 1, 0)
                                     if ti.static(fill):
-                                        k = base + cnt
+                                        own, hint_own, hint_oth = self._put(s, a, b, base, nown, cnt, cown, olo,
+                                                                            no, hint_own, hint_oth)
+                                    else:
                                         if ti.static(self.pairbuf):
-                                            k = ti.select(own != 0, base + cown, base + nown + cnt - cown)
-                                        s.j[k] = b
-                                        pb = self.pid[b]
-                                        s.pid[k] = pb
-                                        h = ti.Vector([0.0] * self.H, dt=self.real)
-                                        if ti.static(self.has_history):
-                                            for ko in range(self.nb_start_old[pa], self.nb_start_old[pa + 1]):
-                                                if s.pid_old[ko] == pb:
-                                                    h = s.hist_old[ko]
-                                        s.hist[k] = h
+                                            own = ti.select(b > a or self.fixed[b] != 0, 1, 0)
+                                        if cnt < ti.static(self.nb_cache):
+                                            self.cand[c0 + cnt] = b
                                     cnt += 1
                                     cown += own
         return cnt, cown
+
+    @ti.func
+    def _fill_cached(self, a, s: ti.template()):
+        """Fill row ``a`` from the partners cached by :meth:`k_count` (same order as a scan)."""
+        base, nown, olo, no = self._fill_begin(a)
+        hint_own, hint_oth = 0, 0
+        cown = 0
+        c0 = a * ti.static(self.nb_cache)
+        for cnt in range(self.nb_cnt[a]):
+            own, hint_own, hint_oth = self._put(s, a, self.cand[c0 + cnt], base, nown, cnt, cown, olo, no,
+                                                hint_own, hint_oth)
+            cown += own
 
     @ti.kernel
     def k_count(self, s: ti.template()) -> ti.i32:
@@ -423,14 +497,20 @@ class Engine:
         n = self.np_[None]
         for a in range(n):
             if self.fixed[a] == 0:
-                self._scan_cells(a, s, True)
+                if self.nb_cnt[a] <= ti.static(self.nb_cache):
+                    self._fill_cached(a, s)
+                else:
+                    self._scan_cells(a, s, True)
         self.n_built[None] = n
         self.maxdisp[None] = ti.cast(0.0, ti.f32)
 
     @ti.kernel
     def k_mate(self, s: ti.template()):
         """Pair buffer: owned-entry counts (rows are partitioned: owned entries first), the mate of every
-        entry, and ``act = 1`` everywhere (conservative: the first evaluation sets the true state)."""
+        entry, and ``act = 1`` on every entry of a pair (conservative: the first evaluation sets the
+        true state). Only owned entries search for their mate (in the partner's non-owned part); each
+        then also sets its mate's ``mate`` and ``act`` (a symmetric list has exactly one owner per
+        non-owned entry, so the writes never collide)."""
         n = self.n_built[None]
         for a in range(n):
             c = 0
@@ -439,25 +519,26 @@ class Engine:
                     b = s.j[k]
                     if b > a or self.fixed[b] != 0:
                         c += 1
+                for k in range(self.nb_start[a] + c, self.nb_start[a + 1]):
+                    s.mate[k] = -1
+                    s.act[k] = ti.cast(0, ti.i8)        # no owner entry (cannot happen for a symmetric list)
             self.nb_own[a] = c
         for a in range(n):
             if self.fixed[a] == 0:
                 s0 = self.nb_start[a]
-                so = s0 + self.nb_own[a]
-                for k in range(s0, self.nb_start[a + 1]):
+                for k in range(s0, s0 + self.nb_own[a]):
                     s.act[k] = ti.cast(1, ti.i8)
                     b = s.j[k]
                     q = -1
                     if self.fixed[b] == 0:
-                        lo, hi = self.nb_start[b], self.nb_start[b] + self.nb_own[b]   # owned part of b
-                        if k < so:
-                            lo, hi = hi, self.nb_start[b + 1]                           # non-owned part
-                        for kb in range(lo, hi):
+                        for kb in range(self.nb_start[b] + self.nb_own[b], self.nb_start[b + 1]):
                             if s.j[kb] == a:
                                 q = kb
+                                break
                     s.mate[k] = q
-                    if k >= so and q < 0:
-                        s.act[k] = ti.cast(0, ti.i8)            # no owner entry (cannot happen for a symmetric list)
+                    if q >= 0:
+                        s.mate[q] = k
+                        s.act[q] = ti.cast(1, ti.i8)
 
     @ti.kernel
     def k_sync_hist(self, s: ti.template()):

@@ -52,3 +52,23 @@ def test_block_scan_totals(monkeypatch):
     assert st[0] == 0 and np.all(np.diff(st) >= 0) and st[-1] == len(b["j"])
     cs = b["cell_start"]
     assert cs[0] == 0 and np.all(np.diff(cs) >= 0) and cs[-1] <= len(b["perm"])
+
+
+def test_rebuild_shortcuts_match_plain_scan_bit_for_bit(monkeypatch):
+    """The partner cache of the counting scan (rows longer than ``NB_CACHE`` are scanned again) and the
+    z-column ranges (z not periodic here) must build the same lists in the same order as a plain
+    cell-by-cell scan that rescans every row: the same trajectories bit for bit. A cache of 3 sends
+    almost every row (about 10-40 partners) down the rescan path."""
+    monkeypatch.setattr(engine, "NB_CACHE", 64)
+    monkeypatch.setattr(engine, "Z_COLUMN", True)
+    a = _run(False, monkeypatch, steps=1200)
+    monkeypatch.setattr(engine, "NB_CACHE", 3)
+    monkeypatch.setattr(engine, "Z_COLUMN", False)
+    b = _run(False, monkeypatch, steps=1200)
+    lens = np.diff(a["nb_start"])
+    assert lens.max() > 3 and (lens <= 64).all()      # a: every row from the cache; b: nearly all rescanned
+    assert a["rebuilds"] == b["rebuilds"] >= 8
+    for k in ("perm", "nb_start", "j", "cell_start"):
+        assert np.array_equal(a[k], b[k]), k
+    for k in ("position", "velocity", "angular_velocity", "force", "torque"):
+        assert np.array_equal(a["snap"][k], b["snap"][k]), k
