@@ -227,7 +227,7 @@ def main_all(args):
                               "--steps", str(steps), "--warmup", str(warm), "--arch", args.arch,
                               "--pair-buffer", args.pair_buffer])
                 label = (f"taichidem {c[1]} {c[2]} thr" if args.arch == "cpu" else f"taichidem {c[1]} {args.arch}")
-                if args.pair_buffer != "auto":
+                if args.pair_buffer != "on":
                     label += f" pairbuf-{args.pair_buffer}"
             else:
                 res = run_liggghts(n, c[1], steps, warm)
@@ -274,8 +274,9 @@ def main():
     ap.add_argument("--no-liggghts", action="store_true")
     ap.add_argument("--arch", default="cpu", help="cpu (default), cuda, vulkan, metal, gpu")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="CPU thread counts")
-    ap.add_argument("--pair-buffer", choices=["auto", "on", "off"], default="auto",
-                    help="force the engine's pair buffer on/off (default: the engine's choice)")
+    ap.add_argument("--pair-buffer", choices=["auto", "on", "off"], default="on",
+                    help="the engine's pair buffer: on (default: the faster choice for a static dense bed, "
+                         "and what the recorded results used), off, or auto (the engine's default, off)")
     ap.add_argument("--max-steps", type=int, default=20000)
     ap.add_argument("--quick", action="store_true", help="N = 1e3 and 5e4, budget 3e6")
     ap.add_argument("--out", default=RESULTS)
@@ -286,7 +287,7 @@ def main():
     p.add_argument("--precision", default="f32")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--arch", default="cpu")
-    p.add_argument("--pair-buffer", choices=["auto", "on", "off"], default="auto")
+    p.add_argument("--pair-buffer", choices=["auto", "on", "off"], default="on")
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--warmup", type=int, default=200)
     args = ap.parse_args()

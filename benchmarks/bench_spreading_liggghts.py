@@ -268,7 +268,7 @@ def metrics_of(pos, rad, size):
 
 # ---------------------------------------------------------------------------------- 2. taichidem
 def _model(td, variant):
-    from taichidem import models as M
+    M = td.models
     roll = M.RollingEPSD(damping_ratio=ROLL_DAMP)
     if variant == "jkr":
         return M.ContactModel(normal=M.NormalJKR(), damping=M.DampingRestitution(clip=False),

@@ -197,7 +197,9 @@ def td_child(args):
     td.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
     x, r = load_bed()
     t0 = time.perf_counter()
-    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT)
+    # the pair buffer is off by default since session 4 (it costs 1.15-1.37x in spreading scenes), but on
+    # this static dense bed it is the faster choice (0.77x the float32 step): the option a user would pick
+    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, pair_buffer=True)
     sim.run(steps=args.warmup)
     t_build = time.perf_counter() - t0
     x0 = sim.snapshot()["position"]
@@ -305,7 +307,7 @@ def profile_child(args):
     _quiet()
     td.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
     x, r = load_bed()
-    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT)
+    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, pair_buffer=True)
     sim.run(steps=args.warmup)
     e, n, B = sim.engine, sim.n_particles, args.steps
     st = sim._store

@@ -38,9 +38,11 @@ class NeighbourStore:
     entry, 1 if the pair was in range at the last evaluation (then the history may be non-zero; 0: it
     is zero); on a non-owned entry, the same flag copied by the owner (``pf``/``pm`` valid).
     The history of a non-owned entry is only brought up to date (mirrored from its mate) by
-    :meth:`Engine.k_sync_hist`, before a rebuild, a contact report or a checkpoint."""
+    :meth:`Engine.k_sync_hist`, before a rebuild, a contact report or a checkpoint. With rolling or
+    twisting terms (``torque``), ``pt`` holds the terms' own torque on the owner (the partner gets
+    minus it)."""
 
-    def __init__(self, capacity: int, hsize: int, real, pairbuf: bool = False):
+    def __init__(self, capacity: int, hsize: int, real, pairbuf: bool = False, torque: bool = False):
         self.capacity = int(capacity)
         self.j = ti.field(ti.i32, self.capacity)
         self.pid = ti.field(ti.i32, self.capacity)
@@ -48,11 +50,13 @@ class NeighbourStore:
         self.pid_old = ti.field(ti.i32, self.capacity)
         self.hist_old = ti.Vector.field(hsize, real, self.capacity)
         self.pairbuf = bool(pairbuf)
+        self.act = ti.field(ti.i8, self.capacity)
         if self.pairbuf:
             self.pf = ti.Vector.field(3, real, self.capacity)
             self.pm = ti.Vector.field(3, real, self.capacity)
             self.mate = ti.field(ti.i32, self.capacity)
-            self.act = ti.field(ti.i8, self.capacity)
+            if torque:
+                self.pt = ti.Vector.field(3, real, self.capacity)   # the term torque on the owner
 
 
 #: Neighbour-rebuild sort and prefix sums: ``None`` = parallel (atomic counting sort, block scan) on GPU
@@ -85,12 +89,16 @@ class Engine:
         self.has_history = model.history_size > 0
         # pair buffer: each pair evaluated once (by its owner) and gathered with the opposite sign by
         # the partner; only for models whose terms are pair-symmetric (no per-side torque)
+        # off by default: same-process A/B (benchmarks/results/throughput.md, session 4) on the blade
+        # spreading scene (a rebuild every ~12 steps) it was 1.15-1.37x slower (f32 and f64, 1 and 2
+        # threads); it pays only in static dense beds in float32 (0.77x the step time)
         if pair_buffer is None:
-            pair_buffer = bool(model.pair_symmetric)
+            pair_buffer = False
         if pair_buffer and not model.pair_symmetric:
             raise ValueError("Engine: pair_buffer=True needs a model whose terms are all pair-symmetric "
-                             "(rolling and twisting terms are evaluated from both sides)")
+                             "(e.g. RollingConstantTorque is evaluated from both sides)")
         self.pairbuf = bool(pair_buffer)
+        self.pair_torque = self.pairbuf and bool(model.applies_torque)
         self.parity = tuple(model.history_parity()) if self.pairbuf else ()
         self.lo = [float(v) for v in lo]
         self.hi = [float(v) for v in hi]
@@ -145,6 +153,8 @@ class Engine:
             # pair buffer: per particle, the sums over its owned pairs of F and of n x F_t (pass 1)
             self.f_own = ti.Vector.field(3, real, N)
             self.m_own = ti.Vector.field(3, real, N)
+            if self.pair_torque:
+                self.t_own = ti.Vector.field(3, real, N)
         self.nb_start = ti.field(ti.i32, N + 1)
         self.nb_start_old = ti.field(ti.i32, N + 1)
         # partners found by the counting scan, NB_CACHE per particle, so that the fill needs no second
@@ -195,7 +205,7 @@ class Engine:
             msh._allocate(N, real, self.H, mesh_bin_size)
 
     def new_store(self, capacity: int) -> NeighbourStore:
-        return NeighbourStore(capacity, self.H, self.real, self.pairbuf)
+        return NeighbourStore(capacity, self.H, self.real, self.pairbuf, self.pair_torque)
 
     # ------------------------------------------------------------------ helpers
     @ti.func
@@ -397,6 +407,7 @@ class Engine:
                         hint_oth = ko + 1
                     break
         s.hist[k] = h
+        s.act[k] = ti.cast(1, ti.i8)       # may have a history (the first evaluation sets the true state)
         return own, hint_own, hint_oth
 
     @ti.func
@@ -557,6 +568,12 @@ class Engine:
                     s.hist[k] = h
 
     @ti.kernel
+    def k_act_all(self, s: ti.template()):
+        """Mark every entry as possibly holding a history (after loading a checkpoint)."""
+        for k in range(self.total[None]):
+            s.act[k] = ti.cast(1, ti.i8)
+
+    @ti.kernel
     def k_copy_old(self, src: ti.template(), dst: ti.template(), count: ti.i32):
         for k in range(count):
             dst.pid_old[k] = src.pid_old[k]
@@ -583,26 +600,37 @@ class Engine:
         Ia = 0.4 * self.m[a] * ra * ra
         for k in range(self.nb_start[a], self.nb_start[a + 1]):
             b = s.j[k]
-            d = self.min_image(xa - self.x[b])
+            d = self.min_image_near(xa - self.x[b])
             rb = self.r[b]
-            dist = d.norm()
-            delta = ra + rb - dist
-            if delta > -self.reach and dist > 0:
-                n = d / dist
-                wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-                if ti.static(self.rotation):
-                    wb = self.wp[b]
-                vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
-                Rs = ra * rb / (ra + rb)
-                ms = 1.0 / (self.inv_m[a] + self.inv_m[b])
-                c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
-                c, h = self.model.evaluate(c, s.hist[k])
-                s.hist[k] = h
-                F += c.fn * n + c.ft
-                T += (-ra * n).cross(c.ft) + c.torque
-            else:
-                if ti.static(self.has_history):
+            d2 = d.dot(d)
+            cut = ra + rb + ti.static(self.reach)
+            inr = 0
+            # squared-distance test first (most entries are out of range); the margin keeps the exact
+            # test below decisive (the same in-range decision as without it)
+            if d2 < cut * cut * ti.static(1.0 + 1e-4):
+                dist = ti.sqrt(d2)
+                delta = ra + rb - dist
+                if delta > -self.reach and dist > 0:
+                    inr = 1
+                    n = d / dist
+                    wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                    if ti.static(self.rotation):
+                        wb = self.wp[b]
+                    vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
+                    Rs = ra * rb / (ra + rb)
+                    ms = 1.0 / (self.inv_m[a] + self.inv_m[b])
+                    c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
+                    c, h = self.model.evaluate(c, s.hist[k])
+                    s.hist[k] = h
+                    if ti.static(self.has_history):
+                        s.act[k] = ti.cast(1, ti.i8)
+                    F += c.fn * n + c.ft
+                    T += (-ra * n).cross(c.ft) + c.torque
+            if ti.static(self.has_history):
+                # out of range: the history is cleared once, on the in -> out transition (``act``)
+                if not inr and s.act[k] != 0:
                     s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
+                    s.act[k] = ti.cast(0, ti.i8)
         return F, T
 
     @ti.func
@@ -615,6 +643,7 @@ class Engine:
         Ia = 0.4 * self.m[a] * ra * ra
         Fo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         Mo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        To = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         for k in range(self.nb_start[a], self.nb_start[a] + self.nb_own[a]):
             b = s.j[k]
             d = self.min_image_near(xa - self.x[b])
@@ -643,10 +672,14 @@ class Engine:
                     Mc = n.cross(c.ft)
                     Fo += Fc
                     Mo += Mc
+                    if ti.static(self.pair_torque):
+                        To += c.torque
                     q = s.mate[k]
                     if q >= 0:                   # written into the partner's entry (no conflicts)
                         s.pf[q] = Fc
                         s.pm[q] = Mc
+                        if ti.static(self.pair_torque):
+                            s.pt[q] = c.torque
                         if s.act[k] == 0:
                             s.act[q] = ti.cast(1, ti.i8)
                     s.act[k] = ti.cast(1, ti.i8)
@@ -660,6 +693,8 @@ class Engine:
                     s.act[k] = ti.cast(0, ti.i8)
         self.f_own[a] = Fo
         self.m_own[a] = Mo
+        if ti.static(self.pair_torque):
+            self.t_own[a] = To
 
     @ti.func
     def _pair_gather(self, a, s: ti.template()):
@@ -667,11 +702,16 @@ class Engine:
         wrote into ``a``'s non-owned entries; torque ``-R_a`` times the sum of ``n x F_t``."""
         F = self.f_own[a]
         M = self.m_own[a]
+        T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.pair_torque):
+            T = self.t_own[a]
         for k in range(self.nb_start[a] + self.nb_own[a], self.nb_start[a + 1]):
             if s.act[k] != 0:
                 F -= s.pf[k]
                 M += s.pm[k]
-        return F, -self.r[a] * M
+                if ti.static(self.pair_torque):
+                    T -= s.pt[k]
+        return F, T - self.r[a] * M
 
     @ti.func
     def _wall_forces(self, a, sidx):

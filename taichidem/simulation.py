@@ -47,9 +47,12 @@ class Simulation:
         force(engine, a)`` returning the force [N] on particle ``a``.
     serial_below: on the CPU, run whole blocks of steps in one serial kernel below this many particles
         (default ``None``: 1500 with several threads, any size with ``taichidem.init(cpu_threads=1)``).
-    pair_buffer: evaluate each particle pair once and apply it to both partners (``None``, the
-        default: whenever every term of the model is pair-symmetric, see ``models.Term.pair_symmetric``;
-        ``False``: evaluate every pair from both sides, as models with rolling or twisting need).
+    pair_buffer: ``True``: evaluate each particle pair once and apply it to both partners (needs a model
+        whose terms are all pair-symmetric, see ``models.Term.pair_symmetric``; not
+        ``RollingConstantTorque``). ``None``/``False`` (default): evaluate every pair from both sides.
+        The pair buffer pays in static dense beds in float32 (0.77x the step time of the 50k bed); in
+        spreading, with a neighbour rebuild every ~12 steps, it was 1.15-1.37x slower
+        (``benchmarks/results/throughput.md``, session 4).
     """
 
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
@@ -656,6 +659,8 @@ class Simulation:
         e.maxdisp[None] = sc["maxdisp"]; e.total[None] = M
         if e.pairbuf:
             e.k_mate(self._store)
+        else:
+            e.k_act_all(self._store)
         self.step, self.time = int(sc["step"]), float(sc["time"])
         self._next_pid, self.n_removed, self.n_rebuilds = int(sc["next_pid"]), int(sc["n_removed"]), int(sc["n_rebuilds"])
         self.removed = [dict(r) for r in st.get("removed", [])]

@@ -101,14 +101,15 @@ def test_dynamic_run_with_rebuilds_matches_both_sides(f64):
                                atol=1e-6 * fs)
 
 
-def test_serial_multi_step_path_bit_identical(f64):
+@pytest.mark.parametrize("pair_buffer", [True, False])
+def test_serial_multi_step_path_bit_identical(f64, pair_buffer):
     x, r = _box(seed=9, grow=1.02, n=1000)
     rng = np.random.default_rng(2)
     v = rng.normal(0, 0.5, x.shape)
     snaps = []
     for serial_below in (10_000, 0):
-        sim = _sim(x, r, v, walls=True, serial_below=serial_below)
-        assert sim.engine.pairbuf
+        sim = _sim(x, r, v, walls=True, serial_below=serial_below, pair_buffer=pair_buffer)
+        assert sim.engine.pairbuf is pair_buffer
         assert sim.serial_steps is (serial_below > 0)
         sim.run(steps=400)
         assert sim.n_rebuilds > 1
@@ -128,6 +129,43 @@ def test_models_with_per_side_torque_use_two_sided_evaluation(f64):
     sc = td.Scene(bounds=([0, 0, 0], L), periodic=(True, True, True), gravity=(0, 0, 0))
     sc.add_particles(positions=x, radii=r, material=mat)
     assert not td.Simulation(sc, model, dt=2e-8).engine.pairbuf
+    assert not td.Simulation(sc, td.models.hertz_mindlin(), dt=2e-8).engine.pairbuf   # off by default
     with pytest.raises(ValueError, match="pair-symmetric"):
         td.Simulation(sc, model, dt=2e-8, pair_buffer=True)
     assert td.models.hertz_mindlin().history_parity() == (-1, -1, -1)
+
+
+def test_rolling_and_twisting_terms_use_the_pair_buffer(f64):
+    """EPSD rolling and SDS twisting torques are exactly opposite on the two spheres of a pair, so the
+    pair buffer evaluates them once (the torque stored for the partner). Moving, spinning spheres
+    between two walls with rebuilds: the pair buffer and the two-sided evaluation agree to round-off
+    (the two differ only in the order of the sums; 600 steps keep that far below the tolerances)."""
+    x, r = _box(seed=6, grow=1.02, n=1400)
+    rng = np.random.default_rng(3)
+    v = rng.normal(0, 0.5, x.shape)
+    w = rng.normal(0, 2e4, x.shape)
+    model = td.models.ContactModel(normal=td.models.NormalHertz(), damping=td.models.DampingRestitution(),
+                                   tangential=td.models.TangentialMindlin(), rolling=td.models.RollingEPSD(),
+                                   twisting=td.models.TwistingSDS())
+    assert model.pair_symmetric and model.applies_torque
+    assert model.history_parity() == (-1, -1, -1, -1, -1, -1, 1)
+    mat = td.Material("m", density=RHO, youngs_modulus=E_Y, poisson_ratio=NU, restitution=0.5, friction=0.5,
+                      rolling_friction=0.2)
+    out = {}
+    for pb in (True, False):
+        sc = td.Scene(bounds=([0, 0, 0], L), periodic=(True, True, False), gravity=(0, 0, -9.81))
+        sc.add_particles(positions=x, radii=r, material=mat, velocities=v, angular_velocities=w)
+        sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat)
+        sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
+        sim = td.Simulation(sc, model, dt=2e-8, pair_buffer=pb, serial_below=0)
+        assert sim.engine.pairbuf is pb
+        sim.run(steps=600)
+        assert sim.n_rebuilds > 2
+        out[pb] = sim.snapshot()
+    a, b = out[True], out[False]
+    assert np.abs(a["position"] - b["position"]).max() < 1e-9 * r.min()
+    ws = np.abs(b["angular_velocity"]).max()
+    assert np.abs(a["angular_velocity"] - b["angular_velocity"]).max() < 1e-7 * ws
+    ts = np.abs(b["torque"]).max()
+    assert ts > 0
+    assert np.abs(a["torque"] - b["torque"]).max() < 1e-6 * ts

@@ -66,10 +66,13 @@ class Term:
     cohesive: ClassVar[bool] = False
     #: True if evaluating the term from the side of j gives exactly the mirrored result: it reads only
     #: pair-symmetric inputs (delta, Rs, ms, vn, dt, is_wall, the normal/cohesion outputs) or ones
-    #: that flip sign with the side (n, vt, ft, the history of parity -1), writes no ``c.torque`` and
-    #: does not read ``Ri``, ``Ii``, ``wi`` or ``wrel``. A model whose terms are all pair-symmetric
-    #: is evaluated once per pair (engine pair buffer); otherwise from both sides.
+    #: that flip sign with the side (n, vt, ft, wrel, the history of parity -1), does not read ``Ri``,
+    #: ``Ii`` or ``wi``, and any ``c.torque`` it adds is exactly the negative seen from j (then set
+    #: :attr:`applies_torque`). A model whose terms are all pair-symmetric is evaluated once per pair
+    #: (engine pair buffer); otherwise from both sides.
     pair_symmetric: ClassVar[bool] = False
+    #: True if the term adds to ``c.torque`` (rolling, twisting): the pair buffer then also stores it
+    applies_torque: ClassVar[bool] = False
 
     def history_parity(self) -> tuple:
         """Sign of each history real seen from the other side of a pair (+1 symmetric, -1 flips)."""
@@ -156,6 +159,11 @@ class ContactModel:
     @property
     def cohesive(self) -> bool:
         return any(t.cohesive for t in self.terms)
+
+    @property
+    def applies_torque(self) -> bool:
+        """True if a term adds a torque of its own (``c.torque``: rolling, twisting)."""
+        return any(t.applies_torque for t in self.terms)
 
     @property
     def pair_symmetric(self) -> bool:

@@ -40,6 +40,7 @@ class RollingConstantTorque(Term):
     requires = ("rolling_friction",)
     coefficient_names = ("mu_r",)
     needs_rotation = True
+    applies_torque = True
 
     def __init__(self, *, share_wall: float = 0.5, share_pair: float = 0.25):
         for k, v in (("share_wall", share_wall), ("share_pair", share_pair)):
@@ -86,12 +87,19 @@ class RollingEPSD(Term):
     LIGGGHTS equivalent: ``rolling_friction epsd3`` with ``rollingStiffness`` 3.375 (= 2.25 × 1.5:
     LIGGGHTS multiplies its secant stiffness 4/3 E* a, this term the tangent stiffness 2 E* a), as
     used in ``benchmarks/bench_spreading_liggghts.py``.
+    Pair-symmetric: every input is symmetric in i, j or flips sign with the side (ω_r, the spring),
+    so the torque on j is exactly −M on i and a pair is evaluated once (engine pair buffer).
     """
     slot = "rolling"
     requires = ("rolling_friction",)
     coefficient_names = ("mu_r",)
     history_size = 3
     needs_rotation = True
+    applies_torque = True
+    pair_symmetric = True
+
+    def history_parity(self):
+        return (-1, -1, -1)        # the spring torque on i is minus the one on j
 
     def __init__(self, *, damping_ratio: float = 0.3):
         if not (damping_ratio >= 0 and math.isfinite(damping_ratio)):

@@ -36,6 +36,8 @@ class TwistingSDS(Term):
     slot = "twisting"
     history_size = 1
     needs_rotation = True
+    applies_torque = True
+    pair_symmetric = True          # θ_T symmetric (parity +1), the torque along n flips with n
     coefficient_names = ("G_star", "kappa")
 
     def __init__(self, *, limit: str = "marshall", damping_ratio: float = 0.3):
