@@ -27,6 +27,15 @@ def hertz_contact_time(m_eff: float, r_eff: float, e_eff: float, v: float) -> fl
     return 2.87 * (m_eff ** 2 / (r_eff * e_eff ** 2 * v)) ** 0.2
 
 
+def _rotation_change_norm(R, R0) -> float:
+    """Upper bound on the spectral norm |R - R0|_2 [-] of the change between two rotation matrices:
+    sqrt(3 - tr(R R0^T)) (= 2 sin(θ/2), θ the angle of R R0^T) plus 1e-14 under the root against the
+    round-off of the trace; the exact norm (an SVD) if either matrix is not orthonormal."""
+    if abs(float(np.vdot(R, R)) - 3.0) < 1e-9 and abs(float(np.vdot(R0, R0)) - 3.0) < 1e-9:
+        return math.sqrt(max(3.0 - float(np.vdot(R, R0)), 0.0) + 1e-14)
+    return float(np.linalg.norm(np.asarray(R) - np.asarray(R0), 2))
+
+
 class Simulation:
     """A running DEM simulation.
 
@@ -320,14 +329,16 @@ class Simulation:
         centre and ρ the radius of a sphere around the vertices (body frame) the bound is
         |(R - R0) c + t - t0| + |R - R0|_2 ρ. It is exact for a translation and, unlike a bound about
         the body origin, stays tight for a mesh given in world coordinates that rotates about its own
-        centre (a roller far from the origin)."""
+        centre (a roller far from the origin). For rotations, |R - R0|_2 = |R R0^T - I|_2 = 2 sin(θ/2) =
+        sqrt(3 - tr(R R0^T)) with θ the angle of R R0^T (no SVD: this runs once per step); the 1e-14
+        keeps it an upper bound under the round-off of the trace."""
         d = 0.0
         for wi, msh in self._meshes:
             R, t = self._pose_at(wi)
             R0, t0 = self._mesh_ref[wi]
             c, rho = self._mesh_sphere(wi, msh)
             dR = R - R0
-            d = max(d, float(np.linalg.norm(dR @ c + t - t0) + np.linalg.norm(dR, 2) * rho))
+            d = max(d, float(np.linalg.norm(dR @ c + t - t0)) + _rotation_change_norm(R, R0) * rho)
         return d
 
     def _mesh_sphere(self, wi, msh):

@@ -3,6 +3,7 @@ vertex displacement, for a roller mesh in world coordinates rotating about its o
 origin (the case where a bound taken about the body origin overestimated the motion 4-5x and forced
 too many neighbour rebuilds)."""
 import numpy as np
+import pytest
 import trimesh
 
 import taichidem as td
@@ -37,3 +38,23 @@ def test_mesh_motion_bound_is_safe_and_tight_for_an_off_origin_roller():
         assert bound <= 1.1 * exact, (steps, exact, bound)
         old = float(np.linalg.norm(t - t0) + np.linalg.norm(R - R0, 2) * np.linalg.norm(v, axis=1).max())
         assert old > 3.0 * exact                     # what the origin-based bound gave (4-5x)
+
+
+def test_rotation_change_norm_closed_form_bounds_the_spectral_norm():
+    """sqrt(3 - tr(R R0^T)) against the SVD norm |R - R0|_2 for random rotations from 1e-9 to 3 rad:
+    never below it, and above it by at most ~1.2e-7 (the guard sqrt(1e-14 + trace round-off); ~1e-7 x the mesh
+    radius in the displacement bound, far below any skin) plus 1e-9 relative (round-off)."""
+    from scipy.spatial.transform import Rotation
+    from taichidem.simulation import _rotation_change_norm
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        R0 = Rotation.random(random_state=rng).as_matrix()
+        th = 10 ** rng.uniform(-9, 0.5)
+        ax = rng.normal(size=3)
+        R = Rotation.from_rotvec(th * ax / np.linalg.norm(ax)).as_matrix() @ R0
+        exact = np.linalg.norm(R - R0, 2)
+        got = _rotation_change_norm(R, R0)
+        assert got >= exact
+        assert got - exact <= 1.2e-7 + 1e-9 * exact     # sqrt(1e-14 + trace round-off ~1e-15)
+    S = np.diag([1.0, 1.0, 1.5])                       # not a rotation: the exact norm
+    assert _rotation_change_norm(S, np.eye(3)) == pytest.approx(0.5, rel=1e-12)
