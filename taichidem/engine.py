@@ -590,7 +590,38 @@ class Engine:
         return c
 
     @ti.func
+    def _pair_contact(self, a, s: ti.template(), k, xa, va, ra, wa, Ia):
+        """Entry ``k`` of ``a``'s row: whether the partner is in range and, if so, the contact record
+        evaluated by the model from ``a``'s side (the entry's history updated). The squared-distance test
+        comes first (most entries are out of range); its margin keeps the exact test decisive, so the
+        in-range decision is the same as without it."""
+        zero = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        c = self._contact(0.0, zero, 0.0, 0.0, ra, zero, wa, zero, Ia, 0, 0, 0)
+        b = s.j[k]
+        d = self.min_image_near(xa - self.x[b])
+        rb = self.r[b]
+        d2 = d.dot(d)
+        cut = ra + rb + ti.static(self.reach)
+        inr = 0
+        if d2 < cut * cut * ti.static(1.0 + 1e-4):
+            dist = ti.sqrt(d2)
+            delta = ra + rb - dist
+            if delta > -self.reach and dist > 0:
+                inr = 1
+                n = d * (1.0 / dist)
+                wb = zero
+                if ti.static(self.rotation):
+                    wb = self.wp[b]
+                vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
+                c = self._contact(delta, n, ra * rb / (ra + rb), 1.0 / (self.inv_m[a] + self.inv_m[b]), ra, vrel,
+                                  wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
+                c, h = self.model.evaluate(c, s.hist[k])
+                s.hist[k] = h
+        return inr, c
+
+    @ti.func
     def _pair_forces(self, a, s: ti.template()):
+        """Two-sided evaluation: the force and torque on ``a`` from every partner in its row."""
         xa, va, ra = self.x[a], self.vp[a], self.r[a]
         wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         if ti.static(self.rotation):
@@ -599,36 +630,15 @@ class Engine:
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         Ia = 0.4 * self.m[a] * ra * ra
         for k in range(self.nb_start[a], self.nb_start[a + 1]):
-            b = s.j[k]
-            d = self.min_image_near(xa - self.x[b])
-            rb = self.r[b]
-            d2 = d.dot(d)
-            cut = ra + rb + ti.static(self.reach)
-            inr = 0
-            # squared-distance test first (most entries are out of range); the margin keeps the exact
-            # test below decisive (the same in-range decision as without it)
-            if d2 < cut * cut * ti.static(1.0 + 1e-4):
-                dist = ti.sqrt(d2)
-                delta = ra + rb - dist
-                if delta > -self.reach and dist > 0:
-                    inr = 1
-                    n = d / dist
-                    wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-                    if ti.static(self.rotation):
-                        wb = self.wp[b]
-                    vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
-                    Rs = ra * rb / (ra + rb)
-                    ms = 1.0 / (self.inv_m[a] + self.inv_m[b])
-                    c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
-                    c, h = self.model.evaluate(c, s.hist[k])
-                    s.hist[k] = h
-                    if ti.static(self.has_history):
-                        s.act[k] = ti.cast(1, ti.i8)
-                    F += c.fn * n + c.ft
-                    T += (-ra * n).cross(c.ft) + c.torque
+            inr, c = self._pair_contact(a, s, k, xa, va, ra, wa, Ia)
+            if inr:
+                F += c.fn * c.n + c.ft
+                T += (-ra * c.n).cross(c.ft) + c.torque
             if ti.static(self.has_history):
-                # out of range: the history is cleared once, on the in -> out transition (``act``)
-                if not inr and s.act[k] != 0:
+                # the history is cleared once, on the in -> out transition (``act``)
+                if inr:
+                    s.act[k] = ti.cast(1, ti.i8)
+                elif s.act[k] != 0:
                     s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
                     s.act[k] = ti.cast(0, ti.i8)
         return F, T
@@ -645,52 +655,30 @@ class Engine:
         Mo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         To = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         for k in range(self.nb_start[a], self.nb_start[a] + self.nb_own[a]):
-            b = s.j[k]
-            d = self.min_image_near(xa - self.x[b])
-            rb = self.r[b]
-            d2 = d.dot(d)
-            cut = ra + rb + ti.static(self.reach)
-            inr = 0
-            # squared-distance test first (most entries are out of range); the margin keeps the exact
-            # test below decisive, so the in-range decision is the same as without it
-            if d2 < cut * cut * ti.static(1.0 + 1e-4):
-                dist = ti.sqrt(d2)
-                delta = ra + rb - dist
-                if delta > -self.reach and dist > 0:
-                    inr = 1
-                    n = d * (1.0 / dist)
-                    wb = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-                    if ti.static(self.rotation):
-                        wb = self.wp[b]
-                    vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
-                    Rs = ra * rb / (ra + rb)
-                    ms = 1.0 / (self.inv_m[a] + self.inv_m[b])
-                    c = self._contact(delta, n, Rs, ms, ra, vrel, wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
-                    c, h = self.model.evaluate(c, s.hist[k])
-                    s.hist[k] = h
-                    Fc = c.fn * n + c.ft
-                    Mc = n.cross(c.ft)
-                    Fo += Fc
-                    Mo += Mc
+            inr, c = self._pair_contact(a, s, k, xa, va, ra, wa, Ia)
+            if inr:
+                Fc = c.fn * c.n + c.ft
+                Mc = c.n.cross(c.ft)
+                Fo += Fc
+                Mo += Mc
+                if ti.static(self.pair_torque):
+                    To += c.torque
+                q = s.mate[k]
+                if q >= 0:                   # written into the partner's entry (no conflicts)
+                    s.pf[q] = Fc
+                    s.pm[q] = Mc
                     if ti.static(self.pair_torque):
-                        To += c.torque
-                    q = s.mate[k]
-                    if q >= 0:                   # written into the partner's entry (no conflicts)
-                        s.pf[q] = Fc
-                        s.pm[q] = Mc
-                        if ti.static(self.pair_torque):
-                            s.pt[q] = c.torque
-                        if s.act[k] == 0:
-                            s.act[q] = ti.cast(1, ti.i8)
-                    s.act[k] = ti.cast(1, ti.i8)
-            if not inr:
-                if s.act[k] != 0:
-                    if ti.static(self.has_history):
-                        s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
-                    q = s.mate[k]
-                    if q >= 0:
-                        s.act[q] = ti.cast(0, ti.i8)
-                    s.act[k] = ti.cast(0, ti.i8)
+                        s.pt[q] = c.torque
+                    if s.act[k] == 0:
+                        s.act[q] = ti.cast(1, ti.i8)
+                s.act[k] = ti.cast(1, ti.i8)
+            elif s.act[k] != 0:
+                if ti.static(self.has_history):
+                    s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
+                q = s.mate[k]
+                if q >= 0:
+                    s.act[q] = ti.cast(0, ti.i8)
+                s.act[k] = ti.cast(0, ti.i8)
         self.f_own[a] = Fo
         self.m_own[a] = Mo
         if ti.static(self.pair_torque):
