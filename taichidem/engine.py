@@ -367,6 +367,12 @@ class Engine:
             self.x_ref[a] = self.x[a]
 
     @ti.func
+    def _owns(self, a, b):
+        """1 if ``a`` owns its list entry for ``b`` (pair buffer): partner index greater, or a fixed
+        partner (which has no row); else 0."""
+        return ti.select(b > a or self.fixed[b] != 0, 1, 0)
+
+    @ti.func
     def _fill_begin(self, a):
         """Row start, owned count and the particle's old row (start, length) for filling row ``a``."""
         base = self.nb_start[a]
@@ -383,7 +389,7 @@ class Engine:
         contact history carried over from the old row. Returns (owned, hint_own, hint_oth)."""
         own = 1
         if ti.static(self.pairbuf):
-            own = ti.select(b > a or self.fixed[b] != 0, 1, 0)
+            own = self._owns(a, b)
         k = base + cnt
         if ti.static(self.pairbuf):
             k = ti.select(own != 0, base + cown, base + nown + cnt - cown)
@@ -436,19 +442,17 @@ class Engine:
                         else:
                             if q[ax] < 0 or q[ax] >= self.nc[ax]:
                                 ok = 0
-                    cid = self.cell_id(q)
-                    b0, b1 = self.cell_start[cid], self.cell_start[cid + 1]
+                    b0, b1 = 0, 0
                     if ti.static(self.z_column):
                         # the cells z-1, z, z+1 of a column are consecutive in the cell order: one range
-                        # (the same partners in the same order as three cells)
-                        ok = 1
-                        for ax in ti.static(range(2)):
-                            if ti.static(not self.periodic[ax]):
-                                if q[ax] < 0 or q[ax] >= self.nc[ax]:
-                                    ok = 0
+                        # (the same partners in the same order as three cells; oz = 0, so ok is x and y)
                         col = (q[0] * self.nc[1] + q[1]) * self.nc[2]
                         b0 = self.cell_start[col + ti.max(c[2] - 1, 0)]
                         b1 = self.cell_start[col + ti.min(c[2] + 1, self.nc[2] - 1) + 1]
+                    else:
+                        cid = self.cell_id(q)
+                        b0 = self.cell_start[cid]
+                        b1 = self.cell_start[cid + 1]
                     if ok:
                         for b in range(b0, b1):
                             if b != a:
@@ -461,7 +465,7 @@ class Engine:
                                                                             no, hint_own, hint_oth)
                                     else:
                                         if ti.static(self.pairbuf):
-                                            own = ti.select(b > a or self.fixed[b] != 0, 1, 0)
+                                            own = self._owns(a, b)
                                         if cnt < ti.static(self.nb_cache):
                                             self.cand[c0 + cnt] = b
                                     cnt += 1
@@ -528,8 +532,7 @@ class Engine:
             if self.fixed[a] == 0:
                 for k in range(self.nb_start[a], self.nb_start[a + 1]):
                     b = s.j[k]
-                    if b > a or self.fixed[b] != 0:
-                        c += 1
+                    c += self._owns(a, b)
                 for k in range(self.nb_start[a] + c, self.nb_start[a + 1]):
                     s.mate[k] = -1
                     s.act[k] = ti.cast(0, ti.i8)        # no owner entry (cannot happen for a symmetric list)

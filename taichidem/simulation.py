@@ -140,8 +140,9 @@ class Simulation:
         self.wall_time = 0.0
         #: run whole blocks of steps in one serial kernel launch on the CPU below ``serial_below``
         #: particles (default 1500, where per-step launches dominate small scenes, and every size on one
-        #: CPU thread, where the serial kernel took 1.5-2.2x less CPU per step (f64) than the parallel kernel
-        #: on the same work: benchmarks/results/scaling.md)
+        #: CPU thread: one launch per rebuild interval; the serial kernel's 1.5-2.2x CPU advantage in f64,
+        #: benchmarks/results/scaling.md, was mostly the float64 atomic max since removed, and the two
+        #: kernels' pass 1 was within 0-4 % in session 4)
         if serial_below is None:
             serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
         self.serial_steps = (runtime.arch_name() == "cpu" and n < serial_below)
