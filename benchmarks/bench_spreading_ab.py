@@ -66,6 +66,9 @@ def main():
     ap.add_argument("--base", default="", help="tree of version A (two-version A/B)")
     ap.add_argument("--pair-buffer", action="store_true", help="A = pair_buffer=True, B = False (one version)")
     ap.add_argument("--scene", choices=["blade", "bed"], default="blade")
+    ap.add_argument("--serial-below", type=int, default=0,
+                    help="Simulation(serial_below=...) of both variants (default 0: the per-step path; -1: the default)")
+    ap.add_argument("--with-pair-buffer", action="store_true", help="two-version A/B: both with pair_buffer=True")
     ap.add_argument("--precision", default="f64")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--steps", type=int, default=60, help="steps per timed chunk")
@@ -87,7 +90,8 @@ def main():
         tdA = importlib.import_module("taichidem_base")
         tdA.runtime._state.update(initialized=True, arch="cpu", precision=args.precision)
         model = (lambda td: bs._model(td, "plain")) if args.scene == "blade" else (lambda td: td.models.hertz_mindlin())
-        variants = [("A", tdA, model, {}), ("B", tdB, model, {})]
+        kw = {"pair_buffer": True} if args.with_pair_buffer else {}
+        variants = [("A", tdA, model, kw), ("B", tdB, model, kw)]
         groups = [("A", "B")]
     else:
         models = [("epsd", lambda td: bs._model(td, "plain")), ("hm", _hm)] if args.scene == "blade" \
@@ -99,7 +103,8 @@ def main():
             groups.append((f"{name} A pair buffer", f"{name} B two-sided"))
     sims = {}
     for label, td, f, kw in variants:
-        sims[label] = make(td, f(td), serial_below=0, **kw)
+        sb = {} if args.serial_below < 0 else {"serial_below": args.serial_below}
+        sims[label] = make(td, f(td), **sb, **kw)
         sims[label].run(steps=args.warmup)
     res = {k: [] for k in sims}
     for _ in range(args.rounds):

@@ -173,6 +173,9 @@ class Engine:
         # took 14-17 ms per step at 50,000 particles on the CPU backend, with this one 9-12 ms
         # (benchmarks/results/scaling.md); the value is rounded up, so the rebuild test stays conservative
         self.maxdisp = ti.field(ti.f32, ())
+        # per pose index of the block: bound [m] on the mesh-wall motion since the mesh candidate lists
+        # were built (0 without moving meshes); the serial multi-step kernel's rebuild test reads it
+        self.mesh_motion = ti.field(ti.f64, self.KB + 1)
         self.total = ti.field(ti.i32, ())
         # temporaries for the permutation
         self._vec_fields = [self.x, self.v, self.w, self.f, self.tq, self.vp, self.wp]
@@ -807,10 +810,12 @@ class Engine:
                         self._kick(a, dt, drift)
 
     @ti.kernel
-    def k_multi(self, s: ti.template(), s0: ti.i32, kk: ti.i32, half_skin: ti.f64) -> ti.i32:
+    def k_multi(self, s: ti.template(), s0: ti.i32, kk: ti.i32, half_skin: ti.f64, skin: ti.f64) -> ti.i32:
         """Steps s0..kk of a block in one launch, serially (for small scenes, where launching one
         parallel kernel per step costs more than the step). Returns the step at which a neighbour
-        rebuild is needed, or kk + 1 when the block is done. Same arithmetic as :meth:`k_step`."""
+        rebuild is needed (largest displacement above half the skin [m], or that displacement plus the
+        mesh-wall motion ``mesh_motion[step]`` above the skin: the test of the per-step path), or kk + 1
+        when the block is done. Same arithmetic as :meth:`k_step`."""
         n = self.np_[None]
         dt = self.dt[None]
         g = ti.Vector(self.gravity, dt=self.real)
@@ -819,7 +824,8 @@ class Engine:
         for it in range(kk - s0 + 1):
             sidx = s0 + it
             if stop == kk + 1:
-                if self.maxdisp[None] > half_skin:
+                md = ti.cast(self.maxdisp[None], ti.f64)
+                if md > half_skin or md + self.mesh_motion[sidx] > skin:
                     stop = sidx
                 else:
                     self._zero_reactions()

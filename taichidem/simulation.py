@@ -53,9 +53,11 @@ class Simulation:
     max_radius: the largest radius [m] that will ever be present (for later insertions).
     body_forces: extra per-particle forces (e.g. ``models.GasDrag``): objects with ``_prepare(sim)``
         (allocate fields), ``_update(sim)`` (called after every neighbour rebuild) and a ``@ti.func
-        force(engine, a)`` returning the force [N] on particle ``a``.
+        force(engine, a)`` returning the force [N] on particle ``a``; ``force`` may read only the engine's
+        state and fields set in ``_prepare``/``_update`` (a block of steps can run without Python).
     serial_below: on the CPU, run whole blocks of steps in one serial kernel below this many particles
-        (default ``None``: 1500 with several threads, any size with ``taichidem.init(cpu_threads=1)``).
+        (default ``None``: 1500 with several threads, any size with ``taichidem.init(cpu_threads=1)``),
+        moving mesh walls and body forces included.
     pair_buffer: ``True``: evaluate each particle pair once and apply it to both partners (needs a model
         whose terms are all pair-symmetric, see ``models.Term.pair_symmetric``; not
         ``RollingConstantTorque``). ``None``/``False`` (default): evaluate every pair from both sides.
@@ -117,6 +119,7 @@ class Simulation:
                              pair_buffer=pair_buffer)
         self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
         self._mesh_ref = {}
+        self._mm_set = False          # engine.mesh_motion holds a non-zero bound
         self.body_forces = tuple(body_forces)
         for bf in self.body_forces:
             bf._prepare(self)
@@ -324,22 +327,36 @@ class Simulation:
         return R[self._pose_index, wi], t[self._pose_index, wi]
 
     def _mesh_motion(self) -> float:
-        """Upper bound [m] on the displacement of any mesh-wall point since its candidate lists were built.
+        """Upper bound [m] on the displacement of any mesh-wall point since its candidate lists were
+        built, at the current pose index (see :meth:`_mesh_motion_steps`)."""
+        return float(self._mesh_motion_steps()[self._pose_index])
+
+    def _mesh_motion_steps(self) -> np.ndarray:
+        """The bound of :meth:`_mesh_motion` [m] at every pose index of the current block (shape
+        ``(KB + 1,)``; zeros without meshes). The per-step path and the serial multi-step kernel both read
+        it, so their rebuild decisions are the same to the bit.
 
         A body point p moves by (R - R0) p + (t - t0) = (R - R0)(p - c) + [(R - R0) c + t - t0]; with c the
         centre and ρ the radius of a sphere around the vertices (body frame) the bound is
         |(R - R0) c + t - t0| + |R - R0|_2 ρ. It is exact for a translation and, unlike a bound about
         the body origin, stays tight for a mesh given in world coordinates that rotates about its own
         centre (a roller far from the origin). For rotations, |R - R0|_2 = |R R0^T - I|_2 = 2 sin(θ/2) =
-        sqrt(3 - tr(R R0^T)) with θ the angle of R R0^T (no SVD: this runs once per step); the 1e-14
-        keeps it an upper bound under the round-off of the trace."""
-        d = 0.0
+        sqrt(3 - tr(R R0^T)) with θ the angle of R R0^T (no SVD); the 1e-14 keeps it an upper bound under
+        the round-off of the trace; a non-orthonormal matrix gets the exact norm (an SVD)."""
+        Rb, tb = self._pose_block
+        d = np.zeros(Rb.shape[0])
         for wi, msh in self._meshes:
-            R, t = self._pose_at(wi)
+            R, t = Rb[:, wi], tb[:, wi]
             R0, t0 = self._mesh_ref[wi]
             c, rho = self._mesh_sphere(wi, msh)
             dR = R - R0
-            d = max(d, float(np.linalg.norm(dR @ c + t - t0)) + _rotation_change_norm(R, R0) * rho)
+            a = np.einsum("kij,j->ki", dR, c) + (t - t0)
+            lin = np.sqrt(np.einsum("ki,ki->k", a, a))
+            orth = (np.abs(np.einsum("kij,kij->k", R, R) - 3.0) < 1e-9) & (abs(float(np.vdot(R0, R0)) - 3.0) < 1e-9)
+            rot = np.sqrt(np.maximum(3.0 - np.einsum("kij,ij->k", R, R0), 0.0) + 1e-14)
+            for k in np.nonzero(~orth)[0]:
+                rot[k] = float(np.linalg.norm(dR[k], 2))
+            d = np.maximum(d, lin + rot * rho)
         return d
 
     def _mesh_sphere(self, wi, msh):
@@ -424,20 +441,28 @@ class Simulation:
             self._set_poses(times)
             e.k_kick_drift()
             meshes = any(self.scene.walls[wi].motion is not None for wi, _ in self._meshes)
-            if self.serial_steps and not meshes and not self.body_forces:
+            mm = self._mesh_motion_steps() if meshes else None
+            if self.serial_steps:
+                if meshes or self._mm_set:
+                    e.mesh_motion.from_numpy(mm if meshes else np.zeros(e.KB + 1))
+                    self._mm_set = meshes
                 s = 1
                 while s <= kk:
                     self._pose_index = s
-                    s = int(e.k_multi(self._store, s, kk, half_skin))
+                    s = int(e.k_multi(self._store, s, kk, half_skin, float(self.skin)))
                     if s <= kk:
                         self._pose_index = s
                         self._rebuild()
+                        if meshes:                  # the bound restarts from the new reference poses
+                            e.mesh_motion.from_numpy(self._mesh_motion_steps())
             else:
                 for s in range(1, kk + 1):
                     self._pose_index = s
                     md = e.maxdisp[None]
-                    if md > half_skin or (meshes and md + self._mesh_motion() > self.skin):
+                    if md > half_skin or (meshes and md + float(mm[s]) > self.skin):
                         self._rebuild()
+                        if meshes:
+                            mm = self._mesh_motion_steps()
                     if s < kk:
                         e.k_step(self._store, s, 1, True)
                     else:

@@ -1,0 +1,82 @@
+"""The serial multi-step kernel (one launch for a block of steps, used for small CPU scenes) with a moving
+STL mesh wall and with a body force: the rebuild test reads the mesh-motion bound of every step from the
+device, so the run must equal the per-step path to the bit (same rebuild steps, same trajectory, same wall
+reactions)."""
+import numpy as np
+import trimesh
+
+import taichidem as td
+from taichidem.geometry import WallMesh, WallPlane
+from taichidem.geometry.builders import roller_mesh
+from taichidem.insertion import fill_box
+from taichidem.models.drag import GasDrag
+from taichidem.spreading import RecoaterMotion
+
+W = 0.4e-3                                   # [m] periodic width along y
+
+
+def _mat():
+    return td.Material("m", density=7980.0, youngs_modulus=5e8, poisson_ratio=0.3, restitution=0.5,
+                       friction=0.5, rolling_friction=0.05)
+
+
+def _scene(tmp_path, x, r, v):
+    mat = _mat()
+    sc = td.Scene(bounds=([-2.2e-3, -W / 2, -0.1e-3], [1.2e-3, W / 2, 2.5e-3]), periodic=(False, True, False),
+                  gravity=(0, 0, -9.81))
+    sc.add_particles(positions=x, radii=r, material=mat, velocities=v)
+    sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="plate")
+    # a roller of diameter 1.6 mm, axis along y at (-1.08, 0, 0.86) mm (16 µm behind the heap top), from a real STL file in metres
+    m = roller_mesh(diameter=1.6e-3, length=W, segments=48)
+    m.apply_translation([-1.08e-3, 0.0, 0.86e-3])
+    path = tmp_path / "roller.stl"
+    m.export(path)
+    assert len(trimesh.load(path).faces) == len(m.faces)
+    mot = RecoaterMotion(center=(-1.08e-3, 0.0, 0.86e-3), axis=(0.0, 1.0, 0.0))
+    mot.add_stroke(start=0.0, duration=1.0, velocity=[4.0, 0.0, 0.0], spin=-2000.0)
+    sc.add_wall(WallMesh.from_stl(str(path), units="m", name="roller"), material=mat, motion=mot, name="roller")
+    return sc
+
+
+def _particles(seed=1):
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(50e-6, 70e-6, 400)
+    x, r = fill_box([-0.35e-3, -W / 2, 0.0], [0.35e-3, W / 2, 0.5e-3], d, rng=seed,
+                    periodic=(False, True, False))
+    v = rng.normal(0.0, 0.05, x.shape)
+    return x, r, v
+
+
+def _run(tmp_path, serial_below, body_forces=()):
+    x, r, v = _particles()
+    model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
+    sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=serial_below,
+                        body_forces=body_forces)
+    assert sim.serial_steps is (serial_below > 0)
+    sim.run(steps=700)                       # the roller (4 m/s) reaches the heap after ~200 steps
+    sim.run(steps=301)                       # a second call: a block boundary in another place
+    return sim
+
+
+def _assert_same(a, b):
+    sa, sb = a.snapshot(), b.snapshot()
+    assert a.n_rebuilds == b.n_rebuilds
+    for k in ("position", "velocity", "angular_velocity", "force", "torque"):
+        np.testing.assert_array_equal(sa[k], sb[k], err_msg=k)
+    for u, w in zip(a.wall_reactions()["roller"], b.wall_reactions()["roller"]):
+        np.testing.assert_array_equal(u, w)
+
+
+def test_serial_path_with_a_moving_stl_roller_is_bit_identical(tmp_path, f64):
+    ser, par = _run(tmp_path, 10_000), _run(tmp_path, 0)
+    # the roller took part: it pushed spheres (a non-zero reaction) and its motion forced rebuilds
+    assert np.abs(par.wall_reactions()["roller"][0]).max() > 0
+    assert par.n_rebuilds > 5
+    _assert_same(ser, par)
+
+
+def test_serial_path_with_a_body_force_is_bit_identical(tmp_path, f64):
+    runs = [_run(tmp_path, sb, body_forces=[GasDrag.argon(velocity=(0.5, 0.0, 0.0), cell_size=2e-4)])
+            for sb in (10_000, 0)]
+    assert np.abs(runs[1].snapshot()["force"][:, 0]).max() > 0
+    _assert_same(*runs)
