@@ -49,6 +49,7 @@ class NeighbourStore:
         self.hist = ti.Vector.field(hsize, real, self.capacity)
         self.pid_old = ti.field(ti.i32, self.capacity)
         self.hist_old = ti.Vector.field(hsize, real, self.capacity)
+        self.act_old = ti.field(ti.i8, self.capacity)     # act at the last rebuild: hist_old valid if != 0
         self.pairbuf = bool(pairbuf)
         self.act = ti.field(ti.i8, self.capacity)
         if self.pairbuf:
@@ -258,9 +259,15 @@ class Engine:
             self.nb_start_old[a] = self.nb_start[a]
         for a in range(nb + 1, n + 1):
             self.nb_start_old[a] = self.nb_start[nb]
+        # an entry with act = 0 holds a zero history (it is cleared on leaving contact, and every entry
+        # is written with act = 1): only the others' histories need copying (few, in a sparse scene)
         for k in range(self.nb_start[nb]):
             s.pid_old[k] = s.pid[k]
-            s.hist_old[k] = s.hist[k]
+            ak = s.act[k]
+            s.act_old[k] = ak
+            if ti.static(self.has_history):
+                if ak != 0:
+                    s.hist_old[k] = s.hist[k]
 
     @ti.func
     def _xscan(self, arr: ti.template(), m):
@@ -409,7 +416,8 @@ class Engine:
                 if ko >= no:
                     ko -= no
                 if s.pid_old[olo + ko] == pb:
-                    h = s.hist_old[olo + ko]
+                    if s.act_old[olo + ko] != 0:
+                        h = s.hist_old[olo + ko]
                     if own != 0:
                         hint_own = ko + 1
                     else:
@@ -583,6 +591,7 @@ class Engine:
     def k_copy_old(self, src: ti.template(), dst: ti.template(), count: ti.i32):
         for k in range(count):
             dst.pid_old[k] = src.pid_old[k]
+            dst.act_old[k] = src.act_old[k]
             dst.hist_old[k] = src.hist_old[k]
 
     # ------------------------------------------------------------------ time step

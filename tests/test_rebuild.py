@@ -72,3 +72,49 @@ def test_rebuild_shortcuts_match_plain_scan_bit_for_bit(monkeypatch):
         assert np.array_equal(a[k], b[k]), k
     for k in ("position", "velocity", "angular_velocity", "force", "torque"):
         assert np.array_equal(a["snap"][k], b["snap"][k]), k
+
+
+@pytest.mark.parametrize("pair_buffer", [False, True])
+def test_contact_history_is_carried_over_rebuilds(f64, pair_buffer):
+    """Issue #2: per-contact history persists across neighbour rebuilds (carried over by partner id).
+    Three spheres in a row, pressed together (overlap 0.5 % of R) and sheared: the middle one moves along
+    y against the outer two. The tangential springs grow every step; a run with a forced rebuild every
+    7 steps (the list is rebuilt, particles are re-sorted and the histories found by partner id) must
+    give the same velocities as a run without rebuilds, to the bit: two contacts per sphere at most and
+    the same summation order. A history lost at a rebuild would reset a spring to one step's increment
+    (the check compares the springs after 200 steps: a reset one would be 7x too small or less)."""
+    R = 30e-6
+    mat = td.Material("m", density=2500.0, youngs_modulus=1e8, poisson_ratio=0.3, restitution=0.5,
+                      friction=0.9)
+    x = np.array([[1e-4, 1e-4, 1e-4], [1e-4 + 1.99 * R, 1e-4, 1e-4], [1e-4 + 3.98 * R, 1e-4, 1e-4]])
+    v = np.array([[0.0, -0.005, 0.0], [0.0, 0.01, 0.0], [0.0, -0.005, 0.0]])
+    out = []
+    for forced in (False, True):
+        sc = td.Scene(bounds=([0, 0, 0], [4e-4, 3e-4, 2e-4]), periodic=(False, True, False), gravity=(0, 0, 0))
+        sc.add_particles(positions=x, radii=[R] * 3, material=mat, velocities=v)
+        model = td.models.ContactModel(normal=td.models.NormalHertz(),
+                                       tangential=td.models.TangentialMindlin(damping=False))
+        sim = td.Simulation(sc, model, dt=1e-9, skin=0.5 * R, pair_buffer=pair_buffer)
+        for _ in range(200 // 7):
+            sim.run(steps=7)
+            if forced:
+                sim._rebuild()
+        sim.run(steps=200 - 7 * (200 // 7))
+        s = sim.snapshot(contacts=True)
+        out.append((s, sim.n_rebuilds))
+    (a, na), (b, nb) = out
+    assert nb >= na + 28                          # the forced run rebuilt 28 more times
+    np.testing.assert_array_equal(a["velocity"], b["velocity"])
+    ft = np.linalg.norm(b["contact_tangential_force"], axis=1)
+    fn = np.abs(b["contact_normal_force"])
+    assert (fn > 0).sum() == 2                    # two contacts (each pair listed once)
+    # sticking springs (no tangential damping): |F_t| = k_t |s|, |s| ~ 200 dt |v_rel| = 3e-9 m, well below
+    # the Coulomb limit; k_t = 8 G* a, a = sqrt(R* δ), G* = G/(2(2-ν)) for a pair of equal spheres. The springs
+    # themselves slow the relative sliding (linear and spin, ~5 % less displacement in 200 steps), hence
+    # 15 %; a spring reset at a rebuild would hold at most 7 of the 200 steps' displacement (-96 %)
+    G = 1e8 / (2 * 1.3)
+    Gs = G / (2 * (2 - 0.3))
+    a_c = np.sqrt(0.5 * R * 0.01 * R)
+    kt = 8 * Gs * a_c
+    touching = fn > 0
+    np.testing.assert_allclose(ft[touching], kt * 200 * 1e-9 * 0.015, rtol=0.15)
