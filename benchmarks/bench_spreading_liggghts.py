@@ -332,7 +332,8 @@ def td_child(args):
            "build_and_compile_s": build_s, "rebuilds": reb["n"] - reb0["n"], "rebuild_s": reb["s"] - reb0["s"],
            "loadavg_start": la0, "loadavg_end": la1, "final_file": fin,
            "kinetic_energy_J": float(sim.kinetic_energy()),
-           "mesh_triangles": int(len(mesh.faces)), "sim_time_s": float(sim.time)}
+           "mesh_triangles": int(len(mesh.faces)), "sim_time_s": float(sim.time),
+           "step_paths": dict(getattr(sim, "step_paths", {}))}
     print("RESULT " + json.dumps(res), flush=True)
 
 

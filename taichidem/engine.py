@@ -863,8 +863,11 @@ class Engine:
                 lo = ti.static(self.lo[ax])
                 xn[ax] = xn[ax] - L * ti.floor((xn[ax] - lo) / L)
         self.x[a] = xn
-        disp = self.min_image(xn - self.x_ref[a]).norm()
-        ti.atomic_max(self.maxdisp[None], ti.cast(disp * (1.0 + 1e-6), ti.f32))
+        disp = ti.cast(self.min_image(xn - self.x_ref[a]).norm() * (1.0 + 1e-6), ti.f32)
+        # read first: most particles are below the running maximum, and an atomic max on the CPU is a
+        # compare-and-swap that writes the shared cache line even then (0.88x the 2-thread step of a 20k heap)
+        if disp > self.maxdisp[None]:
+            ti.atomic_max(self.maxdisp[None], disp)
 
     @ti.kernel
     def k_kick_drift(self):

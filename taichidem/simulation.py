@@ -56,8 +56,10 @@ class Simulation:
         force(engine, a)`` returning the force [N] on particle ``a``; ``force`` may read only the engine's
         state and fields set in ``_prepare``/``_update`` (a block of steps can run without Python).
     serial_below: on the CPU, run whole blocks of steps in one serial kernel below this many particles
-        (default ``None``: 1500 with several threads, any size with ``taichidem.init(cpu_threads=1)``),
-        moving mesh walls and body forces included.
+        (moving mesh walls and body forces included). Default ``None``: any size with
+        ``taichidem.init(cpu_threads=1)``; with several threads, below 1500 particles, and from 1500 up the
+        faster of the serial kernel and the parallel per-step kernels, measured block by block (the two are
+        bit-identical; ``Simulation.step_paths`` counts the blocks each ran).
     pair_buffer: ``True``: evaluate each particle pair once and apply it to both partners (needs a model
         whose terms are all pair-symmetric, see ``models.Term.pair_symmetric``; not
         ``RollingConstantTorque``). ``None``/``False`` (default): evaluate every pair from both sides.
@@ -146,9 +148,18 @@ class Simulation:
         #: CPU thread: one launch per rebuild interval; the serial kernel's 1.5-2.2x CPU advantage in f64,
         #: benchmarks/results/scaling.md, was mostly the float64 atomic max since removed, and the two
         #: kernels' pass 1 was within 0-4 % in session 4)
+        auto = serial_below is None and runtime.cpu_threads() > 1
         if serial_below is None:
             serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
         self.serial_steps = (runtime.arch_name() == "cpu" and n < serial_below)
+        #: with several CPU threads and the default ``serial_below``, larger scenes pick, block by block,
+        #: whichever of the parallel per-step kernels and the serial block kernel is faster (they are
+        #: bit-identical, so only the run time depends on it): dense phases favour the parallel kernels,
+        #: sparse ones (spreading, few contacts) the serial one. ``step_paths`` counts the blocks of each.
+        self._auto_path = auto and runtime.arch_name() == "cpu" and not self.serial_steps
+        self._path_times = {True: [], False: []}     # seconds per step of recent blocks, rebuilds excluded
+        self._path_blocks = 0
+        self.step_paths = {"serial": 0, "parallel": 0}
 
     # ------------------------------------------------------------------ set-up helpers
     def _choose_dt(self, dt, P, impact_velocity, strict):
@@ -246,6 +257,13 @@ class Simulation:
 
     # ------------------------------------------------------------------ neighbour list
     def _rebuild(self, initial: bool = False):
+        t0 = _time.perf_counter()
+        try:
+            self._rebuild_lists(initial)
+        finally:
+            self._rebuild_seconds = getattr(self, "_rebuild_seconds", 0.0) + _time.perf_counter() - t0
+
+    def _rebuild_lists(self, initial: bool = False):
         e = self.engine
         n_before = int(e.np_[None])
         old_total = int(e.total[None])
@@ -432,6 +450,19 @@ class Simulation:
         if e.pairbuf and e.has_history and int(e.total[None]) > 0:
             e.k_sync_hist(self._store)
 
+    def _pick_path(self) -> bool:
+        """Serial block kernel (True) or parallel per-step kernels (False) for the next block, in auto
+        mode: each path twice at the start (the first run of each may compile and is not counted), then
+        the faster by the best of its last three blocks (the noise of a shared machine only slows a block
+        down), the other one again every 16th block (the scene changes: a dense heap spreads out)."""
+        b = self._path_blocks
+        self._path_blocks += 1
+        if b < 4:
+            return b % 2 == 0
+        med = {p: min(t) if t else 0.0 for p, t in self._path_times.items()}
+        best = med[True] <= med[False]
+        return (not best) if b % 16 == 0 else best
+
     def _advance(self, k: int):
         e = self.engine
         half_skin = 0.5 * self.skin
@@ -442,7 +473,12 @@ class Simulation:
             e.k_kick_drift()
             meshes = any(self.scene.walls[wi].motion is not None for wi, _ in self._meshes)
             mm = self._mesh_motion_steps() if meshes else None
-            if self.serial_steps:
+            serial = self.serial_steps
+            if self._auto_path:
+                serial = self._pick_path()
+                t_block, t_reb = _time.perf_counter(), self._rebuild_seconds
+            self.step_paths["serial" if serial else "parallel"] += 1
+            if serial:
                 if meshes or self._mm_set:
                     e.mesh_motion.from_numpy(mm if meshes else np.zeros(e.KB + 1))
                     self._mm_set = meshes
@@ -467,6 +503,11 @@ class Simulation:
                         e.k_step(self._store, s, 1, True)
                     else:
                         e.k_step(self._store, s, 1, False)
+            if self._auto_path:
+                e.maxdisp[None]                     # wait for the block (a launch may return before it ends)
+                t = (_time.perf_counter() - t_block - (self._rebuild_seconds - t_reb)) / kk
+                if self.step_paths["serial" if serial else "parallel"] > 1:     # the first one compiled
+                    self._path_times[serial] = (self._path_times[serial] + [t])[-3:]
             self.step += kk
             self.time = self.step * self.dt
             k -= kk

@@ -80,3 +80,24 @@ def test_serial_path_with_a_body_force_is_bit_identical(tmp_path, f64):
             for sb in (10_000, 0)]
     assert np.abs(runs[1].snapshot()["force"][:, 0]).max() > 0
     _assert_same(*runs)
+
+
+def test_switching_between_serial_and_parallel_blocks_is_bit_identical(tmp_path, f64):
+    """The automatic path choice (several threads, default ``serial_below``) may change kernels at any
+    block boundary: a run that alternates serial and parallel blocks (blocks of 64 steps) equals the
+    serial run to the bit."""
+    x, r, v = _particles()
+    model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
+    runs = []
+    for alternate in (False, True):
+        sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=10_000,
+                            pose_block=64)
+        if alternate:
+            sim._auto_path = True
+            order = iter([True, False, False, True] * 10)
+            sim._pick_path = lambda: next(order)
+        sim.run(steps=1000)
+        runs.append(sim)
+    assert runs[1].step_paths == {"serial": 8, "parallel": 8}
+    assert runs[1].n_rebuilds > 5
+    _assert_same(*runs)
