@@ -199,7 +199,10 @@ def td_child(args):
     t0 = time.perf_counter()
     # the pair buffer is off by default since session 4 (it costs 1.15-1.37x in spreading scenes), but on
     # this static dense bed it is the faster choice (0.77x the float32 step): the option a user would pick
-    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, pair_buffer=True)
+    # with several threads the parallel per-step kernels (serial_below=0): on this dense bed they are the
+    # faster path, and the default's block-by-block choice spends its first blocks trying both
+    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, pair_buffer=True,
+                        serial_below=0 if args.threads > 1 else None)
     sim.run(steps=args.warmup)
     t_build = time.perf_counter() - t0
     x0 = sim.snapshot()["position"]

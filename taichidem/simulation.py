@@ -452,18 +452,15 @@ class Simulation:
 
     def _pick_path(self) -> bool:
         """Serial block kernel (True) or parallel per-step kernels (False) for the next block, in auto
-        mode: each path twice at the start (the first run of each may compile and is not counted), then
-        the faster by the best of its last three blocks (the noise of a shared machine only slows a block
-        down; the parallel one must be 10 % faster), the other one again every 16th block (the scene
-        changes: a dense heap spreads out)."""
+        mode: each path three times at the start (the first run of each may compile and is not counted),
+        then the faster by the best of its last three blocks (the noise of a shared machine only slows a
+        block down), the other one again every 16th block (the scene changes: a dense heap spreads out)."""
         b = self._path_blocks
         self._path_blocks += 1
-        if b < 4:
+        if b < 6:
             return b % 2 == 0
         best_t = {p: min(t) if t else 0.0 for p, t in self._path_times.items()}
-        # the parallel kernels only when clearly faster: their gain is small where they win (dense beds,
-        # ~15 %) and a wrong pick costs more where they lose (sparse spreading, ~1.5x)
-        best = best_t[True] <= best_t[False] / 0.9
+        best = best_t[True] <= best_t[False]
         return (not best) if b % 16 == 0 else best
 
     def _advance(self, k: int):
