@@ -136,6 +136,7 @@ def td_child(args):
            "particle_steps_per_s": n * args.steps / wall, "particle_steps_per_cpu_s": n * args.steps / cpu,
            "us_per_step": 1e6 * wall / args.steps, "setup_and_warmup_s": t_setup,
            "rebuilds_timed": sim.n_rebuilds - nb0, "serial_steps": bool(sim.serial_steps),
+           "step_paths": dict(getattr(sim, "step_paths", {})),
            "contacts_per_particle": 2.0 * float(np.count_nonzero(s["contact_touching"])) / n,
            "list_entries_per_particle": int(sim.engine.total[None]) / n}
     print("RESULT " + json.dumps(out), flush=True)
