@@ -717,6 +717,24 @@ class Engine:
         return F, T - self.r[a] * M
 
     @ti.func
+    def _wall_contact(self, a, sidx, wi: ti.template(), xa, va, ra, wa, Ia, n, dist, h):
+        """One particle-wall contact, shared by the analytic walls and the mesh walls: ``n`` the unit
+        normal [-] from the wall to the particle centre, ``dist`` [m] the centre's distance to the contact
+        point, ``h`` the contact's history. Adds the reaction to wall ``wi`` and returns the force [N] and
+        torque [N m] on the particle and the new history."""
+        tw = self.wt[sidx, wi]
+        p = xa - dist * n
+        vw = self.wv[sidx, wi] + self.ww[sidx, wi].cross(p - tw)
+        vrel = va - ra * wa.cross(n) - vw
+        c = self._contact(ra - dist, n, ra, self.m[a], ra, vrel, wa, wa - self.ww[sidx, wi], Ia,
+                          self.mat[a], self.wmat[wi], 1)
+        c, h = self.model.evaluate(c, h)
+        Fc = c.fn * n + c.ft
+        self.wforce[wi] -= Fc
+        self.wtorque[wi] -= (p - tw).cross(Fc) + c.torque
+        return Fc, (-ra * n).cross(c.ft) + c.torque, h
+
+    @ti.func
     def _wall_forces(self, a, sidx):
         xa, va, ra = self.x[a], self.vp[a], self.r[a]
         wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
@@ -738,19 +756,10 @@ class Engine:
                 delta = ra - gap
                 slot = ti.static(self.wslot[wi] + kf)
                 if delta > -self.reach and gap > -ra:
-                    n = R @ nb
-                    p = xa - gap * n
-                    vw = self.wv[sidx, wi] + self.ww[sidx, wi].cross(p - tw)
-                    vrel = va - ra * wa.cross(n) - vw
-                    c = self._contact(delta, n, ra, self.m[a], ra, vrel, wa, wa - self.ww[sidx, wi], Ia,
-                                      self.mat[a], self.wmat[wi], 1)
-                    c, h = self.model.evaluate(c, self.whist[a, slot])
+                    Fc, Tc, h = self._wall_contact(a, sidx, wi, xa, va, ra, wa, Ia, R @ nb, gap, self.whist[a, slot])
                     self.whist[a, slot] = h
-                    Fc = c.fn * n + c.ft
                     F += Fc
-                    T += (-ra * n).cross(c.ft) + c.torque
-                    self.wforce[wi] -= Fc
-                    self.wtorque[wi] -= (p - tw).cross(Fc) + c.torque
+                    T += Tc
                 else:
                     if ti.static(self.has_history):
                         self.whist[a, slot] = ti.Vector([0.0] * self.H, dt=self.real)

@@ -293,20 +293,11 @@ class WallMesh(Wall):
                 d = xb - q
                 dist = d.norm()
                 nb = d / dist if dist > 0 else ti.Vector([0.0, 0.0, 1.0])
-                n = R @ nb
-                delta = ra - dist
-                p = xa - dist * n
-                vw = e.wv[sidx, wi] + e.ww[sidx, wi].cross(p - tw)
-                vrel = va - ra * wa.cross(n) - vw
-                c = e._contact(delta, n, ra, e.m[a], ra, vrel, wa, wa - e.ww[sidx, wi], 0.4 * e.m[a] * ra * ra,
-                               e.mat[a], e.wmat[wi], 1)
-                c, h = e.model.evaluate(c, self.hist[a, k])
+                Fc, Tc, h = e._wall_contact(a, sidx, wi, xa, va, ra, wa, 0.4 * e.m[a] * ra * ra, R @ nb, dist,
+                                            self.hist[a, k])
                 self.hist[a, k] = h
-                Fc = c.fn * n + c.ft
                 F += Fc
-                T += (-ra * n).cross(c.ft) + c.torque
-                e.wforce[wi] -= Fc
-                e.wtorque[wi] -= (p - tw).cross(Fc) + c.torque
+                T += Tc
             else:
                 if ti.static(e.has_history):
                     if self.qtype[a, k] == -1:
