@@ -140,6 +140,7 @@ class Simulation:
         self._store = self.engine.new_store(1)
         self._upload(P)
         self._set_poses(np.array([0.0]))
+        self._rebuild_seconds = 0.0                    # wall time spent in neighbour rebuilds [s]
         self._rebuild(initial=True)
         self.engine.k_step(self._store, 0, 0, False)   # forces at t = 0
         self.wall_time = 0.0
@@ -261,7 +262,7 @@ class Simulation:
         try:
             self._rebuild_lists(initial)
         finally:
-            self._rebuild_seconds = getattr(self, "_rebuild_seconds", 0.0) + _time.perf_counter() - t0
+            self._rebuild_seconds += _time.perf_counter() - t0
 
     def _rebuild_lists(self, initial: bool = False):
         e = self.engine
