@@ -121,7 +121,6 @@ class Simulation:
                              pair_buffer=pair_buffer)
         self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
         self._mesh_ref = {}
-        self._mm_set = False          # engine.mesh_motion holds a non-zero bound
         self.body_forces = tuple(body_forces)
         for bf in self.body_forces:
             bf._prepare(self)
@@ -480,9 +479,8 @@ class Simulation:
                 t_block, t_reb = _time.perf_counter(), self._rebuild_seconds
             self.step_paths["serial" if serial else "parallel"] += 1
             if serial:
-                if meshes or self._mm_set:
-                    e.mesh_motion.from_numpy(mm if meshes else np.zeros(e.KB + 1))
-                    self._mm_set = meshes
+                if meshes:                          # (the field stays zero without moving meshes)
+                    e.mesh_motion.from_numpy(mm)
                 s = 1
                 while s <= kk:
                     self._pose_index = s
