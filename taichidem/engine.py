@@ -84,12 +84,17 @@ Z_COLUMN = True
 class Engine:
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
                  cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
-                 mesh_bin_size: float = 1e-4, pair_buffer=None):
+                 mesh_bin_size: float = 1e-4, pair_buffer=None, static_walls=()):
         self.real = real
         self.N = int(capacity)
         self.model = model
         self.walls = walls                      # list of (wall object, material index)
         self.wall_objs = [w for w, _ in walls]
+        # walls without a motion: their pose is the identity at every step, so the forces skip the
+        # transform (same arithmetic: R = I and t = v = omega = 0 exactly); Simulation checks that they
+        # stay still
+        sw = tuple(bool(b) for b in static_walls)
+        self.wstatic = sw + (False,) * (len(walls) - len(sw))
         self.body_forces = tuple(body_forces)   # objects with @ti.func force(engine, a) -> vec3 [N]
         self.rotation = bool(model.needs_rotation)
         self.H = max(1, model.history_size)
@@ -800,11 +805,15 @@ class Engine:
         normal [-] from the wall to the particle centre, ``dist`` [m] the centre's distance to the contact
         point, ``h`` the contact's history. Adds the reaction to wall ``wi`` and returns the force [N] and
         torque [N m] on the particle and the new history."""
-        tw = self.wt[sidx, wi]
         p = xa - dist * n
-        vw = self.wv[sidx, wi] + self.ww[sidx, wi].cross(p - tw)
+        zero = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        tw, vw, ww = zero, zero, zero
+        if ti.static(not self.wstatic[wi]):
+            tw = self.wt[sidx, wi]
+            ww = self.ww[sidx, wi]
+            vw = self.wv[sidx, wi] + ww.cross(p - tw)
         vrel = va - ra * wa.cross(n) - vw
-        c = self._contact(ra - dist, n, ra, self.m[a], ra, vrel, wa, wa - self.ww[sidx, wi], Ia,
+        c = self._contact(ra - dist, n, ra, self.m[a], ra, vrel, wa, wa - ww, Ia,
                           self.mat[a], self.wmat[wi], 1)
         c, h = self.model.evaluate(c, h)
         Fc = c.fn * n + c.ft
@@ -826,25 +835,42 @@ class Engine:
                 Fm, Tm = wobj.forces(self, a, sidx, wi)
                 F += Fm
                 T += Tm
-            R = self.wR[sidx, wi]
-            tw = self.wt[sidx, wi]
-            xb = R.transpose() @ (xa - tw)
+            xb = xa
+            if ti.static(not self.wstatic[wi]):
+                xb = self.wR[sidx, wi].transpose() @ (xa - self.wt[sidx, wi])
             for kf in ti.static(range(wobj.n_features)):
                 gap, nb = wobj.feature(kf, xb)
                 delta = ra - gap
                 slot = ti.static(self.wslot[wi] + kf)
                 if delta > -self.reach and gap > -ra:
-                    Fc, Tc, h = self._wall_contact(a, sidx, wi, xa, va, ra, wa, Ia, R @ nb, gap, self.whist[a, slot])
+                    nw = nb
+                    if ti.static(not self.wstatic[wi]):
+                        nw = self.wR[sidx, wi] @ nb
+                    Fc, Tc, h = self._wall_contact(a, sidx, wi, xa, va, ra, wa, Ia, nw, gap, self.whist[a, slot])
                     self.whist[a, slot] = h
                     F += Fc
                     T += Tc
                 else:
                     if ti.static(self.has_history):
-                        self.whist[a, slot] = ti.Vector([0.0] * self.H, dt=self.real)
+                        # clear only a history that is set: most particles are far from most walls, and
+                        # a load costs less than a store to every particle's slot each step
+                        h = self.whist[a, slot]
+                        nz = 0
+                        for i in ti.static(range(self.H)):
+                            nz |= h[i] != 0
+                        if nz:
+                            self.whist[a, slot] = ti.Vector([0.0] * self.H, dt=self.real)
         return F, T
 
     @ti.func
     def _particle_forces(self, a, s: ti.template(), sidx, g):
+        F, T = self._forces_of(a, s, sidx, g)
+        self.f[a] = F
+        self.tq[a] = T
+
+    @ti.func
+    def _forces_of(self, a, s: ti.template(), sidx, g):
+        """Total force [N] (gravity included) and torque [N m] on particle ``a``, not stored."""
         F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         if ti.static(self.pairbuf):
@@ -857,22 +883,26 @@ class Engine:
             T += Tw
         for bf in ti.static(self.body_forces):
             F += bf.force(self, a)
-        self.f[a] = F + self.m[a] * g
-        self.tq[a] = T
+        return F + self.m[a] * g, T
 
     @ti.func
     def _kick(self, a, dt, drift):
+        self._kick_with(a, dt, drift, self.f[a], self.tq[a])
+
+    @ti.func
+    def _kick_with(self, a, dt, drift, F, T):
         # closing half kick; when the block goes on, the next opening half kick and the drift follow. Two
         # separate half kicks (never one full kick) keep the arithmetic identical whether or not a block
-        # boundary falls here, so restarts and trigger splits are bit-for-bit.
-        self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
+        # boundary falls here, so restarts and trigger splits are bit-for-bit. F [N], T [N m]: the
+        # particle's force and torque (equal to f[a], tq[a] when stored)
+        self.v[a] += 0.5 * dt * F * self.inv_m[a]
         if ti.static(self.rotation):
-            self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
+            self.w[a] += 0.5 * dt * T * self.inv_I[a]
         if drift:
-            self.v[a] += 0.5 * dt * self.f[a] * self.inv_m[a]
+            self.v[a] += 0.5 * dt * F * self.inv_m[a]
             if ti.static(self.rotation):
-                self.w[a] += 0.5 * dt * self.tq[a] * self.inv_I[a]
-            self._drift(a, dt)
+                self.w[a] += 0.5 * dt * T * self.inv_I[a]
+            self._drift_with(a, dt, F, T)
 
     @ti.func
     def _zero_reactions(self):
@@ -892,13 +922,19 @@ class Engine:
             for a in range(n):
                 if self.fixed[a] == 0:
                     self._pair_eval(a, s)
-            # the gather reads only a's own row and state: forces and kick fuse into one loop
+            # the gather reads only a's own row and state: forces and kick fuse into one loop. Inside a
+            # block (kick and drift) nothing reads f and tq before the next step overwrites them, so they
+            # are stored only at the block's last step (and without a kick): 24-48 bytes less traffic
+            # per particle and step
             ti.loop_config(serialize=self.serial_heavy)
             for a in range(n):
                 if self.fixed[a] == 0:
-                    self._particle_forces(a, s, sidx, g)
+                    F, T = self._forces_of(a, s, sidx, g)
+                    if ti.static(not (kick > 0 and drift)):
+                        self.f[a] = F
+                        self.tq[a] = T
                     if ti.static(kick > 0):
-                        self._kick(a, dt, drift)
+                        self._kick_with(a, dt, drift, F, T)
         else:
             ti.loop_config(serialize=self.serial_heavy)
             for a in range(n):
@@ -944,10 +980,14 @@ class Engine:
 
     @ti.func
     def _drift(self, a, dt):
+        self._drift_with(a, dt, self.f[a], self.tq[a])
+
+    @ti.func
+    def _drift_with(self, a, dt, F, T):
         # second-order prediction of the synchronous velocity at the new positions
-        self.vp[a] = self.v[a] + 0.5 * dt * self.f[a] * self.inv_m[a]
+        self.vp[a] = self.v[a] + 0.5 * dt * F * self.inv_m[a]
         if ti.static(self.rotation):
-            self.wp[a] = self.w[a] + 0.5 * dt * self.tq[a] * self.inv_I[a]
+            self.wp[a] = self.w[a] + 0.5 * dt * T * self.inv_I[a]
         xn = self.x[a] + dt * self.v[a]
         for ax in ti.static(range(3)):
             if ti.static(self.periodic[ax]):

@@ -118,7 +118,9 @@ class Simulation:
                              gravity=scene.gravity, cell_size=2 * self.r_max + self.skin + self.reach,
                              cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block,
                              body_forces=body_forces, mesh_bin_size=2 * (self.r_max + self.skin + self.reach),
-                             pair_buffer=pair_buffer)
+                             pair_buffer=pair_buffer,
+                             static_walls=[w.motion is None for w in scene.walls])
+        self._static_walls = [w.motion is None for w in scene.walls]
         self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
         self._mesh_ref = {}
         self.body_forces = tuple(body_forces)
@@ -324,6 +326,10 @@ class Simulation:
         for wi, entry in enumerate(self.scene.walls):
             if entry.motion is None:
                 continue
+            if self._static_walls[wi]:
+                raise ValueError(f"Simulation: wall {entry.name!r} was added without a motion, and its forces "
+                                 f"are compiled for a wall at rest; give it its motion (motion=...) in "
+                                 f"Scene.add_wall before creating the Simulation")
             if hasattr(entry.motion, "poses"):          # vectorised (every taichidem Motion)
                 nt = len(times)
                 R[:nt, wi], t[:nt, wi], v[:nt, wi], w[:nt, wi] = entry.motion.poses(np.asarray(times, float))
