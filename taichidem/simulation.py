@@ -113,14 +113,14 @@ class Simulation:
                 raise ValueError(f"Scene: periodic axis {ax} has length {scene.hi[ax] - scene.lo[ax]} [m], "
                                  f"below twice the interaction range {2 * (2 * self.r_max + self.skin + self.reach)} [m]")
         wall_list = [(w.wall, scene.materials.index(w.material)) for w in scene.walls]
+        # walls without a motion are compiled as walls at rest (Engine.wstatic); _set_poses holds them to it
+        self._static_walls = [w.motion is None for w in scene.walls]
         self.engine = Engine(capacity=cap, real=self.real, model=self.model, walls=wall_list,
                              n_materials=self.n_materials, lo=scene.lo, hi=scene.hi, periodic=per,
                              gravity=scene.gravity, cell_size=2 * self.r_max + self.skin + self.reach,
                              cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block,
                              body_forces=body_forces, mesh_bin_size=2 * (self.r_max + self.skin + self.reach),
-                             pair_buffer=pair_buffer,
-                             static_walls=[w.motion is None for w in scene.walls])
-        self._static_walls = [w.motion is None for w in scene.walls]
+                             pair_buffer=pair_buffer, static_walls=self._static_walls)
         self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
         self._mesh_ref = {}
         self.body_forces = tuple(body_forces)

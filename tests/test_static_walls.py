@@ -35,12 +35,13 @@ def _scene(moving: bool):
     w = rng.normal(0, 2.0 / R, x.shape)
     sc.add_particles(positions=x, radii=R * rng.uniform(0.8, 1.2, len(x)), material=mat, velocities=v,
                      angular_velocities=w)
-    still = MotionLinear([0.0, 0.0, 0.0]) if moving else None
-    sc.add_wall(WallBox(lo=[0, 0, 0], hi=[L, L, L]), material=mat, motion=still, name="box")
+    def still():
+        return MotionLinear([0.0, 0.0, 0.0]) if moving else None
+    sc.add_wall(WallBox(lo=[0, 0, 0], hi=[L, L, L]), material=mat, motion=still(), name="box")
     sc.add_wall(WallCylinder(center=[0.3e-3, 0.3e-3, 0.3e-3], axis=[0, 1, 0], radius=0.08e-3), material=mat,
-                motion=MotionLinear([0.0, 0.0, 0.0]) if moving else None, name="post")
-    sc.add_wall(WallPlane(origin=[0, 0, 0.1e-3], normal=[0.2, 0.1, 1.0]), material=mat,
-                motion=MotionLinear([0.0, 0.0, 0.0]) if moving else None, name="ramp")
+                motion=still(), name="post")
+    sc.add_wall(WallPlane(origin=[0, 0, 0.1e-3], normal=[0.2, 0.1, 1.0]), material=mat, motion=still(),
+                name="ramp")
     return sc
 
 
@@ -81,7 +82,7 @@ def test_wall_history_is_cleared_when_the_contact_ends(f64):
     for _ in range(2000):
         sim.run(steps=2)
         seen = max(seen, float(np.abs(e.whist.to_numpy()[0, 0]).max()))
-        if sim.snapshot()["position"][0, 2] > 1.5 * R:
+        if sim.snapshot()["position"][0, 2] > 1.05 * R:     # clear of the plane (the reach is 0)
             break
     assert seen > 1e-12                  # the spring was loaded during the contact [m]
     assert sim.snapshot()["velocity"][0, 2] > 0    # it has bounced and left
