@@ -7,7 +7,8 @@ variants live in ONE process and their timed chunks alternate (A, B, A, B, ...).
 * two versions: ``--base DIR`` (a tree with a ``taichidem/`` package, e.g. ``git archive <rev> taichidem
   | tar -x -C DIR``) is A, the ``taichidem`` on ``sys.path`` is B;
 * one version, two settings: ``--pair-buffer`` makes A = ``pair_buffer=True``, B = ``pair_buffer=False``
-  (and runs both models, Hertz–Mindlin with and without EPSD rolling, on the spreading scene).
+  (and runs both models, Hertz–Mindlin with and without EPSD rolling, on the spreading scene);
+  ``--half`` makes A = the full two-sided list (on the bed: the pair buffer), B = ``half_list=True``.
 
     python benchmarks/bench_spreading_ab.py --base /tmp/base --threads 1 --precision f64
     python benchmarks/bench_spreading_ab.py --pair-buffer --threads 2 --precision f32
@@ -65,6 +66,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", default="", help="tree of version A (two-version A/B)")
     ap.add_argument("--pair-buffer", action="store_true", help="A = pair_buffer=True, B = False (one version)")
+    ap.add_argument("--half", action="store_true",
+                    help="A = two-sided full list (bed: the pair buffer), B = half_list=True (one version)")
     ap.add_argument("--scene", choices=["blade", "bed"], default="blade")
     ap.add_argument("--serial-below", type=int, default=0,
                     help="Simulation(serial_below=...) of both variants (default 0: the per-step path; -1: the default)")
@@ -75,8 +78,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=12)
     ap.add_argument("--warmup", type=int, default=300)
     args = ap.parse_args()
-    if bool(args.base) == bool(args.pair_buffer):
-        ap.error("give exactly one of --base DIR and --pair-buffer")
+    if bool(args.base) + bool(args.pair_buffer) + bool(args.half) != 1:
+        ap.error("give exactly one of --base DIR, --pair-buffer and --half")
     import warnings
     warnings.filterwarnings("ignore")
     import taichidem as tdB
@@ -93,6 +96,15 @@ def main():
         kw = {"pair_buffer": True} if args.with_pair_buffer else {}
         variants = [("A", tdA, model, kw), ("B", tdB, model, kw)]
         groups = [("A", "B")]
+    elif args.half:
+        models = [("epsd", lambda td: bs._model(td, "plain")), ("hm", _hm)] if args.scene == "blade" \
+            else [("hm", lambda td: td.models.hertz_mindlin())]
+        kwA = {"pair_buffer": args.scene == "bed"}
+        groups = []
+        for name, f in models:
+            la, lb = f"{name} A " + ("pair buffer" if kwA["pair_buffer"] else "two-sided"), f"{name} B half list"
+            variants += [(la, tdB, f, kwA), (lb, tdB, f, {"half_list": True})]
+            groups.append((la, lb))
     else:
         models = [("epsd", lambda td: bs._model(td, "plain")), ("hm", _hm)] if args.scene == "blade" \
             else [("hm", lambda td: td.models.hertz_mindlin())]

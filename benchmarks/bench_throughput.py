@@ -191,17 +191,21 @@ def bed_stats(x, r):
 
 
 # ---------------------------------------------------------------------------------- 2. taichidem
+def _list_kw(name):
+    return {"half": {"half_list": True}, "pairbuf": {"pair_buffer": True}, "full": {"half_list": False}}[name]
+
+
 def td_child(args):
     import taichidem as td
     _quiet()
     td.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
     x, r = load_bed()
     t0 = time.perf_counter()
-    # the pair buffer is off by default since session 4 (it costs 1.15-1.37x in spreading scenes), but on
-    # this static dense bed it is the faster choice (0.77x the float32 step): the option a user would pick
-    # with several threads the parallel per-step kernels (serial_below=0): on this dense bed they are the
-    # faster path, and the default's block-by-block choice spends its first blocks trying both
-    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, pair_buffer=True,
+    # --list half: the default since session 8 (each pair once, reactions added directly); --list
+    # pairbuf: the pair buffer of sessions 4-7, for comparison. With several threads the parallel
+    # per-step kernels (serial_below=0): on this dense bed they are the faster path, and the default's
+    # block-by-block choice spends its first blocks trying both
+    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, **_list_kw(args.list),
                         serial_below=0 if args.threads > 1 else None)
     sim.run(steps=args.warmup)
     t_build = time.perf_counter() - t0
@@ -310,7 +314,7 @@ def profile_child(args):
     _quiet()
     td.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
     x, r = load_bed()
-    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, pair_buffer=True)
+    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, **_list_kw(args.list))
     sim.run(steps=args.warmup)
     e, n, B = sim.engine, sim.n_particles, args.steps
     st = sim._store
@@ -332,8 +336,10 @@ def profile_child(args):
              ("k_save_old", lambda: e.k_save_old(st), 2, 1), ("k_sort", e.k_sort, 2, 1),
              ("k_permute", e.k_permute, 2, 1), ("k_count", lambda: e.k_count(sim._store), 2, 1),
              ("k_fill", lambda: e.k_fill(sim._store), 2, 1)]
-    kernels, check = halflist_experiment(sim)
-    items += [(f"halfexp_{name}", fn, B, 1) for name, fn in kernels.items()]
+    check = dict
+    if not e.half:      # the stand-alone design experiment derives its half list from a full one
+        kernels, check = halflist_experiment(sim)
+        items += [(f"halfexp_{name}", fn, B, 1) for name, fn in kernels.items()]
     if args.variants:
         # variants through the public API: what each piece of physics costs inside k_step
         def variant(model, floor=True, spread=1.0):
@@ -372,7 +378,8 @@ def profile_child(args):
         res[f"{name}_{unit}_median"] = f * float(np.median(times[name]))
         res[f"{name}_cpu_over_wall"] = float(np.sum(cpu[name]) / np.sum(times[name]))
     res.update(check())
-    res["halfexp_entries_full"] = int(e.total[None])
+    res["list"] = args.list
+    res["entries"] = int(e.total[None])
     print("RESULT " + json.dumps(res), flush=True)
 
 
@@ -651,15 +658,20 @@ def main_all(args):
     import taichidem
     info["taichidem_source"] = os.path.dirname(taichidem.__file__)
     configs = [("td", "f32", 1), ("td", "f32", 2), ("td", "f64", 1), ("td", "f64", 2), ("lig", 1), ("lig", 2)]
+    if args.with_pairbuf:        # the pair buffer of sessions 4-7 beside the half list, same rounds
+        configs[4:4] = [("tdpb", "f32", 2), ("tdpb", "f64", 2)]
     for rnd in range(args.rounds):
         rows = []
         for c in configs:
-            if c[0] == "td":
+            if c[0] in ("td", "tdpb"):
                 pos_out = os.path.join(CACHE, f"td_final_{c[1]}_{c[2]}.npy")
+                lst = "half" if c[0] == "td" else "pairbuf"
                 res = _child(["td", "--precision", c[1], "--threads", str(c[2]), "--steps", str(args.steps),
-                              "--warmup", str(args.warmup), "--chunk", str(args.chunk), "--positions-out", pos_out])
+                              "--warmup", str(args.warmup), "--chunk", str(args.chunk), "--positions-out", pos_out,
+                              "--list", lst])
                 res["_final"] = np.load(pos_out)
-                label = f"taichidem {c[1]} {c[2]} thr"
+                res["list"] = lst
+                label = f"taichidem {c[1]} {c[2]} thr" + (" pair buffer" if lst == "pairbuf" else "")
             else:
                 res = run_liggghts(c[1], args.steps, args.warmup, args.chunk, f"np{c[1]}")
                 label = f"LIGGGHTS {c[1]} rank{'s' if c[1] > 1 else ''}"
@@ -733,6 +745,8 @@ def main():
     a.add_argument("--quick", action="store_true", help="one round of 200 steps")
     a.add_argument("--reprepare", action="store_true", help="rebuild the cached bed")
     a.add_argument("--out", default=RESULTS)
+    a.add_argument("--with-pairbuf", action="store_true",
+                   help="also run the pair buffer (f32 and f64, 2 threads) in every round")
     p = sub.add_parser("prepare")
     p.add_argument("--threads", type=int, default=2)
     for name in ("td", "profile"):
@@ -745,6 +759,8 @@ def main():
         p.add_argument("--chunk", type=int, default=100)
         p.add_argument("--variants", action="store_true", help="profile: also model/scene variants")
         p.add_argument("--reps", type=int, default=5, help="profile: interleaved repetitions")
+        p.add_argument("--list", choices=["half", "pairbuf", "full"], default="half",
+                       help="neighbour list: half (default), the pair buffer, or the two-sided full list")
     args = ap.parse_args()
     if args.cmd == "prepare":
         prepare(args)

@@ -68,6 +68,10 @@ PARALLEL_REBUILD = None
 #: Pair buffer: rows of up to this many (at most 32) non-owned entries also keep their ``act`` flags as the
 #: bits of one u32 (``Engine.act_mask``); longer rows are scanned flag by flag. -1: scan every row (tests).
 MASK_BITS = 32
+#: Half list on the CPU: the pass over the pairs runs in two colours of chunks of the particle order;
+#: ``None`` = coloured chunks on the CPU and float atomics on GPU backends; ``True``/``False`` force the
+#: atomics / the chunks (tests)
+HALF_ATOMICS = None
 SCAN_BLOCK = 1024
 #: CPU backend, several threads: the light loops (copies, the kick) run serialised below this capacity
 #: [particles] (a parallel loop costs ~0.1-0.2 ms to hand over; a light loop takes ~2-15 ns a particle)
@@ -84,7 +88,7 @@ Z_COLUMN = True
 class Engine:
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
                  cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
-                 mesh_bin_size: float = 1e-4, pair_buffer=None, static_walls=()):
+                 mesh_bin_size: float = 1e-4, pair_buffer=None, static_walls=(), half_list=False):
         self.real = real
         self.N = int(capacity)
         self.model = model
@@ -110,8 +114,16 @@ class Engine:
             raise ValueError("Engine: pair_buffer=True needs a model whose terms are all pair-symmetric "
                              "(e.g. RollingConstantTorque is evaluated from both sides)")
         self.pairbuf = bool(pair_buffer)
-        self.pair_torque = self.pairbuf and bool(model.applies_torque)
-        self.parity = tuple(model.history_parity()) if self.pairbuf else ()
+        # half list: each pair is listed once, in the row of its owner, which evaluates it and adds the
+        # reaction to the partner's accumulator directly (see k_step); pair-symmetric models only
+        self.half = bool(half_list)
+        if self.half and not model.pair_symmetric:
+            raise ValueError("Engine: half_list=True needs a model whose terms are all pair-symmetric "
+                             "(e.g. RollingConstantTorque is evaluated from both sides)")
+        if self.half and self.pairbuf:
+            raise ValueError("Engine: half_list=True and pair_buffer=True exclude each other")
+        self.pair_torque = (self.pairbuf or self.half) and bool(model.applies_torque)
+        self.parity = tuple(model.history_parity()) if (self.pairbuf or self.half) else ()
         self.lo = [float(v) for v in lo]
         self.hi = [float(v) for v in hi]
         self.L = [h - l for l, h in zip(self.lo, self.hi)]
@@ -171,6 +183,15 @@ class Engine:
             self.act_mask = ti.field(ti.u32, N)
             if self.pair_torque:
                 self.t_own = ti.Vector.field(3, real, N)
+        if self.half:
+            # half list: per particle, the sums of the pair forces [N] and torques [N m] of the current
+            # pass (zero between steps: the kick reads and clears them)
+            self.fs = ti.Vector.field(3, real, N)
+            self.ts = ti.Vector.field(3, real, N)
+        # half list: the largest forward distance (cyclic, in the particle order) from an owner to its
+        # partner, and the number of chunks (even) of the coloured pair pass
+        self.span = ti.field(ti.i32, ())
+        self.nchunk = ti.field(ti.i32, ())
         self.nb_start = ti.field(ti.i32, N + 1)
         self.nb_start_old = ti.field(ti.i32, N + 1)
         # partners found by the counting scan, NB_CACHE per particle, so that the fill needs no second
@@ -188,6 +209,11 @@ class Engine:
         # below SERIAL_LIGHT_BELOW particles, where the hand-over costs more than the loop.
         cpu = runtime.arch_name() == "cpu"
         one = runtime.cpu_threads() == 1
+        ha = HALF_ATOMICS
+        self.half_atomic = bool((not cpu) if ha is None else ha)
+        # at most this many chunks (two per thread, at least four, so that one and two threads add in the
+        # same order)
+        self.cmax = 2 * max(2, runtime.cpu_threads() if cpu else 1)
         self.serial_heavy = bool(cpu and one)
         self.serial_light = bool(cpu and (one or self.N < SERIAL_LIGHT_BELOW))
         self.scan_blk = ti.field(ti.i32, max(self.N, self.NC) // SCAN_BLOCK + 2)
@@ -413,6 +439,16 @@ class Engine:
         return ti.select(b > a or self.fixed[b] != 0, 1, 0)
 
     @ti.func
+    def _owns_half(self, a, b, n):
+        """Half list: 1 if ``a`` owns the pair with ``b``: a fixed partner (no row), or ``b`` less than
+        half the particle order ahead of ``a``, cyclically (ties: the greater index). The cyclic rule
+        keeps the owner next to its partner in the order across a periodic boundary too."""
+        d = b - a
+        if d < 0:
+            d += n
+        return ti.select(self.fixed[b] != 0 or 2 * d < n or (2 * d == n and b > a), 1, 0)
+
+    @ti.func
     def _fill_begin(self, a):
         """Row start, owned count and the particle's old row (start, length) for filling row ``a``."""
         base = self.nb_start[a]
@@ -441,11 +477,13 @@ class Engine:
             # the old row holds the same partners mostly in the same order (owned and other entries
             # apart): search from just after the last match of the same kind, wrapping round
             hint = ti.select(own != 0, hint_own, hint_oth)
+            found = 0
             for t in range(no):
                 ko = hint + t
                 if ko >= no:
                     ko -= no
                 if s.pid_old[olo + ko] == pb:
+                    found = 1
                     if s.act_old[olo + ko] != 0:
                         h = s.hist_old[olo + ko]
                     if own != 0:
@@ -453,6 +491,21 @@ class Engine:
                     else:
                         hint_oth = ko + 1
                     break
+            if ti.static(self.half):
+                # half list: the pair may have been owned by the partner at the last build (the order
+                # changed); its entry there holds the history seen from the partner's side
+                if found == 0 and self.fixed[b] == 0:
+                    qb = self.perm[b]
+                    plo = self.nb_start_old[qb]
+                    pa = self.pid[a]
+                    for ko in range(plo, self.nb_start_old[qb + 1]):
+                        if s.pid_old[ko] == pa:
+                            if s.act_old[ko] != 0:
+                                h = s.hist_old[ko]
+                                for i in ti.static(range(len(self.parity))):
+                                    if ti.static(self.parity[i] < 0):
+                                        h[i] = -h[i]
+                            break
         s.hist[k] = h
         s.act[k] = ti.cast(1, ti.i8)       # may have a history (the first evaluation sets the true state)
         return own, hint_own, hint_oth
@@ -464,6 +517,7 @@ class Engine:
         filling: every partner is written with :meth:`_put` (rows longer than the cache)."""
         xa = self.x[a]
         ra = self.r[a]
+        n = self.np_[None]
         cnt = 0
         cown = 0
         base, nown, olo, no = 0, 0, 0, 0
@@ -499,7 +553,10 @@ class Engine:
                             if b != a:
                                 d = self.min_image_near(self.x[b] - xa)
                                 cut = ra + self.r[b] + self.cut_extra
-                                if d.dot(d) < cut * cut:
+                                keep = 1
+                                if ti.static(self.half):
+                                    keep = self._owns_half(a, b, n)
+                                if d.dot(d) < cut * cut and keep != 0:
                                     own = 1
                                     if ti.static(fill):
                                         own, hint_own, hint_oth = self._put(s, a, b, base, nown, cnt, cown, olo,
@@ -561,6 +618,36 @@ class Engine:
                     self._scan_cells(a, s, True)
         self.n_built[None] = n
         self.maxdisp[None] = ti.cast(0.0, ti.f32)
+
+    @ti.kernel
+    def k_span(self, s: ti.template()) -> ti.i32:
+        """Half list: the largest cyclic forward distance in the particle order from an owner to a
+        partner with a row (``span``), and from it the number of chunks of the coloured pair pass: the
+        largest even count up to ``cmax`` whose chunks are all at least ``span`` long, so that a chunk
+        writes only into itself and the next one. Returns the chunk count."""
+        n = self.n_built[None]
+        self.span[None] = 0
+        ti.loop_config(serialize=self.serial_light)
+        for a in range(n):
+            m = 0
+            for k in range(self.nb_start[a], self.nb_start[a + 1]):
+                b = s.j[k]
+                if self.fixed[b] == 0:
+                    d = b - a
+                    if d < 0:
+                        d += n
+                    m = ti.max(m, d)
+            if m > self.span[None]:
+                ti.atomic_max(self.span[None], m)
+        c = 0
+        c += ti.static(self.cmax)
+        sp = self.span[None]
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            while c > 2 and n // c < sp:
+                c -= 2
+        self.nchunk[None] = c
+        return c
 
     @ti.kernel
     def k_mate(self, s: ti.template()):
@@ -748,6 +835,60 @@ class Engine:
             self.t_own[a] = To
 
     @ti.func
+    def _half_eval(self, a, s: ti.template()):
+        """Half list: evaluate every pair of ``a``'s row once; the force and torque on ``a`` are added to
+        ``fs[a]``/``ts[a]``, the reactions to the partner's (none to a fixed partner). Plain loads and
+        stores: the callers guarantee that no other thread writes the same particles meanwhile (coloured
+        chunks), or use atomics (``half_atomic``)."""
+        xa, va, ra = self.x[a], self.vp[a], self.r[a]
+        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.rotation):
+            wa = self.wp[a]
+        Ia = 0.4 * self.m[a] * ra * ra
+        Fo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        To = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        for k in range(self.nb_start[a], self.nb_start[a + 1]):
+            inr, c = self._pair_contact(a, s, k, xa, va, ra, wa, Ia)
+            if inr:
+                Fc = c.fn * c.n + c.ft
+                Mc = c.n.cross(c.ft)
+                Fo += Fc
+                Tb = -Mc
+                To -= ra * Mc
+                if ti.static(self.pair_torque):
+                    To += c.torque
+                b = s.j[k]
+                if self.fixed[b] == 0:
+                    Tb = -self.r[b] * Mc
+                    if ti.static(self.pair_torque):
+                        Tb -= c.torque
+                    if ti.static(self.half_atomic):
+                        ti.atomic_add(self.fs[b], -Fc)
+                        ti.atomic_add(self.ts[b], Tb)
+                    else:
+                        self.fs[b] = self.fs[b] - Fc
+                        self.ts[b] = self.ts[b] + Tb
+                s.act[k] = ti.cast(1, ti.i8)
+            elif s.act[k] != 0:
+                if ti.static(self.has_history):
+                    s.hist[k] = ti.Vector([0.0] * self.H, dt=self.real)
+                s.act[k] = ti.cast(0, ti.i8)
+        if ti.static(self.half_atomic):
+            ti.atomic_add(self.fs[a], Fo)
+            ti.atomic_add(self.ts[a], To)
+        else:
+            self.fs[a] = self.fs[a] + Fo
+            self.ts[a] = self.ts[a] + To
+
+    @ti.func
+    def _half_chunk(self, s: ti.template(), c, n):
+        """Half list: the rows of chunk ``c`` (of ``nchunk``) of the particle order, in order."""
+        nc = self.nchunk[None]
+        for a in range(c * n // nc, (c + 1) * n // nc):
+            if self.fixed[a] == 0:
+                self._half_eval(a, s)
+
+    @ti.func
     def _nonowned(self, a):
         """Pair buffer: the range [b0, b1) of row ``a``'s non-owned entries, and whether ``act_mask``
         holds their flags (at most MASK_BITS of them)."""
@@ -875,6 +1016,11 @@ class Engine:
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         if ti.static(self.pairbuf):
             F, T = self._pair_gather(a, s)
+        elif ti.static(self.half):
+            # the sums of this step's pair pass; cleared for the next one
+            F, T = self.fs[a], self.ts[a]
+            self.fs[a] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+            self.ts[a] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         else:
             F, T = self._pair_forces(a, s)
         if ti.static(self.nw > 0):
@@ -917,11 +1063,30 @@ class Engine:
         dt = self.dt[None]
         g = ti.Vector(self.gravity, dt=self.real)
         self._zero_reactions()
-        if ti.static(self.pairbuf):
-            ti.loop_config(serialize=self.serial_heavy)
-            for a in range(n):
-                if self.fixed[a] == 0:
-                    self._pair_eval(a, s)
+        if ti.static(self.pairbuf or self.half):
+            if ti.static(self.half):
+                if ti.static(self.half_atomic):
+                    for a in range(n):
+                        if self.fixed[a] == 0:
+                            self._half_eval(a, s)
+                elif ti.static(self.serial_heavy):
+                    self._half_serial(s, n, True)
+                else:
+                    # two colours: the even chunks, then the odd ones. A chunk writes only into itself
+                    # and the next one (k_span), so chunks of one colour never touch the same particle.
+                    # The CPU backend gives each thread one block of at least 512 iterations: the first
+                    # iteration of each block takes one chunk (any schedule is safe, this one is parallel)
+                    for ph in ti.static(range(2)):
+                        for i in range(ti.static(self.cmax // 2 * 512)):
+                            if i % 512 == 0:
+                                c = 2 * (i // 512) + ph
+                                if c < self.nchunk[None]:
+                                    self._half_chunk(s, c, n)
+            else:
+                ti.loop_config(serialize=self.serial_heavy)
+                for a in range(n):
+                    if self.fixed[a] == 0:
+                        self._pair_eval(a, s)
             # the gather reads only a's own row and state: forces and kick fuse into one loop. Inside a
             # block (kick and drift) nothing reads f and tq before the next step overwrites them, so they
             # are stored only at the block's last step (and without a kick): 24-48 bytes less traffic
@@ -970,6 +1135,8 @@ class Engine:
                         for a in range(n):
                             if self.fixed[a] == 0:
                                 self._pair_eval(a, s)
+                    if ti.static(self.half):
+                        self._half_serial(s, n, False)
                     for a in range(n):
                         if self.fixed[a] == 0:
                             self._particle_forces(a, s, sidx, g)
@@ -977,6 +1144,16 @@ class Engine:
                         if self.fixed[a] == 0:
                             self._kick(a, dt, sidx < kk)
         return stop
+
+    @ti.func
+    def _half_serial(self, s: ti.template(), n, top: ti.template()):
+        """Half list, one thread: the chunks in the order of the coloured pass (even, then odd), so that
+        the sums are the same as with several threads (``top``: called outside any loop)."""
+        if ti.static(top):
+            ti.loop_config(serialize=True)
+        for ph in range(2):
+            for cc in range(self.nchunk[None] // 2):
+                self._half_chunk(s, 2 * cc + ph, n)
 
     @ti.func
     def _drift(self, a, dt):

@@ -62,16 +62,21 @@ class Simulation:
         bit-identical; ``Simulation.step_paths`` counts the blocks each ran).
     pair_buffer: ``True``: evaluate each particle pair once and apply it to both partners (needs a model
         whose terms are all pair-symmetric, see ``models.Term.pair_symmetric``; not
-        ``RollingConstantTorque``). ``None``/``False`` (default): evaluate every pair from both sides.
-        The pair buffer pays in static dense beds in float32 (0.77x the step time of the 50k bed); in
-        spreading, with a neighbour rebuild every ~12 steps, it was 1.15-1.37x slower
-        (``benchmarks/results/throughput.md``, session 4).
+        ``RollingConstantTorque``). ``None``/``False`` (default): no pair buffer. Superseded by the
+        half list for such models; kept for comparison (``benchmarks/results/throughput.md``).
+    half_list: ``True``: list each particle pair once, in its owner's row; the owner evaluates it and
+        adds the reaction to the partner directly (on the CPU in two colours of chunks of the particle
+        order, so no two threads write one particle; on GPUs with atomics). Half the list to build and
+        each pair evaluated once. Needs a pair-symmetric model. ``None`` (default): on for pair-symmetric
+        models without ``pair_buffer=True``, else off (every pair evaluated from both sides). Runs with
+        one and two CPU threads give the same bits; the sums differ in rounding from the full list.
     """
 
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
-                 pose_block: int = 128, body_forces=(), serial_below: int | None = None, pair_buffer=None):
+                 pose_block: int = 128, body_forces=(), serial_below: int | None = None, pair_buffer=None,
+                 half_list=None):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
@@ -120,7 +125,8 @@ class Simulation:
                              gravity=scene.gravity, cell_size=2 * self.r_max + self.skin + self.reach,
                              cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block,
                              body_forces=body_forces, mesh_bin_size=2 * (self.r_max + self.skin + self.reach),
-                             pair_buffer=pair_buffer, static_walls=self._static_walls)
+                             pair_buffer=pair_buffer, static_walls=self._static_walls,
+                             half_list=self._want_half(half_list, pair_buffer))
         self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
         self._mesh_ref = {}
         self.body_forces = tuple(body_forces)
@@ -254,6 +260,14 @@ class Simulation:
         self._next_pid = n
         e.dt[None] = self.dt
 
+    def _want_half(self, half_list, pair_buffer) -> bool:
+        if half_list is None:
+            return bool(self.model.pair_symmetric) and not pair_buffer
+        if half_list and not self.model.pair_symmetric:
+            raise ValueError("Simulation: half_list=True needs a model whose terms are all pair-symmetric "
+                             "(models.Term.pair_symmetric); RollingConstantTorque, for one, is not")
+        return bool(half_list)
+
     def _np_real(self):
         return np.float64 if runtime.precision() == "f64" else np.float32
 
@@ -289,6 +303,8 @@ class Simulation:
         e.k_fill(self._store)
         if e.pairbuf:
             e.k_mate(self._store)
+        if e.half:
+            e.k_span(self._store)
         self.n_rebuilds += 1
         for wi, msh in self._meshes:
             R, t = self._pose_at(wi)
@@ -593,8 +609,8 @@ class Simulation:
         # rowless partners: user-fixed (1) and sleeping (2) particles have no row
         fx = e.fixed.to_numpy()[: self.n_particles] != 0
         active = (fl & 3) > 0
-        # each pair is listed from both sides unless one partner is rowless
-        keep = active & ((i < j) | fx[oj])
+        # each pair is listed from both sides unless one partner is rowless (or the list is a half list)
+        keep = active & ((i < j) | fx[oj] | e.half)
         i, j, od, on, ofn, oft, fl = i[keep], j[keep], od[keep], on[keep], ofn[keep], oft[keep], fl[keep]
         # pairs between two rowless particles (two sleepers) from the operations that froze them
         for src in self._contact_sources:
@@ -698,7 +714,8 @@ class Simulation:
                         for wi, m in self._meshes}
         st["scalars"] = {"np": int(e.np_[None]), "n_built": int(e.n_built[None]), "maxdisp": float(e.maxdisp[None]),
                          "total": M, "step": self.step, "time": self.time, "next_pid": self._next_pid,
-                         "n_removed": self.n_removed, "n_rebuilds": self.n_rebuilds, "dt": self.dt}
+                         "n_removed": self.n_removed, "n_rebuilds": self.n_rebuilds, "dt": self.dt,
+                         "half_list": bool(e.half)}
         st["removed"] = [dict(r) for r in self.removed]
         st["operations"] = [op[0].state_dict() if hasattr(op[0], "state_dict") else None for op in self.operations]
         st["operation_next"] = [int(op[2]) for op in self.operations]
@@ -721,10 +738,14 @@ class Simulation:
         if M > self._store.capacity:
             self._store = e.new_store(int(max(1.5 * M, 1024)))
         rows_st = {k: np.asarray(st["store"][k]) for k in ("j", "pid", "hist")}
+        if bool(sc.get("half_list", False)) != e.half and M:
+            rows_st, M = self._convert_list(st, rows_st, to_half=e.half)
+            if M > self._store.capacity:
+                self._store = e.new_store(int(max(1.5 * M, 1024)))
         if e.pairbuf and M:
             # the pair buffer needs each row partitioned, owned entries first (a no-op for checkpoints
             # written with the pair buffer; a stable reorder for ones written without it)
-            nbs = np.asarray(st["fields"]["nb_start"])[: int(sc["n_built"]) + 1]
+            nbs = e.nb_start.to_numpy()[: int(sc["n_built"]) + 1]      # (converted above if need be)
             rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
             jj = rows_st["j"]
             own = (jj > rows) | (np.asarray(st["fields"]["fixed"])[jj] != 0)
@@ -744,6 +765,8 @@ class Simulation:
             e.k_mate(self._store)
         else:
             e.k_act_all(self._store)
+        if e.half:
+            e.k_span(self._store)
         self.step, self.time = int(sc["step"]), float(sc["time"])
         self._next_pid, self.n_removed, self.n_rebuilds = int(sc["next_pid"]), int(sc["n_removed"]), int(sc["n_rebuilds"])
         self.removed = [dict(r) for r in st.get("removed", [])]
@@ -753,6 +776,44 @@ class Simulation:
                 op[0].load_state_dict(s_op)
             op[2] = nxt
         # wall reactions of the last step are recomputed by the next step
+
+    def _convert_list(self, st, rows_st, to_half):
+        """A checkpoint's neighbour list in the other layout: full (both directions) to half (the
+        owner's entry of each pair, ``Engine._owns_half``) or back (each entry mirrored into the
+        partner's row, the history with the model's parity). Rewrites the engine's row starts and
+        counts; returns the new entries and their number."""
+        e = self.engine
+        f = st["fields"]
+        nb = int(st["scalars"]["n_built"])
+        nbs = np.asarray(f["nb_start"])[: nb + 1]
+        rows = np.repeat(np.arange(nb), np.diff(nbs))
+        jj = rows_st["j"].astype(np.int64)
+        fixed = np.asarray(f["fixed"])
+        if to_half:
+            d = (jj - rows) % max(nb, 1)
+            keep = (fixed[jj] != 0) | (2 * d < nb) | ((2 * d == nb) & (jj > rows))
+            rows, out = rows[keep], {k: v[keep] for k, v in rows_st.items()}
+        else:
+            mir = fixed[jj] == 0
+            H = rows_st["hist"].reshape(len(jj), -1).shape[1]
+            par = np.asarray(self.model.history_parity() or (1,) * H, float)[:H]
+            hm = rows_st["hist"][mir] * par.reshape((1,) + rows_st["hist"].shape[1:])
+            pid = np.asarray(f["pid"])
+            rows2 = np.concatenate([rows, jj[mir]])
+            out = {"j": np.concatenate([rows_st["j"], rows[mir].astype(rows_st["j"].dtype)]),
+                   "pid": np.concatenate([rows_st["pid"], pid[rows[mir]].astype(rows_st["pid"].dtype)]),
+                   "hist": np.concatenate([rows_st["hist"], hm.astype(rows_st["hist"].dtype)])}
+            order = np.argsort(rows2, kind="stable")
+            rows, out = rows2[order], {k: v[order] for k, v in out.items()}
+        cnt = np.bincount(rows, minlength=nb).astype(np.int32)
+        start = e.nb_start.to_numpy()
+        start[: nb + 1] = np.concatenate([[0], np.cumsum(cnt)])
+        start[nb + 1:] = len(rows)
+        e.nb_start.from_numpy(start)
+        c = e.nb_cnt.to_numpy()
+        c[:nb] = cnt
+        e.nb_cnt.from_numpy(c)
+        return out, len(rows)
 
     def kinetic_energy(self) -> float:
         """Translational plus rotational kinetic energy of the mobile particles [J] (sleeping particles

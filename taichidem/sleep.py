@@ -333,6 +333,8 @@ class Sleep:
             rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
             j = sim._store.j.to_numpy()[:M]
             disturbed[j[fast[rows]]] = True
+            if e.half:                       # a half list holds each pair once: both directions
+                disturbed[rows[fast[j]]] = True
         near = self._wall_near(sim, x, r)
         wake = asleep & (disturbed | near)
         if self.wake_hops > 1 and wake.any():
@@ -384,8 +386,8 @@ class Sleep:
             oi, oj, od, on, ofn, oft, fl = raw
             # entries of new sleepers' rows whose partner is rowless afterwards vanish from the list
             gone = go[oi] & rowless_after[oj]
-            # keep one entry per pair (both rows hold it when both fall asleep now)
-            dup = gone & go[oj] & (pid[oi] > pid[oj])
+            # keep one entry per pair (both rows of a full list hold it when both fall asleep now)
+            dup = gone & go[oj] & (pid[oi] > pid[oj]) & (not e.half)
             rec = gone & ~dup & ((fl & 3) > 0)
             if rec.any():
                 for k, val in (("pi", pid[oi[rec]]), ("pj", pid[oj[rec]]), ("d", od[rec].astype(float)),
@@ -396,8 +398,15 @@ class Sleep:
                 hist = sim._store.hist.to_numpy()[:M].reshape(M, H)
                 bank = gone & np.any(hist != 0, axis=1)
                 if bank.any():
-                    keys = (pid[oi[bank]] << _SHIFT) | pid[oj[bank]]
-                    self._bank_add(keys, hist[bank])
+                    pi, pj, hb = pid[oi[bank]], pid[oj[bank]], hist[bank]
+                    if e.half:
+                        # a half list holds a pair once, in the row of an owner that may change: bank
+                        # it under the smaller id, seen from that side
+                        par = np.asarray(sim.model.history_parity() or (1,) * H, float)[:H]
+                        sw = pi > pj
+                        pi, pj = np.where(sw, pj, pi), np.where(sw, pi, pj)
+                        hb = np.where(sw[:, None], hb * par, hb)
+                    self._bank_add((pi << _SHIFT) | pj, hb)
         e.fixed.from_numpy(np.concatenate([new_fixed, e.fixed.to_numpy()[n:]]).astype(np.int32))
         sim._rebuild()
         if has_h and len(woken_pid):
@@ -418,7 +427,7 @@ class Sleep:
         n = sim.n_particles
         M = int(e.total[None])
         if M == 0:
-            self._bank_drop(woken_pid)
+            self._bank_drop(woken_pid, both=e.half)
             return
         H = e.H
         pid = e.pid.to_numpy()[:n].astype(np.int64)
@@ -429,7 +438,7 @@ class Sleep:
         fixed = e.fixed.to_numpy()[:n]
         ent = np.flatnonzero(woke[rows])
         if not len(ent):
-            self._bank_drop(woken_pid)
+            self._bank_drop(woken_pid, both=e.half)
             return
         full = sim._store.hist.to_numpy()
         hist = full[:M].reshape(M, H)
@@ -447,21 +456,32 @@ class Sleep:
             ok = (pos < len(sk)) & (sk[np.minimum(pos, len(sk) - 1)] == rk)
             hist[e1[ok]] = hist[order[pos[ok]]] * par
             changed |= bool(ok.any())
-        # 2) partner asleep, fixed, or woken now: from the bank
+        # 2) partner asleep, fixed, or woken now: from the bank (banked from either side: a half list
+        #    holds a pair in one row, and its owner may differ from the one at sleep time)
         e2 = ent[~partner_awake]
         if len(e2) and len(self._bank_key):
-            pos = np.searchsorted(self._bank_key, keys[e2])
-            ok = (pos < len(self._bank_key)) & (self._bank_key[np.minimum(pos, len(self._bank_key) - 1)] == keys[e2])
-            hist[e2[ok]] = self._bank_hist[pos[ok]][:, :H]
+            bk = self._bank_key
+            k2, flip = keys[e2], np.zeros(len(e2), bool)
+            if e.half:                                  # banked under the smaller id (see _transition)
+                flip = pid[rows[e2]] > pid[j[e2]]
+                k2 = np.where(flip, (pid[j[e2]] << _SHIFT) | pid[rows[e2]], k2)
+            pos = np.searchsorted(bk, k2)
+            ok = (pos < len(bk)) & (bk[np.minimum(pos, len(bk) - 1)] == k2)
+            hb = self._bank_hist[pos[ok]][:, :H]
+            hist[e2[ok]] = np.where(flip[ok][:, None], hb * par, hb)
             changed |= bool(ok.any())
         if changed:
             full[:M] = hist.reshape(full[:M].shape)
             sim._store.hist.from_numpy(full)
-        self._bank_drop(woken_pid)
+        self._bank_drop(woken_pid, both=e.half)
 
-    def _bank_drop(self, woken_pid):
+    def _bank_drop(self, woken_pid, both=False):
+        """Forget the banked pairs of woken particles (``both``: by either id, for the half list's
+        one key per pair; else the pairs banked from the woken side)."""
         if len(self._bank_key):
             keep = ~np.isin(self._bank_key >> _SHIFT, woken_pid)
+            if both:
+                keep &= ~np.isin(self._bank_key & ((np.int64(1) << _SHIFT) - 1), woken_pid)
             self._bank_key, self._bank_hist = self._bank_key[keep], self._bank_hist[keep]
 
     # ------------------------------------------------------------------ public helpers

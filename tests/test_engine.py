@@ -23,8 +23,9 @@ def _candidate_pairs(sim):
     return {(min(p, q), max(p, q)) for p, q in zip(a, b)}, len(a)
 
 
+@pytest.mark.parametrize("half", [True, False])
 @pytest.mark.parametrize("periodic", [(True, True, True), (True, False, True), (False, False, False)])
-def test_neighbour_candidates_equal_brute_force(periodic):
+def test_neighbour_candidates_equal_brute_force(periodic, half):
     rng = np.random.default_rng(7)
     L = np.array([1.0e-3, 0.8e-3, 0.9e-3])
     d = rng.uniform(20e-6, 60e-6, 1500)          # D90/D10 ≈ 2.5
@@ -33,7 +34,8 @@ def test_neighbour_candidates_equal_brute_force(periodic):
     sc = td.Scene(bounds=([0, 0, 0], L), periodic=periodic, gravity=(0, 0, 0))
     sc.add_particles(positions=x, radii=r, material=mat,
                      velocities=rng.normal(0, 0.3, (len(r), 3)))
-    sim = td.Simulation(sc, td.models.hertz_mindlin(), skin=8e-6)
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), skin=8e-6, half_list=half)
+    assert sim.engine.half == half
     sim.run(steps=400)          # particles moved and the list was rebuilt with re-sorting
     assert sim.n_rebuilds > 1
     got, n_entries = _candidate_pairs(sim)
@@ -65,7 +67,8 @@ def test_neighbour_candidates_equal_brute_force(periodic):
     borderline = {(int(ids[p]), int(ids[q])) for p, q, dd in zip(cand[:, 0], cand[:, 1], distb - cut) if abs(dd) <= 1e-12}
     assert expected - got == set()
     assert got - expected - borderline == set()
-    assert n_entries == 2 * len(got)       # full list: every pair from both sides
+    # full list: every pair from both sides; half list: once
+    assert n_entries == (1 if half else 2) * len(got)
     # and every pair in actual contact now is in the list (the skin criterion holds)
     touching = {(int(ids[p]), int(ids[q])) for p, q, dd in zip(cand[:, 0], cand[:, 1], dist - rad[cand[:, 0]] - rad[cand[:, 1]]) if dd < 0}
     assert touching <= got

@@ -33,6 +33,7 @@ def _sim(x, r, v=None, w=None, model=None, walls=False, **kw):
     if walls:
         sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat)
         sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
+    kw.setdefault("half_list", False)       # without the pair buffer: the two-sided full list
     return td.Simulation(sc, model or td.models.hertz_mindlin(), dt=2e-8, **kw)
 
 
@@ -157,7 +158,7 @@ def test_rolling_and_twisting_terms_use_the_pair_buffer(f64):
         sc.add_particles(positions=x, radii=r, material=mat, velocities=v, angular_velocities=w)
         sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat)
         sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
-        sim = td.Simulation(sc, model, dt=2e-8, pair_buffer=pb, serial_below=0)
+        sim = td.Simulation(sc, model, dt=2e-8, pair_buffer=pb, serial_below=0, half_list=False)
         assert sim.engine.pairbuf is pb
         sim.run(steps=600)
         assert sim.n_rebuilds > 2
