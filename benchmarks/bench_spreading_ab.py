@@ -99,7 +99,7 @@ def main():
     elif args.half:
         models = [("epsd", lambda td: bs._model(td, "plain")), ("hm", _hm)] if args.scene == "blade" \
             else [("hm", lambda td: td.models.hertz_mindlin())]
-        kwA = {"pair_buffer": args.scene == "bed"}
+        kwA = {"pair_buffer": args.scene == "bed", "half_list": False}
         groups = []
         for name, f in models:
             la, lb = f"{name} A " + ("pair buffer" if kwA["pair_buffer"] else "two-sided"), f"{name} B half list"
@@ -111,7 +111,7 @@ def main():
         groups = []
         for name, f in models:
             variants += [(f"{name} A pair buffer", tdB, f, {"pair_buffer": True}),
-                         (f"{name} B two-sided", tdB, f, {"pair_buffer": False})]
+                         (f"{name} B two-sided", tdB, f, {"pair_buffer": False, "half_list": False})]
             groups.append((f"{name} A pair buffer", f"{name} B two-sided"))
     sims = {}
     for label, td, f, kw in variants:

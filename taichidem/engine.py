@@ -1081,7 +1081,10 @@ class Engine:
                             if i % 512 == 0:
                                 c = 2 * (i // 512) + ph
                                 if c < self.nchunk[None]:
-                                    self._half_chunk(s, c, n)
+                                    if ti.static(ph == 0):
+                                        self._half_chunk(s, c, n)
+                                    else:
+                                        self._half_chunk_finish(s, c, n, sidx, g, dt, kick, drift)
             else:
                 ti.loop_config(serialize=self.serial_heavy)
                 for a in range(n):
@@ -1094,12 +1097,12 @@ class Engine:
             ti.loop_config(serialize=self.serial_heavy)
             for a in range(n):
                 if self.fixed[a] == 0:
-                    F, T = self._forces_of(a, s, sidx, g)
-                    if ti.static(not (kick > 0 and drift)):
-                        self.f[a] = F
-                        self.tq[a] = T
-                    if ti.static(kick > 0):
-                        self._kick_with(a, dt, drift, F, T)
+                    if ti.static(self.half and not self.half_atomic and not self.serial_heavy):
+                        # the odd chunks were finished in their pass
+                        if self._chunk_of(a, n) % 2 == 0:
+                            self._finish(a, s, sidx, g, dt, kick, drift)
+                    else:
+                        self._finish(a, s, sidx, g, dt, kick, drift)
         else:
             ti.loop_config(serialize=self.serial_heavy)
             for a in range(n):
@@ -1144,6 +1147,40 @@ class Engine:
                         if self.fixed[a] == 0:
                             self._kick(a, dt, sidx < kk)
         return stop
+
+    @ti.func
+    def _finish(self, a, s: ti.template(), sidx, g, dt, kick: ti.template(), drift: ti.template()):
+        """The rest of particle ``a``'s step once its pair sums are complete: walls, body forces and
+        gravity, f/tq stored at a block's last step (or without a kick), the kick and the drift."""
+        F, T = self._forces_of(a, s, sidx, g)
+        if ti.static(not (kick > 0 and drift)):
+            self.f[a] = F
+            self.tq[a] = T
+        if ti.static(kick > 0):
+            self._kick_with(a, dt, drift, F, T)
+
+    @ti.func
+    def _chunk_of(self, a, n):
+        """The chunk of the coloured pass that holds particle ``a``."""
+        nc = self.nchunk[None]
+        c = a * nc // n
+        if (c + 1) * n // nc <= a:
+            c += 1
+        if c * n // nc > a:
+            c -= 1
+        return c
+
+    @ti.func
+    def _half_chunk_finish(self, s: ti.template(), c, n, sidx, g, dt, kick: ti.template(), drift: ti.template()):
+        """An odd chunk of the coloured pass: each particle's pairs, then at once the rest of its step.
+        Its sums are complete then: its owners lie at most ``span`` before it, in this chunk (done) or in
+        the even one before (the first colour). Moving it early is safe: only owners read a partner's
+        state, and all of its owners are done; its own partners lie ahead (not yet moved)."""
+        nc = self.nchunk[None]
+        for a in range(c * n // nc, (c + 1) * n // nc):
+            if self.fixed[a] == 0:
+                self._half_eval(a, s)
+                self._finish(a, s, sidx, g, dt, kick, drift)
 
     @ti.func
     def _half_serial(self, s: ti.template(), n, top: ti.template()):
