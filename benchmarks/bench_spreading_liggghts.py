@@ -327,6 +327,7 @@ def td_child(args):
     fin = os.path.join(CACHE, f"td_final_{args.tag}.npz")
     np.savez(fin, position=s["position"], radius=s["radius"], id=s["id"])
     res = {"code": "taichidem", "scene": args.scene, "variant": args.variant, "threads": args.threads,
+           "half_list": bool(sim.engine.half),
            "n0": int(len(r)), "n_final": int(sim.n_particles), "n_removed": int(sim.n_removed),
            "steps": steps, "timed_steps": steps - 1, "dt": sim.dt, "wall_s": wall, "cpu_s": cpu,
            "build_and_compile_s": build_s, "rebuilds": reb["n"] - reb0["n"], "rebuild_s": reb["s"] - reb0["s"],

@@ -192,6 +192,8 @@ class Engine:
         # partner, and the number of chunks (even) of the coloured pair pass
         self.span = ti.field(ti.i32, ())
         self.nchunk = ti.field(ti.i32, ())
+        self.n_rowless = ti.field(ti.i32, ())     # fixed or sleeping particles at the last count
+        self.n_rowless[None] = 1                  # (k_fill of long rows reads it; set by k_count)
         self.nb_start = ti.field(ti.i32, N + 1)
         self.nb_start_old = ti.field(ti.i32, N + 1)
         # partners found by the counting scan, NB_CACHE per particle, so that the fill needs no second
@@ -518,6 +520,12 @@ class Engine:
         xa = self.x[a]
         ra = self.r[a]
         n = self.np_[None]
+        # half list: the owned window's length (Engine._owns_half: d < n/2, or d = n/2 without wrapping),
+        # and whether the scan may be clipped to it (no fixed or sleeping particle, which any particle owns)
+        dmax = (n - 1) // 2
+        if n % 2 == 0 and a + n // 2 < n:
+            dmax += 1
+        clip = self.n_rowless[None] == 0
         cnt = 0
         cown = 0
         base, nown, olo, no = 0, 0, 0, 0
@@ -549,25 +557,41 @@ class Engine:
                         b0 = self.cell_start[cid]
                         b1 = self.cell_start[cid + 1]
                     if ok:
-                        for b in range(b0, b1):
-                            if b != a:
-                                d = self.min_image_near(self.x[b] - xa)
-                                cut = ra + self.r[b] + self.cut_extra
-                                keep = 1
-                                if ti.static(self.half):
-                                    keep = self._owns_half(a, b, n)
-                                if d.dot(d) < cut * cut and keep != 0:
-                                    own = 1
-                                    if ti.static(fill):
-                                        own, hint_own, hint_oth = self._put(s, a, b, base, nown, cnt, cown, olo,
-                                                                            no, hint_own, hint_oth)
+                        # two pieces of the range [b0, b1): with the half list and no rowless particle,
+                        # only a's owned window (a, a + dmax] (cyclic) can hold partners, so the range
+                        # is clipped to it: first the part that wrapped round to the start of the
+                        # order, then the rest (ascending, the order of the unclipped scan); otherwise
+                        # the first piece is empty and the second is the whole range
+                        for t in range(2):
+                            lo_b, hi_b = b0, b0
+                            if t == 1:
+                                hi_b = b1
+                            if ti.static(self.half):
+                                if clip:
+                                    if t == 0:
+                                        hi_b = ti.min(b1, a + dmax - n + 1)
                                     else:
-                                        if ti.static(self.pairbuf):
-                                            own = self._owns(a, b)
-                                        if cnt < ti.static(self.nb_cache):
-                                            self.cand[c0 + cnt] = b
-                                    cnt += 1
-                                    cown += own
+                                        lo_b = ti.max(b0, a + 1)
+                                        hi_b = ti.min(b1, a + dmax + 1)
+                            for b in range(lo_b, hi_b):
+                                if b != a:
+                                    d = self.min_image_near(self.x[b] - xa)
+                                    cut = ra + self.r[b] + self.cut_extra
+                                    keep = 1
+                                    if ti.static(self.half):
+                                        keep = self._owns_half(a, b, n)
+                                    if d.dot(d) < cut * cut and keep != 0:
+                                        own = 1
+                                        if ti.static(fill):
+                                            own, hint_own, hint_oth = self._put(s, a, b, base, nown, cnt, cown,
+                                                                                olo, no, hint_own, hint_oth)
+                                        else:
+                                            if ti.static(self.pairbuf):
+                                                own = self._owns(a, b)
+                                            if cnt < ti.static(self.nb_cache):
+                                                self.cand[c0 + cnt] = b
+                                        cnt += 1
+                                        cown += own
         return cnt, cown
 
     @ti.func
@@ -585,6 +609,11 @@ class Engine:
     @ti.kernel
     def k_count(self, s: ti.template()) -> ti.i32:
         n = self.np_[None]
+        self.n_rowless[None] = 0
+        ti.loop_config(serialize=self.serial_light)
+        for a in range(n):
+            if self.fixed[a] != 0:
+                self.n_rowless[None] += 1
         ti.loop_config(serialize=self.serial_heavy)
         for a in range(n):
             cnt, cown = 0, 0
