@@ -53,8 +53,9 @@ class Simulation:
     max_radius: the largest radius [m] that will ever be present (for later insertions).
     body_forces: extra per-particle forces (e.g. ``models.GasDrag``): objects with ``_prepare(sim)``
         (allocate fields), ``_update(sim)`` (called after every neighbour rebuild) and a ``@ti.func
-        force(engine, a)`` returning the force [N] on particle ``a``; ``force`` may read only the engine's
-        state and fields set in ``_prepare``/``_update`` (a block of steps can run without Python).
+        force(engine, a)`` returning the force [N] on particle ``a``; ``force`` may read only particle ``a``'s
+        engine state and fields set in ``_prepare``/``_update`` (a block of steps can run without Python;
+        with the half list other particles may already have moved on within the step).
     serial_below: on the CPU, run whole blocks of steps in one serial kernel below this many particles
         (moving mesh walls and body forces included). Default ``None``: any size with
         ``taichidem.init(cpu_threads=1)``; with several threads, below 1500 particles, and from 1500 up the
