@@ -767,6 +767,16 @@ class Engine:
         return c
 
     @ti.func
+    def _own_state(self, a):
+        """Particle ``a``'s position [m], predicted velocity [m/s], radius [m], predicted angular velocity
+        [rad/s] (zero without rotation) and moment of inertia [kg m^2], for its pair and wall loops."""
+        xa, va, ra = self.x[a], self.vp[a], self.r[a]
+        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if ti.static(self.rotation):
+            wa = self.wp[a]
+        return xa, va, ra, wa, 0.4 * self.m[a] * ra * ra
+
+    @ti.func
     def _pair_contact(self, a, s: ti.template(), k, xa, va, ra, wa, Ia):
         """Entry ``k`` of ``a``'s row: whether the partner is in range and, if so, the contact record
         evaluated by the model from ``a``'s side (the entry's history updated). The squared-distance test
@@ -799,13 +809,9 @@ class Engine:
     @ti.func
     def _pair_forces(self, a, s: ti.template()):
         """Two-sided evaluation: the force and torque on ``a`` from every partner in its row."""
-        xa, va, ra = self.x[a], self.vp[a], self.r[a]
-        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        if ti.static(self.rotation):
-            wa = self.wp[a]
+        xa, va, ra, wa, Ia = self._own_state(a)
         F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        Ia = 0.4 * self.m[a] * ra * ra
         for k in range(self.nb_start[a], self.nb_start[a + 1]):
             inr, c = self._pair_contact(a, s, k, xa, va, ra, wa, Ia)
             if inr:
@@ -823,11 +829,7 @@ class Engine:
     @ti.func
     def _pair_eval(self, a, s: ti.template()):
         """Pair buffer, pass 1: evaluate each pair owned by ``a`` once, into ``pf``/``pm``/``act``."""
-        xa, va, ra = self.x[a], self.vp[a], self.r[a]
-        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        if ti.static(self.rotation):
-            wa = self.wp[a]
-        Ia = 0.4 * self.m[a] * ra * ra
+        xa, va, ra, wa, Ia = self._own_state(a)
         Fo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         Mo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         To = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
@@ -869,11 +871,7 @@ class Engine:
         ``fs[a]``/``ts[a]``, the reactions to the partner's (none to a fixed partner). Plain loads and
         stores: the callers guarantee that no other thread writes the same particles meanwhile (coloured
         chunks), or use atomics (``half_atomic``)."""
-        xa, va, ra = self.x[a], self.vp[a], self.r[a]
-        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        if ti.static(self.rotation):
-            wa = self.wp[a]
-        Ia = 0.4 * self.m[a] * ra * ra
+        xa, va, ra, wa, Ia = self._own_state(a)
         Fo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         To = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         for k in range(self.nb_start[a], self.nb_start[a + 1]):
@@ -993,13 +991,9 @@ class Engine:
 
     @ti.func
     def _wall_forces(self, a, sidx):
-        xa, va, ra = self.x[a], self.vp[a], self.r[a]
-        wa = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        if ti.static(self.rotation):
-            wa = self.wp[a]
+        xa, va, ra, wa, Ia = self._own_state(a)
         F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        Ia = 0.4 * self.m[a] * ra * ra
         for wi, wobj in ti.static(enumerate(self.wall_objs)):
             if ti.static(getattr(wobj, "kind", "") == "mesh"):
                 Fm, Tm = wobj.forces(self, a, sidx, wi)
