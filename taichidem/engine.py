@@ -649,11 +649,7 @@ class Engine:
         self.maxdisp[None] = ti.cast(0.0, ti.f32)
 
     @ti.kernel
-    def k_span(self, s: ti.template()) -> ti.i32:
-        """Half list: the largest cyclic forward distance in the particle order from an owner to a
-        partner with a row (``span``), and from it the number of chunks of the coloured pair pass: the
-        largest even count up to ``cmax`` whose chunks are all at least ``span`` long, so that a chunk
-        writes only into itself and the next one. Returns the chunk count."""
+    def _k_span(self, s: ti.template()) -> ti.i32:
         n = self.n_built[None]
         self.span[None] = 0
         ti.loop_config(serialize=self.serial_light)
@@ -668,13 +664,18 @@ class Engine:
                     m = ti.max(m, d)
             if m > self.span[None]:
                 ti.atomic_max(self.span[None], m)
-        c = 0
-        c += ti.static(self.cmax)
-        sp = self.span[None]
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            while c > 2 and n // c < sp:
-                c -= 2
+        return self.span[None]
+
+    def k_span(self, s) -> int:
+        """Half list: the largest cyclic forward distance in the particle order from an owner to a
+        partner with a row (``span``), and from it the number of chunks of the coloured pair pass: the
+        largest even count up to ``cmax`` whose chunks are all at least ``span`` long, so that a chunk
+        writes only into itself and the next one. Sets and returns the chunk count."""
+        span = int(self._k_span(s))
+        n = int(self.n_built[None])
+        c = self.cmax
+        while c > 2 and n // c < span:
+            c -= 2
         self.nchunk[None] = c
         return c
 
