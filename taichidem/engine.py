@@ -526,73 +526,91 @@ class Engine:
         if n % 2 == 0 and a + n // 2 < n:
             dmax += 1
         clip = self.n_rowless[None] == 0
-        cnt = 0
-        cown = 0
+        st = ti.Vector([0, 0, 0, 0])            # cnt, cown, hint_own, hint_oth
         base, nown, olo, no = 0, 0, 0, 0
-        hint_own, hint_oth = 0, 0
         if ti.static(fill):
             base, nown, olo, no = self._fill_begin(a)
         c0 = a * ti.static(self.nb_cache)
         c, out = self.cell_coords(xa)
-        for ox in ti.static(self.offs[0]):
-            for oy in ti.static(self.offs[1]):
-                for oz in ti.static(self.z_offs):
-                    q = c + ti.Vector([ox, oy, oz])
-                    ok = 1
-                    for ax in ti.static(range(3)):
-                        if ti.static(self.periodic[ax]):
-                            q[ax] = (q[ax] + self.nc[ax]) % self.nc[ax]
+        # the cells in the order x outer, z inner (the order of the rows). Counting (a light body): x in
+        # a runtime loop, y and z unrolled. Filling: all cells in one runtime loop, so that the body with
+        # its history search is compiled once, not once per cell (9-27 copies took most of the suite's
+        # compile time, 47 s for one k_fill)
+        lx, ly, lz = ti.static(len(self.offs[0]), len(self.offs[1]), len(self.z_offs))
+        if ti.static(fill):
+            for k in range(lx * ly * lz):
+                q = c + ti.Vector([self.offs[0][0] + k // (ly * lz), self.offs[1][0] + (k // lz) % ly,
+                                   self.z_offs[0] + k % lz])
+                st = self._scan_cell(a, s, fill, q, c, xa, ra, n, dmax, clip, base, nown, olo, no, c0, st)
+        else:
+            for kx in range(lx):
+                for oy in ti.static(self.offs[1]):
+                    for oz in ti.static(self.z_offs):
+                        q = c + ti.Vector([self.offs[0][0] + kx, oy, oz])
+                        st = self._scan_cell(a, s, fill, q, c, xa, ra, n, dmax, clip, base, nown, olo, no, c0, st)
+        return st[0], st[1]
+
+    @ti.func
+    def _scan_cell(self, a, s: ti.template(), fill: ti.template(), q, c, xa, ra, n, dmax, clip, base, nown, olo,
+                   no, c0, st):
+        """One neighbour cell ``q`` (unwrapped) of :meth:`_scan_cells`; ``st`` = (count, owned count,
+        history-search hints), returned updated."""
+        cnt, cown, hint_own, hint_oth = st[0], st[1], st[2], st[3]
+        ok = 1
+        for ax in ti.static(range(3)):
+            if ti.static(self.periodic[ax]):
+                q[ax] = (q[ax] + self.nc[ax]) % self.nc[ax]
+            else:
+                if q[ax] < 0 or q[ax] >= self.nc[ax]:
+                    ok = 0
+        b0, b1 = 0, 0
+        if ti.static(self.z_column):
+            # the cells z-1, z, z+1 of a column are consecutive in the cell order: one range
+            # (the same partners in the same order as three cells; oz = 0, so ok is x and y)
+            col = (q[0] * self.nc[1] + q[1]) * self.nc[2]
+            b0 = self.cell_start[col + ti.max(c[2] - 1, 0)]
+            b1 = self.cell_start[col + ti.min(c[2] + 1, self.nc[2] - 1) + 1]
+        else:
+            cid = self.cell_id(q)
+            b0 = self.cell_start[cid]
+            b1 = self.cell_start[cid + 1]
+        if ok:
+            # two pieces of the range [b0, b1): with the half list and no rowless particle, only a's
+            # owned window (a, a + dmax] (cyclic) can hold partners, so the range is clipped to it:
+            # first the part that wrapped round to the start of the order, then the rest (ascending,
+            # the order of the unclipped scan); otherwise the first piece is empty and the second is
+            # the whole range
+            for t in range(2):
+                lo_b, hi_b = b0, b0
+                if t == 1:
+                    hi_b = b1
+                if ti.static(self.half):
+                    if clip:
+                        if t == 0:
+                            hi_b = ti.min(b1, a + dmax - n + 1)
                         else:
-                            if q[ax] < 0 or q[ax] >= self.nc[ax]:
-                                ok = 0
-                    b0, b1 = 0, 0
-                    if ti.static(self.z_column):
-                        # the cells z-1, z, z+1 of a column are consecutive in the cell order: one range
-                        # (the same partners in the same order as three cells; oz = 0, so ok is x and y)
-                        col = (q[0] * self.nc[1] + q[1]) * self.nc[2]
-                        b0 = self.cell_start[col + ti.max(c[2] - 1, 0)]
-                        b1 = self.cell_start[col + ti.min(c[2] + 1, self.nc[2] - 1) + 1]
-                    else:
-                        cid = self.cell_id(q)
-                        b0 = self.cell_start[cid]
-                        b1 = self.cell_start[cid + 1]
-                    if ok:
-                        # two pieces of the range [b0, b1): with the half list and no rowless particle,
-                        # only a's owned window (a, a + dmax] (cyclic) can hold partners, so the range
-                        # is clipped to it: first the part that wrapped round to the start of the
-                        # order, then the rest (ascending, the order of the unclipped scan); otherwise
-                        # the first piece is empty and the second is the whole range
-                        for t in range(2):
-                            lo_b, hi_b = b0, b0
-                            if t == 1:
-                                hi_b = b1
-                            if ti.static(self.half):
-                                if clip:
-                                    if t == 0:
-                                        hi_b = ti.min(b1, a + dmax - n + 1)
-                                    else:
-                                        lo_b = ti.max(b0, a + 1)
-                                        hi_b = ti.min(b1, a + dmax + 1)
-                            for b in range(lo_b, hi_b):
-                                if b != a:
-                                    d = self.min_image_near(self.x[b] - xa)
-                                    cut = ra + self.r[b] + self.cut_extra
-                                    keep = 1
-                                    if ti.static(self.half):
-                                        keep = self._owns_half(a, b, n)
-                                    if d.dot(d) < cut * cut and keep != 0:
-                                        own = 1
-                                        if ti.static(fill):
-                                            own, hint_own, hint_oth = self._put(s, a, b, base, nown, cnt, cown,
-                                                                                olo, no, hint_own, hint_oth)
-                                        else:
-                                            if ti.static(self.pairbuf):
-                                                own = self._owns(a, b)
-                                            if cnt < ti.static(self.nb_cache):
-                                                self.cand[c0 + cnt] = b
-                                        cnt += 1
-                                        cown += own
-        return cnt, cown
+                            lo_b = ti.max(b0, a + 1)
+                            hi_b = ti.min(b1, a + dmax + 1)
+                for b in range(lo_b, hi_b):
+                    if b != a:
+                        d = self.min_image_near(self.x[b] - xa)
+                        cut = ra + self.r[b] + self.cut_extra
+                        keep = 1
+                        if ti.static(self.half):
+                            keep = self._owns_half(a, b, n)
+                        if d.dot(d) < cut * cut and keep != 0:
+                            own = 1
+                            if ti.static(fill):
+                                own, hint_own, hint_oth = self._put(s, a, b, base, nown, cnt, cown, olo, no,
+                                                                    hint_own, hint_oth)
+                            else:
+                                if ti.static(self.pairbuf):
+                                    own = self._owns(a, b)
+                                if cnt < ti.static(self.nb_cache):
+                                    self.cand[c0 + cnt] = b
+                            cnt += 1
+                            cown += own
+        return ti.Vector([cnt, cown, hint_own, hint_oth])
 
     @ti.func
     def _fill_cached(self, a, s: ti.template()):
