@@ -323,12 +323,12 @@ def profile_child(args):
     res["contacts_per_particle"] = _contacts_per_particle(sim)[0]
 
     def k_step_of(s):
-        return lambda: s.engine.k_step(s._store, 1, 1.0, True)
+        return lambda: s.engine.k_step(s._store, 1, 1, True)
 
     # (name, callable, calls per block); per-step quantities in µs, rebuild kernels in ms
     items = [("run_per_step", lambda: sim.run(steps=B), 1, B),
              ("k_step", k_step_of(sim), B, 1),
-             ("k_step_plus_maxdisp_read", lambda: (e.maxdisp[None], e.k_step(st, 1, 1.0, True)), B, 1),
+             ("k_step_plus_maxdisp_read", lambda: (e.maxdisp[None], e.k_step(st, 1, 1, True)), B, 1),
              ("maxdisp_read", lambda: e.maxdisp[None], 5 * B, 1),
              ("k_kick_drift", e.k_kick_drift, B, 1),
              ("set_poses", lambda: sim._set_poses((sim.step + np.arange(e.KB + 1)) * sim.dt), 10, 1),

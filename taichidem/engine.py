@@ -243,6 +243,7 @@ class Engine:
         for wobj, _ in walls:
             self.wslot.append(slot)
             slot += wobj.n_features
+        self.n_afeat = slot                 # features of the analytic walls (their history slots)
         self.n_wslots = max(1, slot)
         self.whist = ti.Vector.field(self.H, real, (N, self.n_wslots))
         self.whist_tmp = ti.Vector.field(self.H, real, (N, self.n_wslots))
@@ -992,16 +993,28 @@ class Engine:
         normal [-] from the wall to the particle centre, ``dist`` [m] the centre's distance to the contact
         point, ``h`` the contact's history. Adds the reaction to wall ``wi`` and returns the force [N] and
         torque [N m] on the particle and the new history."""
-        p = xa - dist * n
         zero = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        tw, vw, ww = zero, zero, zero
+        tw, vwl, ww = zero, zero, zero
+        moving = 0
         if ti.static(not self.wstatic[wi]):
             tw = self.wt[sidx, wi]
             ww = self.ww[sidx, wi]
-            vw = self.wv[sidx, wi] + ww.cross(p - tw)
+            vwl = self.wv[sidx, wi]
+            moving = 1
+        return self._wall_law(a, wi, self.wmat[wi], moving, xa, va, ra, wa, Ia, n, dist, h, tw, vwl, ww)
+
+    @ti.func
+    def _wall_law(self, a, wi, wm, moving, xa, va, ra, wa, Ia, n, dist, h, tw, vwl, ww):
+        """The contact law of :meth:`_wall_contact` for wall ``wi`` (a runtime index) of material ``wm``;
+        ``moving``: 1 if the wall has a motion, with origin ``tw`` [m], velocity ``vwl`` [m/s] and angular
+        velocity ``ww`` [rad/s] (zero vectors otherwise)."""
+        p = xa - dist * n
+        vw = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        if moving != 0:
+            vw = vwl + ww.cross(p - tw)
         vrel = va - ra * wa.cross(n) - vw
         c = self._contact(ra - dist, n, ra, self.m[a], ra, vrel, wa, wa - ww, Ia,
-                          self.mat[a], self.wmat[wi], 1)
+                          self.mat[a], wm, 1)
         c, h = self.model.evaluate(c, h)
         Fc = c.fn * n + c.ft
         self.wforce[wi] -= Fc
@@ -1013,36 +1026,53 @@ class Engine:
         xa, va, ra, wa, Ia = self._own_state(a)
         F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        zero = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+        # the analytic walls' features in one runtime loop (feature kg has history slot kg): each
+        # feature's geometry is selected by a compiled branch, and the contact law after it is compiled
+        # once, not once per feature (a box has six; each copy cost seconds of compile time)
+        for kg in range(ti.static(self.n_afeat)):
+            gap = ti.cast(0.0, self.real)
+            nw, tw, vwl, ww = zero, zero, zero, zero
+            wsel, wm, moving = 0, 0, 0
+            for wi, wobj in ti.static(enumerate(self.wall_objs)):
+                for kf in ti.static(range(wobj.n_features)):
+                    if kg == ti.static(self.wslot[wi] + kf):
+                        xb = xa
+                        if ti.static(not self.wstatic[wi]):
+                            xb = self.wR[sidx, wi].transpose() @ (xa - self.wt[sidx, wi])
+                        gk, nb = wobj.feature(kf, xb)
+                        gap = gk
+                        nw = nb
+                        if ti.static(not self.wstatic[wi]):
+                            nw = self.wR[sidx, wi] @ nb
+                            tw = self.wt[sidx, wi]
+                            ww = self.ww[sidx, wi]
+                            vwl = self.wv[sidx, wi]
+                            moving = 1
+                        wsel = wi
+                        wm = ti.static(self.wmat[wi])
+            delta = ra - gap
+            if delta > -self.reach and gap > -ra:
+                Fc, Tc, h = self._wall_law(a, wsel, wm, moving, xa, va, ra, wa, Ia, nw, gap, self.whist[a, kg],
+                                           tw, vwl, ww)
+                self.whist[a, kg] = h
+                F += Fc
+                T += Tc
+            else:
+                if ti.static(self.has_history):
+                    # clear only a history that is set: most particles are far from most walls, and
+                    # a load costs less than a store to every particle's slot each step
+                    h = self.whist[a, kg]
+                    nz = 0
+                    for i in ti.static(range(self.H)):
+                        nz |= h[i] != 0
+                    if nz:
+                        self.whist[a, kg] = ti.Vector([0.0] * self.H, dt=self.real)
         for wi, wobj in ti.static(enumerate(self.wall_objs)):
             if ti.static(getattr(wobj, "kind", "") == "mesh"):
                 Fm, Tm = wobj.forces(self, a, sidx, wi)
                 F += Fm
                 T += Tm
-            xb = xa
-            if ti.static(not self.wstatic[wi]):
-                xb = self.wR[sidx, wi].transpose() @ (xa - self.wt[sidx, wi])
-            for kf in ti.static(range(wobj.n_features)):
-                gap, nb = wobj.feature(kf, xb)
-                delta = ra - gap
-                slot = ti.static(self.wslot[wi] + kf)
-                if delta > -self.reach and gap > -ra:
-                    nw = nb
-                    if ti.static(not self.wstatic[wi]):
-                        nw = self.wR[sidx, wi] @ nb
-                    Fc, Tc, h = self._wall_contact(a, sidx, wi, xa, va, ra, wa, Ia, nw, gap, self.whist[a, slot])
-                    self.whist[a, slot] = h
-                    F += Fc
-                    T += Tc
-                else:
-                    if ti.static(self.has_history):
-                        # clear only a history that is set: most particles are far from most walls, and
-                        # a load costs less than a store to every particle's slot each step
-                        h = self.whist[a, slot]
-                        nz = 0
-                        for i in ti.static(range(self.H)):
-                            nz |= h[i] != 0
-                        if nz:
-                            self.whist[a, slot] = ti.Vector([0.0] * self.H, dt=self.real)
         return F, T
 
     @ti.func
@@ -1100,7 +1130,7 @@ class Engine:
             self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
 
     @ti.kernel
-    def k_step(self, s: ti.template(), sidx: ti.i32, kick: ti.template(), drift: ti.template()):
+    def k_step(self, s: ti.template(), sidx: ti.i32, kick: ti.i32, drift: ti.i32):
         n = self.np_[None]
         dt = self.dt[None]
         g = ti.Vector(self.gravity, dt=self.real)
@@ -1150,11 +1180,10 @@ class Engine:
             for a in range(n):
                 if self.fixed[a] == 0:
                     self._particle_forces(a, s, sidx, g)
-            if ti.static(kick > 0):
-                ti.loop_config(serialize=self.serial_light)
-                for a in range(n):
-                    if self.fixed[a] == 0:
-                        self._kick(a, dt, drift)
+            ti.loop_config(serialize=self.serial_light)
+            for a in range(n):
+                if kick > 0 and self.fixed[a] == 0:
+                    self._kick(a, dt, drift)
 
     @ti.kernel
     def k_multi(self, s: ti.template(), s0: ti.i32, kk: ti.i32, half_skin: ti.f64, skin: ti.f64) -> ti.i32:
@@ -1191,14 +1220,14 @@ class Engine:
         return stop
 
     @ti.func
-    def _finish(self, a, s: ti.template(), sidx, g, dt, kick: ti.template(), drift: ti.template()):
+    def _finish(self, a, s: ti.template(), sidx, g, dt, kick, drift):
         """The rest of particle ``a``'s step once its pair sums are complete: walls, body forces and
         gravity, f/tq stored at a block's last step (or without a kick), the kick and the drift."""
         F, T = self._forces_of(a, s, sidx, g)
-        if ti.static(not (kick > 0 and drift)):
+        if not (kick > 0 and drift != 0):
             self.f[a] = F
             self.tq[a] = T
-        if ti.static(kick > 0):
+        if kick > 0:
             self._kick_with(a, dt, drift, F, T)
 
     @ti.func
@@ -1213,7 +1242,7 @@ class Engine:
         return c
 
     @ti.func
-    def _half_chunk_finish(self, s: ti.template(), c, n, sidx, g, dt, kick: ti.template(), drift: ti.template()):
+    def _half_chunk_finish(self, s: ti.template(), c, n, sidx, g, dt, kick, drift):
         """An odd chunk of the coloured pass: each particle's pairs, then at once the rest of its step.
         Its sums are complete then: its owners lie at most ``span`` before it, in this chunk (done) or in
         the even one before (the first colour). Moving it early is safe: only owners read a partner's
