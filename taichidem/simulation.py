@@ -36,6 +36,69 @@ def _rotation_change_norm(R, R0) -> float:
     return float(np.linalg.norm(np.asarray(R) - np.asarray(R0), 2))
 
 
+class PathChooser:
+    """Chooses, block by block, between the serial block kernel (``True``) and the parallel per-step
+    kernels (``False``) on a multi-threaded CPU; pure bookkeeping of measured seconds per step.
+
+    The first six blocks alternate (the first run of each path may compile and is not counted). Then the
+    faster path runs, judged by the best of its last three blocks (the noise of a shared machine only
+    slows a block down) against the other path's latest time. The other path is tried again after
+    (r - 1) / ``overhead`` blocks of the faster one, r being how much slower its last trial was, so that
+    the trials cost about ``overhead`` (5 %) of the run; at least ``first_interval`` (4: also the wait
+    after a switch, or at the start) and at most ``long_interval`` (64) blocks. It is tried at once when
+    the particle count has changed by a factor of two since the last trial (a heap leaving the plate, a
+    pour). The first block after a switch or a trial replaces the older times of its path: they are
+    from another phase of the run (the costs of the two paths change fast while a heap forms or
+    spreads)."""
+
+    def __init__(self, *, first_interval: int = 4, long_interval: int = 64, overhead: float = 0.05):
+        self.times = {True: [], False: []}
+        self.blocks = 0
+        self.first_interval, self.long_interval, self.overhead = first_interval, long_interval, overhead
+        self.wait = first_interval
+        self.since = 0
+        self.trial_n = None
+        self._trial = None
+        self._last = None
+
+    def choose(self, n: int) -> bool:
+        """The path of the next block; ``n``: the particle count now."""
+        b = self.blocks
+        self.blocks += 1
+        if b < 6:
+            self.trial_n = n
+            return b % 2 == 0
+        best = self.best()
+        self.since += 1
+        moved = self.trial_n is not None and not (0.5 * self.trial_n <= n <= 2.0 * self.trial_n)
+        if self.since > self.wait or moved:
+            self.since, self.trial_n, self._trial = 0, n, (not best)
+            return not best
+        self._trial = None
+        return best
+
+    def best(self) -> bool:
+        t = {p: min(v) if v else 0.0 for p, v in self.times.items()}
+        return t[True] <= t[False]
+
+    def record(self, path: bool, seconds_per_step: float, counted: bool = True) -> None:
+        """The measured time of the block just run on ``path`` (``counted`` False: it compiled)."""
+        trial, self._trial = self._trial, None
+        last, self._last = self._last, path
+        if not counted:
+            return
+        if self.blocks > 6 and path != last:
+            # the first block after a switch or a trial: the path's older times are from another phase
+            self.times[path] = [seconds_per_step]
+        else:
+            self.times[path] = (self.times[path] + [seconds_per_step])[-3:]
+        if trial is not None and trial == path:
+            other = self.times[not path]
+            r = seconds_per_step / min(other) if other else 1.0
+            # a trial r times slower costs r - 1 blocks: one every (r - 1) / overhead blocks
+            self.wait = int(min(self.long_interval, max(self.first_interval, math.ceil((r - 1.0) / self.overhead))))
+
+
 class Simulation:
     """A running DEM simulation.
 
@@ -166,8 +229,7 @@ class Simulation:
         #: bit-identical, so only the run time depends on it): dense phases favour the parallel kernels,
         #: sparse ones (spreading, few contacts) the serial one. ``step_paths`` counts the blocks of each.
         self._auto_path = auto and runtime.arch_name() == "cpu" and not self.serial_steps
-        self._path_times = {True: [], False: []}     # seconds per step of recent blocks, rebuilds excluded
-        self._path_blocks = 0
+        self._paths = PathChooser()                  # seconds per step of recent blocks, rebuilds excluded
         self.step_paths = {"serial": 0, "parallel": 0}
 
     # ------------------------------------------------------------------ set-up helpers
@@ -475,16 +537,8 @@ class Simulation:
 
     def _pick_path(self) -> bool:
         """Serial block kernel (True) or parallel per-step kernels (False) for the next block, in auto
-        mode: each path three times at the start (the first run of each may compile and is not counted),
-        then the faster by the best of its last three blocks (the noise of a shared machine only slows a
-        block down), the other one again every 16th block (the scene changes: a dense heap spreads out)."""
-        b = self._path_blocks
-        self._path_blocks += 1
-        if b < 6:
-            return b % 2 == 0
-        best_t = {p: min(t) if t else 0.0 for p, t in self._path_times.items()}
-        best = best_t[True] <= best_t[False]
-        return (not best) if b % 16 == 0 else best
+        mode (:class:`PathChooser`)."""
+        return self._paths.choose(int(self.engine.np_[None]))
 
     def _advance(self, k: int):
         e = self.engine
@@ -528,8 +582,8 @@ class Simulation:
             if self._auto_path:
                 e.maxdisp[None]                     # wait for the block (a launch may return before it ends)
                 t = (_time.perf_counter() - t_block - (self._rebuild_seconds - t_reb)) / kk
-                if self.step_paths["serial" if serial else "parallel"] > 1:     # the first one compiled
-                    self._path_times[serial] = (self._path_times[serial] + [t])[-3:]
+                # (the first block of each path compiled)
+                self._paths.record(serial, t, counted=self.step_paths["serial" if serial else "parallel"] > 1)
             self.step += kk
             self.time = self.step * self.dt
             k -= kk
