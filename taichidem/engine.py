@@ -72,6 +72,10 @@ MASK_BITS = 32
 #: ``None`` = coloured chunks on the CPU and float atomics on GPU backends; ``True``/``False`` force the
 #: atomics / the chunks (tests)
 HALF_ATOMICS = None
+#: Half list (coloured chunks) on several CPU threads: ``True`` (default) runs the parallel path's blocks
+#: of steps in one launch each (``Engine.k_multi_par``), ``False`` launches ``k_step`` once per step
+#: (tests compare the two)
+PAR_BLOCKS = True
 SCAN_BLOCK = 1024
 #: CPU backend, several threads: the light loops (copies, the kick) run serialised below this capacity
 #: [particles] (a parallel loop costs ~0.1-0.2 ms to hand over; a light loop takes ~2-15 ns a particle)
@@ -217,6 +221,12 @@ class Engine:
         # same order)
         self.cmax = 2 * max(2, runtime.cpu_threads() if cpu else 1)
         self.serial_heavy = bool(cpu and one)
+        # several CPU threads and the coloured half list: blocks of steps run in one launch of
+        # k_multi_par, the threads meeting at spin barriers (one launch and no hand-over to the pool per
+        # step). Per phase of the block: chunks claimed (claim), chunks done (done), and after the odd
+        # phase the rebuild decision for the next step (flag: 1 go on, 2 stop)
+        self.nthr = int(runtime.cpu_threads()) if cpu else 1
+        self.par_blocks = bool(PAR_BLOCKS and cpu and not one and self.half and not self.half_atomic)
         self.serial_light = bool(cpu and (one or self.N < SERIAL_LIGHT_BELOW))
         self.scan_blk = ti.field(ti.i32, max(self.N, self.NC) // SCAN_BLOCK + 2)
         self.np_ = ti.field(ti.i32, ())
@@ -228,6 +238,11 @@ class Engine:
         # per pose index of the block: bound [m] on the mesh-wall motion since the mesh candidate lists
         # were built (0 without moving meshes); the serial multi-step kernel's rebuild test reads it
         self.mesh_motion = ti.field(ti.f64, self.KB + 1)
+        if self.par_blocks:
+            self.ph_claim = ti.field(ti.i32, 2 * self.KB + 2)
+            self.ph_done = ti.field(ti.i32, 2 * self.KB + 2)
+            self.ph_flag = ti.field(ti.i32, 2 * self.KB + 2)
+            self.stop_at = ti.field(ti.i32, ())
         self.total = ti.field(ti.i32, ())
         # temporaries for the permutation
         self._vec_fields = [self.x, self.v, self.w, self.f, self.tq, self.vp, self.wp]
@@ -1157,6 +1172,12 @@ class Engine:
                                         self._half_chunk(s, c, n)
                                     else:
                                         self._half_chunk_finish(s, c, n, sidx, g, dt, kick, drift)
+                                        # the even chunk after it (cyclically) is complete now: its
+                                        # owners lie in it or in this chunk. No other thread reads it
+                                        # in this pass (rows read only partners ahead), so it moves
+                                        # here and the step needs no third pass
+                                        self._chunk_finish(s, (c + 1) % self.nchunk[None], n, sidx, g, dt,
+                                                           kick, drift)
             else:
                 ti.loop_config(serialize=self.serial_heavy)
                 for a in range(n):
@@ -1165,15 +1186,11 @@ class Engine:
             # the gather reads only a's own row and state: forces and kick fuse into one loop. Inside a
             # block (kick and drift) nothing reads f and tq before the next step overwrites them, so they
             # are stored only at the block's last step (and without a kick): 24-48 bytes less traffic
-            # per particle and step
-            ti.loop_config(serialize=self.serial_heavy)
-            for a in range(n):
-                if self.fixed[a] == 0:
-                    if ti.static(self.half and not self.half_atomic and not self.serial_heavy):
-                        # the odd chunks were finished in their pass
-                        if self._chunk_of(a, n) % 2 == 0:
-                            self._finish(a, s, sidx, g, dt, kick, drift)
-                    else:
+            # per particle and step. (The coloured half list finished every particle in its passes.)
+            if ti.static(not (self.half and not self.half_atomic and not self.serial_heavy)):
+                ti.loop_config(serialize=self.serial_heavy)
+                for a in range(n):
+                    if self.fixed[a] == 0:
                         self._finish(a, s, sidx, g, dt, kick, drift)
         else:
             ti.loop_config(serialize=self.serial_heavy)
@@ -1219,6 +1236,73 @@ class Engine:
                             self._kick(a, dt, sidx < kk)
         return stop
 
+    @ti.kernel
+    def k_multi_par(self, s: ti.template(), s0: ti.i32, kk: ti.i32, half_skin: ti.f64, skin: ti.f64) -> ti.i32:
+        """:meth:`k_multi` on several CPU threads (coloured half list): steps s0..kk of a block in one
+        launch, same arithmetic and same rebuild test, same return value. One task per thread runs the
+        whole block; per step the even chunks (phase 0), then the odd chunks, each followed by the even
+        chunk after it (phase 1, :meth:`k_step`). The threads claim a phase's chunks with an atomic
+        counter and wait (spinning) until all of them are done, so a thread that the pool starts late,
+        or never, only leaves more chunks to the others: no deadlock, whatever the pool does. All drifts
+        (the writes of ``maxdisp``) fall in phase 1; the thread that completes a step's phase 1 decides
+        whether the next step runs, and every thread reads that one decision."""
+        n = self.np_[None]
+        dt = self.dt[None]
+        g = ti.Vector(self.gravity, dt=self.real)
+        ti.loop_config(serialize=True)
+        for q in range(2 * (kk - s0 + 1)):
+            self.ph_claim[q] = 0
+            self.ph_done[q] = 0
+            self.ph_flag[q] = 0
+        md0 = ti.cast(self.maxdisp[None], ti.f64)
+        self.stop_at[None] = kk + 1
+        if md0 > half_skin or md0 + self.mesh_motion[s0] > skin:
+            self.stop_at[None] = s0
+        for i in range(ti.static(self.nthr * 512)):
+            # (the CPU backend runs these iterations in blocks of at least 512, one block per thread)
+            if i % 512 == 0:
+                m = self.nchunk[None] // 2
+                it = s0
+                go = self.stop_at[None] > s0
+                while go and it <= kk:
+                    drift = ti.select(it < kk, 1, 0)
+                    q = 2 * (it - s0)
+                    while True:
+                        w = ti.atomic_add(self.ph_claim[q], 1)
+                        if w >= m:
+                            break
+                        if w == 0:
+                            for wi in range(self.wforce.shape[0]):
+                                self.wforce[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                                self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                        self._half_chunk(s, 2 * w, n)
+                        ti.atomic_add(self.ph_done[q], 1)
+                    while ti.atomic_add(self.ph_done[q], 0) < m:
+                        pass
+                    while True:
+                        w = ti.atomic_add(self.ph_claim[q + 1], 1)
+                        if w >= m:
+                            break
+                        self._half_chunk_finish(s, 2 * w + 1, n, it, g, dt, 1, drift)
+                        self._chunk_finish(s, (2 * w + 2) % (2 * m), n, it, g, dt, 1, drift)
+                        if ti.atomic_add(self.ph_done[q + 1], 1) == m - 1:
+                            # the last chunk of the step: every drift is done, maxdisp is final
+                            f = 1
+                            if it < kk:
+                                md = ti.cast(self.maxdisp[None], ti.f64)
+                                if md > half_skin or md + self.mesh_motion[it + 1] > skin:
+                                    f = 2
+                            ti.atomic_add(self.ph_flag[q + 1], f)
+                    f = ti.atomic_add(self.ph_flag[q + 1], 0)
+                    while f == 0:
+                        f = ti.atomic_add(self.ph_flag[q + 1], 0)
+                    if f == 2:
+                        go = False
+                    it += 1
+                if i == 0 and self.stop_at[None] > s0:
+                    self.stop_at[None] = it
+        return self.stop_at[None]
+
     @ti.func
     def _finish(self, a, s: ti.template(), sidx, g, dt, kick, drift):
         """The rest of particle ``a``'s step once its pair sums are complete: walls, body forces and
@@ -1231,17 +1315,6 @@ class Engine:
             self._kick_with(a, dt, drift, F, T)
 
     @ti.func
-    def _chunk_of(self, a, n):
-        """The chunk of the coloured pass that holds particle ``a``."""
-        nc = self.nchunk[None]
-        c = a * nc // n
-        if (c + 1) * n // nc <= a:
-            c += 1
-        if c * n // nc > a:
-            c -= 1
-        return c
-
-    @ti.func
     def _half_chunk_finish(self, s: ti.template(), c, n, sidx, g, dt, kick, drift):
         """An odd chunk of the coloured pass: each particle's pairs, then at once the rest of its step.
         Its sums are complete then: its owners lie at most ``span`` before it, in this chunk (done) or in
@@ -1251,6 +1324,14 @@ class Engine:
         for a in range(c * n // nc, (c + 1) * n // nc):
             if self.fixed[a] == 0:
                 self._half_eval(a, s)
+                self._finish(a, s, sidx, g, dt, kick, drift)
+
+    @ti.func
+    def _chunk_finish(self, s: ti.template(), c, n, sidx, g, dt, kick, drift):
+        """The rest of the step (:meth:`_finish`) for the particles of chunk ``c`` of the coloured pass."""
+        nc = self.nchunk[None]
+        for a in range(c * n // nc, (c + 1) * n // nc):
+            if self.fixed[a] == 0:
                 self._finish(a, s, sidx, g, dt, kick, drift)
 
     @ti.func

@@ -555,13 +555,15 @@ class Simulation:
                 serial = self._pick_path()
                 t_block, t_reb = _time.perf_counter(), self._rebuild_seconds
             self.step_paths["serial" if serial else "parallel"] += 1
-            if serial:
+            if serial or e.par_blocks:
+                # one launch per stretch between rebuilds: serial, or on all threads (k_multi_par)
+                kern = e.k_multi if serial else e.k_multi_par
                 if meshes:                          # (the field stays zero without moving meshes)
                     e.mesh_motion.from_numpy(mm)
                 s = 1
                 while s <= kk:
                     self._pose_index = s
-                    s = int(e.k_multi(self._store, s, kk, half_skin, float(self.skin)))
+                    s = int(kern(self._store, s, kk, half_skin, float(self.skin)))
                     if s <= kk:
                         self._pose_index = s
                         self._rebuild()

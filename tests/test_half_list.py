@@ -122,12 +122,20 @@ def test_dynamic_run_matches_the_full_list_and_carries_history_across_owners(f64
     assert np.abs(a["torque"] - b["torque"]).max() < 1e-6 * ts
 
 
-def test_serial_multi_step_path_bit_identical(f64):
-    """The serial block kernel visits the chunks in the order of the coloured pass: the same bits."""
+@pytest.mark.parametrize("par_blocks", [True, False])
+def test_serial_multi_step_path_bit_identical(f64, monkeypatch, par_blocks):
+    """The serial block kernel visits the chunks in the order of the coloured pass: the same bits as the
+    parallel path, in both of its forms (one launch per block, k_multi_par, and one k_step per step).
+    300 steps (blocks of 128) with several rebuilds: the rebuild test of every step and the early stops
+    of a block must fall on the same steps too."""
+    import taichidem.engine as engine
+    monkeypatch.setattr(engine, "PAR_BLOCKS", par_blocks)      # read when the engine is built
     snaps = []
     for serial_below in (10_000, 0):
         sim, _ = _falling(True, seed=9, serial_below=serial_below)
         assert sim.serial_steps is (serial_below > 0)
+        if serial_below == 0 and td.runtime.cpu_threads() > 1:
+            assert sim.engine.par_blocks is par_blocks
         sim.run(steps=300)
         assert sim.n_rebuilds > 1
         snaps.append(sim.snapshot())
