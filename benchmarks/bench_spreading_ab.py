@@ -91,7 +91,8 @@ def main():
         shutil.copytree(os.path.join(args.base, "taichidem"), os.path.join(tmp, "taichidem_base"))
         sys.path.insert(0, tmp)
         tdA = importlib.import_module("taichidem_base")
-        tdA.runtime._state.update(initialized=True, arch="cpu", precision=args.precision)
+        # the copy has its own runtime module: give it the same state (threads included)
+        tdA.runtime._state.update(initialized=True, arch="cpu", precision=args.precision, cpu_threads=args.threads)
         model = (lambda td: bs._model(td, "plain")) if args.scene == "blade" else (lambda td: td.models.hertz_mindlin())
         kw = {"pair_buffer": True} if args.with_pair_buffer else {}
         variants = [("A", tdA, model, kw), ("B", tdB, model, kw)]
