@@ -94,6 +94,7 @@ class Engine:
                  cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
                  mesh_bin_size: float = 1e-4, pair_buffer=None, static_walls=(), half_list=False):
         self.real = real
+        self._spacers = []
         self.N = int(capacity)
         self.model = model
         self.walls = walls                      # list of (wall object, material index)
@@ -234,15 +235,22 @@ class Engine:
         # float32 in both precisions: with a float64 atomic max in its parallel loop the f64 step kernel
         # took 14-17 ms per step at 50,000 particles on the CPU backend, with this one 9-12 ms
         # (benchmarks/results/scaling.md); the value is rounded up, so the rebuild test stays conservative
+        self._spacer()
         self.maxdisp = ti.field(ti.f32, ())
+        self._spacer()
         # per pose index of the block: bound [m] on the mesh-wall motion since the mesh candidate lists
         # were built (0 without moving meshes); the serial multi-step kernel's rebuild test reads it
         self.mesh_motion = ti.field(ti.f64, self.KB + 1)
         if self.par_blocks:
+            self._spacer()
             self.ph_claim = ti.field(ti.i32, 2 * self.KB + 2)
+            self._spacer()
             self.ph_done = ti.field(ti.i32, 2 * self.KB + 2)
+            self._spacer()
             self.ph_flag = ti.field(ti.i32, 2 * self.KB + 2)
+            self._spacer()
             self.stop_at = ti.field(ti.i32, ())
+            self._spacer()
         self.total = ti.field(ti.i32, ())
         # temporaries for the permutation
         self._vec_fields = [self.x, self.v, self.w, self.f, self.tq, self.vp, self.wp]
@@ -267,13 +275,24 @@ class Engine:
         self.wt = ti.Vector.field(3, real, (self.KB + 1, nwf))
         self.wv = ti.Vector.field(3, real, (self.KB + 1, nwf))
         self.ww = ti.Vector.field(3, real, (self.KB + 1, nwf))
+        self._spacer()
         self.wforce = ti.Vector.field(3, real, nwf)
+        self._spacer()
         self.wtorque = ti.Vector.field(3, real, nwf)
+        self._spacer()
         self.wmat = [int(mi) for _, mi in walls]
         self.dt = ti.field(real, ())
         self.meshes = [w for w in self.wall_objs if getattr(w, "kind", "") == "mesh"]
         for msh in self.meshes:
             msh._allocate(N, real, self.H, mesh_bin_size)
+
+    def _spacer(self):
+        """A 128-byte field (Taichi lays out the fields in declaration order, so it separates its
+        neighbours): the fields written by atomics from several threads at once (``maxdisp``, the wall
+        reactions, the phase counters of :meth:`k_multi_par`) get cache lines of their own, away from the
+        scalars that every contact reads (``dt``, ``np_``). Measured: 0.95-0.97x the 2-thread step of the
+        50k bed, f64 (session 10)."""
+        self._spacers.append(ti.field(ti.f64, 16))
 
     def new_store(self, capacity: int) -> NeighbourStore:
         return NeighbourStore(capacity, self.H, self.real, self.pairbuf, self.pair_torque)
@@ -1128,13 +1147,16 @@ class Engine:
         # separate half kicks (never one full kick) keep the arithmetic identical whether or not a block
         # boundary falls here, so restarts and trigger splits are bit-for-bit. F [N], T [N m]: the
         # particle's force and torque (equal to f[a], tq[a] when stored)
-        self.v[a] += 0.5 * dt * F * self.inv_m[a]
+        # (written as x = x + ..., not x += ...: inside k_multi_par's task, where ``a`` is not the loop
+        # index, Taichi compiles a += on a field to a float compare-and-swap loop; that made the 2-thread
+        # step of the 50k bed 1.4x slower, session 10)
+        self.v[a] = self.v[a] + 0.5 * dt * F * self.inv_m[a]
         if ti.static(self.rotation):
-            self.w[a] += 0.5 * dt * T * self.inv_I[a]
+            self.w[a] = self.w[a] + 0.5 * dt * T * self.inv_I[a]
         if drift:
-            self.v[a] += 0.5 * dt * F * self.inv_m[a]
+            self.v[a] = self.v[a] + 0.5 * dt * F * self.inv_m[a]
             if ti.static(self.rotation):
-                self.w[a] += 0.5 * dt * T * self.inv_I[a]
+                self.w[a] = self.w[a] + 0.5 * dt * T * self.inv_I[a]
             self._drift_with(a, dt, F, T)
 
     @ti.func
@@ -1208,7 +1230,8 @@ class Engine:
         parallel kernel per step costs more than the step). Returns the step at which a neighbour
         rebuild is needed (largest displacement above half the skin [m], or that displacement plus the
         mesh-wall motion ``mesh_motion[step]`` above the skin: the test of the per-step path), or kk + 1
-        when the block is done. Same arithmetic as :meth:`k_step`."""
+        when the block is done. Same arithmetic as :meth:`k_step`. ``s0 = kk = 0`` (with infinite
+        skins) computes and stores the forces at t = 0 without a kick."""
         n = self.np_[None]
         dt = self.dt[None]
         g = ti.Vector(self.gravity, dt=self.real)
@@ -1231,9 +1254,10 @@ class Engine:
                     for a in range(n):
                         if self.fixed[a] == 0:
                             self._particle_forces(a, s, sidx, g)
-                    for a in range(n):
-                        if self.fixed[a] == 0:
-                            self._kick(a, dt, sidx < kk)
+                    if sidx > 0:                # (step 0: the forces at t = 0 only)
+                        for a in range(n):
+                            if self.fixed[a] == 0:
+                                self._kick(a, dt, sidx < kk)
         return stop
 
     @ti.kernel
@@ -1259,45 +1283,62 @@ class Engine:
         if md0 > half_skin or md0 + self.mesh_motion[s0] > skin:
             self.stop_at[None] = s0
         for i in range(ti.static(self.nthr * 512)):
-            # (the CPU backend runs these iterations in blocks of at least 512, one block per thread)
+            # iteration 512 t starts task t; which pool thread runs which task (and when) does not
+            # matter, since the chunks are claimed
             if i % 512 == 0:
                 m = self.nchunk[None] // 2
                 it = s0
                 go = self.stop_at[None] > s0
                 while go and it <= kk:
                     drift = ti.select(it < kk, 1, 0)
-                    q = 2 * (it - s0)
-                    while True:
-                        w = ti.atomic_add(self.ph_claim[q], 1)
-                        if w >= m:
-                            break
-                        if w == 0:
-                            for wi in range(self.wforce.shape[0]):
-                                self.wforce[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-                                self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-                        self._half_chunk(s, 2 * w, n)
-                        ti.atomic_add(self.ph_done[q], 1)
-                    while ti.atomic_add(self.ph_done[q], 0) < m:
-                        pass
-                    while True:
-                        w = ti.atomic_add(self.ph_claim[q + 1], 1)
-                        if w >= m:
-                            break
-                        self._half_chunk_finish(s, 2 * w + 1, n, it, g, dt, 1, drift)
-                        self._chunk_finish(s, (2 * w + 2) % (2 * m), n, it, g, dt, 1, drift)
-                        if ti.atomic_add(self.ph_done[q + 1], 1) == m - 1:
-                            # the last chunk of the step: every drift is done, maxdisp is final
-                            f = 1
-                            if it < kk:
-                                md = ti.cast(self.maxdisp[None], ti.f64)
-                                if md > half_skin or md + self.mesh_motion[it + 1] > skin:
-                                    f = 2
-                            ti.atomic_add(self.ph_flag[q + 1], f)
-                    f = ti.atomic_add(self.ph_flag[q + 1], 0)
-                    while f == 0:
-                        f = ti.atomic_add(self.ph_flag[q + 1], 0)
-                    if f == 2:
-                        go = False
+                    # phase 0: the even chunks' pairs; phase 1: each odd chunk's pairs and the rest of
+                    # its particles' steps, then the rest of the steps of the even chunk after it. One
+                    # runtime loop for both phases, so that the pair and wall laws are compiled once
+                    for ph in range(2):
+                        q = 2 * (it - s0) + ph
+                        while True:
+                            w = ti.atomic_add(self.ph_claim[q], 1)
+                            if w >= m:
+                                break
+                            if ph == 0 and w == 0:
+                                for wi in range(self.wforce.shape[0]):
+                                    self.wforce[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                                    self.wtorque[wi] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
+                            c = 2 * w + ph
+                            lo1 = c * n // (2 * m)
+                            len1 = (c + 1) * n // (2 * m) - lo1
+                            lo2, len2 = 0, 0
+                            if ph == 1:
+                                c2 = (c + 1) % (2 * m)
+                                lo2 = c2 * n // (2 * m)
+                                len2 = (c2 + 1) * n // (2 * m) - lo2
+                            for jj in range(len1 + len2):
+                                a = lo1 + jj
+                                if jj >= len1:
+                                    a = lo2 + jj - len1
+                                if self.fixed[a] == 0:
+                                    if jj < len1:
+                                        self._half_eval(a, s)
+                                    if ph == 1:
+                                        self._finish(a, s, it, g, dt, 1, drift)
+                            d = ti.atomic_add(self.ph_done[q], 1)
+                            if ph == 1 and d == m - 1:
+                                # the last chunk of the step: every drift is done, maxdisp is final
+                                f = 1
+                                if it < kk:
+                                    md = ti.cast(self.maxdisp[None], ti.f64)
+                                    if md > half_skin or md + self.mesh_motion[it + 1] > skin:
+                                        f = 2
+                                ti.atomic_add(self.ph_flag[q], f)
+                        if ph == 0:
+                            while ti.atomic_add(self.ph_done[q], 0) < m:
+                                pass
+                        else:
+                            f = ti.atomic_add(self.ph_flag[q], 0)
+                            while f == 0:
+                                f = ti.atomic_add(self.ph_flag[q], 0)
+                            if f == 2:
+                                go = False
                     it += 1
                 if i == 0 and self.stop_at[None] > s0:
                     self.stop_at[None] = it

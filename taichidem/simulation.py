@@ -213,7 +213,12 @@ class Simulation:
         self._set_poses(np.array([0.0]))
         self._rebuild_seconds = 0.0                    # wall time spent in neighbour rebuilds [s]
         self._rebuild(initial=True)
-        self.engine.k_step(self._store, 0, 0, False)   # forces at t = 0
+        # forces at t = 0; on the CPU with the block kernel, so that a run that never takes the per-step
+        # path never compiles k_step
+        if runtime.arch_name() == "cpu":
+            self.engine.k_multi(self._store, 0, 0, math.inf, math.inf)
+        else:
+            self.engine.k_step(self._store, 0, 0, False)
         self.wall_time = 0.0
         #: run whole blocks of steps in one serial kernel launch on the CPU below ``serial_below``
         #: particles (default 1500, where per-step launches dominate small scenes, and every size on one
