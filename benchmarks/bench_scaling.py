@@ -119,7 +119,12 @@ def td_child(args):
     t0 = time.perf_counter()
     kw = {} if args.pair_buffer == "auto" else {"pair_buffer": args.pair_buffer == "on"}
     sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=bt.DT, **kw)
-    sim.run(steps=args.warmup)
+    # with several threads the default path choice tries both block kernels in its first six blocks
+    # (simulation.PathChooser): warm up through them, so that the timed steps show the settled choice
+    warm = args.warmup
+    if getattr(sim, "_auto_path", False):
+        warm = max(warm, 7 * sim.engine.KB)
+    sim.run(steps=warm)
     import taichi as ti
     ti.sync()
     t_setup = time.perf_counter() - t0
@@ -134,7 +139,7 @@ def td_child(args):
            "precision": args.precision, "threads": args.threads, "n": n,
            "periodic_xy": per, "steps": args.steps, "wall_s": wall, "cpu_s": cpu, "cpu_over_wall": cpu / wall,
            "particle_steps_per_s": n * args.steps / wall, "particle_steps_per_cpu_s": n * args.steps / cpu,
-           "us_per_step": 1e6 * wall / args.steps, "setup_and_warmup_s": t_setup,
+           "us_per_step": 1e6 * wall / args.steps, "setup_and_warmup_s": t_setup, "warmup_steps": warm,
            "rebuilds_timed": sim.n_rebuilds - nb0, "serial_steps": bool(sim.serial_steps),
            "step_paths": dict(getattr(sim, "step_paths", {})),
            "contacts_per_particle": 2.0 * float(np.count_nonzero(s["contact_touching"])) / n,

@@ -315,12 +315,16 @@ def td_child(args):
         reb["n"] += 1
         return out
     sim._rebuild = timed_rebuild
-    sim.run(steps=1)                                 # compiles the step kernels
+    # compile the step kernels: with several threads the first blocks alternate between the serial
+    # and the parallel block kernels (simulation.PathChooser), so two one-step runs compile both
+    n_warm = 2 if args.threads > 1 else 1
+    for _ in range(n_warm):
+        sim.run(steps=1)
     build_s = time.perf_counter() - t_build
     reb0 = dict(reb)
     la0 = os.getloadavg()
     t0, c0 = time.perf_counter(), time.process_time()
-    sim.run(steps=steps - 1)
+    sim.run(steps=steps - n_warm)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     la1 = os.getloadavg()
     s = sim.snapshot()
@@ -329,7 +333,7 @@ def td_child(args):
     res = {"code": "taichidem", "scene": args.scene, "variant": args.variant, "threads": args.threads,
            "half_list": bool(sim.engine.half),
            "n0": int(len(r)), "n_final": int(sim.n_particles), "n_removed": int(sim.n_removed),
-           "steps": steps, "timed_steps": steps - 1, "dt": sim.dt, "wall_s": wall, "cpu_s": cpu,
+           "steps": steps, "timed_steps": steps - n_warm, "dt": sim.dt, "wall_s": wall, "cpu_s": cpu,
            "build_and_compile_s": build_s, "rebuilds": reb["n"] - reb0["n"], "rebuild_s": reb["s"] - reb0["s"],
            "loadavg_start": la0, "loadavg_end": la1, "final_file": fin,
            "kinetic_energy_J": float(sim.kinetic_energy()),

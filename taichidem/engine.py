@@ -155,6 +155,11 @@ class Engine:
         # a non-periodic z axis of >= 3 cells: scan the three cells of a column as one range
         self.z_column = bool(Z_COLUMN) and (not self.periodic[2]) and nc[2] >= 3
         self.z_offs = [0] if self.z_column else offs[2]
+        # the cell order: z innermost (the z-column ranges), then ax1, then ax0 outermost. The coloured
+        # half-list pass cuts the particle order into chunks along ax0, so ax0 is where the work should
+        # be even: a scene periodic in y only (a spreading strip: recoater and heap move along x) has
+        # y outermost, so that every chunk holds its share of the heap; otherwise x
+        self.ax0, self.ax1 = (1, 0) if (self.periodic[1] and not self.periodic[0]) else (0, 1)
         self.C = contact_type(real)
         self.KB = int(pose_block)
         N, v3 = self.N, ti.types.vector(3, real)
@@ -218,9 +223,10 @@ class Engine:
         one = runtime.cpu_threads() == 1
         ha = HALF_ATOMICS
         self.half_atomic = bool((not cpu) if ha is None else ha)
-        # at most this many chunks (two per thread, at least four, so that one and two threads add in the
-        # same order)
-        self.cmax = 2 * max(2, runtime.cpu_threads() if cpu else 1)
+        # at most this many chunks (four per thread, at least eight, so that one and two threads add in
+        # the same order): k_multi_par's threads claim them one by one, so more chunks even out the
+        # work (a spreading heap: 0.6-0.85x the 2-thread step of four chunks, session 10)
+        self.cmax = 2 * max(4, 2 * runtime.cpu_threads() if cpu else 1)
         self.serial_heavy = bool(cpu and one)
         # several CPU threads and the coloured half list: blocks of steps run in one launch of
         # k_multi_par, the threads meeting at spin barriers (one launch and no hand-over to the pool per
@@ -334,7 +340,7 @@ class Engine:
 
     @ti.func
     def cell_id(self, c):
-        return (c[0] * self.nc[1] + c[1]) * self.nc[2] + c[2]
+        return (c[ti.static(self.ax0)] * self.nc[ti.static(self.ax1)] + c[ti.static(self.ax1)]) * self.nc[2] + c[2]
 
     # ------------------------------------------------------------------ rebuild kernels
     @ti.kernel
@@ -567,21 +573,27 @@ class Engine:
             base, nown, olo, no = self._fill_begin(a)
         c0 = a * ti.static(self.nb_cache)
         c, out = self.cell_coords(xa)
-        # the cells in the order x outer, z inner (the order of the rows). Counting (a light body): x in
-        # a runtime loop, y and z unrolled. Filling: all cells in one runtime loop, so that the body with
-        # its history search is compiled once, not once per cell (9-27 copies took most of the suite's
-        # compile time, 47 s for one k_fill)
-        lx, ly, lz = ti.static(len(self.offs[0]), len(self.offs[1]), len(self.z_offs))
+        # the cells in the cell order, ax0 outer, z inner (the order of the rows). Counting (a light
+        # body): ax0 in a runtime loop, ax1 and z unrolled. Filling: all cells in one runtime loop, so that
+        # the body with its history search is compiled once, not once per cell (9-27 copies took most of
+        # the suite's compile time, 47 s for one k_fill)
+        A0, A1 = ti.static(self.ax0, self.ax1)
+        l0, l1, lz = ti.static(len(self.offs[A0]), len(self.offs[A1]), len(self.z_offs))
         if ti.static(fill):
-            for k in range(lx * ly * lz):
-                q = c + ti.Vector([self.offs[0][0] + k // (ly * lz), self.offs[1][0] + (k // lz) % ly,
-                                   self.z_offs[0] + k % lz])
+            for k in range(l0 * l1 * lz):
+                q = c
+                q[A0] += self.offs[A0][0] + k // (l1 * lz)
+                q[A1] += self.offs[A1][0] + (k // lz) % l1
+                q[2] += self.z_offs[0] + k % lz
                 st = self._scan_cell(a, s, fill, q, c, xa, ra, n, dmax, clip, base, nown, olo, no, c0, st)
         else:
-            for kx in range(lx):
-                for oy in ti.static(self.offs[1]):
+            for k0 in range(l0):
+                for o1 in ti.static(self.offs[A1]):
                     for oz in ti.static(self.z_offs):
-                        q = c + ti.Vector([self.offs[0][0] + kx, oy, oz])
+                        q = c
+                        q[A0] += self.offs[A0][0] + k0
+                        q[A1] += o1
+                        q[2] += oz
                         st = self._scan_cell(a, s, fill, q, c, xa, ra, n, dmax, clip, base, nown, olo, no, c0, st)
         return st[0], st[1]
 
@@ -602,7 +614,7 @@ class Engine:
         if ti.static(self.z_column):
             # the cells z-1, z, z+1 of a column are consecutive in the cell order: one range
             # (the same partners in the same order as three cells; oz = 0, so ok is x and y)
-            col = (q[0] * self.nc[1] + q[1]) * self.nc[2]
+            col = (q[ti.static(self.ax0)] * self.nc[ti.static(self.ax1)] + q[ti.static(self.ax1)]) * self.nc[2]
             b0 = self.cell_start[col + ti.max(c[2] - 1, 0)]
             b1 = self.cell_start[col + ti.min(c[2] + 1, self.nc[2] - 1) + 1]
         else:

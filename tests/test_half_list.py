@@ -79,8 +79,10 @@ def test_static_forces_equal_brute_force(f64):
     assert e.half and not e.pairbuf
     # every pair once: half the entries of the full list built from the same state
     assert 2 * int(e.total[None]) == int(_sim(x, r, half_list=False).engine.total[None])
-    # the coloured pass ran in four chunks (two per colour: the parallel path, not the fallback)
-    assert int(e.nchunk[None]) == 4 and int(e.span[None]) <= sim.n_particles // 4
+    # the coloured pass ran in at least four chunks (two or more per colour: the parallel path, not the
+    # fallback), each at least span long
+    nc = int(e.nchunk[None])
+    assert nc >= 4 and nc % 2 == 0 and int(e.span[None]) <= sim.n_particles // nc
     s = sim.snapshot()
     np.testing.assert_allclose(s["force"], Fref, rtol=0, atol=1e-11 * fscale)
     assert np.abs(s["torque"]).max() == 0.0
@@ -160,7 +162,8 @@ _THREADS = textwrap.dedent("""
 
 
 def test_one_and_two_threads_give_the_same_bits():
-    """At least four chunks with one thread too, visited in the same order: the sums are the same."""
+    """The same chunk count with one thread as with two (at least eight allowed), visited in the same
+    order: the sums are the same."""
     res = []
     for threads in (1, 2):
         code = _THREADS.format(tests=os.path.dirname(__file__), threads=threads)
@@ -168,7 +171,7 @@ def test_one_and_two_threads_give_the_same_bits():
         assert p.returncode == 0, p.stderr[-3000:]
         line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT")][-1]
         res.append(json.loads(line[6:]))
-    assert res[0]["nchunk"] == res[1]["nchunk"] == 4
+    assert res[0]["nchunk"] == res[1]["nchunk"] >= 4
     assert res[0]["rebuilds"] > 1
     for k in ("position", "angular_velocity", "force"):
         assert res[0][k] == res[1][k], k
