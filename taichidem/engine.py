@@ -614,7 +614,9 @@ class Engine:
         if ti.static(self.z_column):
             # the cells z-1, z, z+1 of a column are consecutive in the cell order: one range
             # (the same partners in the same order as three cells; oz = 0, so ok is x and y)
-            col = (q[ti.static(self.ax0)] * self.nc[ti.static(self.ax1)] + q[ti.static(self.ax1)]) * self.nc[2]
+            qc = q
+            qc[2] = 0
+            col = self.cell_id(qc)
             b0 = self.cell_start[col + ti.max(c[2] - 1, 0)]
             b1 = self.cell_start[col + ti.min(c[2] + 1, self.nc[2] - 1) + 1]
         else:

@@ -37,8 +37,9 @@ def _rotation_change_norm(R, R0) -> float:
 
 
 class PathChooser:
-    """Chooses, block by block, between the serial block kernel (``True``) and the parallel per-step
-    kernels (``False``) on a multi-threaded CPU; pure bookkeeping of measured seconds per step.
+    """Chooses, block by block, between the serial block kernel (``True``) and the parallel path
+    (``False``: the parallel block kernel ``Engine.k_multi_par`` with the half list, else one parallel
+    ``k_step`` per step) on a multi-threaded CPU; pure bookkeeping of measured seconds per step.
 
     The first six blocks alternate (the first run of each path may compile and is not counted). Then the
     faster path runs, judged by the best of its last three blocks (the noise of a shared machine only
@@ -230,9 +231,10 @@ class Simulation:
             serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
         self.serial_steps = (runtime.arch_name() == "cpu" and n < serial_below)
         #: with several CPU threads and the default ``serial_below``, larger scenes pick, block by block,
-        #: whichever of the parallel per-step kernels and the serial block kernel is faster (they are
-        #: bit-identical, so only the run time depends on it): dense phases favour the parallel kernels,
-        #: sparse ones (spreading, few contacts) the serial one. ``step_paths`` counts the blocks of each.
+        #: whichever of the parallel path (k_multi_par, or per-step k_step without the half list) and the
+        #: serial block kernel is faster (they are bit-identical, so only the run time depends on it):
+        #: dense phases favour the parallel one, light ones (a thinning spreading heap) may favour the
+        #: serial one. ``step_paths`` counts the blocks of each.
         self._auto_path = auto and runtime.arch_name() == "cpu" and not self.serial_steps
         self._paths = PathChooser()                  # seconds per step of recent blocks, rebuilds excluded
         self.step_paths = {"serial": 0, "parallel": 0}
@@ -541,8 +543,8 @@ class Simulation:
             e.k_sync_hist(self._store)
 
     def _pick_path(self) -> bool:
-        """Serial block kernel (True) or parallel per-step kernels (False) for the next block, in auto
-        mode (:class:`PathChooser`)."""
+        """Serial block kernel (True) or the parallel path (False) for the next block, in auto mode
+        (:class:`PathChooser`)."""
         return self._paths.choose(int(self.engine.np_[None]))
 
     def _advance(self, k: int):
