@@ -118,17 +118,39 @@ def test_live_drops_instead_of_blocking():
 
 
 # ---------------------------------------------------------------------- replay in a real browser
-def _screenshot(url, out):
-    d = tempfile.mkdtemp(prefix="chromium-")
-    try:
-        subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                        f"--user-data-dir={d}", "--window-size=1024,768", "--virtual-time-budget=8000",
-                        f"--screenshot={out}", url], capture_output=True, timeout=120)
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
-    from PIL import Image
-    return np.asarray(Image.open(out).convert("RGB"), np.float64)
+def _screenshot(url, out, tries=3, timeout=60):
+    """One headless-Chromium screenshot of ``url``.
+
+    Chromium (Debian 12x) now and then hangs after a screenshot on a loaded 2-core CI machine (seen once
+    in CI: the first shot took seconds, the second never returned in 120 s). Each try therefore runs in
+    its own process group with a 60 s limit (a normal shot takes 3-10 s here), and a hung try is killed
+    with its whole group (GPU/renderer children included) and retried with a fresh profile."""
+    import signal
+    last = None
+    for _ in range(tries):
+        d = tempfile.mkdtemp(prefix="chromium-")
+        if os.path.exists(out):
+            os.remove(out)
+        p = subprocess.Popen([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                              "--no-first-run", "--disable-background-networking", "--disable-component-update",
+                              "--disable-sync", "--disable-dev-shm-usage", f"--user-data-dir={d}",
+                              "--window-size=1024,768", "--virtual-time-budget=8000", f"--screenshot={out}", url],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired as e:
+            last = e
+        finally:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)      # the group: renderer and GPU children too
+            except ProcessLookupError:
+                pass
+            p.wait()
+            shutil.rmtree(d, ignore_errors=True)
+        if os.path.exists(out) and os.path.getsize(out) > 0:
+            from PIL import Image
+            return np.asarray(Image.open(out).convert("RGB"), np.float64)
+    raise AssertionError(f"chromium gave no screenshot of {url} in {tries} tries of {timeout} s ({last!r})")
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install -y chromium)")
