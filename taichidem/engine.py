@@ -76,6 +76,12 @@ HALF_ATOMICS = None
 #: of steps in one launch each (``Engine.k_multi_par``), ``False`` launches ``k_step`` once per step
 #: (tests compare the two)
 PAR_BLOCKS = True
+#: Neighbour rebuild on several CPU threads (with ``PAR_BLOCKS``): ``None`` (default) runs the whole
+#: rebuild (save, sort, permutation, count, fill, span) in one launch of ``Engine.k_rebuild_par`` at
+#: ``FUSED_REBUILD_MIN`` particles and more, the threads meeting at spin barriers between its phases;
+#: ``True``/``False`` force it on/off (tests). Same lists, same permutation, bit for bit.
+FUSED_REBUILD = None
+FUSED_REBUILD_MIN = 4000
 SCAN_BLOCK = 1024
 #: CPU backend, several threads: the light loops (copies, the kick) run serialised below this capacity
 #: [particles] (a parallel loop costs ~0.1-0.2 ms to hand over; a light loop takes ~2-15 ns a particle)
@@ -258,6 +264,20 @@ class Engine:
             self.stop_at = ti.field(ti.i32, ())
             self._spacer()
         self.total = ti.field(ti.i32, ())
+        # one-launch rebuild (k_rebuild_par): per phase the blocks claimed and done; ok = 0 when the
+        # rows outgrow the store (the fill is left to k_fill on a larger one); keep = particles kept
+        fr = FUSED_REBUILD
+        self.fused_rebuild = bool(self.par_blocks and not self.pairbuf
+                                  and (self.N >= FUSED_REBUILD_MIN if fr is None else fr))
+        if self.fused_rebuild:
+            self._spacer()
+            self.rb_claim = ti.field(ti.i32, self.RB_PHASES)
+            self._spacer()
+            self.rb_done = ti.field(ti.i32, self.RB_PHASES)
+            self._spacer()
+            self.rb_ok = ti.field(ti.i32, ())
+            self.rb_keep = ti.field(ti.i32, ())
+            self._spacer()
         # temporaries for the permutation
         self._vec_fields = [self.x, self.v, self.w, self.f, self.tq, self.vp, self.wp]
         self._real_fields = [self.r, self.m, self.inv_m, self.inv_I]
@@ -343,26 +363,36 @@ class Engine:
         return (c[ti.static(self.ax0)] * self.nc[ti.static(self.ax1)] + c[ti.static(self.ax1)]) * self.nc[2] + c[2]
 
     # ------------------------------------------------------------------ rebuild kernels
+    @ti.func
+    def _save_old_start(self, a, nb):
+        """Row start ``a`` (0..max(n, n_built)) of the last build, for the history search of the fill."""
+        if a <= nb:
+            self.nb_start_old[a] = self.nb_start[a]
+        else:
+            self.nb_start_old[a] = self.nb_start[nb]
+
+    @ti.func
+    def _save_old_entry(self, s: ti.template(), k):
+        """Entry ``k`` of the last build kept for the fill: partner id, act and (if set) history. An entry
+        with act = 0 holds a zero history (it is cleared on leaving contact, and every entry is written
+        with act = 1): only the others' histories need copying (few, in a sparse scene)."""
+        s.pid_old[k] = s.pid[k]
+        ak = s.act[k]
+        s.act_old[k] = ak
+        if ti.static(self.has_history):
+            if ak != 0:
+                s.hist_old[k] = s.hist[k]
+
     @ti.kernel
     def k_save_old(self, s: ti.template()):
         n = self.np_[None]
         nb = self.n_built[None]
         ti.loop_config(serialize=self.serial_light)
-        for a in range(nb + 1):
-            self.nb_start_old[a] = self.nb_start[a]
-        ti.loop_config(serialize=self.serial_light)
-        for a in range(nb + 1, n + 1):
-            self.nb_start_old[a] = self.nb_start[nb]
-        # an entry with act = 0 holds a zero history (it is cleared on leaving contact, and every entry
-        # is written with act = 1): only the others' histories need copying (few, in a sparse scene)
+        for a in range(ti.max(n, nb) + 1):
+            self._save_old_start(a, nb)
         ti.loop_config(serialize=self.serial_light)
         for k in range(self.nb_start[nb]):
-            s.pid_old[k] = s.pid[k]
-            ak = s.act[k]
-            s.act_old[k] = ak
-            if ti.static(self.has_history):
-                if ak != 0:
-                    s.hist_old[k] = s.hist[k]
+            self._save_old_entry(s, k)
 
     @ti.func
     def _xscan(self, arr: ti.template(), m):
@@ -387,6 +417,28 @@ class Engine:
             arr[i] += self.scan_blk[i // B]
         return tot
 
+    @ti.func
+    def _cell_assign(self, a):
+        c, out = self.cell_coords(self.x[a])
+        self.cell[a] = self.NC if out else self.cell_id(c)
+
+    @ti.func
+    def _count_sort(self, n):
+        """Serial counting sort of particles 0..n-1 by ``cell`` into ``perm`` (``cell_start`` zeroed
+        before): within a cell the particles keep their index order. Call it from a serial context."""
+        for a in range(n):
+            self.cell_start[self.cell[a]] += 1
+        acc = 0
+        for c in range(self.NC + 1):
+            cnt = self.cell_start[c]
+            self.cell_start[c] = acc
+            self.cell_cur[c] = acc
+            acc += cnt
+        for a in range(n):
+            c = self.cell[a]
+            self.perm[self.cell_cur[c]] = a
+            self.cell_cur[c] += 1
+
     @ti.kernel
     def k_sort(self) -> ti.i32:
         n = self.np_[None]
@@ -395,8 +447,7 @@ class Engine:
             self.cell_start[c] = 0
         ti.loop_config(serialize=self.serial_light)
         for a in range(n):
-            c, out = self.cell_coords(self.x[a])
-            self.cell[a] = self.NC if out else self.cell_id(c)
+            self._cell_assign(a)
         if ti.static(self.parallel_rebuild):
             for a in range(n):
                 ti.atomic_add(self.cell_start[self.cell[a]], 1)
@@ -423,57 +474,57 @@ class Engine:
                     self.perm[j + 1] = v
         else:
             ti.loop_config(serialize=True)
-            for a in range(n):
-                self.cell_start[self.cell[a]] += 1
-            acc = 0
-            ti.loop_config(serialize=True)
-            for c in range(self.NC + 1):
-                cnt = self.cell_start[c]
-                self.cell_start[c] = acc
-                self.cell_cur[c] = acc
-                acc += cnt
-            ti.loop_config(serialize=True)
-            for a in range(n):
-                c = self.cell[a]
-                self.perm[self.cell_cur[c]] = a
-                self.cell_cur[c] += 1
+            for _ in range(1):
+                self._count_sort(n)
         return self.cell_start[self.NC]
+
+    @ti.func
+    def _permute_out(self, a):
+        """First half of the permutation: particle ``perm[a]``'s state (walls' and meshes' histories
+        included) into the temporaries at ``a``."""
+        p = self.perm[a]
+        for q in ti.static(range(len(self._vec_fields))):
+            self._vec_tmp[q][a] = self._vec_fields[q][p]
+        for q in ti.static(range(len(self._real_fields))):
+            self._real_tmp[q][a] = self._real_fields[q][p]
+        for q in ti.static(range(len(self._int_fields))):
+            self._int_tmp[q][a] = self._int_fields[q][p]
+        for k in range(self.n_wslots):
+            self.whist_tmp[a, k] = self.whist[p, k]
+        for msh in ti.static(self.meshes):
+            msh.cnt_old[a] = msh.cnt[p]
+            for k in range(msh.cnt[p]):
+                msh.cand_old[a, k] = msh.cand[p, k]
+                msh.hist_old[a, k] = msh.hist[p, k]
+
+    @ti.func
+    def _permute_back(self, a):
+        """Second half of the permutation: the temporaries at ``a`` back into the state, and the
+        reference position of the displacement test."""
+        for msh in ti.static(self.meshes):
+            msh.cnt[a] = msh.cnt_old[a]
+            for k in range(msh.cnt_old[a]):
+                msh.cand[a, k] = msh.cand_old[a, k]
+                msh.hist[a, k] = msh.hist_old[a, k]
+        for q in ti.static(range(len(self._vec_fields))):
+            self._vec_fields[q][a] = self._vec_tmp[q][a]
+        for q in ti.static(range(len(self._real_fields))):
+            self._real_fields[q][a] = self._real_tmp[q][a]
+        for q in ti.static(range(len(self._int_fields))):
+            self._int_fields[q][a] = self._int_tmp[q][a]
+        for k in range(self.n_wslots):
+            self.whist[a, k] = self.whist_tmp[a, k]
+        self.x_ref[a] = self.x[a]
 
     @ti.kernel
     def k_permute(self):
         n = self.np_[None]
         ti.loop_config(serialize=self.serial_heavy)
         for a in range(n):
-            p = self.perm[a]
-            for q in ti.static(range(len(self._vec_fields))):
-                self._vec_tmp[q][a] = self._vec_fields[q][p]
-            for q in ti.static(range(len(self._real_fields))):
-                self._real_tmp[q][a] = self._real_fields[q][p]
-            for q in ti.static(range(len(self._int_fields))):
-                self._int_tmp[q][a] = self._int_fields[q][p]
-            for k in range(self.n_wslots):
-                self.whist_tmp[a, k] = self.whist[p, k]
-            for msh in ti.static(self.meshes):
-                msh.cnt_old[a] = msh.cnt[p]
-                for k in range(msh.cnt[p]):
-                    msh.cand_old[a, k] = msh.cand[p, k]
-                    msh.hist_old[a, k] = msh.hist[p, k]
+            self._permute_out(a)
         ti.loop_config(serialize=self.serial_heavy)
         for a in range(n):
-            for msh in ti.static(self.meshes):
-                msh.cnt[a] = msh.cnt_old[a]
-                for k in range(msh.cnt_old[a]):
-                    msh.cand[a, k] = msh.cand_old[a, k]
-                    msh.hist[a, k] = msh.hist_old[a, k]
-            for q in ti.static(range(len(self._vec_fields))):
-                self._vec_fields[q][a] = self._vec_tmp[q][a]
-            for q in ti.static(range(len(self._real_fields))):
-                self._real_fields[q][a] = self._real_tmp[q][a]
-            for q in ti.static(range(len(self._int_fields))):
-                self._int_fields[q][a] = self._int_tmp[q][a]
-            for k in range(self.n_wslots):
-                self.whist[a, k] = self.whist_tmp[a, k]
-            self.x_ref[a] = self.x[a]
+            self._permute_back(a)
 
     @ti.func
     def _owns(self, a, b):
@@ -673,6 +724,25 @@ class Engine:
                                                 hint_own, hint_oth)
             cown += own
 
+    @ti.func
+    def _count_row(self, a, s: ti.template()):
+        cnt, cown = 0, 0
+        if self.fixed[a] == 0:
+            cnt, cown = self._scan_cells(a, s, False)
+        self.nb_cnt[a] = cnt
+        self.nb_own[a] = cown
+
+    @ti.func
+    def _rows_serial(self, n):
+        """Serial prefix sum of the row lengths into ``nb_start`` (call it from a serial context)."""
+        acc = 0
+        for a in range(n):
+            self.nb_start[a] = acc
+            acc += self.nb_cnt[a]
+        self.nb_start[n] = acc
+        self.total[None] = acc
+        return acc
+
     @ti.kernel
     def k_count(self, s: ti.template()) -> ti.i32:
         n = self.np_[None]
@@ -683,37 +753,51 @@ class Engine:
                 self.n_rowless[None] += 1
         ti.loop_config(serialize=self.serial_heavy)
         for a in range(n):
-            cnt, cown = 0, 0
-            if self.fixed[a] == 0:
-                cnt, cown = self._scan_cells(a, s, False)
-            self.nb_cnt[a] = cnt
-            self.nb_own[a] = cown
+            self._count_row(a, s)
         acc = 0
         if ti.static(self.parallel_rebuild):
             for a in range(n):
                 self.nb_start[a] = self.nb_cnt[a]
             acc = self._xscan(self.nb_start, n)
+            self.nb_start[n] = acc
+            self.total[None] = acc
         else:
             ti.loop_config(serialize=True)
-            for a in range(n):
-                self.nb_start[a] = acc
-                acc += self.nb_cnt[a]
-        self.nb_start[n] = acc
-        self.total[None] = acc
+            for _ in range(1):
+                acc = self._rows_serial(n)
         return acc
+
+    @ti.func
+    def _fill_row(self, a, s: ti.template()):
+        if self.fixed[a] == 0:
+            if self.nb_cnt[a] <= ti.static(self.nb_cache):
+                self._fill_cached(a, s)
+            else:
+                self._scan_cells(a, s, True)
 
     @ti.kernel
     def k_fill(self, s: ti.template()):
         n = self.np_[None]
         ti.loop_config(serialize=self.serial_heavy)
         for a in range(n):
-            if self.fixed[a] == 0:
-                if self.nb_cnt[a] <= ti.static(self.nb_cache):
-                    self._fill_cached(a, s)
-                else:
-                    self._scan_cells(a, s, True)
+            self._fill_row(a, s)
         self.n_built[None] = n
         self.maxdisp[None] = ti.cast(0.0, ti.f32)
+
+    @ti.func
+    def _span_row(self, a, s: ti.template(), n):
+        """Half list: row ``a``'s largest cyclic forward distance to a partner with a row, folded into
+        ``span`` (reset before)."""
+        m = 0
+        for k in range(self.nb_start[a], self.nb_start[a + 1]):
+            b = s.j[k]
+            if self.fixed[b] == 0:
+                d = b - a
+                if d < 0:
+                    d += n
+                m = ti.max(m, d)
+        if m > self.span[None]:
+            ti.atomic_max(self.span[None], m)
 
     @ti.kernel
     def _k_span(self, s: ti.template()) -> ti.i32:
@@ -721,17 +805,107 @@ class Engine:
         self.span[None] = 0
         ti.loop_config(serialize=self.serial_light)
         for a in range(n):
-            m = 0
-            for k in range(self.nb_start[a], self.nb_start[a + 1]):
-                b = s.j[k]
-                if self.fixed[b] == 0:
-                    d = b - a
-                    if d < 0:
-                        d += n
-                    m = ti.max(m, d)
-            if m > self.span[None]:
-                ti.atomic_max(self.span[None], m)
+            self._span_row(a, s, n)
         return self.span[None]
+
+    RB_PHASES = 10
+    RB_BLOCK = 256
+
+    @ti.kernel
+    def k_rebuild_par(self, s: ti.template()) -> ti.i32:
+        """The neighbour rebuild (:meth:`k_save_old`, :meth:`k_sort`, :meth:`k_permute`, the removal
+        of the particles outside the box, :meth:`k_count`, :meth:`k_fill`, :meth:`k_span`) in one launch
+        on several CPU threads, with the same results bit for bit. The CPU backend hands every parallel
+        loop to its pool, and on a virtual machine a pool thread idle for a millisecond takes about as
+        long again to wake (measured here: a 20,000-particle count, 2.9 ms back to back, 4 ms after
+        5 ms idle; 1 thread 4.2 ms), so eight loops per rebuild gained nothing. Here one task per
+        thread runs ten phases; a phase's blocks of ``RB_BLOCK`` items are claimed with an atomic
+        counter and the threads spin until all are done (a late or absent thread only leaves more blocks
+        to the others). The serial phases (counting sort, prefix sums) are one block. Returns 1, or 0
+        when the rows outgrow the store: then the fill and the span are left undone (the caller
+        continues with a larger store, as after :meth:`k_count`)."""
+        ti.loop_config(serialize=True)
+        for q in range(ti.static(self.RB_PHASES)):
+            self.rb_claim[q] = 0
+            self.rb_done[q] = 0
+        self.rb_ok[None] = 1
+        # read once here, not per phase: a thread that the pool starts late must size every phase as
+        # the others did, and phase 6 rewrites nb_start
+        n0 = self.np_[None]
+        nb = self.n_built[None]
+        la = ti.max(n0, nb) + 1                # phase 0: row starts, old entries, cells, particles
+        le = self.nb_start[nb]
+        B = ti.static(self.RB_BLOCK)
+        for i in range(ti.static(self.nthr * 512)):
+            if i % 512 == 0:
+                for ph in ti.static(range(self.RB_PHASES)):
+                    n = self.np_[None]                 # final after phase 4 (read by phases 5-9 only)
+                    items = 1                          # serial phases: one block
+                    if ti.static(ph == 0):
+                        items = la + le + self.NC + 1 + n0
+                    if ti.static(ph in (2, 3)):
+                        items = n0
+                    if ti.static(ph in (5, 7, 8)):
+                        items = n
+                    if ti.static(ph >= 7):
+                        if self.rb_ok[None] == 0:
+                            items = 0
+                    nblk = items
+                    if ti.static(ph in (0, 2, 3, 5, 7, 8)):
+                        nblk = (items + B - 1) // B
+                    while True:
+                        w = ti.atomic_add(self.rb_claim[ph], 1)
+                        if w >= nblk:
+                            break
+                        if ti.static(ph in (1, 4, 6, 9)):
+                            if ti.static(ph == 1):
+                                self._count_sort(n0)
+                                self.rb_keep[None] = self.cell_start[self.NC]
+                            if ti.static(ph == 4):
+                                self.np_[None] = self.rb_keep[None]
+                                nr = 0
+                                for a in range(self.rb_keep[None]):
+                                    if self.fixed[a] != 0:
+                                        nr += 1
+                                self.n_rowless[None] = nr
+                            if ti.static(ph == 6):
+                                acc = self._rows_serial(n)
+                                self.span[None] = 0
+                                if acc > ti.static(s.capacity):
+                                    self.rb_ok[None] = 0
+                            if ti.static(ph == 9):
+                                if self.rb_ok[None] != 0:
+                                    self.n_built[None] = n
+                                    self.maxdisp[None] = ti.cast(0.0, ti.f32)
+                                    c = ti.cast(ti.static(self.cmax), ti.i32)
+                                    while c > 2 and n // c < self.span[None]:
+                                        c -= 2
+                                    self.nchunk[None] = c
+                        else:
+                            for t in range(w * B, ti.min((w + 1) * B, items)):
+                                if ti.static(ph == 0):
+                                    if t < la:
+                                        self._save_old_start(t, nb)
+                                    elif t < la + le:
+                                        self._save_old_entry(s, t - la)
+                                    elif t < la + le + self.NC + 1:
+                                        self.cell_start[t - la - le] = 0
+                                    else:
+                                        self._cell_assign(t - la - le - self.NC - 1)
+                                if ti.static(ph == 2):
+                                    self._permute_out(t)
+                                if ti.static(ph == 3):
+                                    self._permute_back(t)
+                                if ti.static(ph == 5):
+                                    self._count_row(t, s)
+                                if ti.static(ph == 7):
+                                    self._fill_row(t, s)
+                                if ti.static(ph == 8):
+                                    self._span_row(t, s, n)
+                        ti.atomic_add(self.rb_done[ph], 1)
+                    while ti.atomic_add(self.rb_done[ph], 0) < nblk:
+                        pass
+        return self.rb_ok[None]
 
     def k_span(self, s) -> int:
         """Half list: the largest cyclic forward distance in the particle order from an owner to a

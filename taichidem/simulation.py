@@ -354,27 +354,39 @@ class Simulation:
         n_before = int(e.np_[None])
         old_total = int(e.total[None])
         self._sync_history()
-        e.k_save_old(self._store)
-        n_keep = int(e.k_sort())
-        e.k_permute()
+        # several CPU threads: the whole rebuild in one launch (Engine.k_rebuild_par), unless the rows
+        # outgrow the store; then the fill goes on below as after k_count (the initial build always
+        # does: its store holds one entry)
+        fused = e.fused_rebuild and not initial
+        done = False
+        if fused:
+            done = bool(e.k_rebuild_par(self._store))
+            n_keep = int(e.np_[None])
+        else:
+            e.k_save_old(self._store)
+            n_keep = int(e.k_sort())
+            e.k_permute()
         if n_keep < n_before:
             ids = e.pid.to_numpy()[n_keep:n_before]
             xs = e.x.to_numpy()[n_keep:n_before]
             self.removed.append({"step": self.step, "time": self.time, "ids": ids, "positions": xs})
             self.n_removed += len(ids)
             e.np_[None] = n_keep
-        total = int(e.k_count(self._store))
-        if total > self._store.capacity:
+        total = int(e.total[None]) if fused else int(e.k_count(self._store))
+        if done:
+            pass
+        elif total > self._store.capacity:
             new_cap = int(max(1.5 * total, 12 * self.capacity, 1024))
             new = e.new_store(new_cap)
             if old_total > 0 and self._store.capacity > 1:
                 e.k_copy_old(self._store, new, old_total)
             self._store = new
-        e.k_fill(self._store)
-        if e.pairbuf:
-            e.k_mate(self._store)
-        if e.half:
-            e.k_span(self._store)
+        if not done:
+            e.k_fill(self._store)
+            if e.pairbuf:
+                e.k_mate(self._store)
+            if e.half:
+                e.k_span(self._store)
         self.n_rebuilds += 1
         for wi, msh in self._meshes:
             R, t = self._pose_at(wi)

@@ -1,0 +1,103 @@
+"""The one-launch neighbour rebuild (``Engine.k_rebuild_par``, several CPU threads) against the kernel-by-
+kernel rebuild: the same permutation, lists, histories, removals and chunk counts, so the same trajectory
+to the bit. The scene exercises every phase: particles leaving the box (removal), fixed particles (rowless:
+the scan is not clipped), a moving STL mesh (its candidates and histories travel with the permutation), a
+store that the rows outgrow (the fill falls back to ``k_fill`` on a larger store)."""
+import numpy as np
+import pytest
+
+import taichidem as td
+import taichidem.engine as engine
+from taichidem.geometry import MotionLinear, WallMesh, WallPlane
+from taichidem.geometry.builders import blade_mesh
+from taichidem.insertion import fill_box
+
+W = 0.4e-3                                   # [m] periodic width along y
+
+pytestmark = pytest.mark.skipif(td.runtime.arch_name() != "cpu" or td.runtime.cpu_threads() < 2,
+                                reason="the one-launch rebuild runs on several CPU threads")
+
+
+def _scene(tmp_path, fixed):
+    mat = td.Material("m", density=7980.0, youngs_modulus=5e8, poisson_ratio=0.3, restitution=0.5,
+                      friction=0.5, rolling_friction=0.05)
+    rng = np.random.default_rng(3)
+    d = rng.uniform(50e-6, 70e-6, 350)
+    x, r = fill_box([-0.5e-3, -W / 2, 0.0], [0.3e-3, W / 2, 0.5e-3], d, rng=3, periodic=(False, True, False))
+    v = rng.normal(0.0, 0.05, x.shape) + [3.0, 0.0, 0.0]      # drifting towards x_hi: some leave the box
+    v[:, 2] -= 3.0 * x[:, 2] / 0.5e-3                          # and squeezed onto the plate: the rows grow
+    # the box ends at the fill box: the front particles (centres 25-35 µm inside) leave it within the
+    # run (60 µm of drift) and are removed
+    sc = td.Scene(bounds=([-0.9e-3, -W / 2, -0.1e-3], [0.3e-3, W / 2, 1.5e-3]), periodic=(False, True, False),
+                  gravity=(0, 0, -9.81))
+    fx = np.zeros(len(r), bool)
+    if fixed:
+        fx[np.argsort(x[:, 2])[:25]] = True                    # a few of the lowest held fixed
+        sc.add_particles(positions=x[fx], radii=r[fx], material=mat, fixed=True)
+    sc.add_particles(positions=x[~fx], radii=r[~fx], material=mat, velocities=v[~fx])
+    sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="plate")
+    m = blade_mesh(thickness=0.1e-3, height=0.8e-3, width=W)
+    m.apply_translation([-0.51e-3, 0.0, 0.04e-3])     # leading face 10 µm behind the heap
+    path = tmp_path / "blade.stl"
+    m.export(path)
+    sc.add_wall(WallMesh.from_stl(str(path), units="m", name="blade"), material=mat,
+                motion=MotionLinear([6.0, 0.0, 0.0]), name="blade")      # catches up at 3 m/s
+    return sc, r
+
+
+def _shrink_store(sim):
+    """Replace the neighbour store by one with no room to spare (the same entries), so that the next
+    rebuild with more rows than now outgrows it."""
+    e, s = sim.engine, sim._store
+    tot = int(e.total[None])
+    new = e.new_store(tot)
+    for name in ("j", "pid", "hist", "act", "pid_old", "hist_old", "act_old"):
+        getattr(new, name).from_numpy(getattr(s, name).to_numpy()[:tot])
+    sim._store = new
+    return tot
+
+
+def _run(tmp_path, monkeypatch, fused, fixed):
+    monkeypatch.setattr(engine, "FUSED_REBUILD", fused)        # read when the engine is built
+    sc, r = _scene(tmp_path, fixed)
+    model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
+    sim = td.Simulation(sc, model, dt=2e-8, skin=0.3 * r.min(), serial_below=0)
+    assert sim.engine.par_blocks and sim.engine.fused_rebuild is fused
+    cap0 = _shrink_store(sim)
+    sim.run(steps=600)
+    sim.run(steps=401)                        # a second call: a block boundary in another place
+    return sim, cap0
+
+
+@pytest.mark.parametrize("fixed", [False, True])
+def test_one_launch_rebuild_is_bit_identical(f64, tmp_path, monkeypatch, fixed):
+    (a, cap_a), (b, cap_b) = (_run(tmp_path, monkeypatch, f, fixed) for f in (True, False))
+    assert cap_a == cap_b
+    for sim in (a, b):
+        assert sim.n_rebuilds > 5
+        assert sim.n_removed > 0                             # the removal phase ran
+        assert sim._store.capacity > cap_a                  # the store was outgrown: the fallback ran
+    assert a.n_rebuilds == b.n_rebuilds and a.n_removed == b.n_removed
+    np.testing.assert_array_equal(np.concatenate([d["ids"] for d in a.removed]),
+                                  np.concatenate([d["ids"] for d in b.removed]))
+    sa, sb = a.snapshot(contacts=True), b.snapshot(contacts=True)
+    for k in ("id", "position", "velocity", "angular_velocity", "force", "torque", "contact_pairs",
+              "contact_tangential_force"):
+        np.testing.assert_array_equal(sa[k], sb[k], err_msg=k)
+    ea, eb = a.engine, b.engine
+    assert int(ea.nchunk[None]) == int(eb.nchunk[None]) and int(ea.span[None]) == int(eb.span[None])
+    n, tot = a.n_particles, int(ea.total[None])
+    assert tot == int(eb.total[None])
+    np.testing.assert_array_equal(ea.nb_start.to_numpy()[: n + 1], eb.nb_start.to_numpy()[: n + 1])
+    np.testing.assert_array_equal(a._store.j.to_numpy()[:tot], b._store.j.to_numpy()[:tot])
+    np.testing.assert_array_equal(a._store.hist.to_numpy()[:tot], b._store.hist.to_numpy()[:tot])
+    assert int(ea.n_rowless[None]) == int(eb.n_rowless[None]) == (25 if fixed else 0)
+    ra, rb = a.wall_reactions(), b.wall_reactions()
+    assert ra.keys() == rb.keys()
+    # the wall reactions are float atomics of several threads: the same terms summed in a thread-timing
+    # order, so equal to round-off (a few hundred terms, relative 1e-16 each), not to the bit
+    for k in ra:
+        scale = np.abs(np.stack(rb[k])).max(axis=1, keepdims=True) + 1e-300
+        np.testing.assert_allclose(np.stack(ra[k]) / scale, np.stack(rb[k]) / scale, rtol=0, atol=1e-12,
+                                   err_msg=k)
+    assert np.abs(ra["blade"][0]).max() > 0                  # the blade is pushing particles
