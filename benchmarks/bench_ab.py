@@ -65,7 +65,7 @@ def main():
     for name, td in [("A", tdA), ("B", tdB)] + extra:
         if td is None:
             continue
-        sims[name] = td.Simulation(bt._scene(td, x, r), td.models.hertz_mindlin(), dt=bt.DT)
+        sims[name] = td.Simulation(bt._scene(td, x, r), td.models.hertz_mindlin(), dt=bt.DT, skin=bt.SKIN)
         sims[name].run(steps=args.warmup)
     print(f"setup {time.perf_counter() - t0:.1f} s; n = {len(r)}; {bt.machine()}", flush=True)
     if "A" in sims:

@@ -68,7 +68,8 @@ Z_PLANE = 0.1e-3         # [m] the plane
 IMPACT_DT = (0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 IMPACT_SKIN = (0.1, 0.3, 1.0)
 SPREAD_REF = dict(dt=0.05, prec="f64", skin=0.3)
-DEFAULT = dict(dt=0.2, prec="f64", skin=0.3)     # Simulation(dt="auto") defaults (simulation.py)
+DEFAULT = dict(dt=0.2, prec="f64", skin=1.0)     # Simulation(dt="auto") defaults (simulation.py; skin r_min
+#                                                  since session 11, 0.3 r_min before)
 
 
 def spreading_configs():
@@ -77,7 +78,7 @@ def spreading_configs():
         for dt in (0.1, 0.2, 0.3, 0.4):
             runs.append(dict(dt=dt, prec=prec, skin=0.3))
     for dt in (0.2, 0.4):
-        for skin in (0.15, 0.6):
+        for skin in (0.15, 0.6, 1.0):
             runs.append(dict(dt=dt, prec="f64", skin=skin))
     return runs
 
@@ -709,7 +710,7 @@ def write_tables_md(path, imp, spr, summary, info, quick, ref):
         s = summary["impact"]
         L += ["", "Pareto front (CPU vs err), cheapest first: " + ", ".join(_fmt_cfg(c) for c in s["front"]) +
               " (precision/dt_fraction/skin).", "",
-              f"Default (f64, 0.2, 0.3 r) on the front: **{s['default_on_front']}**." +
+              f"Default (f64, 0.2, {DEFAULT['skin']:g} r) on the front: **{s['default_on_front']}**." +
               ("" if s["default_on_front"] else " Dominated by: " + "; ".join(
                   f"{_fmt_cfg(d[:3])} ({d[3]:.2f}× the CPU, {d[4]:.2f}× the error)" for d in s["dominating_default"])), ""]
         for k, v in s["fronts_per_error"].items():

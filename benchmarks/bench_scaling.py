@@ -118,7 +118,7 @@ def td_child(args):
     sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="floor")
     t0 = time.perf_counter()
     kw = {} if args.pair_buffer == "auto" else {"pair_buffer": args.pair_buffer == "on"}
-    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=bt.DT, **kw)
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=bt.DT, skin=bt.SKIN, **kw)      # LIGGGHTS's skin
     # with several threads the default path choice tries both block kernels in its first six blocks
     # (simulation.PathChooser): warm up through them, so that the timed steps show the settled choice
     warm = args.warmup

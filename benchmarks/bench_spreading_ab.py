@@ -8,7 +8,9 @@ variants live in ONE process and their timed chunks alternate (A, B, A, B, ...).
   | tar -x -C DIR``) is A, the ``taichidem`` on ``sys.path`` is B;
 * one version, two settings: ``--pair-buffer`` makes A = ``pair_buffer=True``, B = ``pair_buffer=False``
   (and runs both models, Hertz–Mindlin with and without EPSD rolling, on the spreading scene);
-  ``--half`` makes A = the full two-sided list (on the bed: the pair buffer), B = ``half_list=True``.
+  ``--half`` makes A = the full two-sided list (on the bed: the pair buffer), B = ``half_list=True``;
+  ``--skins a,b`` makes A = ``skin=a r_min``, B = ``skin=b r_min`` (the trajectories then differ by
+  round-off, which grows: compare the first few thousand steps).
 
     python benchmarks/bench_spreading_ab.py --base /tmp/base --threads 1 --precision f64
     python benchmarks/bench_spreading_ab.py --pair-buffer --threads 2 --precision f32
@@ -54,11 +56,13 @@ def _spreading_sim(td, model, **kw):
     mesh = td.geometry.WallMesh.from_stl(os.path.join(bs.CACHE, f"spread_blade_{size['name']}.stl"), units="m",
                                          slots=32, name="blade")
     sc.add_wall(mesh, material=mat, motion=td.geometry.MotionLinear([bs.SPEED, 0.0, 0.0]), name="blade")
-    return td.Simulation(sc, model, dt=bs.DT, skin=bs.SKIN, **kw)
+    kw.setdefault("skin", bs.SKIN)
+    return td.Simulation(sc, model, dt=bs.DT, **kw)
 
 
 def _bed_sim(td, model, **kw):
     x, r = bt.load_bed()
+    kw.setdefault("skin", bt.SKIN)
     return td.Simulation(bt._scene(td, x, r), model, dt=bt.DT, **kw)
 
 
@@ -68,6 +72,7 @@ def main():
     ap.add_argument("--pair-buffer", action="store_true", help="A = pair_buffer=True, B = False (one version)")
     ap.add_argument("--half", action="store_true",
                     help="A = two-sided full list (bed: the pair buffer), B = half_list=True (one version)")
+    ap.add_argument("--skins", default="", help="a,b: A = skin a r_min, B = skin b r_min (one version)")
     ap.add_argument("--scene", choices=["blade", "bed"], default="blade")
     ap.add_argument("--serial-below", type=int, default=0,
                     help="Simulation(serial_below=...) of both variants (default 0: the per-step path; -1: the default)")
@@ -78,8 +83,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=12)
     ap.add_argument("--warmup", type=int, default=300)
     args = ap.parse_args()
-    if bool(args.base) + bool(args.pair_buffer) + bool(args.half) != 1:
-        ap.error("give exactly one of --base DIR, --pair-buffer and --half")
+    if bool(args.base) + bool(args.pair_buffer) + bool(args.half) + bool(args.skins) != 1:
+        ap.error("give exactly one of --base DIR, --pair-buffer, --half and --skins")
     import warnings
     warnings.filterwarnings("ignore")
     import taichidem as tdB
@@ -97,6 +102,13 @@ def main():
         kw = {"pair_buffer": True} if args.with_pair_buffer else {}
         variants = [("A", tdA, model, kw), ("B", tdB, model, kw)]
         groups = [("A", "B")]
+    elif args.skins:
+        r_min = float((bs.load_heap(bs._size("full")) if args.scene == "blade" else bt.load_bed())[1].min())
+        sa, sb = (float(v) for v in args.skins.split(","))
+        model = (lambda td: bs._model(td, "plain")) if args.scene == "blade" else (lambda td: td.models.hertz_mindlin())
+        la, lb = f"A skin {sa:g} r_min", f"B skin {sb:g} r_min"
+        variants = [(la, tdB, model, {"skin": sa * r_min}), (lb, tdB, model, {"skin": sb * r_min})]
+        groups = [(la, lb)]
     elif args.half:
         models = [("epsd", lambda td: bs._model(td, "plain")), ("hm", _hm)] if args.scene == "blade" \
             else [("hm", lambda td: td.models.hertz_mindlin())]

@@ -56,7 +56,7 @@ RESTITUTION = 0.5
 FRICTION = 0.5
 G = 9.81                        # [m/s^2]
 DT = 5e-8                       # [s] = 0.158 Rayleigh times (T_R = 3.16e-7 s for these constants)
-SKIN = 0.3 * RADIUS             # [m] taichidem's default skin (0.3 x the smallest radius)
+SKIN = 0.3 * RADIUS             # [m] the skin of both codes (taichidem's default before session 11)
 PREP_G, PREP_DT = 300 * G, 8e-8  # fast compression of the lattice (preparation only)
 
 
@@ -205,7 +205,7 @@ def td_child(args):
     # pairbuf: the pair buffer of sessions 4-7, for comparison. With several threads the parallel
     # per-step kernels (serial_below=0): on this dense bed they are the faster path, and the default's
     # block-by-block choice spends its first blocks trying both
-    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, **_list_kw(args.list),
+    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, skin=SKIN, **_list_kw(args.list),
                         serial_below=0 if args.threads > 1 else None)
     sim.run(steps=args.warmup)
     t_build = time.perf_counter() - t0
@@ -314,7 +314,7 @@ def profile_child(args):
     _quiet()
     td.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
     x, r = load_bed()
-    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, **_list_kw(args.list))
+    sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, skin=SKIN, **_list_kw(args.list))
     sim.run(steps=args.warmup)
     e, n, B = sim.engine, sim.n_particles, args.steps
     st = sim._store
@@ -345,7 +345,7 @@ def profile_child(args):
         def variant(model, floor=True, spread=1.0):
             xs = x.copy()
             xs[:, 2] *= spread
-            v = td.Simulation(_scene(td, xs, r, floor=floor), model, dt=DT)
+            v = td.Simulation(_scene(td, xs, r, floor=floor), model, dt=DT, skin=SKIN)
             v.run(steps=20)
             return v
         vs = {"no_floor": variant(td.models.hertz_mindlin(), floor=False),

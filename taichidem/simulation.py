@@ -111,7 +111,11 @@ class Simulation:
         particle, capped so that a contact at ``impact_velocity`` [m/s] lasts at least 10 steps.
     impact_velocity: expected largest impact speed [m/s] for ``dt="auto"`` (default: the largest of the
         initial particle speeds, the wall speeds, sqrt(2 g H) over the domain height, and 0.1 m/s).
-    skin: Verlet skin [m] (default 0.3 × the smallest radius).
+    skin: Verlet skin [m]. Default: the smallest radius r_min, or less where a periodic axis is shorter
+        than twice the interaction range 2 (2 r_max + skin + reach) with it (down to 0.3 r_min, the
+        default before session 11). Measured on 2 CPU threads (``benchmarks/results/pareto.md``, session
+        11): against 0.3 r_min, 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.68x the CPU of
+        the impact test, 1.01-1.06x the time of a settled 50,000-sphere bed.
     strict: raise instead of warn when an explicit dt exceeds the critical value.
     capacity: particle capacity (default: the scene's count plus ``reserve``).
     max_radius: the largest radius [m] that will ever be present (for later insertions).
@@ -169,7 +173,12 @@ class Simulation:
         self.r_max = float(max(r_all.max() if n else 0.0, max_radius or 0.0))
         self.reach = float(self.model.reach(self._tables, self.r_max))
         if skin is None:
-            skin = 0.3 * self.r_min
+            skin = self.r_min
+            per = scene.periodic
+            for ax in range(3):
+                if per[ax]:
+                    fit = (0.5 * (scene.hi[ax] - scene.lo[ax]) - 2 * self.r_max - self.reach) * (1 - 1e-9)
+                    skin = min(skin, max(fit, 0.3 * self.r_min))
         if not (skin > 0 and math.isfinite(skin)):
             raise ValueError(f"Simulation: skin={skin} [m] must be finite and > 0")
         self.skin = float(skin)
@@ -393,7 +402,8 @@ class Simulation:
             msh.k_candidates(e, R.astype(np.float64), t.astype(np.float64), float(self.skin))
             if msh.overflow[None]:
                 raise RuntimeError(f"WallMesh {self.scene.walls[wi].name!r}: more than {msh.slots} triangles near "
-                                   f"one particle; build the WallMesh with a larger slots= value")
+                                   f"one particle; build the WallMesh with a larger slots= value (or give the "
+                                   f"Simulation a smaller skin=, now {self.skin:.3g} m)")
             self._mesh_ref[wi] = (R.copy(), t.copy())
         for bf in getattr(self, "body_forces", ()):
             bf._update(self)

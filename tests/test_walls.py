@@ -89,7 +89,9 @@ def _roller_run(kind):
         wall = WallCylinder(center=[0, 0, 0], axis=[0, 1, 0], radius=Rc, length=math.inf)
     else:
         m = builders.roller_mesh(diameter=2 * Rc, length=0.98e-3, segments=720)
-        wall = WallMesh.from_trimesh(m, slots=24)
+        # facets 8.7 µm wide; the sphere's candidates lie within R + skin = 100 µm of its centre (the
+        # default skin is R here): a 174 µm strip of the surface, ~40 triangles
+        wall = WallMesh.from_trimesh(m, slots=64)
     sc.add_wall(wall, material=mat, motion=motion, name="roller")
     sc.add_particles(positions=[[0, 0, Rc + R]], radii=R, material=mat)
     sim = td.Simulation(sc, td.models.hertz_mindlin())
