@@ -83,7 +83,8 @@ ROLL_STIFF_LIG = 3.375          # LIGGGHTS epsd3 prefactor = 2.25 * (2 E* a) / (
 K_COH = 3e5                     # [J/m^3] SJKR cohesion energy density (cohesive variant)
 GAMMA_JKR = 5e-5                # [J/m^2] taichidem JKR surface energy (pull-off 3 pi gamma R* ~ 7e-9 N ~ m g)
 G = 9.81                        # [m/s^2]
-SKIN = 9e-6                     # [m] ~0.33 r_min, both codes
+# [m] ~0.33 r_min, both codes; --skin (passed to the children as TD_BENCH_SKIN) sets another for both
+SKIN = float(os.environ.get("TD_BENCH_SKIN", "9e-6"))
 DT = 5.5e-7                     # [s] = 0.19 Rayleigh times of the smallest sphere (T_R = 2.88e-6 s)
 GAP = 120e-6                    # [m] recoater gap (2 D50)
 SPEED = 0.3                     # [m/s] recoater speed
@@ -316,10 +317,13 @@ def td_child(args):
         return out
     sim._rebuild = timed_rebuild
     # compile the step kernels: with several threads the first blocks alternate between the serial
-    # and the parallel block kernels (simulation.PathChooser), so two one-step runs compile both
-    n_warm = 2 if args.threads > 1 else 1
-    for _ in range(n_warm):
+    # and the parallel block kernels (simulation.PathChooser), so two one-step runs compile both; and
+    # run on step by step through the first neighbour rebuild, which compiles the rebuild kernel of
+    # several threads (Engine.k_rebuild_par, session 11; ~6 s that session 10's timing would include)
+    n_warm, nr0 = 0, sim.n_rebuilds
+    while n_warm < (2 if args.threads > 1 else 1) or (sim.n_rebuilds == nr0 and n_warm < 200):
         sim.run(steps=1)
+        n_warm += 1
     build_s = time.perf_counter() - t_build
     reb0 = dict(reb)
     la0 = os.getloadavg()
@@ -521,6 +525,7 @@ def main():
     ap.add_argument("--prep-steps", type=int, default=4500)
     ap.add_argument("--reprepare", action="store_true")
     ap.add_argument("--out", default=RESULTS)
+    ap.add_argument("--skin", type=float, default=0.0, help="neighbour skin [m] of both codes (default 9e-6)")
     p = sub.add_parser("prepare")
     p.add_argument("--size", default="full")
     p.add_argument("--threads", type=int, default=2)
@@ -533,6 +538,10 @@ def main():
     p.add_argument("--steps", type=int, default=0)
     p.add_argument("--tag", default="x")
     args = ap.parse_args()
+    if getattr(args, "skin", 0.0):
+        global SKIN
+        SKIN = float(args.skin)
+        os.environ["TD_BENCH_SKIN"] = repr(SKIN)
     if args.cmd == "prepare":
         prepare(args)
     elif args.cmd == "td":
