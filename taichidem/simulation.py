@@ -114,7 +114,7 @@ class Simulation:
     skin: Verlet skin [m]. Default: the smallest radius r_min, or less where a periodic axis is shorter
         than twice the interaction range 2 (2 r_max + skin + reach) with it (down to 0.3 r_min, the
         default before session 11). Measured on 2 CPU threads (``benchmarks/results/pareto.md``, session
-        11): against 0.3 r_min, 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.68x the CPU of
+        11): against 0.3 r_min, 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.63x the CPU of
         the impact test, 1.01-1.06x the time of a settled 50,000-sphere bed.
     strict: raise instead of warn when an explicit dt exceeds the critical value.
     capacity: particle capacity (default: the scene's count plus ``reserve``).
@@ -380,17 +380,16 @@ class Simulation:
             xs = e.x.to_numpy()[n_keep:n_before]
             self.removed.append({"step": self.step, "time": self.time, "ids": ids, "positions": xs})
             self.n_removed += len(ids)
-            e.np_[None] = n_keep
-        total = int(e.total[None]) if fused else int(e.k_count(self._store))
-        if done:
-            pass
-        elif total > self._store.capacity:
-            new_cap = int(max(1.5 * total, 12 * self.capacity, 1024))
-            new = e.new_store(new_cap)
-            if old_total > 0 and self._store.capacity > 1:
-                e.k_copy_old(self._store, new, old_total)
-            self._store = new
+            if not fused:
+                e.np_[None] = n_keep
         if not done:
+            total = int(e.total[None]) if fused else int(e.k_count(self._store))
+            if total > self._store.capacity:
+                new_cap = int(max(1.5 * total, 12 * self.capacity, 1024))
+                new = e.new_store(new_cap)
+                if old_total > 0 and self._store.capacity > 1:
+                    e.k_copy_old(self._store, new, old_total)
+                self._store = new
             e.k_fill(self._store)
             if e.pairbuf:
                 e.k_mate(self._store)
