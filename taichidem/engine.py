@@ -799,6 +799,16 @@ class Engine:
         if m > self.span[None]:
             ti.atomic_max(self.span[None], m)
 
+    @ti.func
+    def _set_nchunk(self, n):
+        """The chunk count of the coloured pair pass from ``span``: the largest even count up to ``cmax``
+        whose chunks are all at least ``span`` long, so that a chunk writes only into itself and the next
+        one."""
+        c = ti.cast(ti.static(self.cmax), ti.i32)
+        while c > 2 and n // c < self.span[None]:
+            c -= 2
+        self.nchunk[None] = c
+
     @ti.kernel
     def _k_span(self, s: ti.template()) -> ti.i32:
         n = self.n_built[None]
@@ -806,7 +816,8 @@ class Engine:
         ti.loop_config(serialize=self.serial_light)
         for a in range(n):
             self._span_row(a, s, n)
-        return self.span[None]
+        self._set_nchunk(n)
+        return self.nchunk[None]
 
     RB_PHASES = 10
     RB_BLOCK = 256
@@ -877,10 +888,7 @@ class Engine:
                                 if self.rb_ok[None] != 0:
                                     self.n_built[None] = n
                                     self.maxdisp[None] = ti.cast(0.0, ti.f32)
-                                    c = ti.cast(ti.static(self.cmax), ti.i32)
-                                    while c > 2 and n // c < self.span[None]:
-                                        c -= 2
-                                    self.nchunk[None] = c
+                                    self._set_nchunk(n)
                         else:
                             for t in range(w * B, ti.min((w + 1) * B, items)):
                                 if ti.static(ph == 0):
@@ -911,14 +919,8 @@ class Engine:
         """Half list: the largest cyclic forward distance in the particle order from an owner to a
         partner with a row (``span``), and from it the number of chunks of the coloured pair pass: the
         largest even count up to ``cmax`` whose chunks are all at least ``span`` long, so that a chunk
-        writes only into itself and the next one. Sets and returns the chunk count."""
-        span = int(self._k_span(s))
-        n = int(self.n_built[None])
-        c = self.cmax
-        while c > 2 and n // c < span:
-            c -= 2
-        self.nchunk[None] = c
-        return c
+        writes only into itself and the next one (:meth:`_set_nchunk`). Sets and returns the chunk count."""
+        return int(self._k_span(s))
 
     @ti.kernel
     def k_mate(self, s: ti.template()):
