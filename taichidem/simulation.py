@@ -245,7 +245,10 @@ class Simulation:
         #: dense phases favour the parallel one, light ones (a thinning spreading heap) may favour the
         #: serial one. ``step_paths`` counts the blocks of each.
         self._auto_path = auto and runtime.arch_name() == "cpu" and not self.serial_steps
-        self._paths = PathChooser()                  # seconds per step of recent blocks, rebuilds excluded
+        # seconds per step of recent blocks, rebuilds excluded: one chooser for blocks of at least
+        # SHORT_BLOCK steps, one for shorter ones (see _pick_path)
+        self._paths = PathChooser()
+        self._paths_short = PathChooser()
         self.step_paths = {"serial": 0, "parallel": 0}
 
     # ------------------------------------------------------------------ set-up helpers
@@ -563,10 +566,21 @@ class Simulation:
         if e.pairbuf and e.has_history and int(e.total[None]) > 0:
             e.k_sync_hist(self._store)
 
-    def _pick_path(self) -> bool:
-        """Serial block kernel (True) or the parallel path (False) for the next block, in auto mode
-        (:class:`PathChooser`)."""
-        return self._paths.choose(int(self.engine.np_[None]))
+    #: blocks shorter than this many steps are timed by a chooser of their own: their fixed costs (the
+    #: parallel launch wakes the thread pool, about 1 ms on a virtual machine, once per block) are not
+    #: those of a full block. A run stepped one step at a time before long blocks (a warm-up, a viewer)
+    #: made the one chooser run the 20,000-sphere blade heap serially through its first ~900 long
+    #: blocks' steps, 1.4x the parallel time there (session 12)
+    SHORT_BLOCK = 16
+
+    def _chooser(self, kk: int) -> PathChooser:
+        return self._paths if kk >= self.SHORT_BLOCK else self._paths_short
+
+    def _pick_path(self, kk: int | None = None) -> bool:
+        """Serial block kernel (True) or the parallel path (False) for the next block of ``kk`` steps
+        (default: a full block), in auto mode (:class:`PathChooser`)."""
+        ch = self._chooser(self.engine.KB if kk is None else kk)
+        return ch.choose(int(self.engine.np_[None]))
 
     def _advance(self, k: int):
         e = self.engine
@@ -580,7 +594,7 @@ class Simulation:
             mm = self._mesh_motion_steps() if meshes else None
             serial = self.serial_steps
             if self._auto_path:
-                serial = self._pick_path()
+                serial = self._pick_path(kk)
                 t_block, t_reb = _time.perf_counter(), self._rebuild_seconds
             self.step_paths["serial" if serial else "parallel"] += 1
             if serial or e.par_blocks:
@@ -613,7 +627,7 @@ class Simulation:
                 e.maxdisp[None]                     # wait for the block (a launch may return before it ends)
                 t = (_time.perf_counter() - t_block - (self._rebuild_seconds - t_reb)) / kk
                 # (the first block of each path compiled)
-                self._paths.record(serial, t, counted=self.step_paths["serial" if serial else "parallel"] > 1)
+                self._chooser(kk).record(serial, t, counted=self.step_paths["serial" if serial else "parallel"] > 1)
             self.step += kk
             self.time = self.step * self.dt
             k -= kk

@@ -89,3 +89,35 @@ def test_compiling_blocks_are_not_counted():
     ch.choose(100)
     ch.record(PARALLEL, 1e-3)
     assert ch.times[PARALLEL] == [1e-3]
+
+
+def test_short_blocks_are_timed_apart_from_full_blocks(f64):
+    """A run stepped one step at a time (a warm-up, a viewer) must not decide the path of its later full
+    blocks: blocks shorter than ``Simulation.SHORT_BLOCK`` steps go to a chooser of their own."""
+    import numpy as np
+    import taichidem as td
+    from taichidem.geometry import WallPlane
+    mat = td.Material("m", density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3, restitution=0.5, friction=0.3)
+    sc = td.Scene(bounds=([0, 0, 0], [1e-3, 1e-3, 1e-3]), gravity=(0, 0, -9.81))
+    g = (np.arange(4) + 0.5) * 2.5e-4
+    x = np.array([[a, b, c] for a in g for b in g for c in g[:2]])
+    sc.add_particles(positions=x, radii=np.full(len(x), 5e-5), material=mat)
+    sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="floor")
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=1e-7)
+    sim._auto_path = True                      # (auto mode needs several threads; the routing does not)
+    seen = []
+    for name in ("_paths", "_paths_short"):
+        ch = getattr(sim, name)
+        rec = ch.record
+        ch.record = (lambda rec, name: lambda p, t, counted=True: (seen.append((name, p)), rec(p, t, counted))[1])(rec, name)
+    for _ in range(5):
+        sim.run(steps=1)
+    sim.run(steps=sim.SHORT_BLOCK - 1)
+    assert [c for c, _ in seen] == ["_paths_short"] * 6
+    assert sim._paths.blocks == 0 and sim._paths_short.blocks == 6
+    kb = sim.engine.KB
+    sim.run(steps=3 * kb)                      # three full blocks
+    # the full blocks start their own alternation (serial, parallel, serial), whatever the short ones did
+    assert seen[6:] == [("_paths", SERIAL), ("_paths", PARALLEL), ("_paths", SERIAL)]
+    assert sim._paths.blocks == 3
+    assert sim.step_paths == {"serial": 5, "parallel": 4}

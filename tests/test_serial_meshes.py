@@ -95,7 +95,7 @@ def test_switching_between_serial_and_parallel_blocks_is_bit_identical(tmp_path,
         if alternate:
             sim._auto_path = True
             order = iter([True, False, False, True] * 10)
-            sim._pick_path = lambda: next(order)
+            sim._pick_path = lambda kk=None: next(order)
         sim.run(steps=1000)
         runs.append(sim)
     assert runs[1].step_paths == {"serial": 8, "parallel": 8}
