@@ -281,6 +281,22 @@ def _model(td, variant):
                           tangential=M.TangentialMindlin(), rolling=roll, **kw)
 
 
+def time_rebuilds(sim):
+    """Count and time the rebuilds (neighbour list, sorting, mesh candidates, removals) inside
+    ``sim.run``: returns the dict ``{"n": rebuilds, "s": seconds}`` that they update."""
+    reb = {"n": 0, "s": 0.0}
+    orig = sim._rebuild
+
+    def timed_rebuild(*a, **k):
+        t = time.perf_counter()
+        out = orig(*a, **k)
+        reb["s"] += time.perf_counter() - t
+        reb["n"] += 1
+        return out
+    sim._rebuild = timed_rebuild
+    return reb
+
+
 def td_child(args):
     import taichidem as td
     from taichidem.geometry import WallMesh, WallPlane, MotionLinear
@@ -305,17 +321,7 @@ def td_child(args):
         motion.add_stroke(start=0.0, duration=(steps + 10) * DT, velocity=[SPEED, 0.0, 0.0], spin=ROLLER_OMEGA)
     sc.add_wall(mesh, material=mat, motion=motion, name=args.scene)
     sim = td.Simulation(sc, _model(td, args.variant), dt=DT, skin=SKIN)
-    # time the rebuilds (neighbour list, sorting, mesh candidates, removals) inside sim.run
-    reb = {"n": 0, "s": 0.0}
-    orig = sim._rebuild
-
-    def timed_rebuild(*a, **k):
-        t = time.perf_counter()
-        out = orig(*a, **k)
-        reb["s"] += time.perf_counter() - t
-        reb["n"] += 1
-        return out
-    sim._rebuild = timed_rebuild
+    reb = time_rebuilds(sim)
     # compile the step kernels: with several threads the first blocks alternate between the serial
     # and the parallel block kernels (simulation.PathChooser), so two one-step runs compile both; and
     # run on step by step through the first neighbour rebuild, which compiles the rebuild kernel of

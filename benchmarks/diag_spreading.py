@@ -62,17 +62,9 @@ def _sim(args):
 
 
 def profile(args):
+    import bench_spreading_liggghts as B
     sim, steps = _sim(args)
-    reb = {"n": 0, "s": 0.0}
-    orig = sim._rebuild
-
-    def timed(*a, **k):
-        t = time.perf_counter()
-        out = orig(*a, **k)
-        reb["s"] += time.perf_counter() - t
-        reb["n"] += 1
-        return out
-    sim._rebuild = timed
+    reb = B.time_rebuilds(sim)
     # the warm-up of bench_spreading_liggghts.py: step by step through the first rebuild
     n0 = sim.n_rebuilds
     while sim.step < 2 or (sim.n_rebuilds == n0 and sim.step < 200):

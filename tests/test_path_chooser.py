@@ -105,11 +105,16 @@ def test_short_blocks_are_timed_apart_from_full_blocks(f64):
     sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="floor")
     sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=1e-7)
     sim._auto_path = True                      # (auto mode needs several threads; the routing does not)
-    seen = []
+    seen = []                                  # (chooser, path) of every timed block
+
+    def spy(name, record):
+        def rec(path, seconds_per_step, counted=True):
+            seen.append((name, path))
+            return record(path, seconds_per_step, counted)
+        return rec
     for name in ("_paths", "_paths_short"):
         ch = getattr(sim, name)
-        rec = ch.record
-        ch.record = (lambda rec, name: lambda p, t, counted=True: (seen.append((name, p)), rec(p, t, counted))[1])(rec, name)
+        ch.record = spy(name, ch.record)
     for _ in range(5):
         sim.run(steps=1)
     sim.run(steps=sim.SHORT_BLOCK - 1)
