@@ -297,30 +297,39 @@ def time_rebuilds(sim):
     return reb
 
 
-def td_child(args):
-    import taichidem as td
+def build_td(td, scene, size, variant="plain", steps=None, skin=SKIN, **sim_kw):
+    """The taichidem Simulation of a scene from the cached heap and STL (``td.init`` done before):
+    returns (sim, mesh). ``steps``: the run's length (the roller's stroke lasts 10 steps longer;
+    default the whole travel); ``skin`` [m]; ``sim_kw`` go to ``td.Simulation``."""
     from taichidem.geometry import WallMesh, WallPlane, MotionLinear
     from taichidem.spreading import RecoaterMotion
-    _quiet()
-    size = _size(args.size)
-    td.init(arch="cpu", precision="f64", cpu_threads=args.threads)
-    t_build = time.perf_counter()
     x, r = load_heap(size)
-    geo = geometry(args.scene, size)
-    steps = args.steps or geo["steps"]
-    mat = _material(td, surface_energy=GAMMA_JKR if args.variant == "jkr" else 0.0)
+    geo = geometry(scene, size)
+    steps = steps or geo["steps"]
+    mat = _material(td, surface_energy=GAMMA_JKR if variant == "jkr" else 0.0)
     sc = td.Scene(bounds=(geo["lo"], geo["hi"]), periodic=(False, True, False), gravity=(0, 0, -G))
     sc.add_particles(positions=x, radii=r, material=mat)
     sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="plate")
-    stl = os.path.join(CACHE, f"spread_{args.scene}_{size['name']}.stl")
-    mesh = WallMesh.from_stl(stl, units="m", slots=32, name=args.scene)
-    if args.scene == "blade":
+    stl = os.path.join(CACHE, f"spread_{scene}_{size['name']}.stl")
+    mesh = WallMesh.from_stl(stl, units="m", slots=32, name=scene)
+    if scene == "blade":
         motion = MotionLinear([SPEED, 0.0, 0.0])
     else:
         motion = RecoaterMotion(center=geo["center"], axis=(0.0, 1.0, 0.0))
         motion.add_stroke(start=0.0, duration=(steps + 10) * DT, velocity=[SPEED, 0.0, 0.0], spin=ROLLER_OMEGA)
-    sc.add_wall(mesh, material=mat, motion=motion, name=args.scene)
-    sim = td.Simulation(sc, _model(td, args.variant), dt=DT, skin=SKIN)
+    sc.add_wall(mesh, material=mat, motion=motion, name=scene)
+    return td.Simulation(sc, _model(td, variant), dt=DT, skin=skin, **sim_kw), mesh
+
+
+def td_child(args):
+    import taichidem as td
+    _quiet()
+    size = _size(args.size)
+    td.init(arch="cpu", precision="f64", cpu_threads=args.threads)
+    t_build = time.perf_counter()
+    r = load_heap(size)[1]
+    steps = args.steps or geometry(args.scene, size)["steps"]
+    sim, mesh = build_td(td, args.scene, size, args.variant, steps=steps)
     reb = time_rebuilds(sim)
     # compile the step kernels: with several threads the first blocks alternate between the serial
     # and the parallel block kernels (simulation.PathChooser), so two one-step runs compile both; and

@@ -36,29 +36,12 @@ sys.path.insert(0, HERE)
 def _sim(args):
     import bench_spreading_liggghts as B
     import taichidem as td
-    from taichidem.geometry import MotionLinear, WallMesh, WallPlane
-    from taichidem.spreading import RecoaterMotion
     B._quiet()
     size = B._size("full")
     td.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
-    x, r = B.load_heap(size)
-    geo = B.geometry(args.scene, size)
-    mat = B._material(td)
-    sc = td.Scene(bounds=(geo["lo"], geo["hi"]), periodic=(False, True, False), gravity=(0, 0, -B.G))
-    sc.add_particles(positions=x, radii=r, material=mat)
-    sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="plate")
-    mesh = WallMesh.from_stl(os.path.join(B.CACHE, f"spread_{args.scene}_full.stl"), units="m", slots=32,
-                             name=args.scene)
-    if args.scene == "blade":
-        motion = MotionLinear([B.SPEED, 0.0, 0.0])
-    else:
-        motion = RecoaterMotion(center=geo["center"], axis=(0.0, 1.0, 0.0))
-        motion.add_stroke(start=0.0, duration=(geo["steps"] + 10) * B.DT, velocity=[B.SPEED, 0.0, 0.0],
-                          spin=B.ROLLER_OMEGA)
-    sc.add_wall(mesh, material=mat, motion=motion, name=args.scene)
     kw = {} if args.serial_below is None else {"serial_below": args.serial_below}
-    sim = td.Simulation(sc, B._model(td, "plain"), dt=B.DT, skin=args.skin, **kw)
-    return sim, geo["steps"]
+    sim, _ = B.build_td(td, args.scene, size, skin=args.skin, **kw)
+    return sim, B.geometry(args.scene, size)["steps"]
 
 
 def profile(args):
