@@ -306,7 +306,10 @@ class Engine:
         self._spacer()
         self.wtorque = ti.Vector.field(3, real, nwf)
         self._spacer()
-        self.wmat = [int(mi) for _, mi in walls]
+        # the material index of each wall, read by the wall contact law from the wall's (runtime) index:
+        # the one place where a wall contact's pair row is decided, for analytic and mesh walls alike
+        self.wall_mat = ti.field(ti.i32, nwf)
+        self.wall_mat.from_numpy(np.array([int(mi) for _, mi in walls] or [0], dtype=np.int32))
         self.dt = ti.field(real, ())
         self.meshes = [w for w in self.wall_objs if getattr(w, "kind", "") == "mesh"]
         for msh in self.meshes:
@@ -1225,12 +1228,12 @@ class Engine:
             ww = self.ww[sidx, wi]
             vwl = self.wv[sidx, wi]
             moving = 1
-        return self._wall_law(a, wi, self.wmat[wi], moving, xa, va, ra, wa, Ia, n, dist, h, tw, vwl, ww)
+        return self._wall_law(a, wi, moving, xa, va, ra, wa, Ia, n, dist, h, tw, vwl, ww)
 
     @ti.func
-    def _wall_law(self, a, wi, wm, moving, xa, va, ra, wa, Ia, n, dist, h, tw, vwl, ww):
-        """The contact law of :meth:`_wall_contact` for wall ``wi`` (a runtime index) of material ``wm``;
-        ``moving``: 1 if the wall has a motion, with origin ``tw`` [m], velocity ``vwl`` [m/s] and angular
+    def _wall_law(self, a, wi, moving, xa, va, ra, wa, Ia, n, dist, h, tw, vwl, ww):
+        """The contact law of :meth:`_wall_contact` for wall ``wi`` (a runtime index; its material, and so
+        the contact's pair row, is read here from ``wall_mat``); ``moving``: 1 if the wall has a motion, with origin ``tw`` [m], velocity ``vwl`` [m/s] and angular
         velocity ``ww`` [rad/s] (zero vectors otherwise)."""
         p = xa - dist * n
         vw = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
@@ -1238,7 +1241,7 @@ class Engine:
             vw = vwl + ww.cross(p - tw)
         vrel = va - ra * wa.cross(n) - vw
         c = self._contact(ra - dist, n, ra, self.m[a], ra, vrel, wa, wa - ww, Ia,
-                          self.mat[a], wm, 1)
+                          self.mat[a], self.wall_mat[wi], 1)
         c, h = self.model.evaluate(c, h)
         Fc = c.fn * n + c.ft
         self.wforce[wi] -= Fc
@@ -1257,7 +1260,7 @@ class Engine:
         for kg in range(ti.static(self.n_afeat)):
             gap = ti.cast(0.0, self.real)
             nw, tw, vwl, ww = zero, zero, zero, zero
-            wsel, wm, moving = 0, 0, 0
+            wsel, moving = 0, 0
             for wi, wobj in ti.static(enumerate(self.wall_objs)):
                 for kf in ti.static(range(wobj.n_features)):
                     if kg == ti.static(self.wslot[wi] + kf):
@@ -1274,10 +1277,9 @@ class Engine:
                             vwl = self.wv[sidx, wi]
                             moving = 1
                         wsel = wi
-                        wm = ti.static(self.wmat[wi])
             delta = ra - gap
             if delta > -self.reach and gap > -ra:
-                Fc, Tc, h = self._wall_law(a, wsel, wm, moving, xa, va, ra, wa, Ia, nw, gap, self.whist[a, kg],
+                Fc, Tc, h = self._wall_law(a, wsel, moving, xa, va, ra, wa, Ia, nw, gap, self.whist[a, kg],
                                            tw, vwl, ww)
                 self.whist[a, kg] = h
                 F += Fc
