@@ -1,4 +1,5 @@
-"""Rolling resistance: constant directional torque (EDEM type A / LIGGGHTS cdt) and EPSD (type C).
+"""Rolling resistance: constant directional torque (``RollingConstantTorque``, default ``convention="edem"``:
+EDEM type A; the ``liggghts`` convention, LIGGGHTS cdt, is tested in test_conventions.py) and EPSD (type C).
 
 Analytic references (physics-notes §5): pure rolling on a plane decelerates at (5/7) μ_r g and stops
 after 7 v0²/(10 μ_r g); a sphere on an incline stays put iff tan θ ≤ μ_r. Tolerance 0.5 %: the only

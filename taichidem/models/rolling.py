@@ -1,11 +1,14 @@
 """Rolling resistance terms (slot ``rolling``).
 
-Both terms read the pair property ``rolling_friction`` μ_r [-] (torque = μ_r × length × force) and the
-repulsive normal force ``|fn + fn_off|`` [N] (for cohesive laws this is the LAMMPS convention: the
-elastic part plus 2 F_pull-off for JKR, the Hertz part for DMT, the force without the adhesion for
-cohesion terms). The relative rolling angular velocity is the tangential part of ω_i − ω_j
-(``ω_r = wrel - (wrel·n) n``); its normal part is twisting (see ``models.twisting``). Each side of a
-pair applies its torque to its own particle only (``c.torque``); walls use ω_wall.
+Both terms read the pair property ``rolling_friction`` μ_r [-] (torque = μ_r × length × force). The
+force is the repulsive normal force ``|fn + fn_off|`` [N] (for cohesive laws this is the LAMMPS
+convention: the elastic part plus 2 F_pull-off for JKR, the Hertz part for DMT, the force without the
+adhesion for cohesion terms), except in ``RollingConstantTorque(convention="liggghts")``, which uses
+the elastic normal force k_n δ_n as LIGGGHTS does. The relative rolling angular velocity is the
+tangential part of ω_i − ω_j (``ω_r = wrel - (wrel·n) n``); its normal part is twisting (see
+``models.twisting``). Walls use ω_i − ω_wall (again except the ``liggghts`` convention: ω_i alone).
+``RollingConstantTorque(convention="edem")`` applies each side's torque to its own particle only
+(evaluated from both sides); ``RollingEPSD`` and the ``liggghts`` convention are pair-symmetric.
 """
 
 import math
@@ -19,51 +22,111 @@ __all__ = ["RollingConstantTorque", "RollingEPSD"]
 
 @ti.data_oriented
 class RollingConstantTorque(Term):
-    """Constant directional torque: EDEM "standard" rolling friction (type A), LIGGGHTS ``cdt``.
+    """Constant directional torque (rolling friction), in one of two named conventions.
 
-    ``τ_i = -μ_r |F_n| R_i ω̂_r`` [N m] with ω̂_r the unit relative rolling angular velocity and R_i the
-    radius of particle i (distance from its centre to the contact point, as in EDEM). On a plane this
-    decelerates pure rolling at (5/7) μ_r g and stops the sphere after 7 v0² / (10 μ_r g).
+    ``convention="edem"`` (default; EDEM "standard" rolling friction, type A, and this term's behaviour
+    before the option existed): ``τ_i = -μ_r |F_n| R_i ω̂_r`` [N m], with ω̂_r the unit relative rolling
+    angular velocity (the part of ω_i − ω_j normal to n; ω_i − ω_wall on a wall), |F_n| = ``|fn + fn_off|``
+    the total normal force [N] (elastic + damping; the repulsive part for cohesive laws) and R_i [m]
+    the radius of particle i (distance from its centre to the contact point). Each side of a pair
+    applies its own torque to its own particle (evaluated from both sides, so not pair-symmetric); for
+    two equal spheres each receives μ_r |F_n| R. On a plane this decelerates pure rolling at
+    (5/7) μ_r g and stops the sphere after 7 v0² / (10 μ_r g) (``tests/test_rolling.py``,
+    ``tests/test_conventions.py``).
 
-    Limiter (no chatter): the torque may not reverse the relative rotation within one step,
-    ``|τ_i| ≤ s I_i |ω_r| / dt``. With the engine's velocity Verlet (torques evaluated with the
-    predicted ω(t+dt)) a capped torque acting alone gives the recursion
+    Limiter of the ``edem`` convention (no chatter): the torque may not reverse the relative rotation
+    within one step, ``|τ_i| ≤ s I_i |ω_r| / dt``. With the engine's velocity Verlet (torques evaluated
+    with the predicted ω(t+dt)) a capped torque acting alone gives the recursion
     u_{k+1} = u_k - s (1.5 u_k - 0.5 u_{k-1}) for the half-step ω: s = 1 leaves a neutral
     (never decaying) ±1 oscillation, s = 1/2 makes both roots |λ| < 1 (0.64, -0.39). A pair is
     evaluated from both sides and each side removes up to s of ω_r from its own particle, so each side
     uses s = 1/4 (the two add up to 1/2 for equal spheres); a wall uses s = 1/2 (``share_wall``,
-    ``share_pair`` override these). The cap makes the term safe at rest, but a constant directional
+    ``share_pair`` [-] override these). The cap makes the term safe at rest, but a constant directional
     torque cannot hold a *static* external torque: on an incline (tan θ < μ_r) it lets the sphere creep
     at |ω| = T_ext dt / (s I) (vanishing with dt). Use :class:`RollingEPSD` for static piles.
+
+    ``convention="liggghts"``: LIGGGHTS-PUBLIC 3.8 ``rolling_friction cdt`` (``src/rolling_model_cdt.h``),
+    exactly as that file computes it:
+
+    * pair: ``w = ω_i − ω_j``, ``r = μ_r (k_n δ_n) R_eff w/|w|`` with ``R_eff = R_iR_j/(R_i+R_j)`` (= R*,
+      ``c.Rs``), then the normal part is removed, ``r ← r − (r·n) n``; particle i receives ``−r`` and j
+      ``+r`` (pair-symmetric: the pair is evaluated once on the half list). Note that w is normalised
+      *before* the projection, so |τ| = μ_r k_n δ_n R_eff |w_⊥|/|w| (a twisting part of w shortens it).
+    * wall: ``w = ω_i`` (the particle's own spin; the wall's rotation is not subtracted), lever arm
+      ``sidata.cri = R_i − δ_n/2`` (set by ``src/surface_model_default.h`` for wall contacts), the same
+      projection, ``−r`` on i.
+    * ``k_n δ_n`` is the *elastic* normal force (``normal_model_hertz.h``: ``kn = 4/3 Y* sqrt(R* δ)``,
+      ``Fn_contact = kn δn``; no damping): here ``k_n^tangent δ / p`` from the contact record, with p the
+      normal term's force exponent: 1.5 for Hertz, JKR and DMT (whose ``kn`` is 2E*a, so this is
+      4/3 E* a δ; for JKR a is the JKR contact radius), 1 for Hooke (k δ). p is 1.5 unless the term is
+      bound to its normal term with :meth:`_bind` (p = 1 for ``NormalHooke``); zero at δ ≤ 0 (a JKR
+      neck).
+    * no cap: the torque chatters (flips sign each step) on a sphere at rest, as LIGGGHTS's does.
+
+    For equal spheres this pair torque is half the ``edem`` one (R_eff = R/2), and elastic instead of
+    total normal force; on a wall the two differ by the lever arm R_i − δ/2 against R_i and the normal
+    force. Pair property: ``rolling_friction`` μ_r [-].
     """
     slot = "rolling"
     requires = ("rolling_friction",)
     coefficient_names = ("mu_r",)
     needs_rotation = True
     applies_torque = True
+    CONVENTIONS = ("edem", "liggghts")
 
-    def __init__(self, *, share_wall: float = 0.5, share_pair: float = 0.25):
+    def __init__(self, *, convention: str = "edem", share_wall: float = 0.5, share_pair: float = 0.25):
+        if convention not in self.CONVENTIONS:
+            raise ValueError(f"RollingConstantTorque: convention={convention!r}; choose one of {self.CONVENTIONS}")
         for k, v in (("share_wall", share_wall), ("share_pair", share_pair)):
             if not (0 < v <= 1):
                 raise ValueError(f"RollingConstantTorque: {k}={v} must lie in (0, 1]")
+        self.convention = str(convention)
         self.share_wall = float(share_wall)
         self.share_pair = float(share_pair)
+        # the LIGGGHTS form reads only pair-symmetric inputs and gives j exactly minus i's torque
+        self.pair_symmetric = self.convention == "liggghts"
+        self._exponent = 1.5
+
+    def _bind(self, normal):
+        """Take the force exponent p of the ``normal`` term (F ∝ δ^p, ``exponent``; Hertz 1.5, Hooke 1):
+        the ``liggghts`` convention's elastic normal force is ``kn δ / p``."""
+        self._exponent = float(getattr(normal, "exponent", 1.5))
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d.pop("pair_symmetric", None)
+        return d
 
     def coefficients(self, pair):
         return (pair["rolling_friction"],)
 
     @ti.func
     def apply(self, c, h):
-        if c.touch:
-            mur = self.table[c.mi, c.mj, 0]
-            wr = c.wrel - c.wrel.dot(c.n) * c.n
-            wm = wr.norm()
-            if wm > 0 and mur > 0:
-                M = mur * ti.abs(c.fn + c.fn_off) * c.Ri
-                if c.dt > 0:
-                    share = ti.select(c.is_wall != 0, ti.static(self.share_wall), ti.static(self.share_pair))
-                    M = ti.min(M, share * c.Ii * wm / c.dt)
-                c.torque += -M / wm * wr
+        if ti.static(self.convention == "liggghts"):
+            if c.touch:
+                mur = self.table[c.mi, c.mj, 0]
+                w = c.wrel
+                lever = c.Rs
+                if c.is_wall != 0:
+                    w = c.wi
+                    lever = c.Rs - 0.5 * c.delta
+                wm = w.norm()
+                if wm > 0 and mur > 0:
+                    fel = c.kn * ti.max(c.delta, 0.0) * ti.static(1.0 / self._exponent)
+                    r = (mur * fel * lever / wm) * w
+                    r -= r.dot(c.n) * c.n
+                    c.torque += -r
+        else:
+            if c.touch:
+                mur = self.table[c.mi, c.mj, 0]
+                wr = c.wrel - c.wrel.dot(c.n) * c.n
+                wm = wr.norm()
+                if wm > 0 and mur > 0:
+                    M = mur * ti.abs(c.fn + c.fn_off) * c.Ri
+                    if c.dt > 0:
+                        share = ti.select(c.is_wall != 0, ti.static(self.share_wall), ti.static(self.share_pair))
+                        M = ti.min(M, share * c.Ii * wm / c.dt)
+                    c.torque += -M / wm * wr
         return c, h
 
 

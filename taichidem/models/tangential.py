@@ -13,15 +13,39 @@ __all__ = ["TangentialMindlin", "TangentialRegularizedCoulomb"]
 
 @ti.data_oriented
 class TangentialMindlin(Term):
-    """Mindlin no-slip tangential spring with Coulomb limit (EDEM's Hertz–Mindlin).
+    """Mindlin no-slip tangential spring and dashpot with a Coulomb limit (Hertz–Mindlin).
 
-    ``S_t = 8 G* sqrt(R* δ)`` [N/m], ``F_t = -S_t δ_t - C_t sqrt(S_t m*) v_t`` with
-    ``C_t = -2 sqrt(5/6) β(e)`` and ``|F_t| <= μ |F_n + F_off|`` (``F_off``: cohesive part, so the limit
-    uses the repulsive force). ``δ_t`` [m] is the accumulated tangential displacement (3 history reals):
-    each step it is rotated onto the current tangent plane keeping its length, ``v_t dt`` is added, and
-    in gross sliding it is reset to ``-F_t / S_t`` so that the spring force equals the limit. It is
-    cleared when the contact ends. Pair properties: ``effective_shear_modulus`` G* [Pa], ``friction``
-    μ [-], ``restitution`` e [-]. Set ``damping=False`` to drop the tangential dashpot.
+    ``S_t = 8 G* sqrt(R* δ)`` = 8 G* a [N/m]; spring ``F_s = -S_t δ_t`` [N], dashpot
+    ``F_d = -C_t sqrt(S_t m*) v_t`` [N] with ``C_t = -2 sqrt(5/6) β(e)`` (0 with ``damping=False``);
+    Coulomb limit ``μ |F_n + F_off|`` [N] (``F_n`` the total normal force, damping included, ``F_off`` the
+    cohesive part, so the limit uses the repulsive force). ``δ_t`` [m] is the accumulated tangential
+    displacement (3 history reals): each step it is rotated onto the current tangent plane keeping its
+    length, then ``v_t dt`` is added; it is cleared when the contact ends. Pair properties:
+    ``effective_shear_modulus`` G* [Pa], ``friction`` μ [-], ``restitution`` e [-].
+
+    What the Coulomb limit caps, and what is left in the spring while sliding (``sliding=``):
+
+    * ``"edem"`` (default, this term's behaviour before the option existed; EDEM's Hertz–Mindlin as
+      documented: the tangential force is limited by μ F_n): the total ``F_t = F_s + F_d`` is capped,
+      ``|F_t| ≤ μ|F_n|``, and when capped the spring is reset to ``δ_t = -F_t / S_t`` (the spring alone
+      then carries the limit).
+    * ``"liggghts"``: LIGGGHTS-PUBLIC 3.8 ``tangential_model history`` (``src/tangential_model_history.h``):
+      the test is on the spring alone. If ``|F_s| > μ|F_n|`` the spring is rescaled to the limit
+      (``shear = -F_t/kt``, so ``|S_t δ_t| = μ|F_n|``) and the dashpot is dropped: ``F_t = F_s``, of
+      magnitude μ|F_n|. Otherwise ``F_t = F_s + F_d``, *not* capped (a sticking contact with a fast
+      tangential velocity can exceed μ|F_n|). LIGGGHTS's Fn there is its total normal force (damping
+      included), as here.
+    * ``"lammps"``: LAMMPS ``pair granular`` ``tangential mindlin`` (``src/GRANULAR/pair_granular.cpp``,
+      ``contact_tangential_models.cpp`` ``TangentialMindlin::calculate_forces``): the total
+      ``F_s + F_d`` is capped at μ F_ncrit (F_ncrit = |F_n total| for Hertz), the dashpot is kept, and the
+      spring is set to ``δ_t = -(F_t + C_t sqrt(S_t m*) v_t) / S_t``, so that spring plus dashpot equal
+      the capped force. (For JKR and DMT LAMMPS's F_ncrit is the elastic force plus 2 F_pull-off,
+      without damping; here the limit is ``μ |F_n + F_off|`` in every option.)
+
+    All three share the spring update above (LIGGGHTS adds v_t dt first and then projects without
+    restoring the length; LAMMPS rotates keeping the length, as here) and give |F_t| = μ|F_n| in
+    steady gross sliding; they differ while the dashpot force is comparable to the limit (onset of
+    sliding, impacts) and in the spring left after sliding (``tests/test_conventions.py``).
     """
     pair_symmetric = True
     slot = "tangential"
@@ -29,9 +53,13 @@ class TangentialMindlin(Term):
     coefficient_names = ("G_star", "mu", "C_t")
     history_size = 3
     needs_rotation = True
+    SLIDING = ("edem", "liggghts", "lammps")
 
-    def __init__(self, *, damping: bool = True):
+    def __init__(self, *, damping: bool = True, sliding: str = "edem"):
+        if sliding not in self.SLIDING:
+            raise ValueError(f"TangentialMindlin: sliding={sliding!r}; choose one of {self.SLIDING}")
         self.damping = bool(damping)
+        self.sliding = str(sliding)
 
     def history_parity(self):
         return (-1, -1, -1)        # the tangential displacement flips with the side
@@ -58,15 +86,28 @@ class TangentialMindlin(Term):
                     s *= ti.sqrt(l0 / l1)
             s += c.vt * c.dt
             kt = 8.0 * G * c.a
-            ft = -kt * s - Ct * ti.sqrt(kt * c.ms) * c.vt
             lim = mu * ti.abs(c.fn + c.fn_off)
-            f2 = ft.dot(ft)
-            if f2 > lim * lim:          # Coulomb test on squares: a sticking contact needs no norm
-                ft *= lim / ti.sqrt(f2)
-                if kt > 0:
+            fd = -Ct * ti.sqrt(kt * c.ms) * c.vt
+            if ti.static(self.sliding == "liggghts"):
+                ft = -kt * s
+                f2 = ft.dot(ft)
+                if f2 > lim * lim:      # spring beyond the limit: rescale it, no dashpot while sliding
+                    ft *= lim / ti.sqrt(f2)
                     s = ft * (-1.0 / kt)
                 else:
-                    s *= 0.0
+                    ft += fd
+            else:
+                ft = -kt * s + fd
+                f2 = ft.dot(ft)
+                if f2 > lim * lim:          # Coulomb test on squares: a sticking contact needs no norm
+                    ft *= lim / ti.sqrt(f2)
+                    if kt > 0:
+                        if ti.static(self.sliding == "lammps"):
+                            s = (ft - fd) * (-1.0 / kt)
+                        else:
+                            s = ft * (-1.0 / kt)
+                    else:
+                        s *= 0.0
         else:
             s *= 0.0
         h[o], h[o + 1], h[o + 2] = s[0], s[1], s[2]
