@@ -363,3 +363,36 @@ def test_mindlin_sliding_is_validated():
     with pytest.raises(ValueError, match="sliding"):
         M.TangentialMindlin(sliding="coulomb")
     assert M.TangentialMindlin().sliding == "edem"
+
+
+def test_liggghts_conventions_half_list_matches_the_full_list(f64):
+    """The ``liggghts`` rolling convention is pair-symmetric, so models using it run on the half list
+    (each pair evaluated once, the partner given exactly minus the term torque). Against the two-sided
+    full list in a spinning, frictional packing between two walls: the runs differ only in the order of
+    the sums, so they agree to round-off (the bounds of test_half_list.py's run against the full list,
+    1e-9 r_min in position and 1e-7 of the largest |ω|; a reaction with the wrong sign or a missing
+    one gives differences of order the torque × dt / I, many orders larger)."""
+    from test_pairbuffer import L, _box
+    x, r = _box(seed=5, grow=1.02, n=400)
+    rng = np.random.default_rng(2)
+    v = rng.normal(0, 0.5, x.shape)
+    w = rng.normal(0, 2e4, x.shape)
+    mat = td.Material("m", density=2500.0, youngs_modulus=1e8, poisson_ratio=0.3, restitution=0.5, friction=0.5,
+                      rolling_friction=0.2)
+    snaps = {}
+    for half in (True, False):
+        sc = td.Scene(bounds=([0, 0, 0], L), periodic=(True, True, False), gravity=(0, 0, -9.81))
+        sc.add_particles(positions=x, radii=r, material=mat, velocities=v, angular_velocities=w)
+        sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat)
+        sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
+        model = M.ContactModel(normal=M.NormalHertz(), damping=M.DampingRestitution(),
+                               tangential=M.TangentialMindlin(sliding="liggghts"),
+                               rolling=M.RollingConstantTorque(convention="liggghts"))
+        sim = td.Simulation(sc, model, dt=2e-8, half_list=half)
+        assert sim.engine.half is half
+        sim.run(steps=300)
+        snaps[half] = sim.snapshot()
+    a, b = snaps[True], snaps[False]
+    assert np.abs(a["position"] - b["position"]).max() < 1e-9 * r.min()
+    assert np.abs(a["angular_velocity"] - b["angular_velocity"]).max() < 1e-7 * np.abs(b["angular_velocity"]).max()
+    assert np.abs(b["torque"]).max() > 0
