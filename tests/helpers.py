@@ -30,6 +30,23 @@ def hertz_reference(m_eff, r_eff, e_eff, v0):
     return dmax, fmax, c * dmax / v0
 
 
+def peak_and_duration(t, d):
+    """Peak of a sampled contact signal ``d`` (overlap [m] or force [N]; positive in contact), from the
+    parabola through the three samples around the largest, and its duration [s] from the linearly
+    interpolated zero crossings of ``d`` (meaningful for an overlap, negative outside the contact)."""
+    t, d = np.asarray(t, float), np.asarray(d, float)
+    k = int(np.argmax(d))
+    y0, y1, y2 = d[k - 1], d[k], d[k + 1]
+    peak = y1 - 0.125 * (y2 - y0) ** 2 / (y0 - 2 * y1 + y2)
+    pos = d > 0
+    i0 = int(np.argmax(pos))
+    i1 = len(d) - 1 - int(np.argmax(pos[::-1]))
+    assert i0 > 0 and i1 < len(d) - 1, "the contact must start and end inside the record"
+    t_start = t[i0 - 1] + (t[i0] - t[i0 - 1]) * (-d[i0 - 1]) / (d[i0] - d[i0 - 1])
+    t_end = t[i1] + (t[i1 + 1] - t[i1]) * d[i1] / (d[i1] - d[i1 + 1])
+    return peak, t_end - t_start
+
+
 class Recorder:
     """Operation keeping the positions and velocities of every step."""
 

@@ -5,24 +5,14 @@ import numpy as np
 import pytest
 
 import taichidem as td
-from helpers import MASS, RADIUS, effective_modulus, multi_impact
+from helpers import MASS, RADIUS, effective_modulus, multi_impact, peak_and_duration
 
 
 def _measure(rec, wall):
     """(δ_max [m], contact duration [s]) of the first impact in a recorder."""
     x = np.array(rec.x)
-    t = np.array(rec.t)
     d = RADIUS - (x[:, 0, 2] - 0.2e-3) if wall else 2 * RADIUS - (x[:, 1, 0] - x[:, 0, 0])
-    k = int(np.argmax(d))
-    y0, y1, y2 = d[k - 1], d[k], d[k + 1]
-    dmax = y1 - 0.125 * (y2 - y0) ** 2 / (y0 - 2 * y1 + y2)      # parabola through the peak samples
-    pos = d > 0
-    i0 = int(np.argmax(pos))
-    i1 = len(d) - 1 - int(np.argmax(pos[::-1]))
-    assert i0 > 0 and i1 < len(d) - 1
-    t_start = t[i0 - 1] + (t[i0] - t[i0 - 1]) * (-d[i0 - 1]) / (d[i0] - d[i0 - 1])
-    t_end = t[i1] + (t[i1 + 1] - t[i1]) * d[i1] / (d[i1] - d[i1 + 1])
-    return dmax, t_end - t_start
+    return peak_and_duration(rec.t, d)
 
 
 @pytest.mark.parametrize("wall", [False, True])
