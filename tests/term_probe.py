@@ -18,9 +18,6 @@ class TermProbe:
         pairs = scene.pair_properties()
         self.tables = model._tables(pairs)
         n = len(scene.materials)
-        if model.damping is not None:
-            model.damping._bind(model.normal)
-            self.tables = model._tables(pairs)
         for t, tab in zip(model.terms, self.tables):
             t._allocate(n, self.real, tab)
         self.H = max(1, model.history_size)

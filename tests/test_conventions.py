@@ -157,14 +157,13 @@ def test_rolling_on_a_wall(rolled):
 
 def test_rolling_liggghts_hooke_uses_the_elastic_force_k_delta():
     """With a linear spring the elastic force is k δ (LIGGGHTS normal_model hooke: Fn_contact = kn δn):
-    the term takes the exponent p = 1 from the normal term (``_bind``) and uses kn δ / p."""
+    the term takes the exponent p = 1 from the normal term (bound by ContactModel) and uses kn δ / p."""
     k = 500.0
     mat = td.Material("lin", density=RHO, youngs_modulus=E_Y, poisson_ratio=NU, stiffness=k, restitution=0.5,
                       friction=0.3, rolling_friction=MU_R)
     sc = td.Scene(bounds=([0, 0, 0], [1e-3, 1e-3, 1e-3]), gravity=(0, 0, 0))
     sc.add_particles(positions=[[0, 0, 0]], radii=R1, material=mat)
     model = M.ContactModel(normal=M.NormalHooke(), rolling=M.RollingConstantTorque(convention="liggghts"))
-    model.rolling._bind(model.normal)
     probe = TermProbe(model, sc)
     d, rs = 1e-8, R1 / 2
     out = probe(d, rs, wrel=(0.0, 3.0, 4.0), Ri=R1)       # n = +z: w⊥ = (0, 3, 0), |w| = 5

@@ -141,6 +141,11 @@ class ContactModel:
         self.rolling, self.twisting, self.cohesion = rolling, twisting, coh
         ordered = [normal, damping, *coh, tangential, rolling, twisting]
         self.terms = tuple(t for t in ordered if t is not None)
+        # terms whose law depends on the normal term (the damping's exponent, the LIGGGHTS rolling
+        # form's elastic force) bind to it here, once, for every user of the model
+        for t in self.terms:
+            if t is not normal and hasattr(t, "_bind"):
+                t._bind(normal)
         off = 0
         for t in self.terms:
             t.hoff = off

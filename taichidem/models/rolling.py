@@ -58,9 +58,8 @@ class RollingConstantTorque(Term):
     * ``k_n δ_n`` is the *elastic* normal force (``normal_model_hertz.h``: ``kn = 4/3 Y* sqrt(R* δ)``,
       ``Fn_contact = kn δn``; no damping): here ``k_n^tangent δ / p`` from the contact record, with p the
       normal term's force exponent: 1.5 for Hertz, JKR and DMT (whose ``kn`` is 2E*a, so this is
-      4/3 E* a δ; for JKR a is the JKR contact radius), 1 for Hooke (k δ). p is 1.5 unless the term is
-      bound to its normal term with :meth:`_bind` (p = 1 for ``NormalHooke``); zero at δ ≤ 0 (a JKR
-      neck).
+      4/3 E* a δ; for JKR a is the JKR contact radius), 1 for Hooke (k δ), taken from the normal term
+      when the ``ContactModel`` is built (:meth:`_bind`); zero at δ ≤ 0 (a JKR neck).
     * no cap: the torque chatters (flips sign each step) on a sphere at rest, as LIGGGHTS's does.
 
     For equal spheres this pair torque is half the ``edem`` one (R_eff = R/2), and elastic instead of
