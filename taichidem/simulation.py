@@ -401,11 +401,9 @@ class Simulation:
         self.n_rebuilds += 1
         for wi, msh in self._meshes:
             R, t = self._pose_at(wi)
-            msh.k_candidates(e, R.astype(np.float64), t.astype(np.float64), float(self.skin))
-            if msh.overflow[None]:
-                raise RuntimeError(f"WallMesh {self.scene.walls[wi].name!r}: more than {msh.slots} triangles near "
-                                   f"one particle; build the WallMesh with a larger slots= value (or give the "
-                                   f"Simulation a smaller skin=, now {self.skin:.3g} m)")
+            # grows the mesh's candidate storage if a particle has more triangles near it than slots
+            # (and builds again from the previous lists, history included): never drops a contact
+            msh.build_candidates(e, R, t, float(self.skin), initial=initial)
             self._mesh_ref[wi] = (R.copy(), t.copy())
         for bf in getattr(self, "body_forces", ()):
             bf._update(self)
@@ -856,7 +854,7 @@ class Simulation:
             getattr(self._store, k).from_numpy(full)
         for wi, m in self._meshes:
             d = st["meshes"][str(wi)]
-            m.cand.from_numpy(d["cand"]); m.cnt.from_numpy(d["cnt"]); m.hist.from_numpy(d["hist"])
+            m.load_candidates(e, d["cand"], d["cnt"], d["hist"])       # grows to the saved slot count
             self._mesh_ref[wi] = (np.asarray(d["R0"]), np.asarray(d["t0"]))
         e.np_[None] = int(sc["np"]); e.n_built[None] = int(sc["n_built"])
         e.maxdisp[None] = sc["maxdisp"]; e.total[None] = M

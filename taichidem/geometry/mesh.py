@@ -9,10 +9,19 @@ sphere centre (thin plates and open meshes work). Candidate triangles are collec
 each neighbour rebuild from a uniform grid of triangle bins in the mesh's body frame, so the cost
 scales with the nearby triangles, not the total. Tangential history follows the contact across
 triangles: a new triangle contact inherits the history of one that ended in the same step.
+
+Candidate capacity grows by itself (like the particle neighbour store): the per-particle slots are
+sized by ``slots=`` at first, and a rebuild that finds more triangles near one particle reallocates
+them with at least twice as many (``WallMesh._grow``), restores the previous lists and their
+contact history, and builds the candidates again, before any force of the step is computed; no
+contact is dropped and the physics of the step is that of a mesh built large enough. A grown size
+means new fields, so the kernels that read them are recompiled once (``_drop_compiled_kernels``).
 """
 import math
 import os
+import time
 import warnings
+import weakref
 
 import numpy as np
 import taichi as ti
@@ -20,6 +29,44 @@ import taichi as ti
 from .walls import Wall
 
 __all__ = ["WallMesh", "UNITS"]
+
+
+def _round8(k: int) -> int:
+    return -(-int(k) // 8) * 8
+
+
+def _refers_to(key, owners) -> bool:
+    if isinstance(key, weakref.ref):
+        obj = key()
+        return obj is not None and any(obj is o for o in owners)
+    if isinstance(key, tuple):
+        return any(_refers_to(k, owners) for k in key)
+    return False
+
+
+def _drop_compiled_kernels(*owners) -> int:
+    """Forget the compiled instances of every Taichi kernel instantiated with one of ``owners`` (data-
+    oriented objects) as a template argument, so that each is compiled again at its next launch and
+    reads the fields the owners hold now. Taichi binds a kernel to the fields it read when it was
+    compiled and keys its instances on the identity of the template arguments, so fields replaced on
+    the same object would otherwise go unseen. Relies on Taichi 1.7's kernel cache
+    (``Kernel.mapper.mapping``: argument key -> instance id; ``Kernel.compiled_kernels``: (func, instance id,
+    autodiff mode) -> compiled kernel); kernels that do not read the replaced fields compile to the same
+    code and come from Taichi's offline cache. Returns the number of instances dropped."""
+    from taichi.lang import impl
+    try:
+        kernels = list(impl.get_runtime().kernels)
+        dropped = 0
+        for kern in kernels:
+            for key, inst in list(kern.mapper.mapping.items()):
+                if _refers_to(key, owners):
+                    if kern.compiled_kernels.pop((kern.func, inst, kern.autodiff_mode), None) is not None:
+                        dropped += 1
+    except AttributeError as exc:  # pragma: no cover  (another Taichi version)
+        raise RuntimeError(f"WallMesh: cannot make Taichi recompile the kernels after growing the candidate "
+                           f"storage (Taichi's kernel cache differs from 1.7's: {exc}); build the WallMesh with a "
+                           f"larger slots= value") from exc
+    return dropped
 
 #: length units accepted by :meth:`WallMesh.from_stl` (factor to metres)
 UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "cm": 1e-2, "in": 0.0254}
@@ -29,8 +76,13 @@ UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "cm": 1e-2, "in": 0.0254
 class WallMesh(Wall):
     """A wall made of triangles. ``vertices`` (V,3) [m] in the body frame, ``faces`` (F,3) int.
 
-    ``slots``: the most candidate triangles kept per particle (overflow raises an error asking for
-    more). Degenerate triangles and empty meshes are errors; an inconsistent winding or a
+    ``slots``: the initial number of candidate triangles kept per particle. It is only a first size:
+    when a neighbour rebuild finds more triangles within reach of one particle, the storage grows
+    (at least doubling, so it happens a few times per run at most, each costing one recompilation of
+    the kernels that read it) and the candidates are built again in the same step; nothing is
+    dropped. ``slots`` then holds the current size, ``n_grown`` the number of growths and
+    ``grow_seconds`` their host time [s] (recompilation not included: it happens at the next launch
+    of each kernel). Degenerate triangles and empty meshes are errors; an inconsistent winding or a
     non-watertight mesh only warns (contacts are two-sided and do not need either).
     """
     kind = "mesh"
@@ -56,7 +108,11 @@ class WallMesh(Wall):
             raise ValueError(f"WallMesh {name!r}: triangle {int(bad[0])} is degenerate (area {area[bad[0]]:.3e} m^2)"
                              f"; {len(bad)} degenerate triangles in all")
         self.vertices, self.faces = v, f
+        if int(slots) < 1:
+            raise ValueError(f"WallMesh {name!r}: slots={slots} (the initial candidate count per particle) must be >= 1")
         self.slots = int(slots)
+        self.n_grown = 0
+        self.grow_seconds = 0.0
         self.name = name
         try:
             import trimesh
@@ -155,7 +211,20 @@ class WallMesh(Wall):
         self.bin_tri = ti.field(ti.i32, max(1, len(owners)))
         self.bin_start.from_numpy(start)
         self.bin_tri.from_numpy(owners[order].astype(np.int32) if len(owners) else np.zeros(1, np.int32))
-        K = self.slots
+        # first bin of each triangle: a particle's scan visits the bins of its query box in (i, j, k)
+        # order, so a triangle's first visit is in bin max(tlo, query lo); later visits are skipped
+        self.tlo = ti.Vector.field(3, ti.i32, F)
+        self.tlo.from_numpy(tlo.astype(np.int32))
+        #: after k_candidates: the largest candidate count of a particle (above ``slots``: did not fit)
+        self.cmax = ti.field(ti.i32, ())
+        self.N, self.H, self.real = N, H, real
+        self._alloc_slots(self.slots)
+
+    def _alloc_slots(self, K: int):
+        """The per-particle candidate storage with K slots. A grown storage leaves the old fields
+        allocated (less than the new ones in all, growth being geometric): Taichi frees fields only by
+        destroying a whole field tree, which makes every kernel of the process recompile."""
+        N, H, real = self.N, self.H, self.real
         self.cand = ti.field(ti.i32, (N, K))
         self.cnt = ti.field(ti.i32, N)
         self.hist = ti.Vector.field(H, real, (N, K))
@@ -164,9 +233,66 @@ class WallMesh(Wall):
         self.cnt_old = ti.field(ti.i32, N)
         self.qpt = ti.Vector.field(3, real, (N, K))
         self.qtype = ti.field(ti.i32, (N, K))
-        self.overflow = ti.field(ti.i32, ())
-        self.H = H
-        self.real = real
+        self.slots = int(K)
+
+    def _grow(self, engine, K_new: int, cand=None, cnt=None, hist=None):
+        """Reallocate the candidate storage with ``K_new`` slots and put the given lists (default:
+        the previous lists that the last k_candidates saved, cand_old/cnt_old/hist_old) in the current
+        lists, so that the next k_candidates carries their history over as if nothing had happened.
+        Makes every kernel compiled for the engine or this mesh recompile at its next launch."""
+        t0 = time.perf_counter()
+        if cand is None:
+            cand, cnt, hist = self.cand_old.to_numpy(), self.cnt_old.to_numpy(), self.hist_old.to_numpy()
+        cand, cnt, hist = np.asarray(cand), np.asarray(cnt), np.asarray(hist)
+        K_new = int(K_new)
+        if int(cnt.max(initial=0)) > K_new:
+            raise ValueError(f"WallMesh {self.name!r}: {int(cnt.max())} candidates do not fit in {K_new} slots")
+        k = min(cand.shape[1], K_new)
+        c2 = np.zeros((self.N, K_new), np.int32)
+        c2[:, :k] = cand[:, :k]
+        h2 = np.zeros((self.N, K_new, self.H), hist.dtype)
+        h2[:, :k] = hist[:, :k]
+        self._alloc_slots(K_new)
+        self.cand.from_numpy(c2)
+        self.hist.from_numpy(h2)
+        self.cnt.from_numpy(cnt.astype(np.int32))
+        _drop_compiled_kernels(engine, self)
+        self.n_grown += 1
+        self.grow_seconds += time.perf_counter() - t0
+
+    def build_candidates(self, engine, R, t, margin: float, initial: bool = False) -> None:
+        """Candidate triangles of every particle (at a neighbour rebuild), growing the storage when a
+        particle has more than ``slots`` of them (at least doubling: geometric growth, so a run
+        recompiles a few times at most) and building again, so that no candidate is dropped.
+        ``initial`` (the first build, before the step kernels are compiled, when growing is cheap):
+        also grow to twice the largest count if that exceeds ``slots``, so that growing later, during
+        the run, is rare."""
+        args = (engine, np.asarray(R, np.float64), np.asarray(t, np.float64), float(margin))
+        self.k_candidates(*args)
+        need = int(self.cmax[None])
+        if initial and 2 * need > self.slots:
+            self._grow(engine, _round8(2 * need))
+            self.k_candidates(*args)
+            need = int(self.cmax[None])
+        while need > self.slots:
+            self._grow(engine, _round8(max(2 * self.slots, -(-5 * need // 4))))
+            self.k_candidates(*args)
+            need = int(self.cmax[None])
+
+    def load_candidates(self, engine, cand, cnt, hist) -> None:
+        """Restore candidate lists (a checkpoint's, of any slot count): grows to the saved size if it
+        is larger than the current one."""
+        cand, cnt, hist = np.asarray(cand), np.asarray(cnt), np.asarray(hist)
+        if cand.shape[1] > self.slots:
+            self._grow(engine, cand.shape[1], cand, cnt, hist)
+            return
+        c2 = np.zeros((self.N, self.slots), np.int32)
+        c2[:, :cand.shape[1]] = cand
+        h2 = np.zeros((self.N, self.slots, self.H), hist.dtype)
+        h2[:, :cand.shape[1]] = hist
+        self.cand.from_numpy(c2)
+        self.cnt.from_numpy(cnt.astype(np.int32))
+        self.hist.from_numpy(h2)
 
     @ti.func
     def closest(self, t, p):
@@ -204,13 +330,18 @@ class WallMesh(Wall):
     @ti.kernel
     def k_candidates(self, e: ti.template(), R: ti.types.matrix(3, 3, ti.f64), tw: ti.types.vector(3, ti.f64),
                      margin: ti.f64):
-        """Rebuild the per-particle candidate triangles (after the engine permuted the particles)."""
+        """Rebuild the per-particle candidate triangles (after the engine permuted the particles).
+        The previous lists are kept in cand_old/cnt_old/hist_old; ``cmax`` gets the largest count; a
+        particle with more than ``slots`` candidates keeps the first ones (the host then grows the
+        storage and builds again from the previous lists)."""
+        self.cmax[None] = 0
         n = e.np_[None]
         K = ti.static(self.slots)
         ti.loop_config(serialize=e.serial_heavy)
         for a in range(n):
             # keep the previous list and history of this particle to carry the history over
             co = self.cnt[a]
+            self.cnt_old[a] = co
             for k in range(co):
                 self.cand_old[a, k] = self.cand[a, k]
                 self.hist_old[a, k] = self.hist[a, k]
@@ -229,13 +360,11 @@ class WallMesh(Wall):
                             cid = (i * self.nb[1] + j) * self.nb[2] + k
                             for s in range(self.bin_start[cid], self.bin_start[cid + 1]):
                                 t = self.bin_tri[s]
-                                q, kind = self.closest(t, xb)
-                                if (xb - q).norm() < reach:
-                                    dup = 0
-                                    for m in range(cnt):
-                                        if self.cand[a, m] == t:
-                                            dup = 1
-                                    if dup == 0:
+                                # counted in the first bin of the scan that lists it (no duplicates)
+                                first = ti.max(self.tlo[t], lo)
+                                if first[0] == i and first[1] == j and first[2] == k:
+                                    q, kind = self.closest(t, xb)
+                                    if (xb - q).norm() < reach:
                                         if cnt < K:
                                             self.cand[a, cnt] = t
                                             h = ti.Vector([0.0] * self.H)
@@ -243,10 +372,9 @@ class WallMesh(Wall):
                                                 if self.cand_old[a, m] == t:
                                                     h = self.hist_old[a, m]
                                             self.hist[a, cnt] = h
-                                            cnt += 1
-                                        else:
-                                            self.overflow[None] = 1
-            self.cnt[a] = cnt
+                                        cnt += 1
+            ti.atomic_max(self.cmax[None], cnt)
+            self.cnt[a] = ti.min(cnt, K)
 
     @ti.func
     def forces(self, e: ti.template(), a, sidx, wi: ti.template()):
