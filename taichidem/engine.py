@@ -324,6 +324,11 @@ class Engine:
         self._spacers.append(ti.field(ti.f64, 16))
 
     def new_store(self, capacity: int) -> NeighbourStore:
+        from . import runtime
+        if runtime.is_gfx():
+            # a multiple of 8 entries: the store's i8 and i32 fields then need no layout padding
+            # (runtime.gfx_layout_pads would add up to 7 bytes per entry to the i8 ones)
+            capacity = -(-int(capacity) // 8) * 8
         return NeighbourStore(capacity, self.H, self.real, self.pairbuf, self.pair_torque)
 
     # ------------------------------------------------------------------ helpers

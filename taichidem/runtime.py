@@ -6,7 +6,7 @@ import warnings
 
 import taichi as ti
 
-__all__ = ["init", "is_initialized", "real", "precision", "arch_name", "ensure_init"]
+__all__ = ["init", "is_initialized", "real", "precision", "arch_name", "ensure_init", "gfx_layout_pads", "is_gfx"]
 
 _ARCHES = ("cpu", "gpu", "cuda", "vulkan", "metal")
 _state = {"initialized": False, "arch": None, "precision": None, "generation": 0}
@@ -54,10 +54,115 @@ def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | 
     if device_memory_GB is not None:
         kwargs["device_memory_GB"] = float(device_memory_GB)
     ti_arch = {"cpu": ti.cpu, "gpu": ti.gpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "metal": ti.metal}[arch]
+    if arch != "cpu":
+        _install_gfx_padding()          # a no-op unless the backend is a gfx one (see below)
+    _pad_patch["pads"] = []
     ti.init(arch=ti_arch, **kwargs)
     _state.update(initialized=True, arch=arch, precision=precision,
                   cpu_threads=int(cpu_threads) if cpu_threads is not None else (os.cpu_count() or 1))
     _state["generation"] += 1
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Field layout on the gfx (SPIR-V) backends: Vulkan, Metal, OpenGL/GLES, DX11.
+#
+# Taichi 1.7's SPIR-V struct compiler packs the children of an SNode-tree root (one dense block per field)
+# sorted by byte size and with no alignment padding, while a kernel computes an element's index from its
+# byte offset with a right shift by log2(element size) that truncates. A field whose block starts at an
+# offset that is not a multiple of its element size is therefore read and written one element too low,
+# overlapping the last element(s) of the block before it (taichi-dev/taichi#8803; same for an i32 field
+# after an odd-length i8 field). Reads and writes of the misplaced field agree, so the corruption shows
+# in its neighbour: in taichidem the f64 ``inv_I`` field's first element overwrote the last entry of
+# ``cell_start`` (3 i32 entries, 12 bytes), the neighbour rows lost their partners and two spheres met
+# with no force (issue 23). CUDA and the CPU (LLVM layouts) align every field and are not affected.
+#
+# The fix, here once for every field of the project (and of anyone else in the process): before a field
+# tree is finalised on a gfx backend, every dense block under its root gets padding places in its cell
+# so that (a) each size class of the cell's members starts at a multiple of its size and (b) the block's
+# byte size is a multiple of 8. Then every block starts at a multiple of 8 whatever the size-sorted order,
+# and every element is aligned. Padding never changes a field's shape or values; blocks that are already
+# multiples of 8 (f64 fields, or i32 fields of an even length: the engine rounds its capacities up to a
+# multiple of 8 on these backends) get none.
+_GFX_ARCHES = ("vulkan", "metal", "opengl", "gles", "dx11", "dx12")
+_pad_patch = {"installed": False, "pads": []}
+
+
+def is_gfx() -> bool:
+    """True when the running Taichi backend is a gfx (SPIR-V) one: Vulkan, Metal, OpenGL, DX11 (also when
+    ``arch="gpu"`` picked one of them)."""
+    from taichi.lang import impl
+    try:
+        return impl.current_cfg().arch.name in _GFX_ARCHES
+    except Exception:                                  # pragma: no cover - no runtime
+        return False
+
+
+def gfx_layout_pads(sizes, cells):
+    """Padding for one dense block of ``cells`` cells whose cell holds places of the byte sizes ``sizes``
+    (the SPIR-V struct compiler sorts them by size, ascending, and packs them). Returns the byte sizes of
+    the padding places to add to the cell: after them each size class starts at a multiple of its size,
+    the cell's stride is a multiple of its largest member, and ``stride * cells`` is a multiple of 8."""
+    sizes = [int(z) for z in sizes]
+    if not sizes:
+        return []
+    pads = []
+    cnt = {z: sizes.count(z) for z in (1, 2, 4, 8)}
+    big = max(sizes)
+    off = 0                              # end of the classes placed so far
+    for z in (1, 2, 4, 8):
+        if cnt[z]:
+            while off % z:
+                # the largest power of two below z that divides off, of a size the cell already has (or
+                # 4: every device stores 32-bit words): it joins the class of its size (empty, or the
+                # last one placed), so it moves no class already placed
+                q = next(q for q in (4, 2, 1) if q < z and off % q == 0 and (q == 4 or cnt[q]))
+                pads.append(q)
+                off += q
+            off += z * cnt[z]
+    stride = off
+    while stride % big != 0 or (stride * int(cells)) % 8 != 0:
+        pads.append(big)
+        stride += big
+    return pads
+
+
+def _pad_tree(root_ptr) -> None:
+    from taichi._lib import core as _core
+    from taichi.lang import impl
+    for i in range(root_ptr.get_num_ch()):
+        blk = root_ptr.get_ch(i)
+        if blk.type != _core.SNodeType.dense:
+            continue
+        kids = [blk.get_ch(k) for k in range(blk.get_num_ch())]
+        if not kids or not all(k.is_place() for k in kids):
+            continue                      # nested blocks: not used by taichidem, left as they are
+        cells = 1
+        for ax in range(blk.num_active_indices()):
+            cells *= int(blk.get_shape_along_axis(ax))
+        sizes = [int(_core.data_type_size(k.data_type())) for k in kids]
+        # padding of a size the cell has takes that member's type (a device storing f64 or i8 members
+        # supports them); otherwise i32 (pads of size 1, 2 or 8 only occur next to members of that size)
+        types = {4: ti.i32}
+        types.update({z: k.data_type() for z, k in zip(sizes, kids)})
+        for z in gfx_layout_pads(sizes, cells):
+            x, _, _ = impl.create_field_member(types[z], "_gfx_pad", False, False)
+            blk.place(x.ptr, (), -1)
+            _pad_patch["pads"].append(x)
+
+
+def _install_gfx_padding() -> None:
+    if _pad_patch["installed"]:
+        return
+    from taichi._snode.fields_builder import FieldsBuilder
+    original = FieldsBuilder._finalize
+
+    def _finalize(self, raise_warning, compile_only):
+        if not self.finalized and is_gfx():
+            _pad_tree(self.ptr)
+        return original(self, raise_warning, compile_only)
+
+    FieldsBuilder._finalize = _finalize
+    _pad_patch["installed"] = True
 
 
 def ensure_init() -> None:
