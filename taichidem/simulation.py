@@ -155,8 +155,6 @@ class Simulation:
         self.scene = scene
         self.model = copy.deepcopy(model)
         self.real = runtime.real()
-        if self.model.damping is not None:
-            self.model.damping._bind(self.model.normal)
         pairs = scene.pair_properties()
         self._pairs = pairs
         P = scene.particle_arrays()
