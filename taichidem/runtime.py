@@ -6,7 +6,7 @@ import warnings
 
 import taichi as ti
 
-__all__ = ["init", "is_initialized", "real", "precision", "arch_name", "ensure_init", "gfx_layout_pads", "is_gfx"]
+__all__ = ["init", "is_initialized", "real", "precision", "arch_name", "ensure_init", "gfx_layout_pads", "is_gfx", "backend"]
 
 _ARCHES = ("cpu", "gpu", "cuda", "vulkan", "metal")
 _state = {"initialized": False, "arch": None, "precision": None, "generation": 0}
@@ -163,6 +163,14 @@ def _install_gfx_padding() -> None:
 
     FieldsBuilder._finalize = _finalize
     _pad_patch["installed"] = True
+
+
+def backend() -> str:
+    """The backend Taichi actually runs on (``"x64"``, ``"arm64"``, ``"cuda"``, ``"vulkan"``, ``"metal"``, ...):
+    Taichi falls back to the CPU, with a warning only, when the requested accelerator is missing."""
+    ensure_init()
+    from taichi.lang import impl
+    return impl.current_cfg().arch.name
 
 
 def ensure_init() -> None:

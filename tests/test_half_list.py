@@ -67,6 +67,7 @@ def test_default_is_the_half_list_for_pair_symmetric_models(f64):
         td.Simulation(sc, ct, dt=2e-8, half_list=True)
 
 
+@pytest.mark.gpu_path          # the half list's reactions against brute force: atomics on a GPU backend
 def test_static_forces_equal_brute_force(f64):
     """Zero velocities and history: only the Hertz springs act, so the net force on every sphere is the
     brute-force sum. 1e-11 of the largest pair force: f64 round-off of sums of ~10 terms (the full

@@ -45,6 +45,7 @@ def test_parallel_rebuild_matches_serial_bit_for_bit(monkeypatch):
         assert np.array_equal(a["snap"][k], b["snap"][k]), k
 
 
+@pytest.mark.gpu_path          # the parallel rebuild's block scans (the GPU path)
 def test_block_scan_totals(monkeypatch):
     """nb_start is the exclusive prefix sum of the row lengths and ends at the list size."""
     b = _run(True, monkeypatch, steps=10)
