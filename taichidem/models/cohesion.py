@@ -31,6 +31,8 @@ import math
 
 import taichi as ti
 
+from .. import fmath
+
 from .base import Term
 
 __all__ = ["NormalJKR", "NormalDMT", "CohesionConstantAdhesion", "CohesionSJKR", "jkr_curve",
@@ -114,8 +116,8 @@ class NormalJKR(Term):
     def _solve(self, dh):
         """s = sqrt(a/a_s) on the stable branch for the dimensionless overlap dh = δ/δ_s."""
         d = ti.max(dh, ti.static(JKR_FIXED_GRIP_DELTA))
-        su = ti.pow(2.0 + ti.max(d, 0.0), 1.0 / 3.0)       # su (su³ - 2) ≥ d: an upper bound
-        s = ti.max(ti.pow(ti.max(d + 2.0 * su, 0.0), 0.25), ti.static(_S_FG))   # tighter bound
+        su = fmath.pow(2.0 + ti.max(d, 0.0), 1.0 / 3.0)       # su (su³ - 2) ≥ d: an upper bound
+        s = ti.max(fmath.pow(ti.max(d + 2.0 * su, 0.0), 0.25), ti.static(_S_FG))   # tighter bound
         it = 0
         while it < 80:
             s3 = s * s * s
@@ -136,7 +138,7 @@ class NormalJKR(Term):
         g = self.table[c.mi, c.mj, 1]
         R = c.Rs
         if g > 0:
-            a_s = ti.pow(ti.math.pi * g * R * R / E, 1.0 / 3.0)
+            a_s = fmath.pow(ti.math.pi * g * R * R / E, 1.0 / 3.0)
             d_s = a_s * a_s / R
             dh = c.delta / d_s
             act = 0

@@ -10,6 +10,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from .. import fmath
+
 __all__ = ["GasDrag", "ARGON_DENSITY", "ARGON_KINEMATIC_VISCOSITY", "gidaspow_beta"]
 
 #: Argon (seed 004 Table 3.4): density [kg/m³] and kinematic viscosity [m²/s].
@@ -183,7 +185,7 @@ class GasDrag:
             Re = ef * rho * slip * d / mu
             cdre = 0.44 * Re
             if Re < 1000.0:
-                cdre = 24.0 * (1.0 + 0.15 * ti.pow(Re, 0.687))
-            coef = 0.75 * cdre * mu / (d * d) * ti.pow(ef, -2.65)
+                cdre = 24.0 * (1.0 + 0.15 * fmath.pow(Re, 0.687))
+            coef = 0.75 * cdre * mu / (d * d) * fmath.pow(ef, -2.65)
         V = 4.0 / 3.0 * ti.math.pi * r * r * r
         return V * coef * w

@@ -8,6 +8,8 @@ import math
 
 import taichi as ti
 
+from .. import fmath
+
 from .base import Term
 from .liquid import (WALL_B_LOG, mikami_coefficients, mikami_force, mikami_rupture_distance,
                      moisture_to_bridge_volume, relative_humidity_to_moisture)
@@ -72,26 +74,26 @@ class CohesionLiquidBridge(Term):
             if c.is_wall:
                 R = c.Rs
             Vh = V / (R * R * R)
-            lv = ti.log(Vh)
+            lv = fmath.log(Vh)
             t2 = th * th
             A, B, C, hc = 0.0, 0.0, 0.0, 0.0
             if c.is_wall:
-                A = -1.9 * ti.pow(Vh, -0.51)
+                A = -1.9 * fmath.pow(Vh, -0.51)
                 B = (-0.016 * lv - 0.76) * t2 + ti.static(self.wall_b_log) * lv + 1.2
                 C = 0.013 * lv + 0.18
-                hc = (0.22 * th + 0.95) * ti.pow(Vh, 0.32)
+                hc = (0.22 * th + 0.95) * fmath.pow(Vh, 0.32)
             else:
-                A = -1.1 * ti.pow(Vh, -0.53)
+                A = -1.1 * fmath.pow(Vh, -0.53)
                 B = (-0.34 * lv - 0.96) * t2 - 0.019 * lv + 0.48
                 C = 0.0042 * lv + 0.078
-                hc = (0.62 * th + 0.99) * ti.pow(Vh, 0.34)
+                hc = (0.62 * th + 0.99) * fmath.pow(Vh, 0.34)
             hh = ti.max(-c.delta, 0.0) / R
             if c.delta >= 0:
                 flag = 1.0
             if hh > hc:
                 flag = 0.0
             if flag > 0.5:
-                F = ti.math.pi * R * g * (ti.exp(A * hh + B) + C)
+                F = ti.math.pi * R * g * (fmath.exp(A * hh + B) + C)
                 c.fn -= F
                 c.fn_off += F
                 c.bond = 1

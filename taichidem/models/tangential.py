@@ -5,6 +5,8 @@ import math
 
 import taichi as ti
 
+from .. import fmath
+
 from .base import Term
 from .restitution import beta
 
@@ -139,5 +141,5 @@ class TangentialRegularizedCoulomb(Term):
             mu = self.table[c.mi, c.mj, 0]
             vm = c.vt.norm()
             if vm > 0:
-                c.ft += -mu * ti.tanh(vm / self.v_reg) * ti.abs(c.fn + c.fn_off) * c.vt / vm
+                c.ft += -mu * fmath.tanh(vm / self.v_reg) * ti.abs(c.fn + c.fn_off) * c.vt / vm
         return c, h
