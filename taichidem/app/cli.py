@@ -10,7 +10,10 @@
 
 ``run`` prints a progress line (simulated time, steps/s, ETA): a rich progress bar on a terminal, plain
 periodic lines otherwise. Ctrl-C (SIGINT) or SIGTERM stops after the current block of steps: the run
-file is closed (last frame written) and a checkpoint is saved, so ``--resume`` continues it.
+file is closed (last frame written) and a checkpoint is saved, so ``--resume`` continues it. A second
+Ctrl-C aborts inside the block: then no checkpoint is written (the state is not at a step boundary) and
+the last good one is named. A full disk stops the run with one line (exit 2), the last good checkpoint
+intact. Unreadable run files (truncated, foreign, corrupt) and bad arguments give one line, exit 2.
 """
 from __future__ import annotations
 
@@ -69,8 +72,35 @@ class _Progress:
             self.bar.stop()
 
 
+def _last_good(study, args) -> str:
+    """'last good checkpoint: PATH (step S)' or a plain 'no checkpoint' sentence."""
+    from ..io import read_checkpoint
+    ck = getattr(study, "checkpointer", None)
+    cands = list(reversed(ck.existing())) if ck is not None else []
+    if args.resume:
+        cands.append(args.resume)
+    for p in cands:
+        try:
+            meta = read_checkpoint(p)[1]
+        except Exception:  # noqa: BLE001 -- an unreadable one is not a good one
+            continue
+        return f"last good checkpoint: {p} (step {meta['step']}); resume with --resume {p}"
+    return "no checkpoint was written before it; the run must start again"
+
+
+def _close_outputs(study, *, last_frame: bool, sim):
+    """Close the writer (with a last frame only when the state is at a step boundary)."""
+    if last_frame:
+        study.close(sim)
+        return
+    for op in study.operations:
+        close = getattr(op, "close", None)
+        if close is not None:
+            close()
+
+
 def _cmd_run(args) -> int:
-    from ..io import load_checkpoint, save_checkpoint
+    from ..io import OutputError, load_checkpoint, save_checkpoint
     from .config import ConfigError, load_config, parse_override
     try:
         overrides = dict(parse_override(s) for s in args.set)
@@ -83,6 +113,8 @@ def _cmd_run(args) -> int:
     except ConfigError as e:
         print(f"taichidem run: error: {e}", file=sys.stderr)
         return 2
+    except OutputError as e:
+        return _disk_error(e)
     from ..spreading import SpreadingStudy
     spread = getattr(study, "builder_result", None)
     if isinstance(spread, SpreadingStudy):
@@ -101,6 +133,7 @@ def _cmd_run(args) -> int:
     plain = args.plain or not sys.stdout.isatty()
     prog = _Progress(total, sim.step, sim.dt, plain=plain, interval=args.progress_interval)
     block = 1
+    aborted = failed = None
     try:
         while sim.step < total and not stop["flag"]:
             n = min(block, total - sim.step)
@@ -110,25 +143,63 @@ def _cmd_run(args) -> int:
             # aim for blocks of about 0.5 s so that Ctrl-C and progress respond quickly
             block = max(1, min(int(block * 2), int(n * 0.5 / el) if el > 0 else block * 2))
             prog.update(sim.step)
-    finally:
+    except KeyboardInterrupt as e:
+        aborted = e                  # raised anywhere inside a block: the state is not at a step boundary
+    except OutputError as e:
+        failed = e                   # an output could not be written (disk full): the state is good, the disk not
+    except BaseException:
         prog.close()
         for s, h in old.items():
             signal.signal(s, h)
+        _close_outputs(study, last_frame=False, sim=sim)
+        raise
+    prog.close()
+    # clean-up: a further Ctrl-C only says that it is waiting (the checkpoint is written atomically)
+    for s in old:
+        signal.signal(s, lambda *a: print("taichidem: finishing the clean-up (a few seconds)",
+                                          file=sys.stderr, flush=True))
+    try:
+        if aborted is not None:
+            _close_outputs(study, last_frame=False, sim=sim)
+            print(f"taichidem: aborted inside a block (second interrupt): the state is not at a step boundary, "
+                  f"so no checkpoint was written and the run file ends at its last complete frame; "
+                  f"{_last_good(study, args)}", file=sys.stderr, flush=True)
+            return 130
+        if failed is not None:
+            try:
+                _close_outputs(study, last_frame=False, sim=sim)
+            except OutputError:
+                pass
+            return _disk_error(failed, study, args)
         interrupted = stop["flag"] and sim.step < total
-        study.close(sim)
-        if interrupted:
-            ck = study.checkpointer
-            if ck is not None:
-                path = ck(sim)
-            else:
-                out = os.path.join(args.out or study.base_dir, f"checkpoint_{sim.step:012d}.h5")
-                path = save_checkpoint(sim, out)
-            print(f"taichidem: interrupted at step {sim.step}; checkpoint {path}; resume with "
-                  f"--resume {path}", flush=True)
+        try:
+            _close_outputs(study, last_frame=True, sim=sim)
+            if interrupted:
+                ck = study.checkpointer
+                if ck is not None:
+                    path = ck(sim)
+                else:
+                    out = os.path.join(args.out or study.base_dir, f"checkpoint_{sim.step:012d}.h5")
+                    path = save_checkpoint(sim, out)
+                print(f"taichidem: interrupted at step {sim.step}; checkpoint {path}; resume with "
+                      f"--resume {path}", flush=True)
+        except OutputError as e:
+            _close_outputs(study, last_frame=False, sim=sim)
+            return _disk_error(e, study, args)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
     prog.update(sim.step, force=True)
     if study.writer is not None:
         print(f"wrote {study.writer.path} ({study.writer.n_frames} frames)", flush=True)
     return 130 if interrupted else 0
+
+
+def _disk_error(e, study=None, args=None) -> int:
+    """One line for a failed output (a full disk); exit status 2."""
+    tail = f"; {_last_good(study, args)}" if study is not None else ""
+    print(f"taichidem run: error: {e}{tail}", file=sys.stderr, flush=True)
+    return 2
 
 
 def _run_spreading(args, study, sim, spread) -> int:
@@ -181,10 +252,34 @@ def _cmd_info(args) -> int:
     return 0
 
 
+def _parse_frames(text):
+    """``"0,3,-1"`` -> [0, 3, -1]; raises ValueError with a one-line reason."""
+    out = []
+    for x in text.split(","):
+        x = x.strip()
+        try:
+            out.append(int(x))
+        except ValueError:
+            raise ValueError(f"--frames {text!r}: {x!r} is not a frame index (give integers, e.g. 0,5,-1)") from None
+    return out
+
+
+def _usage_error(cmd, msg) -> int:
+    print(f"taichidem {cmd}: error: {msg}", file=sys.stderr)
+    return 2
+
+
 def _cmd_export(args) -> int:
     from ..io import export_dump, export_vtp, open_run
+    try:
+        frames = None if args.frames is None else _parse_frames(args.frames)
+    except ValueError as e:
+        return _usage_error("export", e)
     with open_run(args.run) as r:
-        frames = None if args.frames is None else [int(x) for x in args.frames.split(",")]
+        bad = [k for k in (frames or []) if not -r.n_frames <= k < r.n_frames]
+        if bad:
+            return _usage_error("export", f"--frames: frame {bad[0]} out of range ({args.run} has {r.n_frames} "
+                                          f"frames: 0..{r.n_frames - 1}, or -1 for the last)")
         if args.format == "vtp":
             files = export_vtp(r, args.out, frames=frames)
         else:
@@ -195,15 +290,39 @@ def _cmd_export(args) -> int:
 
 def _cmd_repair(args) -> int:
     from ..io import open_run, repair
-    out = repair(args.run, args.out)
+    rep = {}
+    out = repair(args.run, args.out, report=rep)
     with open_run(out) as r:
-        print(f"repaired {args.run} -> {out}: {r.n_frames} complete frames")
+        if rep.get("salvaged"):
+            n = rep.get("frames_in_file")
+            print(f"salvaged {args.run} (truncated) -> {out}: {r.n_frames} complete frames"
+                  + (f" of {n}" if n is not None else "") + " (the frames after them are lost)")
+        else:
+            print(f"repaired {args.run} -> {out}: {r.n_frames} complete frames")
     return 0
 
 
 def _cmd_plot(args) -> int:
+    import math
+    from .config import ConfigError, parse_quantity
     from .plots import plot_run
-    files = plot_run(args.run, args.out, frame=args.frame, cell=args.cell)
+    cell = None
+    if args.cell is not None:
+        try:
+            cell = parse_quantity(args.cell, "length", "--cell")
+        except ConfigError as e:
+            return _usage_error("plot", e)
+        if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
+            return _usage_error("plot", f"--cell {args.cell!r}: the cell size must be a positive length")
+    from ..io import open_run
+    with open_run(args.run) as r:
+        nf = r.n_frames
+    if nf == 0:
+        return _usage_error("plot", f"{args.run}: no complete frame to plot")
+    if not -nf <= args.frame < nf:
+        return _usage_error("plot", f"--frame {args.frame} out of range ({args.run} has {nf} frames: "
+                                    f"0..{nf - 1}, or -1 for the last)")
+    files = plot_run(args.run, args.out, frame=args.frame, cell=cell)
     print(f"wrote {len(files)} files to {args.out}")
     return 0
 
@@ -289,8 +408,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from ..io.hdf5 import OutputError, RunFileError
     try:
         return int(args.func(args) or 0)
+    except (RunFileError, OutputError) as e:
+        # a truncated, foreign or corrupt run file; an output that could not be written (disk full)
+        print(f"taichidem {args.command}: error: {e}", file=sys.stderr)
+        return 2
     except (FileNotFoundError, OSError) as e:
         print(f"taichidem {args.command}: error: {e}", file=sys.stderr)
         return 1

@@ -105,26 +105,49 @@ def _meta(sim) -> dict:
 
 def save_checkpoint(sim, path) -> str:
     """Write ``sim.state_dict()`` to ``path`` (``.npz`` -> numpy archive, anything else -> HDF5).
-    Returns the path."""
+    Returns the path.
+
+    The file is built in memory, written to ``path + '.tmp'``, synced and renamed over ``path``: a kill or
+    a full disk leaves any earlier file under ``path`` (and every other checkpoint) intact. A failed write
+    removes the temporary file and raises :class:`~taichidem.io.hdf5.OutputError` (one line; ``errno``
+    ENOSPC when the disk is full)."""
+    import io
+    from .hdf5 import OutputError, _is_enospc
     path = os.fspath(path)
     st = sim.state_dict()
     meta = _meta(sim)
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     tmp = path + ".tmp"
+    buf = io.BytesIO()
     if path.endswith(".npz"):
         arrays = {}
         tree = _flatten(st, "", arrays)
         arrays["__tree__"] = np.array(json.dumps(tree))
         arrays["__meta__"] = np.array(json.dumps(meta))
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+        np.savez(buf, **arrays)
     else:
-        with h5py.File(tmp, "w") as f:
+        # in memory first: libhdf5 cannot close (and then crashes) a file whose writes failed
+        with h5py.File(buf, "w") as f:
             f.attrs["format"] = _FORMAT
             f.attrs["meta"] = json.dumps(meta)
             _h5_write(f.create_group("state"), st)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(buf.getbuffer())
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as e:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        if not isinstance(e, OSError):
+            raise
+        why = "No space left on device" if _is_enospc(e) else (e.strerror or str(e))
+        raise OutputError(e.errno, f"{path}: {why} (checkpoint not written; earlier checkpoints are intact)",
+                          path) from None
     return path
 
 
@@ -160,7 +183,8 @@ class Checkpointer:
     """Operation writing a checkpoint every ``every`` steps, keeping the last ``keep`` files.
 
     ``path``: a directory (files ``checkpoint_<step>.h5`` in it) or a pattern containing ``{step}``
-    (e.g. ``"out/ckpt_{step:09d}.npz"``). ``latest`` is the newest path written.
+    (e.g. ``"out/ckpt_{step:09d}.npz"``). ``latest`` is the newest path written. Retention counts the
+    checkpoints of the same pattern already on disk (a resumed run's earlier ones), newest steps kept.
     """
 
     def __init__(self, path, *, every: int = 10000, keep: int = 2, trigger=None):
@@ -173,15 +197,51 @@ class Checkpointer:
         self.keep = int(keep)
         self.written = []
         self.latest = None
+        self._scanned = False
+
+    def existing(self) -> list[str]:
+        """Checkpoint files on disk that match the pattern, oldest step first."""
+        out = []
+        for p in glob.glob(glob.escape(self._prefix()) + "*"):
+            m = self._regex().fullmatch(p)
+            if m and not p.endswith(".tmp"):
+                out.append((int(m.group(1)), p))
+        return [p for _, p in sorted(out)]
+
+    def _prefix(self):
+        return self.pattern[:self.pattern.index("{step")]
+
+    def _regex(self):
+        import re
+        i = self.pattern.index("{step")
+        j = self.pattern.index("}", i)
+        return re.compile(re.escape(self.pattern[:i]) + r"(-?\d+)" + re.escape(self.pattern[j + 1:]))
+
+    def _step_of(self, p) -> int:
+        m = self._regex().fullmatch(p)
+        return int(m.group(1)) if m else -1
+
+    def attach(self, sim=None) -> None:
+        self._scan()
+
+    def _scan(self):
+        if not self._scanned:
+            self._scanned = True
+            self.written = self.existing()
+            if self.written:
+                self.latest = self.written[-1]
 
     def __call__(self, sim) -> str:
+        self._scan()
         p = save_checkpoint(sim, self.pattern.format(step=int(sim.step)))
         if p in self.written:
             self.written.remove(p)
         self.written.append(p)
+        self.written.sort(key=self._step_of)
         self.latest = p
         while len(self.written) > self.keep:
-            old = self.written.pop(0)
+            old = next(q for q in self.written if q != p)       # the oldest step, never the one just written
+            self.written.remove(old)
             try:
                 os.remove(old)
             except FileNotFoundError:

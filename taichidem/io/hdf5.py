@@ -37,6 +37,9 @@ Particles keep their id across frames, so they can be followed (:meth:`Run.traje
 Crash safety: the file is written in HDF5 SWMR mode (format of HDF5 1.10) and flushed after every
 frame, so a killed run leaves every completed frame readable: :func:`open_run` opens it (through
 SWMR read), and ``taichidem repair run.h5`` rewrites it into a plain file any HDF5 tool opens.
+Unreadable files fail at once with a one-line :class:`RunFileError` (truncated, not HDF5, not a run,
+corrupt); a full disk stops the writer with a one-line :class:`OutputError`, the file closed with its
+complete frames (see ``docs/reliability.md``).
 """
 from __future__ import annotations
 
@@ -49,7 +52,7 @@ from importlib import metadata as _md
 import h5py
 import numpy as np
 
-__all__ = ["WriterHDF5", "open_run", "Run", "WallTrack", "repair", "versions", "git_revision", "to_json"]
+__all__ = ["WriterHDF5", "open_run", "Run", "WallTrack", "repair", "RunFileError", "OutputError", "versions", "git_revision", "to_json"]
 
 _VEC_FIELDS = ("position", "velocity", "angular_velocity", "force", "torque")
 _DEFAULT_FIELDS = ("position", "velocity", "angular_velocity", "force")
@@ -100,6 +103,32 @@ def _jsonable(o):
 def to_json(obj) -> str:
     """JSON text of ``obj`` (numpy values converted, anything else by repr; inf/nan kept as JSON5 words)."""
     return json.dumps(obj, default=_jsonable, sort_keys=False)
+
+
+class OutputError(OSError):
+    """Writing an output file (run file, checkpoint) failed, e.g. the disk is full (``errno`` ENOSPC).
+    ``str(e)`` is one line naming the file, the cause and what is still good."""
+
+    def __init__(self, errno, message, filename=None):
+        super().__init__(errno, message)
+        self.message, self.path = message, filename
+
+    def __str__(self):
+        return self.message
+
+
+#: h5py files libhdf5 failed to close: kept referenced, since deallocating them crashes the process
+_BROKEN = []
+
+
+def _is_enospc(e) -> bool:
+    import errno as _errno
+    while e is not None:
+        if getattr(e, "errno", None) == _errno.ENOSPC or "No space left on device" in str(e) \
+                or "errno = 28," in str(e):
+            return True
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def _identity_pose():
@@ -162,6 +191,7 @@ class WriterHDF5:
         self.xdmf = bool(xdmf)
         self.mode = mode
         self.file = None
+        self.failed = None
         self.n_frames = 0
         self.bytes_written = 0
         self.write_time = 0.0
@@ -170,15 +200,66 @@ class WriterHDF5:
     def _comp(self):
         return dict(compression="gzip", compression_opts=1, shuffle=True) if self.compression else {}
 
+    #: bytes kept free next to the run file (a hidden ``.<name>.reserve`` file) and released when the
+    #: disk fills up, so that HDF5 can still flush its metadata and close the file cleanly: the frames
+    #: written so far stay readable by any tool (libhdf5 crashes the process when it cannot close a file)
+    RESERVE = 1 << 20
+
+    def _reserve_path(self):
+        d, b = os.path.split(os.path.abspath(self.path))
+        return os.path.join(d, f".{b}.reserve")
+
+    def _make_reserve(self):
+        p = self._reserve_path()
+        try:
+            with open(p, "wb") as fh:
+                fh.write(b"\0" * self.RESERVE)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError:
+            _remove(p)
+            raise
+
+    def _release_reserve(self):
+        _remove(self._reserve_path())
+
     def attach(self, sim) -> None:
         if self.file is not None:
             raise RuntimeError("WriterHDF5: already attached")
-        if self.mode == "a" and os.path.exists(self.path):
-            self._open_append(sim)
-        else:
-            self._create(sim)
+        if self.failed is not None:
+            raise self.failed
+        try:
+            d = os.path.dirname(os.path.abspath(self.path))
+            os.makedirs(d, exist_ok=True)
+            self._make_reserve()
+            if self.mode == "a" and os.path.exists(self.path):
+                self._open_append(sim)
+            else:
+                self._create(sim)
+        except (OSError, RuntimeError) as e:
+            if isinstance(e, RunFileError):
+                raise
+            self._fail(e, "creating the file" if self.mode == "w" else "opening the file")
         if self.initial and (self.mode == "w" or self.n_frames == 0):
             self(sim)
+
+    def _fail(self, e, what):
+        """The file could not be written: release the reserve, close the file (what is flushed stays
+        readable), and raise :class:`OutputError` (one line) -- again on every later call."""
+        nospace = _is_enospc(e)
+        self._release_reserve()
+        f, self.file = self.file, None
+        if f is not None:
+            try:
+                f.close()
+            except Exception:  # noqa: BLE001 -- HDF5 could not close it: never let h5py deallocate it
+                _BROKEN.append(f)
+        import errno as _errno
+        code = _errno.ENOSPC if nospace else (getattr(e, "errno", None) or _errno.EIO)
+        why = "No space left on device" if nospace else _reason(e)
+        done = f"frames 0..{self.n_frames - 1} are complete" if self.n_frames else "no complete frame"
+        self.failed = OutputError(code, f"{self.path}: {why} ({what}; {done})", self.path)
+        raise self.failed from None
 
     def _create(self, sim):
         snap = sim.snapshot(contacts=False)
@@ -364,10 +445,20 @@ class WriterHDF5:
 
     # ------------------------------------------------------------------ writing
     def __call__(self, sim) -> None:
+        if self.failed is not None:
+            raise self.failed
         if self.file is None:
             self.attach(sim)
             if self.initial:
                 return
+        try:
+            self._write(sim)
+        except (OSError, RuntimeError) as e:
+            if self.file is None:
+                raise
+            self._fail(e, f"writing frame {self.n_frames}")
+
+    def _write(self, sim) -> None:
         t0 = _time.perf_counter()
         snap = sim.snapshot(contacts=self.contacts)
         k = self.n_frames
@@ -496,12 +587,22 @@ class WriterHDF5:
         """Close the file and write the XDMF sidecar (idempotent)."""
         if self.file is None:
             return
-        self.file.flush()
-        self.file.close()
+        try:
+            self.file.flush()
+            self.file.close()
+        except (OSError, RuntimeError) as e:
+            self._fail(e, "closing the file")
         self.file = None
+        self._release_reserve()
         if self.xdmf:
             from .xdmf import write_xdmf
-            write_xdmf(self.path)
+            try:
+                write_xdmf(self.path)
+            except OSError as e:
+                _remove(self.path + ".xdmf")
+                raise OutputError(getattr(e, "errno", None) or 5,
+                                  f"{self.path}.xdmf: {e.strerror or _reason(e)} (the run file is complete)",
+                                  self.path + ".xdmf") from None
 
     def __enter__(self):
         return self
@@ -514,12 +615,159 @@ class WriterHDF5:
 
 
 # ---------------------------------------------------------------------------------------------- reading
-def _open_h5(path):
+class RunFileError(OSError):
+    """A file that cannot be read as a taichidem run (truncated, not HDF5, not a taichidem run file, or
+    corrupt). ``str(e)`` is one line naming the file and what is wrong, e.g. ``"run.h5: truncated (stored
+    end of file 1234567 B, actual 65536 B)"``. A subclass of ``OSError``."""
+
+
+#: total time [s] the reader waits for a file that looks like a live SWMR writer's (a truncated tail that
+#: is still growing, a file locked for writing); anything else fails at once
+SWMR_WAIT = 5.0
+#: metadata read attempts in SWMR read mode (HDF5's default is 100 with doubling sleeps between them: a
+#: truncated or corrupt file then hangs every read for minutes)
+SWMR_READ_ATTEMPTS = 24
+
+
+def _superblock(path):
+    """``(base_address, stored_eof)`` from the HDF5 superblock (searched at 0, 512, 1024, ...), ``(b, None)``
+    when the superblock version is unknown, or None when the file has no HDF5 signature."""
+    import struct
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        off = 0
+        while off + 8 <= size:
+            fh.seek(off)
+            head = fh.read(64)
+            if head[:8] == b"\x89HDF\r\n\x1a\n":
+                v = head[8]
+                if v in (2, 3) and len(head) >= 12:
+                    so = head[9]
+                    fmt = {4: "<I", 8: "<Q"}.get(so)
+                    if fmt is None or len(head) < 12 + 3 * so:
+                        return off, None
+                    base = struct.unpack(fmt, head[12:12 + so])[0]
+                    eof = struct.unpack(fmt, head[12 + 2 * so:12 + 3 * so])[0]
+                    return base, eof
+                if v in (0, 1) and len(head) >= 16:
+                    so = head[13]
+                    fmt = {4: "<I", 8: "<Q"}.get(so)
+                    p0 = 24 if v == 0 else 28
+                    if fmt is None or len(head) < p0 + 3 * so:
+                        return off, None
+                    base = struct.unpack(fmt, head[p0:p0 + so])[0]
+                    eof = struct.unpack(fmt, head[p0 + 2 * so:p0 + 3 * so])[0]
+                    return base, eof
+                return off, None
+            off = 512 if off == 0 else off * 2
+    return None
+
+
+def _truncation(path):
+    """``(stored_eof, actual)`` [B] if the file is shorter than its superblock says, else None; raises
+    :class:`RunFileError` when it is not an HDF5 file at all."""
+    size = os.path.getsize(path)
+    sb = _superblock(path)
+    if sb is None:
+        raise RunFileError(f"{path}: not an HDF5 file ({'empty' if size == 0 else 'no HDF5 signature'})")
+    base, eof = sb
+    if eof is not None and base + eof > size:
+        return base + eof, size
+    return None
+
+
+def _hdf5_lib():
+    """ctypes handle of the libhdf5 that h5py loaded, or None."""
+    import ctypes
     try:
-        return h5py.File(path, "r")
-    except OSError:
-        # a run still being written, or killed: the SWMR reader opens it (every completed frame)
+        with open("/proc/self/maps") as fh:
+            for line in fh:
+                p = line.split()[-1]
+                name = os.path.basename(p)
+                if name.startswith("libhdf5") and not name.startswith("libhdf5_hl") and ".so" in name:
+                    return ctypes.CDLL(p)
+    except (OSError, IndexError):
+        pass
+    return None
+
+
+def _open_swmr(path):
+    """Open in SWMR read mode with a bounded number of metadata read attempts (where libhdf5 is reachable)."""
+    import ctypes
+    from h5py import h5f, h5p
+    lib = _hdf5_lib()
+    fn = getattr(lib, "H5Pset_metadata_read_attempts", None) if lib is not None else None
+    if fn is None:
         return h5py.File(path, "r", swmr=True)
+    fn.argtypes, fn.restype = [ctypes.c_int64, ctypes.c_uint], ctypes.c_int
+    fapl = h5p.create(h5p.FILE_ACCESS)
+    if fn(fapl.id, SWMR_READ_ATTEMPTS) < 0:
+        return h5py.File(path, "r", swmr=True)
+    fid = h5f.open(os.fsencode(path), h5f.ACC_RDONLY | h5f.ACC_SWMR_READ, fapl=fapl)
+    return h5py.File(fid)
+
+
+def _reason(e) -> str:
+    """The useful part of an h5py error message (the bracketed HDF5 reason, if any)."""
+    msg = e.args[0] if isinstance(e, BaseException) and e.args and isinstance(e.args[0], str) else str(e)
+    if "(" in msg and msg.endswith(")"):
+        msg = msg[msg.index("(") + 1:-1]
+    return msg.strip() or type(e).__name__
+
+
+def _open_h5(path):
+    """Open a run file for reading: a plain open, or SWMR read for a file a writer holds or left (killed).
+    Fails at once with a :class:`RunFileError` on truncated, foreign and corrupt files; waits (at most
+    :data:`SWMR_WAIT` s in all) only while the file looks like one a live SWMR writer is extending."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(2, "No such file or directory", path)
+    if os.path.isdir(path):
+        raise RunFileError(f"{path}: a directory, not a run file")
+    deadline = _time.monotonic() + SWMR_WAIT
+    while True:
+        tr = _truncation(path)
+        if tr is not None:
+            # a live writer extends the file; a truncated copy or a dead writer's file stays as it is
+            live = _time.time() - os.path.getmtime(path) < SWMR_WAIT
+            if live and _time.monotonic() < deadline:
+                _time.sleep(0.1)
+                continue
+            raise RunFileError(f"{path}: truncated (stored end of file {tr[0]} B, actual {tr[1]} B)")
+        try:
+            return h5py.File(path, "r")
+        except OSError as e:
+            msg = str(e)
+        if "already open for write" in msg or "lock" in msg.lower():
+            # a writer holds it (SWMR) or was killed: the SWMR reader opens every completed frame
+            try:
+                return _open_swmr(path)
+            except OSError as e:
+                msg = str(e)
+                if ("lock" in msg.lower() or "already open" in msg) and _time.monotonic() < deadline:
+                    _time.sleep(0.1)
+                    continue
+        if "signature" in msg:
+            raise RunFileError(f"{path}: not an HDF5 file (no HDF5 signature)")
+        raise RunFileError(f"{path}: corrupt ({_reason(msg)})")
+
+
+def _check_run(f, path):
+    """Raise :class:`RunFileError` unless ``f`` is a taichidem run file."""
+    try:
+        if f.attrs.get("format") is not None and "state" in f:
+            raise RunFileError(f"{path}: a taichidem checkpoint, not a run file (resume from it with "
+                               f"taichidem run --resume)")
+        missing = [g for g in ("particles/all", "parameters", "observables", "walls") if g not in f]
+        if missing:
+            creator = f["h5md"].attrs.get("creator", "") if "h5md" in f else ""
+            what = "an H5MD file not written by taichidem" if creator and creator != "taichidem" else \
+                "not a taichidem run file"
+            raise RunFileError(f"{path}: {what} (no /{missing[0]})")
+    except RunFileError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError) as e:
+        raise RunFileError(f"{path}: corrupt ({_reason(e)})") from None
 
 
 class WallTrack:
@@ -552,7 +800,19 @@ class Run:
 
     def __init__(self, path):
         self.path = os.fspath(path)
+        self.file = None
         self.file = _open_h5(self.path)
+        try:
+            _check_run(self.file, self.path)
+            self._load()
+        except RunFileError:
+            self.close()
+            raise
+        except (OSError, KeyError, ValueError, RuntimeError, TypeError) as e:
+            self.close()
+            raise RunFileError(f"{self.path}: corrupt ({_reason(e)})") from None
+
+    def _load(self):
         f = self.file
         pa = f["particles/all"]
         self._pa = pa
@@ -618,6 +878,12 @@ class Run:
         float64, ``radius``, ``material``, ``mass`` and ``fixed`` (from the per-id table), ``time``,
         ``step``; with ``contacts=True`` the contact arrays (pairs as indices into this frame)."""
         k = self._index(k)
+        try:
+            return self._frame(k, contacts)
+        except (OSError, KeyError, RuntimeError) as e:
+            raise RunFileError(f"{self.path}: frame {k} unreadable, corrupt ({_reason(e)})") from None
+
+    def _frame(self, k, contacts):
         pa = self._pa
         n = int(self.counts[k])
         out = {"id": pa["id/value"][k, :n].astype(np.int64)}
@@ -682,35 +948,131 @@ def open_run(path) -> Run:
     return Run(path)
 
 
-def repair(path, out=None, *, backup: bool = True) -> str:
+def repair(path, out=None, *, backup: bool = True, report: dict | None = None) -> str:
     """Rewrite a run left by a killed writer into a plain HDF5 file that any tool opens.
 
     Copies every completed frame (``/particles/all/n_frames``) and drops partial ones. ``out``: the new
     file (default: replace ``path``, keeping the original as ``path + '.bak'`` when ``backup``).
     Also rewrites the XDMF sidecar. Returns the path of the repaired file.
+
+    A truncated file (its tail lost: a copy cut short, a full disk) is salvaged: a zero-padded copy is
+    opened and the frames that read back complete and valid (ids sorted, radii finite and positive) up to
+    the first that does not are kept. Raises :class:`RunFileError` (one line) when nothing can be
+    salvaged, or the file is not a taichidem run. ``report`` (a dict, optional) receives ``frames`` (kept),
+    ``frames_in_file`` (the frame counter, None if unreadable) and ``salvaged`` (True for a truncated file).
     """
     path = os.fspath(path)
     target = os.fspath(out) if out is not None else path
     tmp = target + ".repair-tmp"
-    src = _open_h5(path)
+    padded = None
     try:
+        src = _open_h5(path)
+    except RunFileError as e:
+        if ": truncated" not in str(e):
+            raise
+        padded = target + ".salvage-tmp"
+        try:
+            src = _open_padded(path, padded, str(e))
+        except BaseException:
+            _remove(padded)
+            raise
+    try:
+        try:
+            _check_run(src, path)
+        except RunFileError as e:
+            if padded is None:
+                raise
+            raise RunFileError(f"{path}: cannot salvage (truncated; the rest does not read: "
+                               f"{str(e).split(': ', 1)[1]})") from None
         pa = src["particles/all"]
-        nf = int(pa["n_frames"][()])
-        nf = min(nf, len(pa["position/step"]), pa["count/value"].shape[0])
+        lens = [pa[f"{k}/value"].shape[0] for k in ("position", "id", "radius", "count")]
+        lens.append(pa["position/step"].shape[0])
+        try:
+            counter = int(pa["n_frames"][()])
+        except (OSError, KeyError, RuntimeError):
+            if padded is None:
+                raise
+            counter = None
+        nf = min(lens + ([counter] if counter is not None else []))
+        if padded is not None:
+            nf = _valid_frames(src, nf)
+            if nf == 0:
+                raise RunFileError(f"{path}: cannot salvage: no frame reads back complete from the "
+                                   f"{os.path.getsize(path)} B that are left (HDF5 keeps the frame index "
+                                   f"near the end of the file); nothing written")
         coff = int(src["contacts/offset"][nf]) if "contacts" in src else 0
         with h5py.File(tmp, "w", libver=_LIBVER) as dst:
             for k, v in src.attrs.items():
                 dst.attrs[k] = v
             _copy_group(src, dst, nf, coff)
             dst["particles/all/n_frames"][()] = nf
+    except RunFileError:
+        _remove(tmp)
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError) as e:
+        _remove(tmp)
+        what = "cannot salvage" if padded is not None else "cannot repair"
+        raise RunFileError(f"{path}: {what} ({_reason(e)})") from None
     finally:
         src.close()
+        if padded is not None:
+            _remove(padded)
     if out is None and backup:
         os.replace(path, path + ".bak")
     os.replace(tmp, target)
     from .xdmf import write_xdmf
     write_xdmf(target)
+    if report is not None:
+        report.update(frames=nf, frames_in_file=counter, salvaged=padded is not None)
     return target
+
+
+def _remove(p):
+    try:
+        os.remove(p)
+    except FileNotFoundError:
+        pass
+
+
+def _open_padded(path, padded, why):
+    """A copy of the truncated ``path`` extended with zeros to its stored end of file, opened for reading."""
+    import shutil
+    tr = _truncation(path)
+    shutil.copyfile(path, padded)
+    with open(padded, "r+b") as fh:
+        fh.truncate(tr[0])
+    try:
+        return _open_h5(padded)
+    except RunFileError as e:
+        raise RunFileError(f"{path}: cannot salvage ({why.split(': ', 1)[1]}; the rest does not open: "
+                           f"{str(e).split(': ', 1)[1]})") from None
+
+
+def _valid_frames(src, nf) -> int:
+    """Number of leading frames of ``src`` that read back complete and consistent (a salvaged file)."""
+    pa = src["particles/all"]
+    names = [f"{k}/value" for k in _VEC_FIELDS if f"{k}/value" in pa] + ["material/value"]
+    last = None
+    for k in range(nf):
+        try:
+            n = int(pa["count/value"][k])
+            C = pa["id/value"].shape[1]
+            ids = pa["id/value"][k]
+            rad = pa["radius/value"][k]
+            for name in names:
+                pa[name][k]
+            st = int(pa["position/step"][k])
+            float(pa["position/time"][k])
+            if "contacts" in src:
+                src["contacts/offset"][k + 1]
+        except (OSError, KeyError, RuntimeError, ValueError):
+            return k
+        ok = (0 <= n <= C and np.all(ids[:n] >= 0) and np.all(np.diff(ids[:n]) > 0) and np.all(ids[n:] == -1)
+              and np.all(np.isfinite(rad[:n])) and np.all(rad[:n] > 0) and (last is None or st > last))
+        if not ok:
+            return k
+        last = st
+    return nf
 
 
 def _copy_group(src, dst, nf, coff):
