@@ -98,7 +98,9 @@ def test_truncated_file_fails_fast_everywhere(made, tmp_path):
     assert time.monotonic() - t0 < 2.0
     assert str(e.value).endswith(want) and "\n" not in str(e.value)
     for sub in (["info", "run.h5"], ["export", "run.h5", "--format", "dump", "--out", "d"],
-                ["plot", "run.h5", "--out", "p"]):
+                ["plot", "run.h5", "--out", "p"], ["view", "run.h5", "--port", "18931"]):
+        if sub[0] == "view":
+            pytest.importorskip("viser")
         p, el = _cli(sub, tmp_path, timeout=120)
         assert p.returncode == 2, p.stdout + p.stderr
         lines = _err_lines(p)
