@@ -1,14 +1,43 @@
 """Triangle-mesh walls (STL via trimesh) with sphere–triangle contact.
 
 Contact: for every candidate triangle the closest point to the sphere centre is found and classified
-(face, edge or vertex region, Ericson's Voronoi-region method). Edge and vertex contacts are dropped
-when their contact point lies on a triangle that already has a face contact, and duplicate edge/vertex
-points (shared by neighbouring triangles) count once; so a sphere rolling over a flat mesh feels exactly
-one contact, as on a plane. Contacts are two-sided: the normal points from the closest point to the
-sphere centre (thin plates and open meshes work). Candidate triangles are collected per particle at
-each neighbour rebuild from a uniform grid of triangle bins in the mesh's body frame, so the cost
-scales with the nearby triangles, not the total. Tangential history follows the contact across
-triangles: a new triangle contact inherits the history of one that ended in the same step.
+(face, edge or vertex region, Ericson's Voronoi-region method). Contacts are two-sided: the normal points
+from the closest point to the sphere centre (thin plates and open meshes work). Candidate triangles are
+collected per particle at each neighbour rebuild from a uniform grid of triangle bins in the mesh's body
+frame, so the cost scales with the nearby triangles, not the total.
+
+One touch gives one contact, for any tessellation. Triangles smaller than the contact patch (radius
+about sqrt(R delta)) each see the sphere: on a finely faceted curved surface several facets' planes are
+penetrated with the closest point in each facet's face region, and on any mesh neighbouring triangles
+report the shared edge or vertex. Of the contacts in reach of one particle with one mesh, a contact is
+dropped when a deeper one (smaller centre distance; the lower slot on an exact tie) belongs to the same
+touch:
+
+* its normal lies within ``feature_angle`` (default 20 deg) of the deeper contact's and the two contact
+  points lie within one sphere radius of each other (every point of one patch lies within the patch
+  radius sqrt(2 R delta) << R of the others), or
+* the deeper contact is a face contact whose plane holds this contact's point (to 1e-6 R; 1e-3 R in
+  float32): an edge or vertex of the same flat surface, however far its normal is tilted (a sphere on a
+  flat plate with an overlap or reach where the tilt of an edge contact exceeds the feature angle).
+
+The test is against every deeper contact, kept or dropped, so a smooth faceted surface, whose
+contacts chain by small normal steps towards the deepest facet, keeps one contact, along the deepest
+facet's normal (Hertz of the sphere against that facet's plane: R* = R, as for the analytic walls); so
+does a flat mesh (exactly one contact, as on a plane). A genuine edge or corner, whose faces' normals
+differ by more than the feature angle (a sphere in a concave 90 deg corner or a V-groove, not opening
+wider than 180 - feature_angle deg), keeps one contact per face. Kinks below the feature angle are
+taken as a smooth surface (the CAD notion of a feature edge: an STL export's angular tolerance is
+typically 5-15 deg); a convex sharp edge has one touch anyway (its edge contacts lie in the face's
+plane, or share one point). This is the one-contact-per-patch rule of the literature (Kremmer & Favier
+2001; Su et al. 2011; Hu et al. 2013). Work per pair of contacts in reach: two dot products, one norm
+and one square root, none with a single contact in reach (the rule it replaced ran a closest-point
+search per pair of an edge contact and a face contact). On 2,025 spheres on a plate of 6,158 (80,158)
+triangles, one thread: 1.00-1.05 (12.2) ms a step against 1.13-1.51 (13.3) before, on a loaded VM.
+
+Tangential history follows the touch across triangles: a kept contact without history takes over the
+history of a contact that is no longer kept in this step (ended, or dropped because a neighbouring
+facet became the deepest), the one whose normal is nearest within the feature angle; the history of
+contacts that are not kept is cleared.
 
 Candidate capacity grows by itself (like the particle neighbour store): the per-particle slots are
 sized by ``slots=`` at first, and a rebuild that finds more triangles near one particle reallocates
@@ -88,7 +117,7 @@ class WallMesh(Wall):
     kind = "mesh"
     n_features = 0
 
-    def __init__(self, vertices, faces, *, slots: int = 16, name: str = "mesh"):
+    def __init__(self, vertices, faces, *, slots: int = 16, feature_angle: float = 20.0, name: str = "mesh"):
         v = np.asarray(vertices, dtype=float)
         f = np.asarray(faces)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
@@ -111,6 +140,10 @@ class WallMesh(Wall):
         if int(slots) < 1:
             raise ValueError(f"WallMesh {name!r}: slots={slots} (the initial candidate count per particle) must be >= 1")
         self.slots = int(slots)
+        if not 0.0 < float(feature_angle) < 90.0:
+            raise ValueError(f"WallMesh {name!r}: feature_angle={feature_angle} [deg] must lie in (0, 90)")
+        self.feature_angle = float(feature_angle)
+        self._cos_feature = math.cos(math.radians(self.feature_angle))
         self.n_grown = 0
         self.grow_seconds = 0.0
         self.name = name
@@ -390,34 +423,67 @@ class WallMesh(Wall):
         xb = R.transpose() @ (xa - tw)
         cnt = self.cnt[a]
         reach = ra + e.reach
-        # pass 1: closest points
+        # pass 1: closest points; qtype: the region (0 face, 1 edge, 2 vertex) in reach, -1 out of reach
+        # (n_in of them, in the slots lo_in..hi_in: the passes below skip the rest)
+        n_in, lo_in, hi_in = 0, cnt, -1
         for k in range(cnt):
             q, kind = self.closest(self.cand[a, k], xb)
             self.qpt[a, k] = q
-            self.qtype[a, k] = kind if (xb - q).norm() < reach else -1
-        # pass 2: drop edge/vertex contacts covered by a face contact, and duplicate points
-        tol = 1e-9 * ra
-        for k in range(cnt):
-            if self.qtype[a, k] > 0:
+            if (xb - q).norm() < reach:
+                self.qtype[a, k] = kind
+                n_in += 1
+                lo_in = ti.min(lo_in, k)
+                hi_in = k
+            else:
+                self.qtype[a, k] = -1
+        # pass 2: one contact per touch (module docstring): a contact in reach is dropped (qtype -2 - kind)
+        # when a deeper one (smaller distance; the lower slot on a tie) is the same touch: its normal
+        # within the feature angle and its point within one radius, or (a face contact) its plane holds
+        # this contact's point. Work per pair of contacts in reach: two dot products, one norm, one sqrt
+        cosf = ti.static(self._cos_feature)
+        tol = ti.static(1e-6 if self.real == ti.f64 else 1e-3) * ra
+        for k in range(lo_in, hi_in + 1 if n_in > 1 else lo_in):
+            if self.qtype[a, k] >= 0:
                 q = self.qpt[a, k]
-                for m in range(cnt):
-                    if m != k:
-                        if self.qtype[a, m] == 0:
-                            q2, kind2 = self.closest(self.cand[a, m], q)
-                            if (q2 - q).norm() < tol:
-                                self.qtype[a, k] = -2
-                        elif self.qtype[a, m] > 0 and m < k:
-                            if (self.qpt[a, m] - q).norm() < tol:
-                                self.qtype[a, k] = -2
-        # pass 3: history hand-over, then evaluate
+                dk = xb - q
+                dk2 = dk.norm_sqr()
+                drop = 0
+                for m in range(lo_in, hi_in + 1):
+                    tm = self.qtype[a, m]
+                    if drop == 0 and m != k and tm != -1:
+                        qm = self.qpt[a, m]
+                        dm = xb - qm
+                        dm2 = dm.norm_sqr()
+                        if dm2 < dk2 or (dm2 == dk2 and m < k):
+                            dq = q - qm
+                            c = dk.dot(dm)
+                            if c >= cosf * ti.sqrt(dk2 * dm2) and dq.norm_sqr() < ra * ra:
+                                drop = 1
+                            elif (tm == 0 or tm == -2) and ti.abs(dm.dot(dq)) <= tol * ti.sqrt(dm2):
+                                drop = 1
+                if drop == 1:
+                    self.qtype[a, k] = -2 - self.qtype[a, k]
+        # pass 3: a new contact (no history) takes over the history of a contact that is no longer kept
+        # (ended or dropped in this step: the touch moved on to this triangle), the one of the nearest
+        # normal within the feature angle (the same touch); then evaluate the kept contacts and clear the
+        # history of the others
+        if ti.static(e.has_history):
+            for k in range(lo_in, hi_in + 1):
+                if self.qtype[a, k] >= 0 and self.hist[a, k].norm_sqr() == 0:
+                    dk = xb - self.qpt[a, k]
+                    dkn = dk.norm()
+                    best, bc = -1, cosf
+                    for m in range(cnt):
+                        if self.qtype[a, m] < 0 and self.hist[a, m].norm_sqr() > 0:
+                            dm = xb - self.qpt[a, m]
+                            c = dk.dot(dm)
+                            if c >= bc * dkn * dm.norm():
+                                best, bc = m, c / ti.max(dkn * dm.norm(), 1e-30)
+                    if best >= 0:
+                        self.hist[a, k] = self.hist[a, best]
+                        self.hist[a, best] = ti.Vector([0.0] * self.H)
         for k in range(cnt):
             if self.qtype[a, k] >= 0:
-                if ti.static(e.has_history):
-                    if self.hist[a, k].norm_sqr() == 0:
-                        for m in range(cnt):
-                            if self.qtype[a, m] < 0 and self.hist[a, m].norm_sqr() > 0:
-                                self.hist[a, k] = self.hist[a, m]
-                                self.hist[a, m] = ti.Vector([0.0] * self.H)
                 q = self.qpt[a, k]
                 d = xb - q
                 dist = d.norm()
@@ -429,6 +495,6 @@ class WallMesh(Wall):
                 T += Tc
             else:
                 if ti.static(e.has_history):
-                    if self.qtype[a, k] == -1:
+                    if self.hist[a, k].norm_sqr() > 0:
                         self.hist[a, k] = ti.Vector([0.0] * self.H)
         return F, T
