@@ -578,7 +578,9 @@ def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, ro
         x_start = xf0 - 2 * dmax - Rr * 0.0
         floor_lo = -depth - 0.3e-3
     else:
-        x_start = -heap_length - Rr * 0.6
+        # the roller parks behind the heap, clear of it (its front a d_max behind the heap's back): parked
+        # at -heap_length - 0.6 R it stood inside the heap's back, and settling ejected the powder there
+        x_start = -heap_length - Rr - dmax
         floor_lo = -0.3e-3
     lo = np.array([x_start - Rr - 2e-4, -0.5 * width, min(-0.5e-3, floor_lo - 1e-4) - layers * layer_thickness])
     hi = np.array([plate_length + 2 * dmax, 0.5 * width, gap + 2 * Rr + heap_height + layers * 0.5e-3])
@@ -600,7 +602,7 @@ def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, ro
     else:
         sc.add_wall(WallBox(lo=[lo[0] - 1e-4, -inf, -0.3e-3], hi=[0.0, inf, 0.0], inside=False), material=wmat,
                     name="feed")
-        heap_lo = [x_start + Rr * 0.6 + 2e-6, -0.5 * width, 0.0]
+        heap_lo = [-heap_length + 2e-6, -0.5 * width, 0.0]
         heap_hi = [-2e-6, 0.5 * width, heap_height]
     center = [x_start, 0.0, gap + Rr]
     rm = RecoaterMotion(center=center, axis=(0, 1, 0))

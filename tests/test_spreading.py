@@ -36,7 +36,11 @@ def test_roller_moves_as_prescribed_and_drags_powder_forward():
     st = roller_scene(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
                       angular_velocity=omega, **SMALL)
     sim = st.build(td.models.hertz_mindlin())
+    # the roller parks clear of the heap: settling loses no powder (a roller parked inside the heap's
+    # back ejected a fifth of it)
+    assert sim.snapshot()["position"][:, 0].min() - PSD.support()[1] / 2 > st.motion.center[0] + 0.5e-3
     st.settle(max_time=3e-3)
+    assert sim.n_removed == 0
     st.open_gate()                       # the heap's gate is taken out when the stroke starts
     t0 = sim.time
     s0 = sim.snapshot()
