@@ -308,8 +308,11 @@ class Engine:
         self._spacer()
         # the material index of each wall, read by the wall contact law from the wall's (runtime) index:
         # the one place where a wall contact's pair row is decided, for analytic and mesh walls alike
+        # (filled by upload_walls once every field is declared: a from_numpy here would finalise the field
+        # tree in the middle of the engine's fields and split them over two trees; a process that builds
+        # many simulations then runs out of Taichi's field trees and crashes)
         self.wall_mat = ti.field(ti.i32, nwf)
-        self.wall_mat.from_numpy(np.array([int(mi) for _, mi in walls] or [0], dtype=np.int32))
+        self._wall_mat_np = np.array([int(mi) for _, mi in walls] or [0], dtype=np.int32)
         self.dt = ti.field(real, ())
         self.meshes = [w for w in self.wall_objs if getattr(w, "kind", "") == "mesh"]
         for msh in self.meshes:
@@ -322,6 +325,10 @@ class Engine:
         scalars that every contact reads (``dt``, ``np_``). Measured: 0.95-0.97x the 2-thread step of the
         50k bed, f64 (session 10)."""
         self._spacers.append(ti.field(ti.f64, 16))
+
+    def upload_walls(self):
+        """Write the walls' material indices (``wall_mat``); called once, after the fields exist."""
+        self.wall_mat.from_numpy(self._wall_mat_np)
 
     def new_store(self, capacity: int) -> NeighbourStore:
         from . import runtime

@@ -218,6 +218,7 @@ class Simulation:
         self._contact_sources = []
         self._store = self.engine.new_store(1)
         self._upload(P)
+        self.engine.upload_walls()
         self._set_poses(np.array([0.0]))
         self._rebuild_seconds = 0.0                    # wall time spent in neighbour rebuilds [s]
         self._rebuild(initial=True)
