@@ -102,3 +102,23 @@ def load_example(name: str):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def faceted_roller(Rc, L, n, m, phase=0.0):
+    """A closed faceted roller [m], axis along y through the origin: ``n`` facets around, ``m`` rows
+    along the length (2 n m side triangles, each facet a planar quad cut along a diagonal) and fan caps;
+    vertex columns at theta = 2 pi (i + phase) / n."""
+    import trimesh
+    th = 2 * np.pi * (np.arange(n) + phase) / n
+    ys = np.linspace(-L / 2, L / 2, m + 1)
+    V = np.array([[Rc * np.cos(t), y, Rc * np.sin(t)] for y in ys for t in th])
+    F = []
+    for j in range(m):
+        for i in range(n):
+            a, b = j * n + i, j * n + (i + 1) % n
+            F += [[a, a + n, b], [b, a + n, b + n]]
+    k0 = len(V)
+    V = np.vstack([V, [[0, -L / 2, 0], [0, L / 2, 0]]])
+    for i in range(n):
+        F += [[k0, i, (i + 1) % n], [k0 + 1, m * n + (i + 1) % n, m * n + i]]
+    return trimesh.Trimesh(V, np.array(F), process=False)

@@ -18,6 +18,8 @@ import taichidem as td
 from taichidem.geometry import MotionLinear, WallCylinder, WallMesh, WallPlane
 from taichidem.io import save_checkpoint
 
+from helpers import faceted_roller
+
 G = 9.81
 RHO, E, NU = 7800.0, 2.1e9, 0.3                  # [kg/m^3], [Pa], [-] (sphere and plate alike)
 E_STAR = 1 / (2 * (1 - NU ** 2) / E)              # [Pa]
@@ -135,19 +137,7 @@ def _roller_mesh(Rc, L, n, m):
     """A closed faceted roller, axis along y through the origin: ``n`` facets around, ``m`` rows along
     the length (2 n m side triangles) and fan caps; vertex columns at theta = 2 pi (i - 1/3) / n, so the
     front point (theta = 0, +x) is the centroid of a side triangle."""
-    th = 2 * np.pi * (np.arange(n) - 1 / 3) / n
-    ys = np.linspace(-L / 2, L / 2, m + 1)
-    V = np.array([[Rc * np.cos(t), y, Rc * np.sin(t)] for y in ys for t in th])
-    F = []
-    for j in range(m):
-        for i in range(n):
-            a, b = j * n + i, j * n + (i + 1) % n
-            F += [[a, a + n, b], [b, a + n, b + n]]
-    k0 = len(V)
-    V = np.vstack([V, [[0, -L / 2, 0], [0, L / 2, 0]]])
-    for i in range(n):
-        F += [[k0, i, (i + 1) % n], [k0 + 1, m * n + (i + 1) % n, m * n + i]]
-    return trimesh.Trimesh(V, np.array(F), process=False)
+    return faceted_roller(Rc, L, n, m, phase=-1 / 3)
 
 
 def _pushed_spheres(kind):

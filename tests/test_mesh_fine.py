@@ -19,6 +19,8 @@ from scipy.spatial import Delaunay
 import taichidem as td
 from taichidem.geometry import WallCylinder, WallMesh, WallPlane
 
+from helpers import faceted_roller
+
 RHO, E, NU = 7800.0, 2.1e9, 0.3                   # [kg/m^3], [Pa], [-] (sphere and wall alike)
 E_STAR = 1 / (2 * (1 - NU ** 2) / E)               # [Pa]
 
@@ -63,19 +65,7 @@ def _delaunay_plate(L, n_points, seed):
 def _grid_roller(Rc, L, n, m):
     """A closed faceted roller, axis along y: ``n`` facets around, ``m`` rows along (2 n m side
     triangles: each facet of a row is a planar quad cut along a diagonal), fan caps."""
-    th = 2 * np.pi * np.arange(n) / n
-    ys = np.linspace(-L / 2, L / 2, m + 1)
-    V = np.array([[Rc * np.cos(t), y, Rc * np.sin(t)] for y in ys for t in th])
-    F = []
-    for j in range(m):
-        for i in range(n):
-            a, b = j * n + i, j * n + (i + 1) % n
-            F += [[a, a + n, b], [b, a + n, b + n]]
-    k0 = len(V)
-    V = np.vstack([V, [[0, -L / 2, 0], [0, L / 2, 0]]])
-    for i in range(n):
-        F += [[k0, i, (i + 1) % n], [k0 + 1, m * n + (i + 1) % n, m * n + i]]
-    return trimesh.Trimesh(V, np.array(F), process=False)
+    return faceted_roller(Rc, L, n, m, phase=0.0)
 
 
 def _closest_on_mesh(tm, p):
