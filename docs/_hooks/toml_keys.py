@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 import re
+import sys
+
+# the checkout's own package (the one whose docstrings the API pages show), ahead of any installed copy
+_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+if _ROOT not in sys.path:
+    sys.path.insert(0, _ROOT)
 
 _MARK = re.compile(r"<!--\s*toml-(keys:\s*([\w.]+)|builders|terms)\s*-->")
 
