@@ -600,6 +600,7 @@ class WriterHDF5:
                 write_xdmf(self.path)
             except OSError as e:
                 _remove(self.path + ".xdmf")
+                _remove(self.path + ".xdmf.h5")
                 raise OutputError(getattr(e, "errno", None) or 5,
                                   f"{self.path}.xdmf: {e.strerror or _reason(e)} (the run file is complete)",
                                   self.path + ".xdmf") from None

@@ -1,9 +1,19 @@
-"""XDMF (version 2) sidecar for run files, so that ParaView (Xdmf reader) opens a run directly.
+"""XDMF 3 sidecar of a run file, so that ParaView opens a run directly (File > Open ``run.h5.xdmf``).
 
 The sidecar is a temporal collection; each time is a spatial collection of a ``particles`` grid
-(Polyvertex topology with ``count[k]`` points; point data velocity, angular_velocity, force, radius,
-id, material) and one Triangle grid per wall (world-frame vertices of that frame for moving walls,
-the static mesh otherwise). The data stay in the HDF5 file (hyperslabs of frame k).
+(Polyvertex topology with ``count[k]`` points; point data ``velocity`` [m/s], ``angular_velocity``
+[rad/s], ``force`` [N], ``torque`` [N m] where the run has it, ``radius`` [m], ``id``, ``material``) and
+one Triangle grid ``wall_<name>`` per wall (world-frame vertices [m] of that frame for moving walls, the
+static mesh otherwise). Frames with no particle have no ``particles`` grid.
+
+Every data item is a plain HDF5 dataset of exactly the grid's size: ParaView's default XDMF reader
+(Xdmf3ReaderS, XDMF 3) shows no point of a ``HyperSlab`` data item, and its legacy XDMF 2 reader and
+meshio read plain items only. The frame-``k`` rows of the run's ``(frames, capacity, ...)`` arrays are
+therefore exposed as HDF5 *virtual datasets* (HDF5 1.10+) in a small companion file
+``<run>.h5.xdmf.h5``: ``/frames/<k>/<field>`` maps the first ``count[k]`` rows of frame ``k`` of the
+run file, so no particle datum is copied, and the run file itself is only read. The three files
+(``run.h5``, ``run.h5.xdmf``, ``run.h5.xdmf.h5``) must stay in one directory (the virtual datasets name
+the run file by its path relative to the companion file).
 """
 from __future__ import annotations
 
@@ -13,12 +23,20 @@ from xml.sax.saxutils import quoteattr
 import h5py
 import numpy as np
 
-__all__ = ["write_xdmf", "xdmf_path"]
+__all__ = ["write_xdmf", "xdmf_path", "frames_path"]
+
+_VECTORS = ("velocity", "angular_velocity", "force", "torque")
+_SCALARS = ("radius", "id", "material")
 
 
 def xdmf_path(h5_path) -> str:
     """``run.h5`` -> ``run.h5.xdmf``."""
     return os.fspath(h5_path) + ".xdmf"
+
+
+def frames_path(xdmf) -> str:
+    """``run.h5.xdmf`` -> ``run.h5.xdmf.h5``, the companion file of per-frame virtual datasets."""
+    return os.fspath(xdmf) + ".h5"
 
 
 def _num(dtype):
@@ -27,85 +45,116 @@ def _num(dtype):
     return f'NumberType="{kind}" Precision="{dt.itemsize}"'
 
 
-def _slab(h5name, ds_path, shape, dtype, k, n, comps):
-    """Hyperslab of frame k, rows 0..n-1 of a (F, C[, comps]) dataset."""
-    F, C = shape[0], shape[1]
-    if comps:
-        start, stride, count, full, dims = f"{k} 0 0", "1 1 1", f"1 {n} {comps}", f"{F} {C} {comps}", f"{n} {comps}"
-        rank = 3
-    else:
-        start, stride, count, full, dims = f"{k} 0", "1 1", f"1 {n}", f"{F} {C}", f"{n}"
-        rank = 2
-    return (f'<DataItem ItemType="HyperSlab" Dimensions="{dims}" Type="HyperSlab">'
-            f'<DataItem Dimensions="3 {rank}" Format="XML">{start} {stride} {count}</DataItem>'
-            f'<DataItem Dimensions="{full}" {_num(dtype)} Format="HDF">{h5name}:{ds_path}</DataItem>'
-            f'</DataItem>')
+def _item(h5name, ds_path, shape, dtype):
+    dims = " ".join(str(int(s)) for s in shape)
+    return f'<DataItem Dimensions="{dims}" {_num(dtype)} Format="HDF">{h5name}:{ds_path}</DataItem>'
+
+
+def _frame_view(out, name, src_file, src, k, n):
+    """Virtual dataset ``name`` in ``out``: rows 0..n-1 of frame k of ``src`` (a (F, C[, 3]) dataset)."""
+    shape = (n,) + tuple(src.shape[2:])
+    layout = h5py.VirtualLayout(shape=shape, dtype=src.dtype)
+    vsrc = h5py.VirtualSource(src_file, src.name, shape=src.shape, dtype=src.dtype)
+    layout[...] = vsrc[k, :n]
+    out.create_virtual_dataset(name, layout)
+    return shape
+
+
+def _open_run(h5_path):
+    try:
+        return h5py.File(h5_path, "r")
+    except OSError:
+        return h5py.File(h5_path, "r", swmr=True)
 
 
 def write_xdmf(h5_path, out=None) -> str:
-    """Write the XDMF sidecar of a run file (default ``<h5_path>.xdmf``) and return its path."""
+    """Write the XDMF sidecar of a run file (default ``<h5_path>.xdmf``) and its companion file of
+    per-frame virtual datasets (``<out>.h5``); return the sidecar's path. Both are written to temporary
+    names and renamed, so a reader never sees half a sidecar."""
     h5_path = os.fspath(h5_path)
-    out = out or xdmf_path(h5_path)
-    rel = os.path.relpath(os.path.abspath(h5_path), os.path.dirname(os.path.abspath(out)))
-    try:
-        f = h5py.File(h5_path, "r")
-    except OSError:
-        f = h5py.File(h5_path, "r", swmr=True)
-    lines = ['<?xml version="1.0" ?>', '<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>',
-             '<Xdmf Version="2.0" xmlns:xi="http://www.w3.org/2001/XInclude">', "<Domain>",
+    out = os.fspath(out or xdmf_path(h5_path))
+    out_dir = os.path.dirname(os.path.abspath(out))
+    rel = os.path.relpath(os.path.abspath(h5_path), out_dir)
+    side = frames_path(out)
+    side_rel = os.path.basename(side)
+    side_tmp = side + ".tmp"
+    lines = ['<?xml version="1.0" ?>',
+             '<Xdmf Version="3.0" xmlns:xi="http://www.w3.org/2001/XInclude">', "<Domain>",
              '<Grid Name="run" GridType="Collection" CollectionType="Temporal">']
-    with f:
+    try:
+        _write(h5_path, rel, side_tmp, side_rel, out, lines)
+    except BaseException:
+        for p in (side_tmp, out + ".tmp"):
+            if os.path.exists(p):
+                os.remove(p)
+        raise
+    os.replace(side_tmp, side)
+    os.replace(out + ".tmp", out)
+    return out
+
+
+def _write(h5_path, rel, side_tmp, side_rel, out, lines):
+    with _open_run(h5_path) as f, h5py.File(side_tmp, "w") as v:
         pa = f["particles/all"]
         nf = int(pa["n_frames"][()])
         nf = min(nf, pa["count/value"].shape[0], pa["position/value"].shape[0])
         counts = pa["count/value"][:nf]
         times = pa["position/time"][:nf]
-        pos = pa["position/value"]
-        vec = [k for k in ("velocity", "angular_velocity", "force", "torque") if f"{k}/value" in pa]
-        sca = ["radius", "id", "material"]
+        fields = [("position", None)] + [(k, "Vector") for k in _VECTORS if f"{k}/value" in pa] \
+            + [(k, "Scalar") for k in _SCALARS if f"{k}/value" in pa]
         walls = []
         for name in f["walls"]:
             g = f["walls"][name]
             if len(g["vertices"]) == 0:
                 continue
             walls.append((name, g, "world_vertices" in g))
+        v.attrs["run_file"] = rel
+        # vertex connectivity 0..C-1: without it Xdmf3 builds Polyvertex grids with points but no cells
+        # (nothing to render); frame k uses its first count[k] entries
+        cap = int(max(pa["position/value"].shape[1], 1))
+        conn = v.create_dataset("connectivity", data=np.arange(cap, dtype=np.int64))
         for k in range(nf):
             n = int(counts[k])
             lines.append(f'<Grid Name="frame{k}" GridType="Collection" CollectionType="Spatial">')
             lines.append(f'<Time Value="{float(times[k])!r}"/>')
-            lines.append('<Grid Name="particles" GridType="Uniform">')
-            lines.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1"/>')
-            lines.append('<Geometry GeometryType="XYZ">'
-                         + _slab(rel, "/particles/all/position/value", pos.shape, pos.dtype, k, n, 3) + "</Geometry>")
-            for name in vec:
-                ds = pa[f"{name}/value"]
-                lines.append(f'<Attribute Name="{name}" AttributeType="Vector" Center="Node">'
-                             + _slab(rel, f"/particles/all/{name}/value", ds.shape, ds.dtype, k, n, 3) + "</Attribute>")
-            for name in sca:
-                ds = pa[f"{name}/value"]
-                lines.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
-                             + _slab(rel, f"/particles/all/{name}/value", ds.shape, ds.dtype, k, n, 0) + "</Attribute>")
-            lines.append("</Grid>")
+            if n > 0:
+                items = {}
+                for name, _ in fields:
+                    src = pa[f"{name}/value"]
+                    if src.shape[0] <= k:
+                        continue
+                    path = f"/frames/{k}/{name}"
+                    shape = _frame_view(v, path, rel, src, k, n)
+                    items[name] = _item(side_rel, path, shape, src.dtype)
+                lines.append('<Grid Name="particles" GridType="Uniform">')
+                cpath = f"/frames/{k}/connectivity"
+                layout = h5py.VirtualLayout(shape=(n,), dtype=conn.dtype)
+                layout[...] = h5py.VirtualSource(".", conn.name, shape=conn.shape, dtype=conn.dtype)[:n]
+                v.create_virtual_dataset(cpath, layout)
+                lines.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
+                             + _item(side_rel, cpath, (n,), conn.dtype) + "</Topology>")
+                lines.append(f'<Geometry GeometryType="XYZ">{items["position"]}</Geometry>')
+                for name, kind in fields[1:]:
+                    if name in items:
+                        lines.append(f'<Attribute Name="{name}" AttributeType="{kind}" Center="Node">'
+                                     f'{items[name]}</Attribute>')
+                lines.append("</Grid>")
             for name, g, moving in walls:
-                T = g["faces"].shape[0]
-                V = g["vertices"].shape[0]
+                faces, verts = g["faces"], g["vertices"]
                 base = f"/walls/{name}"
                 lines.append(f'<Grid Name={quoteattr("wall_" + name)} GridType="Uniform">')
-                lines.append(f'<Topology TopologyType="Triangle" NumberOfElements="{T}">'
-                             f'<DataItem Dimensions="{T} 3" {_num(g["faces"].dtype)} Format="HDF">'
-                             f'{rel}:{base}/faces</DataItem></Topology>')
+                lines.append(f'<Topology TopologyType="Triangle" NumberOfElements="{faces.shape[0]}">'
+                             + _item(rel, f"{base}/faces", faces.shape, faces.dtype) + "</Topology>")
                 if moving and g["world_vertices/value"].shape[0] > k:
-                    ds = g["world_vertices/value"]
-                    geo = _slab(rel, f"{base}/world_vertices/value", ds.shape, ds.dtype, k, V, 3)
+                    path = f"/frames/{k}/walls/{name}"
+                    src = g["world_vertices/value"]
+                    shape = _frame_view(v, path, rel, src, k, verts.shape[0])
+                    geo = _item(side_rel, path, shape, src.dtype)
                 else:
-                    geo = (f'<DataItem Dimensions="{V} 3" {_num(g["vertices"].dtype)} Format="HDF">'
-                           f'{rel}:{base}/vertices</DataItem>')
+                    geo = _item(rel, f"{base}/vertices", verts.shape, verts.dtype)
                 lines.append(f'<Geometry GeometryType="XYZ">{geo}</Geometry>')
                 lines.append("</Grid>")
             lines.append("</Grid>")
     lines += ["</Grid>", "</Domain>", "</Xdmf>", ""]
-    tmp = out + ".tmp"
-    with open(tmp, "w") as fh:
+    with open(out + ".tmp", "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines))
-    os.replace(tmp, out)
-    return out
