@@ -1,13 +1,17 @@
 """VTK XML exports for OVITO and ParaView: PolyData (``.vtp``) per frame and a ``.pvd`` time series.
 
-Particles are written as points with Verts cells and point data ``radius`` [m], ``velocity`` [m/s],
-``angular_velocity`` [rad/s], ``force`` [N], ``id`` and ``material``; the data are *appended raw
-binary, uncompressed* (``<AppendedData encoding="raw">``, UInt64 headers), which OVITO and ParaView
-read. Walls go to separate ``.vtp`` files (triangles in the world frame of that frame).
-No dependency on the ``vtk`` package.
+Particles are written as points with Verts cells and point data ``radius`` [m], ``id``, ``material``
+(index into the run's material list), ``mass`` [kg] and, with LIGGGHTS's names, ``v`` velocity [m/s],
+``omega`` angular velocity [rad/s], ``f`` force [N] (``tq`` torque [N m] where the run has it).
+OVITO's VTK importer maps these names to its standard properties Radius, Particle Identifier, Mass,
+Velocity, Angular Velocity, Force and Torque. The data arrays are *inline binary, uncompressed*
+(``format="binary"``: base64 of a UInt64 byte count followed by the little-endian values), the variant
+both OVITO and VTK/ParaView read (OVITO does not read raw appended data). Walls go to separate ``.vtp``
+files (triangles in the world frame of that frame). No dependency on the ``vtk`` package.
 """
 from __future__ import annotations
 
+import base64
 import os
 from xml.sax.saxutils import quoteattr
 
@@ -43,44 +47,47 @@ def write_vtp(path, points, *, point_data=None, polys=None, verts=True) -> str:
     if len(tri):
         arrays.append(("Polys", 'Name="connectivity"', tri.ravel()))
         arrays.append(("Polys", 'Name="offsets"', 3 * np.arange(1, len(tri) + 1, dtype=np.int64)))
-    head, blobs, offset = [], [], 0
     sections = {}
     for sec, attrs, data in arrays:
         t = _VTK_TYPES[data.dtype]
-        sections.setdefault(sec, []).append(f'<DataArray type="{t}" {attrs} format="appended" offset="{offset}"/>')
         raw = data.tobytes()
-        blobs.append(np.uint64(len(raw)).tobytes() + raw)
-        offset += 8 + len(raw)
-    head.append('<?xml version="1.0"?>')
-    head.append('<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" header_type="UInt64">')
-    head.append("<PolyData>")
-    head.append(f'<Piece NumberOfPoints="{n}" NumberOfVerts="{nv}" NumberOfLines="0" NumberOfStrips="0" '
-                f'NumberOfPolys="{len(tri)}">')
+        # uncompressed inline binary: one base64 stream of (UInt64 byte count, data)
+        b64 = base64.b64encode(np.uint64(len(raw)).tobytes() + raw).decode("ascii")
+        sections.setdefault(sec, []).append(f'<DataArray type="{t}" {attrs} format="binary">{b64}</DataArray>')
+    head = ['<?xml version="1.0"?>',
+            '<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" header_type="UInt64">',
+            "<PolyData>",
+            f'<Piece NumberOfPoints="{n}" NumberOfVerts="{nv}" NumberOfLines="0" NumberOfStrips="0" '
+            f'NumberOfPolys="{len(tri)}">']
     pd = sections.get("PointData", [])
     head.append('<PointData Scalars="radius">' if any('"radius"' in s for s in pd) else "<PointData>")
     head += pd + ["</PointData>", "<Points>"] + sections["Points"] + ["</Points>"]
     for sec in ("Verts", "Polys"):
         if sec in sections:
             head += [f"<{sec}>"] + sections[sec] + [f"</{sec}>"]
-    head += ["</Piece>", "</PolyData>", '<AppendedData encoding="raw">']
+    head += ["</Piece>", "</PolyData>", "</VTKFile>", ""]
     if np.little_endian is False:  # pragma: no cover
         raise RuntimeError("write_vtp: big-endian hosts are not supported")
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
-    with open(path, "wb") as fh:
-        fh.write(("\n".join(head) + "\n_").encode())
-        for b in blobs:
-            fh.write(b)
-        fh.write(b"\n</AppendedData>\n</VTKFile>\n")
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(head))
+    os.replace(tmp, path)
     return path
+
+
+# run field -> VTK array name; the short names are LIGGGHTS's (``dump custom/vtk``), which OVITO maps
+# to its standard properties Velocity, Angular Velocity, Force, Torque and Mass
+_VTK_NAMES = {"velocity": "v", "angular_velocity": "omega", "force": "f", "torque": "tq", "mass": "mass"}
 
 
 def _particle_data(snap):
     pd = {"radius": np.asarray(snap["radius"], np.float64), "id": np.asarray(snap["id"], np.int64),
           "material": np.asarray(snap["material"], np.int32)}
-    for k in ("velocity", "angular_velocity", "force"):
+    for k, name in _VTK_NAMES.items():
         if k in snap:
-            pd[k] = np.asarray(snap[k], np.float64)
+            pd[name] = np.asarray(snap[k], np.float64)
     return pd
 
 
