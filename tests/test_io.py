@@ -261,10 +261,15 @@ def test_exports_vtp_and_dump(tmp_path):
     o = rd.GetOutput()
     assert o.GetNumberOfPoints() == len(snaps[2]["id"]) and o.GetNumberOfVerts() == len(snaps[2]["id"])
     assert np.array_equal(vtk_to_numpy(o.GetPoints().GetData()), snaps[2]["position"])
-    assert np.array_equal(vtk_to_numpy(o.GetPointData().GetArray("velocity")), snaps[2]["velocity"])
+    # LIGGGHTS's array names (v, omega, f), which OVITO maps to its Velocity, Angular Velocity, Force
+    assert np.array_equal(vtk_to_numpy(o.GetPointData().GetArray("v")), snaps[2]["velocity"])
+    assert np.array_equal(vtk_to_numpy(o.GetPointData().GetArray("omega")), snaps[2]["angular_velocity"])
+    assert np.array_equal(vtk_to_numpy(o.GetPointData().GetArray("f")), snaps[2]["force"])
     assert np.array_equal(vtk_to_numpy(o.GetPointData().GetArray("radius")), snaps[2]["radius"])
     assert np.array_equal(vtk_to_numpy(o.GetPointData().GetArray("id")), snaps[2]["id"])
-    assert b"<AppendedData encoding=\"raw\">" in open(files[0], "rb").read()
+    # inline base64 (OVITO does not read raw appended data): the file is plain text
+    txt = open(files[0], "rb").read()
+    assert b'format="binary"' in txt and b"AppendedData" not in txt and txt.isascii()
     # dump
     d = export_dump(p, tmp_path / "dump")
     assert len(d) == 4
@@ -272,10 +277,14 @@ def test_exports_vtp_and_dump(tmp_path):
     assert lines[0] == "ITEM: TIMESTEP" and int(lines[1]) == snaps[2]["step"]
     assert lines[2] == "ITEM: NUMBER OF ATOMS" and int(lines[3]) == len(snaps[2]["id"])
     assert lines[4] == "ITEM: BOX BOUNDS pp ff ff"
-    assert lines[8] == "ITEM: ATOMS id type x y z vx vy vz radius"
+    assert lines[8] == "ITEM: ATOMS id type x y z vx vy vz fx fy fz omegax omegay omegaz radius"
     tab = np.loadtxt(d[2], skiprows=9)
     assert np.array_equal(tab[:, 0], snaps[2]["id"]) and np.array_equal(tab[:, 1], snaps[2]["material"] + 1)
     assert np.allclose(tab[:, 2:5], snaps[2]["position"], rtol=1e-8)
-    assert np.allclose(tab[:, 8], snaps[2]["radius"], rtol=1e-8)
+    # %.9e keeps 10 significant digits: relative error <= 5e-10
+    assert np.allclose(tab[:, 5:8], snaps[2]["velocity"], rtol=1e-8)
+    assert np.allclose(tab[:, 8:11], snaps[2]["force"], rtol=1e-8)
+    assert np.allclose(tab[:, 11:14], snaps[2]["angular_velocity"], rtol=1e-8)
+    assert np.allclose(tab[:, 14], snaps[2]["radius"], rtol=1e-8)
     one = export_dump(p, tmp_path / "dump1", single_file=True)
     assert open(one[0]).read().count("ITEM: TIMESTEP") == 4
