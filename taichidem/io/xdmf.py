@@ -50,13 +50,29 @@ def _item(h5name, ds_path, shape, dtype):
     return f'<DataItem Dimensions="{dims}" {_num(dtype)} Format="HDF">{h5name}:{ds_path}</DataItem>'
 
 
-def _frame_view(out, name, src_file, src, k, n):
-    """Virtual dataset ``name`` in ``out``: rows 0..n-1 of frame k of ``src`` (a (F, C[, 3]) dataset)."""
-    shape = (n,) + tuple(src.shape[2:])
-    layout = h5py.VirtualLayout(shape=shape, dtype=src.dtype)
-    vsrc = h5py.VirtualSource(src_file, src.name, shape=src.shape, dtype=src.dtype)
-    layout[...] = vsrc[k, :n]
-    out.create_virtual_dataset(name, layout)
+def _virtual(group, name, shape, dtype, src_file, src_name, src_shape, start, count):
+    """Virtual dataset ``group[name]`` of ``shape``: the hyperslab ``start``/``count`` of dataset
+    ``src_name`` (shape ``src_shape``) in file ``src_file`` ("." = this file). HDF5's low-level calls:
+    h5py's VirtualLayout costs about 2 ms of Python per dataset, this about 0.1 ms."""
+    vspace = h5py.h5s.create_simple(tuple(int(s) for s in shape))
+    sspace = h5py.h5s.create_simple(tuple(int(s) for s in src_shape))
+    sspace.select_hyperslab(tuple(int(s) for s in start), tuple(int(c) for c in count))
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_virtual(vspace, src_file.encode(), src_name.encode(), sspace)
+    h5py.h5d.create(group.id, name.encode(), h5py.h5t.py_create(np.dtype(dtype)), vspace, dcpl=dcpl).close()
+
+
+class _Src:
+    """Name, shape and type of a (F, C[, 3]) run dataset, read once."""
+    def __init__(self, ds):
+        self.name, self.shape, self.dtype = ds.name, tuple(ds.shape), ds.dtype
+
+
+def _frame_view(group, name, src_file, src, k, n):
+    """Virtual dataset ``group[name]``: rows 0..n-1 of frame k of ``src`` (a :class:`_Src`)."""
+    tail = src.shape[2:]
+    shape = (n,) + tail
+    _virtual(group, name, shape, src.dtype, src_file, src.name, src.shape, (k, 0) + (0,) * len(tail), (1, n) + tail)
     return shape
 
 
@@ -108,6 +124,9 @@ def _write(h5_path, rel, side_tmp, side_rel, out, lines):
             if len(g["vertices"]) == 0:
                 continue
             walls.append((name, g, "world_vertices" in g))
+        srcs = [(name, _Src(pa[f"{name}/value"])) for name, _ in fields]      # looked up once
+        wsrc = {name: _Src(g["world_vertices/value"]) for name, g, moving in walls if moving}
+        wmeta = {name: (_Src(g["faces"]), _Src(g["vertices"])) for name, g, _ in walls}
         v.attrs["run_file"] = rel
         # vertex connectivity 0..C-1: without it Xdmf3 builds Polyvertex grids with points but no cells
         # (nothing to render); frame k uses its first count[k] entries
@@ -116,23 +135,20 @@ def _write(h5_path, rel, side_tmp, side_rel, out, lines):
         for k in range(nf):
             n = int(counts[k])
             lines.append(f'<Grid Name="frame{k}" GridType="Collection" CollectionType="Spatial">')
+            wg = None
             lines.append(f'<Time Value="{float(times[k])!r}"/>')
+            fg = v.create_group(f"frames/{k}")
             if n > 0:
                 items = {}
-                for name, _ in fields:
-                    src = pa[f"{name}/value"]
+                for name, src in srcs:
                     if src.shape[0] <= k:
                         continue
-                    path = f"/frames/{k}/{name}"
-                    shape = _frame_view(v, path, rel, src, k, n)
-                    items[name] = _item(side_rel, path, shape, src.dtype)
+                    shape = _frame_view(fg, name, rel, src, k, n)
+                    items[name] = _item(side_rel, f"/frames/{k}/{name}", shape, src.dtype)
                 lines.append('<Grid Name="particles" GridType="Uniform">')
-                cpath = f"/frames/{k}/connectivity"
-                layout = h5py.VirtualLayout(shape=(n,), dtype=conn.dtype)
-                layout[...] = h5py.VirtualSource(".", conn.name, shape=conn.shape, dtype=conn.dtype)[:n]
-                v.create_virtual_dataset(cpath, layout)
+                _virtual(fg, "connectivity", (n,), conn.dtype, ".", conn.name, conn.shape, (0,), (n,))
                 lines.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
-                             + _item(side_rel, cpath, (n,), conn.dtype) + "</Topology>")
+                             + _item(side_rel, f"/frames/{k}/connectivity", (n,), conn.dtype) + "</Topology>")
                 lines.append(f'<Geometry GeometryType="XYZ">{items["position"]}</Geometry>')
                 for name, kind in fields[1:]:
                     if name in items:
@@ -140,16 +156,17 @@ def _write(h5_path, rel, side_tmp, side_rel, out, lines):
                                      f'{items[name]}</Attribute>')
                 lines.append("</Grid>")
             for name, g, moving in walls:
-                faces, verts = g["faces"], g["vertices"]
+                faces, verts = wmeta[name]
                 base = f"/walls/{name}"
                 lines.append(f'<Grid Name={quoteattr("wall_" + name)} GridType="Uniform">')
                 lines.append(f'<Topology TopologyType="Triangle" NumberOfElements="{faces.shape[0]}">'
                              + _item(rel, f"{base}/faces", faces.shape, faces.dtype) + "</Topology>")
-                if moving and g["world_vertices/value"].shape[0] > k:
-                    path = f"/frames/{k}/walls/{name}"
-                    src = g["world_vertices/value"]
-                    shape = _frame_view(v, path, rel, src, k, verts.shape[0])
-                    geo = _item(side_rel, path, shape, src.dtype)
+                if moving and wsrc[name].shape[0] > k:
+                    src = wsrc[name]
+                    if wg is None:
+                        wg = fg.create_group("walls")
+                    shape = _frame_view(wg, name, rel, src, k, verts.shape[0])
+                    geo = _item(side_rel, f"/frames/{k}/walls/{name}", shape, src.dtype)
                 else:
                     geo = _item(rel, f"{base}/vertices", verts.shape, verts.dtype)
                 lines.append(f'<Geometry GeometryType="XYZ">{geo}</Geometry>')
