@@ -30,8 +30,11 @@ for fn in sys.argv[1:]:
     for k in range(p.num_frames):
         d = p.compute(k)
         P = d.particles
+        meshes = [o for o in d.objects if type(o).__name__ == "SurfaceMesh"]
         frames.append({"time": d.attributes.get("Time"), "timestep": d.attributes.get("Timestep"),
-                       "props": {name: P[name][...].tolist() for name in P.keys()}})
+                       "props": {name: P[name][...].tolist() for name in P.keys()} if P is not None else None,
+                       "meshes": [{"vertices": m.vertices["Position"][...].tolist(), "n_faces": m.faces.count}
+                                  for m in meshes]})
     print("FILE " + json.dumps({"file": fn, "frames": frames}), flush=True)
 """
 
@@ -46,7 +49,8 @@ def out(tmp_path_factory):
     export_dump(p, d / "dumps")
     (d / "probe.py").write_text(_PROBE)
     files = [str(d / "vtp" / "particles.pvd"), str(d / "vtp" / "particles_000003.vtp"),
-             str(d / "dump" / "dump.liggghts"), str(d / "dumps" / "dump_*.liggghts")]
+             str(d / "dump" / "dump.liggghts"), str(d / "dumps" / "dump_*.liggghts"),
+             str(d / "vtp" / "wall_blade.pvd")]
     res = subprocess.run([sys.executable, str(d / "probe.py"), *files], capture_output=True, text=True,
                          timeout=300, cwd=str(d))
     assert res.returncode == 0, res.stderr[-3000:]
@@ -103,3 +107,18 @@ def test_dump(out):
                 _check_frame(fr, f["props"], exact=False)
                 # LIGGGHTS atom type = material index + 1
                 assert np.array_equal(f["props"]["Particle Type"], fr["material"] + 1)
+
+
+def test_wall_series(out):
+    p, got = out
+    frames = got[os.path.join("vtp", "wall_blade.pvd")]
+    with open_run(p) as r:
+        blade = {w.name: w for w in r.walls}["blade"]
+        assert len(frames) == r.n_frames == 5            # one frame per step (walls.pvd's parts would add frames)
+        assert np.allclose([f["time"] for f in frames], r.times, rtol=1e-12, atol=0)
+        for k, f in enumerate(frames):
+            assert f["props"] is None and len(f["meshes"]) == 1
+            m = f["meshes"][0]
+            assert m["n_faces"] == len(blade.faces) == 1
+            # the export writes float64 of the run's float64 world vertices: exact
+            assert np.array_equal(m["vertices"], blade.world_vertices(k))

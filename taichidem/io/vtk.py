@@ -108,7 +108,8 @@ def export_vtp(source, path, *, frames=None, walls: bool = True, prefix: str = "
 
     A snapshot goes to the ``.vtp`` file ``path``. A run goes to the directory ``path``: one
     ``particles_<k>.vtp`` per frame (``frames``: indices, default all), ``wall_<name>_<k>.vtp`` per wall
-    and frame, and ``particles.pvd`` / ``walls.pvd`` time series. Returns the paths written.
+    and frame, and the time series ``particles.pvd``, ``walls.pvd`` (every wall, one part each: for
+    ParaView) and ``wall_<name>.pvd`` (one wall: for OVITO). Returns the paths written.
     """
     if isinstance(source, dict):
         return [write_vtp(path, source["position"], point_data=_particle_data(source))]
@@ -132,5 +133,10 @@ def export_vtp(source, path, *, frames=None, walls: bool = True, prefix: str = "
                 went.append((fr["time"], wn, wi))
     written.append(write_pvd(os.path.join(out, f"{prefix}.pvd"), pent))
     if went:
+        # all walls in one collection (ParaView shows the parts as blocks) and one series per wall (OVITO
+        # reads every DataSet entry of a collection as a frame, parts included)
         written.append(write_pvd(os.path.join(out, "walls.pvd"), went))
+        for wi in sorted({e[2] for e in went}):
+            mine = [(t, f, 0) for t, f, part in went if part == wi]
+            written.append(write_pvd(os.path.join(out, f"wall_{run.walls[wi].name}.pvd"), mine))
     return written
