@@ -140,7 +140,8 @@ class WriterHDF5:
 
     Parameters
     ----------
-    path: output file (``.h5``); an XDMF sidecar ``<path>.xdmf`` is written on :meth:`close`.
+    path: output file (``.h5``); an XDMF sidecar ``<path>.xdmf`` and its companion ``<path>.xdmf.h5``
+        (per-frame virtual datasets, see :mod:`taichidem.io.xdmf`) are written on :meth:`close`.
     trigger: when to write (default ``Every(steps=1000)``); used by ``Simulation.add_operation``.
     precision: ``"f32"`` (default) or ``"f64"`` for the per-particle float data.
     contacts: also store the contact network of every frame.
