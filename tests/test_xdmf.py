@@ -99,3 +99,24 @@ def test_moved_directory_reads(run, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)   # the virtual datasets name run.h5 relative to the companion file, not the cwd
     with h5py.File(str(d / "run.h5.xdmf.h5"), "r") as v, open_run(str(d / "run.h5")) as r:
         assert np.array_equal(v["frames/4/position"][...], r.frame(4)["position"])
+
+
+def test_full_disk_leaves_no_temporary_file(run, tmp_path, monkeypatch):
+    import builtins
+    import errno
+    from taichidem.io import xdmf as mod
+    p = str(tmp_path / "run.h5")
+    shutil.copy(run, p)
+    write_xdmf(p)
+    before = {s: open(p + s, "rb").read() for s in (".xdmf", ".xdmf.h5")}
+
+    def full(path, mode="r", *a, **kw):        # the first write of the companion image hits ENOSPC
+        if "w" in mode:
+            raise OSError(errno.ENOSPC, "No space left on device", path)
+        return builtins.open(path, mode, *a, **kw)
+    monkeypatch.setattr(mod, "open", full, raising=False)
+    with pytest.raises(OSError) as e:
+        write_xdmf(p)
+    assert e.value.errno == errno.ENOSPC
+    assert sorted(os.listdir(tmp_path)) == ["run.h5", "run.h5.xdmf", "run.h5.xdmf.h5"]   # no .tmp left
+    assert {s: open(p + s, "rb").read() for s in (".xdmf", ".xdmf.h5")} == before        # old sidecar intact

@@ -85,8 +85,9 @@ def _open_run(h5_path):
 
 def write_xdmf(h5_path, out=None) -> str:
     """Write the XDMF sidecar of a run file (default ``<h5_path>.xdmf``) and its companion file of
-    per-frame virtual datasets (``<out>.h5``); return the sidecar's path. Both are written to temporary
-    names and renamed, so a reader never sees half a sidecar."""
+    per-frame virtual datasets (``<out>.h5``, about 6 kB per frame); return the sidecar's path. Both are
+    written to temporary names and renamed, so a reader never sees half a sidecar; the run file is only
+    read. Raises ``OSError`` (the temporary files removed) when they cannot be written."""
     h5_path = os.fspath(h5_path)
     out = os.fspath(out or xdmf_path(h5_path))
     out_dir = os.path.dirname(os.path.abspath(out))
@@ -110,7 +111,9 @@ def write_xdmf(h5_path, out=None) -> str:
 
 
 def _write(h5_path, rel, side_tmp, side_rel, out, lines):
-    with _open_run(h5_path) as f, h5py.File(side_tmp, "w") as v:
+    # the companion is built in memory and written as one image with Python's file I/O: a full disk
+    # then raises OSError (ENOSPC) here, and libhdf5 never has to flush metadata it cannot write
+    with _open_run(h5_path) as f, h5py.File(side_tmp, "w", driver="core", backing_store=False) as v:
         pa = f["particles/all"]
         nf = int(pa["n_frames"][()])
         nf = min(nf, pa["count/value"].shape[0], pa["position/value"].shape[0])
@@ -172,6 +175,10 @@ def _write(h5_path, rel, side_tmp, side_rel, out, lines):
                 lines.append(f'<Geometry GeometryType="XYZ">{geo}</Geometry>')
                 lines.append("</Grid>")
             lines.append("</Grid>")
+        v.flush()
+        image = v.id.get_file_image()
+    with open(side_tmp, "wb") as fh:
+        fh.write(image)
     lines += ["</Grid>", "</Domain>", "</Xdmf>", ""]
     with open(out + ".tmp", "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines))
