@@ -45,6 +45,7 @@ nav:
 
 exclude_docs: |
   make_screenshots.py
+  make_viewer_screenshots.py
   _hooks/
 
 hooks:
