@@ -534,8 +534,13 @@ class Simulation:
         self.operations.append([operation, trig, trig.next_step(self.step, self.dt)])
         return operation
 
-    def run(self, steps: int | None = None, *, until: float | None = None) -> "Simulation":
-        """Advance by ``steps`` steps, or until simulated time ``until`` [s]."""
+    def run(self, steps: int | None = None, *, until: float | None = None, progress=None) -> "Simulation":
+        """Advance by ``steps`` steps, or until simulated time ``until`` [s].
+
+        ``progress``: ``True`` shows a bar (terminal, notebook) or timestamped lines (otherwise) on
+        stderr; a callable is called with a :class:`taichidem.progress.ProgressInfo` at block boundaries;
+        a :class:`taichidem.progress.Progress` is updated (and left open). Default ``None``: the
+        reporter in :attr:`progress_hook` if one is set (a study's), else none."""
         self._check_alive()
         if (steps is None) == (until is None):
             raise ValueError("Simulation.run: give exactly one of steps= or until=")
@@ -546,15 +551,40 @@ class Simulation:
         else:
             target = max(self.step, int(math.ceil(float(until) / self.dt - 1e-9)))
         t0 = _time.perf_counter()
+        prog, owned = self._progress_for(progress, target)
+        chunk = self.engine.KB                 # steps between progress reports (grows to ~0.5 s of wall time)
         while self.step < target:
             nxt = min([target] + [op[2] for op in self.operations])
+            if prog is not None:
+                nxt, tb = min(nxt, self.step + chunk), _time.perf_counter()
             self._advance(nxt - self.step)
             for op in self.operations:
                 if op[2] <= self.step:
                     op[0](self)
                     op[2] = op[1].next_step(self.step, self.dt)
+            if prog is not None:
+                chunk = self._progress_chunk(chunk, _time.perf_counter() - tb)
+                prog.update(self)
+        if owned:
+            prog.close(self)
         self.wall_time += _time.perf_counter() - t0
         return self
+
+    #: a :class:`taichidem.progress.Progress` that every :meth:`run` without ``progress=`` updates (set
+    #: by a study for the length of its schedule); ``None``: no progress
+    progress_hook = None
+
+    def _progress_for(self, progress, target):
+        if progress is None:
+            return self.progress_hook, False
+        from .progress import resolve
+        return resolve(progress, total_time=target * self.dt, start_time=self.time, desc="Simulation.run")
+
+    def _progress_chunk(self, chunk: int, seconds: float) -> int:
+        """Steps of the next progress block: whole engine blocks, about 0.5 s of wall time each."""
+        kb = self.engine.KB
+        want = chunk * 2 if seconds <= 0 else int(chunk * 0.5 / seconds)
+        return max(kb, min(chunk * 2, want) // kb * kb)
 
     def _sync_history(self):
         """With the pair buffer, only the owner entry of a pair keeps its history up to date: mirror it

@@ -398,30 +398,69 @@ class SpreadingStudy:
                   "n_in_heap": int(heap.sum()), "time": float(self.sim.time)})
         return m
 
-    def run(self, model=None, *, settle_time: float = 0.02, callback=None, sleep=None, **sim_kw) -> SpreadingResult:
+    def run(self, model=None, *, settle_time: float = 0.02, callback=None, sleep=None, progress=None,
+            **sim_kw) -> SpreadingResult:
         """Settle, spread ``layers`` layers (return, lower the platform, dose between layers) and
-        measure. ``model`` defaults to Hertz–Mindlin; ``sleep`` as in :meth:`attach_sleep`."""
+        measure. ``model`` defaults to Hertz–Mindlin; ``sleep`` as in :meth:`attach_sleep`.
+        ``progress`` as in :meth:`Simulation.run` (default none; a ``Progress`` handed in is set to this
+        schedule), over the planned simulated time [s]: each settling counted at its cap
+        ``settle_time`` until it ends, then at what it took."""
         from .models import hertz_mindlin
         t0 = _time.perf_counter()
         if self.sim is None:
             self.build(model or hertz_mindlin(), sleep=sleep, **sim_kw)
         elif sleep and self.sleep is None:
             self.attach_sleep(sleep)
-        self.settle(max_time=settle_time)
+        from .progress import resolve
+        plan = self.sim.time + self._planned_time(settle_time)
+        prog, owned = resolve(progress, total_time=plan, start_time=self.sim.time, desc="spreading")
+        if prog is not None:             # a reporter handed in follows this schedule
+            prog.total_time, prog.start_time = plan, self.sim.time
+        self.sim.progress_hook = prog
+        try:
+            layers = self._schedule(settle_time, callback, prog)
+        finally:
+            self.sim.progress_hook = None
+            if owned:
+                prog.close(self.sim)
+        snap = self.sim.snapshot()
+        return SpreadingResult(metrics=layers[-1], layers=layers, snapshot=snap,
+                               wall_time=_time.perf_counter() - t0, steps=self.sim.step)
+
+
+    def _planned_time(self, settle_time: float) -> float:
+        """Simulated time [s] of the schedule with every settling at its cap (piston rises not counted)."""
+        stroke = (self.plate_length - self.recoater_start + 4 * self.gap + 1e-4) / self.speed
+        vret = 10 * self.speed
+        back = (2 * self.lift + self.plate_length - self.recoater_start + 4 * self.gap + 1e-4) / vret
+        return self.layers * (settle_time + stroke) + (self.layers - 1) * back
+
+    def _schedule(self, settle_time, callback, prog):
+        def phase(text):
+            if prog is not None:
+                prog.set_phase(text)
+
+        def settle(k):
+            phase(f"layer {k + 1}/{self.layers} settle")
+            took = self.settle(max_time=settle_time)
+            if prog is not None:                 # it ended before its cap: the schedule is shorter
+                prog.total_time -= max(settle_time - took, 0.0)
+
+        settle(0)
         layers = []
         for k in range(self.layers):
             if k > 0:
+                phase(f"layer {k + 1}/{self.layers} return")
                 self._return_and_lower()
                 self.dose()
-                self.settle(max_time=settle_time)
+                settle(k)
             self.raise_piston(k)
+            phase(f"layer {k + 1}/{self.layers} spread")
             self.spread_layer()
             layers.append(self.layer_metrics(k))
             if callback is not None:
                 callback(self, k, layers[-1])
-        snap = self.sim.snapshot()
-        return SpreadingResult(metrics=layers[-1], layers=layers, snapshot=snap,
-                               wall_time=_time.perf_counter() - t0, steps=self.sim.step)
+        return layers
 
 
 def _check_pos(name, v, unit="m", allow_zero=False):
@@ -638,9 +677,12 @@ def demo_study(*, smoke: bool = False) -> SpreadingStudy:
                        heap_length=1.2e-3, heap_height=0.9e-3, step_height=60e-6)
 
 
-def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=print) -> dict:
+def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=None, echo=print) -> dict:
     """Run the default scene, write ``run.h5`` (frames) and ``metrics.json`` into ``out_dir`` and
-    return the bed metrics."""
+    return the bed metrics. ``progress`` as in :meth:`SpreadingStudy.run`; ``echo`` prints the header,
+    the metrics and the files written (``None``: silent)."""
+    progress_ = progress
+    progress = echo
     import json
     import os
     os.makedirs(out_dir, exist_ok=True)
@@ -657,7 +699,7 @@ def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=p
         pass
     if progress:
         progress(f"taichidem demo: {sim.n_particles} particles, dt = {sim.dt:.3e} s, writing to {out_dir}/")
-    res = st.run(settle_time=0.02)
+    res = st.run(settle_time=0.02, progress=progress_)
     if writer is not None and hasattr(writer, "close"):
         writer.close()
     m = dict(res.metrics)
@@ -668,4 +710,17 @@ def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=p
         progress("bed metrics (layer over 10–90 % of the plate):")
         for k, v in m.items():
             progress(f"  {k:>22s} = {v:.6g}" if isinstance(v, float) else f"  {k:>22s} = {v}")
+        _files_written(progress, out_dir, writer)
     return m
+
+
+def _files_written(echo, out_dir, writer) -> None:
+    """The closing lines of the demo: what was written and the commands that show it."""
+    import os
+    echo(f"wrote {os.path.join(out_dir, 'metrics.json')}"
+         + (f" and {writer.path} ({writer.n_frames} frames)" if writer is not None else ""))
+    if writer is not None:
+        echo(f"  view in the browser:   taichidem view {writer.path}")
+        echo(f"  figures and CSV:       taichidem plot {writer.path} --out {os.path.join(out_dir, 'plots')}")
+        echo(f"  ParaView / OVITO:      taichidem export {writer.path} --format vtp --out "
+             f"{os.path.join(out_dir, 'vtp')}")
