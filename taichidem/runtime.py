@@ -1,12 +1,22 @@
 """Taichi runtime set-up. :func:`init` is the only place in taichidem that calls ``ti.init``."""
 from __future__ import annotations
 
+import contextlib
+import numbers
 import os
+import sys
 import warnings
 
-import taichi as ti
+# Taichi prints a banner ("[Taichi] version ...") on import and "[Taichi] Starting on arch=..." on every
+# ti.init, both to stdout, which must carry only results (JSON, tables). The banner is switched off by
+# Taichi's own variable (unless the user set it); the arch line goes to stderr in init(). (Redirecting
+# stdout during the import instead would make Taichi think it runs in a graphical shell and wrap every
+# kernel call to flush a print buffer.)
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+import taichi as ti  # noqa: E402
 
-__all__ = ["init", "is_initialized", "real", "precision", "arch_name", "ensure_init", "gfx_layout_pads", "is_gfx", "backend"]
+__all__ = ["init", "is_initialized", "real", "precision", "arch_name", "ensure_init", "gfx_layout_pads", "is_gfx", "backend",
+           "default_cpu_threads"]
 
 _ARCHES = ("cpu", "gpu", "cuda", "vulkan", "metal")
 _state = {"initialized": False, "arch": None, "precision": None, "generation": 0}
@@ -26,7 +36,8 @@ def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | 
     precision:
         ``"f64"`` (default) or ``"f32"``: the floating type of every particle and contact field.
     cpu_threads:
-        Number of CPU threads (``None``: Taichi's default, all cores).
+        Number of CPU threads (``None``: :func:`default_cpu_threads`, the CPUs this process may run on,
+        or ``TAICHIDEM_THREADS``).
     fast_math:
         Let the compiler reassociate floating-point arithmetic (slightly faster). Off by default: then a
         CPU run is deterministic and a restart or a different split of ``run`` calls is bit-for-bit.
@@ -47,20 +58,46 @@ def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | 
         ti.reset()
     kwargs = dict(default_fp=ti.f64 if precision == "f64" else ti.f32, default_ip=ti.i32,
                   debug=debug, offline_cache=offline_cache, log_level=log_level, fast_math=bool(fast_math))
-    if cpu_threads is not None:
-        if int(cpu_threads) < 1:
-            raise ValueError(f"taichidem.init: cpu_threads={cpu_threads} must be >= 1")
-        kwargs["cpu_max_num_threads"] = int(cpu_threads)
+    if cpu_threads is None:
+        cpu_threads = default_cpu_threads()
+    if isinstance(cpu_threads, bool) or not isinstance(cpu_threads, numbers.Integral) or cpu_threads < 1:
+        raise ValueError(f"taichidem.init: cpu_threads={cpu_threads!r} must be an integer >= 1 (threads)")
+    kwargs["cpu_max_num_threads"] = int(cpu_threads)
     if device_memory_GB is not None:
         kwargs["device_memory_GB"] = float(device_memory_GB)
     ti_arch = {"cpu": ti.cpu, "gpu": ti.gpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "metal": ti.metal}[arch]
     if arch != "cpu":
         _install_gfx_padding()          # a no-op unless the backend is a gfx one (see below)
     _pad_patch["pads"] = []
-    ti.init(arch=ti_arch, **kwargs)
-    _state.update(initialized=True, arch=arch, precision=precision,
-                  cpu_threads=int(cpu_threads) if cpu_threads is not None else (os.cpu_count() or 1))
+    with contextlib.redirect_stdout(sys.stderr):
+        ti.init(arch=ti_arch, **kwargs)
+    _state.update(initialized=True, arch=arch, precision=precision, cpu_threads=int(cpu_threads))
     _state["generation"] += 1
+
+
+def default_cpu_threads() -> int:
+    """CPU threads for a run when none are given: ``TAICHIDEM_THREADS`` if set (an integer >= 1), else
+    the CPUs of this process's affinity mask (``os.sched_getaffinity``: what ``taskset``, cgroups' cpusets
+    and batch schedulers grant), lowered to ``SLURM_CPUS_PER_TASK`` when that is set and smaller. A thread
+    count above the CPUs a job owns makes Taichi's threads wait at every barrier for ones that are not
+    running."""
+    env = os.environ.get("TAICHIDEM_THREADS", "").strip()
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise ValueError(f"taichidem: TAICHIDEM_THREADS={env!r} must be an integer >= 1 (threads)")
+        return n
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):         # not on Linux
+        n = os.cpu_count() or 1
+    slurm = os.environ.get("SLURM_CPUS_PER_TASK", "").strip()
+    if slurm.isdigit() and int(slurm) >= 1:
+        n = min(n, int(slurm))
+    return max(1, n)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -180,7 +217,7 @@ def ensure_init() -> None:
 
 
 def cpu_threads() -> int:
-    """Threads of the CPU backend (``cpu_threads`` of :func:`init`, default: all cores)."""
+    """Threads of the CPU backend (``cpu_threads`` of :func:`init`, default :func:`default_cpu_threads`)."""
     ensure_init()
     return int(_state.get("cpu_threads") or 1)
 

@@ -127,7 +127,7 @@ def test_inline_loops_give_the_same_trajectory(tmp_path, monkeypatch):
             snaps.append((sim.snapshot(), sim.n_rebuilds))
     finally:
         td.init(arch=arch, precision="f64")
-        assert runtime.cpu_threads() == (os.cpu_count() or 1)
+        assert runtime.cpu_threads() == runtime.default_cpu_threads()
     assert flags == [(True, True), (False, True), (False, False)]
     for s, nreb in snaps[1:]:
         assert nreb == snaps[0][1]
