@@ -27,49 +27,11 @@ import time
 __all__ = ["main"]
 
 
-def _fmt_time(s: float) -> str:
-    if s != s or s == float("inf"):
-        return "?"
-    s = int(s)
-    return f"{s // 3600:d}:{s // 60 % 60:02d}:{s % 60:02d}"
-
-
-class _Progress:
-    def __init__(self, total: int, start: int, dt: float, *, plain: bool, interval: float = 5.0):
-        self.total, self.start, self.dt, self.plain, self.interval = total, start, dt, plain, interval
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.bar = None
-        if not plain:
-            try:
-                from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-                self.bar = Progress(TextColumn("[bold]taichidem"), BarColumn(), TextColumn("{task.description}"),
-                                    TimeRemainingColumn())
-                self.bar.start()
-                self.task = self.bar.add_task("", total=total - start)
-            except ImportError:
-                self.plain = True
-
-    def line(self, step: int) -> str:
-        el = time.perf_counter() - self.t0
-        done = step - self.start
-        rate = done / el if el > 0 else 0.0
-        eta = (self.total - step) / rate if rate > 0 else float("inf")
-        return (f"step {step}/{self.total}  t = {step * self.dt:.6e} s  {rate:.1f} steps/s  "
-                f"elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
-
-    def update(self, step: int, *, force: bool = False):
-        if self.bar is not None:
-            self.bar.update(self.task, completed=step - self.start, description=self.line(step))
-            return
-        now = time.perf_counter()
-        if force or now - self.last >= self.interval:
-            print(self.line(step), flush=True)
-            self.last = now
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.stop()
+def _progress(args, desc):
+    """The command's progress reporter (``--plain``: timestamped lines even on a terminal)."""
+    from ..progress import Progress
+    return Progress(0.0, desc=desc, mode="plain" if getattr(args, "plain", False) else "auto",
+                    interval=getattr(args, "progress_interval", 10.0))
 
 
 def _last_good(study, args) -> str:
@@ -130,8 +92,8 @@ def _cmd_run(args) -> int:
               f"(again to abort)", file=sys.stderr, flush=True)
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    plain = args.plain or not sys.stdout.isatty()
-    prog = _Progress(total, sim.step, sim.dt, plain=plain, interval=args.progress_interval)
+    prog = _progress(args, "run")
+    prog.total_time, prog.start_time = total * sim.dt, sim.time
     block = 1
     aborted = failed = None
     try:
@@ -142,18 +104,18 @@ def _cmd_run(args) -> int:
             el = time.perf_counter() - t0
             # aim for blocks of about 0.5 s so that Ctrl-C and progress respond quickly
             block = max(1, min(int(block * 2), int(n * 0.5 / el) if el > 0 else block * 2))
-            prog.update(sim.step)
+            prog.update(sim)
     except KeyboardInterrupt as e:
         aborted = e                  # raised anywhere inside a block: the state is not at a step boundary
     except OutputError as e:
         failed = e                   # an output could not be written (disk full): the state is good, the disk not
     except BaseException:
-        prog.close()
+        prog.close(sim)
         for s, h in old.items():
             signal.signal(s, h)
         _close_outputs(study, last_frame=False, sim=sim)
         raise
-    prog.close()
+    prog.close(sim)
     # clean-up: a further Ctrl-C only says that it is waiting (the checkpoint is written atomically)
     for s in old:
         signal.signal(s, lambda *a: print("taichidem: finishing the clean-up (a few seconds)",
@@ -189,7 +151,6 @@ def _cmd_run(args) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-    prog.update(sim.step, force=True)
     if study.writer is not None:
         print(f"wrote {study.writer.path} ({study.writer.n_frames} frames)", flush=True)
     return 130 if interrupted else 0
@@ -214,7 +175,7 @@ def _run_spreading(args, study, sim, spread) -> int:
     print(f"taichidem run: spreading study, {sim.n_particles} particles, dt = {sim.dt:.3e} s, "
           f"{spread.layers} layer(s), settle ≤ {settle:.3g} s each", flush=True)
     try:
-        res = spread.run(settle_time=settle)
+        res = spread.run(settle_time=settle, progress=_progress(args, "spreading"))
     finally:
         study.close(sim)
     out = args.out or study.base_dir
@@ -333,7 +294,7 @@ def _cmd_demo(args) -> int:
     except ImportError as e:
         print(f"taichidem demo: error: taichidem.spreading is not available ({e})", file=sys.stderr)
         return 1
-    spreading.run_demo(args.out, smoke=args.smoke)
+    spreading.run_demo(args.out, smoke=args.smoke, progress=_progress(args, "demo"))
     return 0
 
 
@@ -351,6 +312,17 @@ def _cmd_view(args) -> int:
     return 0
 
 
+def _seconds(text: str) -> float:
+    """argparse type of ``--progress-interval``: a positive number of seconds."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of seconds")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="taichidem", description="taichidem: DEM for powder spreading on Taichi.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
@@ -362,12 +334,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint file")
     r.add_argument("--out", metavar="DIR", help="directory for relative output paths (default: the config's)")
     r.add_argument("--plain", action="store_true", help="plain progress lines even on a terminal")
-    r.add_argument("--progress-interval", type=float, default=5.0, metavar="S",
-                   help="seconds between plain progress lines (default 5)")
+    r.add_argument("--progress-interval", type=_seconds, default=10.0, metavar="S",
+                   help="seconds between plain progress lines (default 10; also one every 5 %%)")
     r.set_defaults(func=_cmd_run)
     d = sub.add_parser("demo", help="run the spreading demo", description="Run the spreading demo.")
     d.add_argument("--out", default="taichidem-demo", metavar="DIR")
     d.add_argument("--smoke", action="store_true", help="tiny and fast (for CI)")
+    d.add_argument("--plain", action="store_true", help="plain progress lines even on a terminal")
+    d.add_argument("--progress-interval", type=_seconds, default=10.0, metavar="S",
+                   help="seconds between plain progress lines (default 10; also one every 5 %%)")
     d.set_defaults(func=_cmd_demo)
     v = sub.add_parser("view", help="replay a run in the browser (viser)",
                        description="Replay a run in the browser. Binds 127.0.0.1 by default; from another "
