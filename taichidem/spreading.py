@@ -90,13 +90,24 @@ class RecoaterMotion(Motion):
 
 @dataclass
 class SpreadingResult:
-    """What a spreading run produced: ``metrics`` (dict of floats), ``layers`` (per-layer metrics),
-    ``snapshot`` (final state), wall time [s], steps."""
+    """What a spreading run produced: ``metrics`` (dict of floats, SI; ``metrics.units`` names the unit
+    of each key, see ``taichidem.metrics.METRIC_UNITS``), ``layers`` (per-layer metrics), ``snapshot``
+    (final state), wall time [s], steps."""
     metrics: dict
     layers: list
     snapshot: dict
     wall_time: float
     steps: int
+
+    @property
+    def units(self) -> dict:
+        """``{key: unit}`` of the layer metrics."""
+        return _metrics.units_of(list(self.layers) or [self.metrics])
+
+    def table(self):
+        """The layers' metrics as a table, one row per layer (index ``layer``, from 0): a pandas
+        DataFrame when pandas is installed (``.attrs["units"]``), else a list of records."""
+        return _metrics.as_table([{"layer": k, **m} for k, m in enumerate(self.layers)], index="layer")
 
 
 def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: float = 0.0, cells_x: int = 20,
@@ -457,7 +468,7 @@ class SpreadingStudy:
             self.raise_piston(k)
             phase(f"layer {k + 1}/{self.layers} spread")
             self.spread_layer()
-            layers.append(self.layer_metrics(k))
+            layers.append(_metrics.Metrics(self.layer_metrics(k)))
             if callback is not None:
                 callback(self, k, layers[-1])
         return layers
@@ -679,7 +690,7 @@ def demo_study(*, smoke: bool = False) -> SpreadingStudy:
 
 def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=None, echo=print) -> dict:
     """Run the default scene, write ``run.h5`` (frames) and ``metrics.json`` into ``out_dir`` and
-    return the bed metrics. ``progress`` as in :meth:`SpreadingStudy.run`; ``echo`` prints the header,
+    return the bed metrics (``metrics.json`` also holds their ``"units"``). ``progress`` as in :meth:`SpreadingStudy.run`; ``echo`` prints the header,
     the metrics and the files written (``None``: silent)."""
     progress_ = progress
     progress = echo
@@ -702,14 +713,14 @@ def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=N
     res = st.run(settle_time=0.02, progress=progress_)
     if writer is not None and hasattr(writer, "close"):
         writer.close()
-    m = dict(res.metrics)
+    m = _metrics.Metrics(res.metrics)
     m.update({"wall_time_s": res.wall_time, "steps": res.steps, "particle_steps_per_s": res.steps * sim.n_particles / max(res.wall_time, 1e-9)})
     with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
-        json.dump(m, fh, indent=2)
+        json.dump({**m, "units": m.units}, fh, indent=2)
     if progress:
         progress("bed metrics (layer over 10–90 % of the plate):")
-        for k, v in m.items():
-            progress(f"  {k:>22s} = {v:.6g}" if isinstance(v, float) else f"  {k:>22s} = {v}")
+        for line in m.lines():
+            progress(line)
         _files_written(progress, out_dir, writer)
     return m
 

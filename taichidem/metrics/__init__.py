@@ -31,6 +31,7 @@ from taichidem.metrics.structure import (
     mean_coordination_number,
     mean_diameter_by_cell,
 )
+from taichidem.metrics.units import METRIC_UNITS, Metrics, as_table, unit_of, units_of
 from taichidem.metrics.surface import (
     EmptyPatches,
     Roughness,
@@ -58,4 +59,5 @@ __all__ = [
     "find_rattlers", "force_distribution", "mean_coordination_number", "mean_diameter_by_cell",
     "EmptyPatches", "Roughness", "autocorrelation", "correlation_length", "coverage", "empty_patches",
     "normalised_profile", "roughness", "surface_height_map", "surface_profile",
+    "METRIC_UNITS", "Metrics", "as_table", "unit_of", "units_of",
 ]
