@@ -1,19 +1,26 @@
 """The ``taichidem`` command line: run studies, inspect, export, repair and plot run files.
 
-    taichidem run study.toml [--set key=value ...] [--resume CHECKPOINT] [--out DIR]
+    taichidem run study.toml [--set key=value ...] [--resume CHECKPOINT] [--out DIR] [--view [--port N]]
     taichidem demo [--out DIR] [--smoke]
     taichidem view run.h5 [--host 127.0.0.1] [--port 8080]
-    taichidem info run.h5
+    taichidem info run.h5 [--json]
     taichidem export run.h5 --format vtp|dump --out DIR
     taichidem repair run.h5 [--out FIXED.h5]
     taichidem plot run.h5 --out DIR [--frame -1]
+    taichidem --version
 
-``run`` prints a progress line (simulated time, steps/s, ETA): a rich progress bar on a terminal, plain
-periodic lines otherwise. Ctrl-C (SIGINT) or SIGTERM stops after the current block of steps: the run
-file is closed (last frame written) and a checkpoint is saved, so ``--resume`` continues it. A second
-Ctrl-C aborts inside the block: then no checkpoint is written (the state is not at a step boundary) and
-the last good one is named. A full disk stops the run with one line (exit 2), the last good checkpoint
-intact. Unreadable run files (truncated, foreign, corrupt) and bad arguments give one line, exit 2.
+``run`` and ``demo`` report progress (simulated time, step, steps/s, one ETA measured after the first,
+compiling block) through :mod:`taichidem.progress` on stderr: a bar on a terminal, timestamped lines
+every ``--progress-interval`` seconds or 5 % otherwise (``--plain``: lines on a terminal too). Results
+(metrics, JSON, the files written) go to stdout; Taichi's banner is switched off. ``run --view`` (or
+``[output.view]`` in the config) serves the running simulation in the browser.
+
+Ctrl-C (SIGINT) or SIGTERM stops after the current block of steps: the run file is closed (last frame
+written) and a checkpoint is saved, so ``--resume`` continues it. A second Ctrl-C aborts inside the
+block: then no checkpoint is written (the state is not at a step boundary) and the last good one is
+named. A full disk stops the run with one line (exit 2), the last good checkpoint intact. Unreadable
+run files (truncated, foreign, corrupt) and bad arguments give one line, exit 2. Exit statuses:
+:data:`EXIT_CODES`.
 """
 from __future__ import annotations
 
@@ -24,7 +31,15 @@ import signal
 import sys
 import time
 
-__all__ = ["main"]
+__all__ = ["main", "EXIT_CODES"]
+
+EXIT_CODES = """exit status:
+  0    done
+  1    an unexpected error (a traceback), a missing or unreadable input file, a missing optional
+       dependency
+  2    a user error: bad arguments or config (one line naming the key), an unreadable run file, an
+       output that could not be written (disk full)
+  130  interrupted (Ctrl-C / SIGTERM): run stops after the block, writes a checkpoint and names it"""
 
 
 def _progress(args, desc):
@@ -32,6 +47,29 @@ def _progress(args, desc):
     from ..progress import Progress
     return Progress(0.0, desc=desc, mode="plain" if getattr(args, "plain", False) else "auto",
                     interval=getattr(args, "progress_interval", 10.0))
+
+
+def _start_view(args, study, sim):
+    """The live viewer of a run (``--view`` or the config's ``[output.view]``), closed with the outputs."""
+    from .config import ConfigError
+    cfg = study.config["output"].get("view")
+    if not args.view and cfg is None:
+        return None
+    cfg = dict(cfg or {})
+    port = args.port if args.port is not None else cfg.get("port", 8080)
+    try:
+        from . import viewer  # optional dependency (viser); imported lazily
+        from ..triggers import Every
+        op = viewer.ViewerOperation(host=cfg.get("host", "127.0.0.1"), port=port,
+                                    every=Every(steps=cfg.get("every_steps", 200)), max_fps=cfg.get("max_fps", 10.0),
+                                    allow_remote=cfg.get("allow_remote", False))
+    except ImportError as e:
+        raise ConfigError(f"--view: the viewer is not available ({e})") from None
+    except ValueError as e:
+        raise ConfigError(f"--view: {e}") from None
+    sim.add_operation(op)
+    study.operations.append(op)
+    return op
 
 
 def _last_good(study, args) -> str:
@@ -72,6 +110,7 @@ def _cmd_run(args) -> int:
             meta = load_checkpoint(sim, args.resume)
             print(f"resumed from {args.resume} at step {meta['step']}", flush=True)
         study.add_outputs(sim, resume=bool(args.resume), out_dir=args.out)
+        _start_view(args, study, sim)
     except ConfigError as e:
         print(f"taichidem run: error: {e}", file=sys.stderr)
         return 2
@@ -182,9 +221,11 @@ def _run_spreading(args, study, sim, spread) -> int:
     os.makedirs(out, exist_ok=True)
     path = os.path.join(out, "metrics.json")
     with open(path, "w") as fh:
-        json.dump({"layers": res.layers, "wall_time_s": res.wall_time, "steps": res.steps}, fh, indent=2)
-    for k, v in res.metrics.items():
-        print(f"  {k:>22s} = {v:.6g}" if isinstance(v, float) else f"  {k:>22s} = {v}")
+        json.dump({"layers": res.layers, "wall_time_s": res.wall_time, "steps": res.steps,
+                   "units": {**res.units, "wall_time_s": "s", "steps": "count"}}, fh, indent=2)
+    from ..metrics import Metrics
+    for line in Metrics(res.metrics).lines():
+        print(line)
     print(f"wrote {path}" + (f" and {study.writer.path} ({study.writer.n_frames} frames)"
                              if study.writer is not None else ""), flush=True)
     return 0
@@ -324,7 +365,10 @@ def _seconds(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="taichidem", description="taichidem: DEM for powder spreading on Taichi.")
+    from .. import __version__
+    p = argparse.ArgumentParser(prog="taichidem", description="taichidem: DEM for powder spreading on Taichi.",
+                                epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"taichidem {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     r = sub.add_parser("run", help="run a study file (TOML)", description="Run a study file (TOML).")
@@ -334,6 +378,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint file")
     r.add_argument("--out", metavar="DIR", help="directory for relative output paths (default: the config's)")
     r.add_argument("--plain", action="store_true", help="plain progress lines even on a terminal")
+    r.add_argument("--view", action="store_true",
+                   help="serve the running simulation in the browser (viser; as [output.view] in the config)")
+    r.add_argument("--port", type=int, default=None, metavar="N",
+                   help="port of --view (default: the config's, else 8080; 0 picks a free one)")
     r.add_argument("--progress-interval", type=_seconds, default=10.0, metavar="S",
                    help="seconds between plain progress lines (default 10; also one every 5 %%)")
     r.set_defaults(func=_cmd_run)

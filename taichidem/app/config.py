@@ -41,6 +41,8 @@ string naming a material becomes that :class:`Material`; ``psd`` defaults to the
 ``[simulation]`` dt ("auto" or a time), dt_fraction, skin, capacity, reserve, max_radius, impact_velocity.
 ``[run]`` steps or duration.  ``[output.hdf5]`` path, every_steps | every_time, precision, contacts,
 compression, initial.  ``[output.checkpoint]`` directory, every_steps, keep, format ("h5"/"npz").
+``[output] view = true`` or ``[output.view]`` enabled, host, port, every_steps, max_fps, allow_remote: the
+live browser viewer of ``taichidem run`` (as ``--view``).
 ``[metrics]`` observables: names from :data:`OBSERVABLES` recorded in the HDF5 file.
 """
 from __future__ import annotations
@@ -235,6 +237,9 @@ _HDF5 = {"path": F("str", default="run.h5"), "every_steps": F("int", default=Non
 _CKPT = {"directory": F("str", default="checkpoints"), "every_steps": F("int", default=None, lo=1),
          "keep": F("int", default=2, lo=1), "format": F("str", default="h5", choices=("h5", "npz"))}
 _METRICS = {"observables": F("any", default=[])}
+_VIEW = {"enabled": F("bool", default=True), "host": F("str", default="127.0.0.1"),
+         "port": F("int", default=8080, lo=0, hi=65535), "every_steps": F("int", default=200, lo=1),
+         "max_fps": F("float", default=10.0, lo=0, lo_open=True), "allow_remote": F("bool", default=False)}
 
 
 def _obs_max_speed(sim):
@@ -404,8 +409,8 @@ class Study:
         if not isinstance(out, dict):
             raise ConfigError("output: expected a table")
         for k in out:
-            if k not in ("hdf5", "checkpoint"):
-                raise ConfigError(f"output.{k}: unknown output{_suggest(k, ('hdf5', 'checkpoint'))}")
+            if k not in ("hdf5", "checkpoint", "view"):
+                raise ConfigError(f"output.{k}: unknown output{_suggest(k, ('hdf5', 'checkpoint', 'view'))}")
         cfg["output"] = {}
         if "hdf5" in out:
             h = _check_table(out["hdf5"], _HDF5, "output.hdf5")
@@ -419,6 +424,13 @@ class Study:
             if c["every_steps"] is None:
                 raise ConfigError("output.checkpoint.every_steps: required key is missing")
             cfg["output"]["checkpoint"] = c
+        if "view" in out:                # live viewer of `taichidem run`: view = true, or a table
+            v = out["view"]
+            if isinstance(v, bool):
+                v = {"enabled": v}
+            v = _check_table(v, _VIEW, "output.view")
+            if v["enabled"]:
+                cfg["output"]["view"] = v
         m = _check_table(raw.get("metrics", {}), _METRICS, "metrics")
         obs = m["observables"]
         if not isinstance(obs, list) or not all(isinstance(o, str) for o in obs):
