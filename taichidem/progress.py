@@ -103,6 +103,7 @@ class Progress:
         self._ref = None                  # (wall, step, sim time) at the end of the first block
         self._last_line = -math.inf       # wall time of the last plain line
         self._last_pct = -math.inf        # percentage of the last plain line
+        self._last_step = None            # step of the last plain line (never two lines for one step)
         self._bar = None
         self._closed = False
         self.last: ProgressInfo | None = None
@@ -146,9 +147,10 @@ class Progress:
         if self.mode == "plain":
             now = time.perf_counter()
             pct = 100.0 * inf.fraction
-            if force or now - self._last_line >= self.interval or pct - self._last_pct >= self.percent:
+            due = now - self._last_line >= self.interval or pct - self._last_pct >= self.percent
+            if (due or force) and inf.step != self._last_step:
                 self._write(self.line(inf, stamp=True))
-                self._last_line, self._last_pct = now, pct
+                self._last_line, self._last_pct, self._last_step = now, pct, inf.step
         elif self.mode == "bar":
             self._draw(inf)
         return inf
