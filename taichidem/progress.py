@@ -18,7 +18,9 @@ In the library progress is off unless asked for (``Simulation.run(..., progress=
 """
 from __future__ import annotations
 
+import io
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -167,7 +169,26 @@ class Progress:
     def _write(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
 
+    def _columns(self) -> int:
+        """Width of the bar's line: the stream's terminal, else ``COLUMNS``, else 80."""
+        try:
+            return os.get_terminal_size(self.stream.fileno()).columns
+        except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
+            pass
+        try:
+            return max(20, int(os.environ.get("COLUMNS", "80")))
+        except ValueError:
+            return 80
+
     def _draw(self, inf: ProgressInfo) -> None:
+        # the bar's own rate and remaining time are not shown (they would count the compilation): the
+        # line carries ours, so there is one ETA; tqdm trims the line to ``ncols`` (the terminal's width)
+        notebook = in_notebook()
+        rate = "?" if math.isnan(inf.steps_per_s) else f"{inf.steps_per_s:.0f}"
+        stats = f"t={inf.time:.2e}/{inf.total_time:.2e} s {rate} st/s ETA {format_duration(inf.eta)}"
+        fmt = "{desc} {percentage:3.0f}%|{bar}| " + stats
+        desc = inf.phase or self.desc
+        ncols = None if notebook else self._columns()
         if self._bar is None:
             try:
                 from tqdm.auto import tqdm
@@ -175,15 +196,13 @@ class Progress:
                 self.mode = "plain"
                 self._write(self.line(inf, stamp=True))
                 return
-            # the bar's own rate and remaining time are not shown (they would count the compilation):
-            # the postfix carries ours, so there is one ETA
-            self._bar = tqdm(total=1000, file=self.stream, dynamic_ncols=True, leave=True, desc=self.desc,
-                             bar_format="{desc} {percentage:3.0f}%|{bar}|{postfix}", mininterval=0.2)
-        rate = "?" if math.isnan(inf.steps_per_s) else f"{inf.steps_per_s:.0f}"
-        desc = f"{self.desc} {inf.phase}".strip()
-        post = f" t={inf.time:.3e}/{inf.total_time:.3e} s, {rate} st/s, ETA {format_duration(inf.eta)}"
+            self._bar = tqdm(total=1000, initial=int(round(1000 * inf.fraction)), file=self.stream, leave=True,
+                             mininterval=0.2, ncols=ncols, bar_format=fmt, desc=desc)
+            return
+        self._bar.bar_format = fmt
         self._bar.set_description_str(desc, refresh=False)
-        self._bar.set_postfix_str(post, refresh=False)
+        if ncols is not None:
+            self._bar.ncols = ncols
         self._bar.n = int(round(1000 * inf.fraction))
         self._bar.refresh()
 
