@@ -207,13 +207,15 @@ class Progress:
         self._bar.refresh()
 
     def close(self, sim=None) -> None:
-        """Final report (``sim``: its last state) and close the bar. Idempotent."""
+        """Final report (``sim``: its last state; a state already reported is not reported again) and
+        close the bar. Idempotent."""
         if self._closed:
             return
-        if sim is not None:
+        if sim is not None and (self.last is None or self.last.step != int(sim.step)):
             self.update(sim, force=True)
-        elif self.mode == "plain" and self.last is not None:
-            self._write(self.line(self.info(self.last.step, self.last.time), stamp=True))
+        elif self.mode == "plain" and self.last is not None and self._last_step != self.last.step:
+            self._write(self.line(self.last, stamp=True))        # the last report, not yet printed
+            self._last_step = self.last.step
         if self._bar is not None:
             self._bar.close()
         self._closed = True
