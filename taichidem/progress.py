@@ -107,6 +107,7 @@ class Progress:
         self._last_pct = -math.inf        # percentage of the last plain line
         self._last_step = None            # step of the last plain line (never two lines for one step)
         self._bar = None
+        self._last_draw = -math.inf
         self._closed = False
         self.last: ProgressInfo | None = None
 
@@ -137,12 +138,10 @@ class Progress:
 
     def update_to(self, step: int, sim_time: float, *, force: bool = False) -> ProgressInfo:
         """As :meth:`update`, from a step and a simulated time [s]."""
+        inf = self.info(step, sim_time)
         if self._ref is None:
             # the first report closes the first block (compilation): rates are measured from here on
-            inf = self.info(step, sim_time)
             self._ref = (time.perf_counter(), int(step), float(sim_time))
-        else:
-            inf = self.info(step, sim_time)
         self.last = inf
         if self.callback is not None:
             self.callback(inf)
@@ -154,7 +153,10 @@ class Progress:
                 self._write(self.line(inf, stamp=True))
                 self._last_line, self._last_pct, self._last_step = now, pct, inf.step
         elif self.mode == "bar":
-            self._draw(inf)
+            now = time.perf_counter()
+            if force or self._bar is None or now - self._last_draw >= 0.1 or inf.fraction >= 1.0:
+                self._draw(inf)            # at most ten redraws a second (short blocks report often)
+                self._last_draw = now
         return inf
 
     def line(self, inf: ProgressInfo, *, stamp: bool = False) -> str:
@@ -217,6 +219,8 @@ class Progress:
             self._write(self.line(self.last, stamp=True))        # the last report, not yet printed
             self._last_step = self.last.step
         if self._bar is not None:
+            if self.last is not None:
+                self._draw(self.last)      # the final state, even if its update was not redrawn
             self._bar.close()
         self._closed = True
 

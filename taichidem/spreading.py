@@ -440,11 +440,15 @@ class SpreadingStudy:
 
 
     def _planned_time(self, settle_time: float) -> float:
-        """Simulated time [s] of the schedule with every settling at its cap (piston rises not counted)."""
+        """Simulated time [s] of the schedule with every settling at its cap (a feed piston's planned
+        rises counted; the first layer's extra rise to the plate level is not known in advance)."""
         stroke = (self.plate_length - self.recoater_start + 4 * self.gap + 1e-4) / self.speed
         vret = 10 * self.speed
         back = (2 * self.lift + self.plate_length - self.recoater_start + 4 * self.gap + 1e-4) / vret
-        return self.layers * (settle_time + stroke) + (self.layers - 1) * back
+        rises = 0.0
+        if self.piston is not None:
+            rises = sum(self.piston["rises"][:self.layers]) / self.piston["speed"]
+        return self.layers * (settle_time + stroke) + (self.layers - 1) * back + rises
 
     def _schedule(self, settle_time, callback, prog):
         def phase(text):
@@ -465,6 +469,8 @@ class SpreadingStudy:
                 self._return_and_lower()
                 self.dose()
                 settle(k)
+            if self.piston is not None:
+                phase(f"layer {k + 1}/{self.layers} piston")
             self.raise_piston(k)
             phase(f"layer {k + 1}/{self.layers} spread")
             self.spread_layer()
