@@ -252,3 +252,41 @@ def test_demo_ends_with_the_files_and_how_to_view_them(tmp_path):
     assert lines[0] == f"wrote {tmp_path / 'metrics.json'} and {W.path} (4 frames)"
     assert any(f"taichidem view {W.path}" in ln for ln in lines)
     assert any(f"taichidem plot {W.path} --out" in ln for ln in lines)
+
+
+# ---------------------------------------------------------------------- live view from a study file
+def _study(tmp_path, output_view):
+    from test_cli import CONFIG
+    from taichidem.app.config import load_config
+    (tmp_path / "s.toml").write_text(CONFIG + output_view)
+    return load_config(str(tmp_path / "s.toml"))
+
+
+def test_config_output_view_keys(tmp_path):
+    from taichidem.app.config import ConfigError
+    st = _study(tmp_path, "[output.view]\nport = 0\nevery_steps = 50\n")
+    assert st.config["output"]["view"] == {"enabled": True, "host": "127.0.0.1", "port": 0, "every_steps": 50,
+                                           "max_fps": 10.0, "allow_remote": False}
+    assert "view" not in _study(tmp_path, "[output.view]\nenabled = false\n").config["output"]
+    assert _study(tmp_path, "[output]\nview = true\n").config["output"]["view"]["port"] == 8080
+    with pytest.raises(ConfigError, match="output.view.port: 70000 must be <= 65535"):
+        _study(tmp_path, "[output.view]\nport = 70000\n")
+    with pytest.raises(ConfigError, match="output.view.prot: unknown key"):
+        _study(tmp_path, "[output.view]\nprot = 1\n")
+
+
+def test_config_view_starts_the_live_viewer(sim, tmp_path):
+    """A study file with [output.view] starts the viewer of `taichidem run` without --view; it serves."""
+    import argparse
+    import urllib.request
+    st = _study(tmp_path, "[output.view]\nport = 0\n")
+    op = cli._start_view(argparse.Namespace(view=False, port=None), st, sim)
+    try:
+        assert op is not None and op in st.operations
+        html = urllib.request.urlopen(op.url, timeout=10).read().decode()
+        assert "<html" in html.lower()
+    finally:
+        op.close()
+        sim.operations[:] = [o for o in sim.operations if o[0] is not op]
+    none = _study(tmp_path, "")
+    assert cli._start_view(argparse.Namespace(view=False, port=None), none, sim) is None
