@@ -208,19 +208,25 @@ class Progress:
         self._bar.n = int(round(1000 * inf.fraction))
         self._bar.refresh()
 
-    def close(self, sim=None) -> None:
-        """Final report (``sim``: its last state; a state already reported is not reported again) and
-        close the bar. Idempotent."""
-        if self._closed:
-            return
+    def finish(self, sim=None) -> None:
+        """Show the final state now (``sim``: its last state), also when the last update was not shown
+        (throttled); a state already shown is not shown again. The reporter stays open."""
         if sim is not None and (self.last is None or self.last.step != int(sim.step)):
             self.update(sim, force=True)
-        elif self.mode == "plain" and self.last is not None and self._last_step != self.last.step:
-            self._write(self.line(self.last, stamp=True))        # the last report, not yet printed
+        if self.last is None:
+            return
+        if self.mode == "plain" and self._last_step != self.last.step:
+            self._write(self.line(self.last, stamp=True))
             self._last_step = self.last.step
+        elif self.mode == "bar" and self._bar is not None:
+            self._draw(self.last)
+
+    def close(self, sim=None) -> None:
+        """:meth:`finish`, then close the bar. Idempotent."""
+        if self._closed:
+            return
+        self.finish(sim)
         if self._bar is not None:
-            if self.last is not None:
-                self._draw(self.last)      # the final state, even if its update was not redrawn
             self._bar.close()
         self._closed = True
 

@@ -434,6 +434,8 @@ class SpreadingStudy:
             self.sim.progress_hook = None
             if owned:
                 prog.close(self.sim)
+            elif prog is not None:       # the caller's reporter: show where the schedule ended
+                prog.finish(self.sim)
         snap = self.sim.snapshot()
         return SpreadingResult(metrics=layers[-1], layers=layers, snapshot=snap,
                                wall_time=_time.perf_counter() - t0, steps=self.sim.step)

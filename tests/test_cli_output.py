@@ -73,6 +73,19 @@ def test_plain_lines_every_percent_or_interval(clock):
     assert all(ln[:2].isdigit() and ln[2] == ":" for ln in lines)   # HH:MM:SS timestamps
 
 
+def test_finish_shows_a_throttled_last_state(clock):
+    out = io.StringIO()
+    p = P.Progress(1.0, desc="demo", mode="plain", interval=30.0, percent=50.0, stream=out)
+    p.update(_State(1, 0.0))
+    clock.now = 1.0
+    p.update(_State(2, 0.2))                       # neither 30 s nor 50 % since the first line
+    assert len(out.getvalue().splitlines()) == 1
+    p.finish()
+    p.finish()                                     # shown once
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 2 and " 20.0 %" in lines[1] and "step 2 " in lines[1]
+
+
 def test_bar_fits_80_columns_with_one_eta(clock, monkeypatch):
     monkeypatch.setenv("COLUMNS", "80")
     out = io.StringIO()

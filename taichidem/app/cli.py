@@ -213,9 +213,11 @@ def _run_spreading(args, study, sim, spread) -> int:
     settle = study.steps * sim.dt
     print(f"taichidem run: spreading study, {sim.n_particles} particles, dt = {sim.dt:.3e} s, "
           f"{spread.layers} layer(s), settle ≤ {settle:.3g} s each", flush=True)
+    prog = _progress(args, "spreading")
     try:
-        res = spread.run(settle_time=settle, progress=_progress(args, "spreading"))
+        res = spread.run(settle_time=settle, progress=prog)
     finally:
+        prog.close(sim)
         study.close(sim)
     out = args.out or study.base_dir
     os.makedirs(out, exist_ok=True)
@@ -335,7 +337,11 @@ def _cmd_demo(args) -> int:
     except ImportError as e:
         print(f"taichidem demo: error: taichidem.spreading is not available ({e})", file=sys.stderr)
         return 1
-    spreading.run_demo(args.out, smoke=args.smoke, progress=_progress(args, "demo"))
+    prog = _progress(args, "demo")
+    try:
+        spreading.run_demo(args.out, smoke=args.smoke, progress=prog)
+    finally:
+        prog.close()
     return 0
 
 
