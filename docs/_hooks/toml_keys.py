@@ -22,7 +22,7 @@ if _ROOT not in sys.path:
 _MARK = re.compile(r"<!--\s*toml-(keys:\s*([\w.]+)|builders|terms)\s*-->")
 
 _SECTIONS = {"study": "_STUDY", "runtime": "_RUNTIME", "materials.NAME": "_MATERIAL", "simulation": "_SIM",
-             "run": "_RUN", "output.hdf5": "_HDF5", "output.checkpoint": "_CKPT", "metrics": "_METRICS"}
+             "run": "_RUN", "output.hdf5": "_HDF5", "output.checkpoint": "_CKPT", "output.view": "_VIEW", "metrics": "_METRICS"}
 
 
 def _fmt(v):
