@@ -3,8 +3,8 @@
 A :class:`Progress` follows simulated time towards a total [s]. It is told of each block boundary
 (:meth:`Progress.update` with the Simulation) and shows
 
-* a bar (``tqdm.auto``: a text bar on a terminal, a widget in a notebook when ipywidgets is there) when
-  the stream is a terminal or the code runs in a notebook; one line, trimmed to the terminal's width;
+* a bar (tqdm: a text bar on a terminal, trimmed to its width; in a notebook a widget when ipywidgets is
+  installed, else the text bar) when the stream is a terminal or the code runs in a notebook;
 * plain timestamped lines otherwise (a batch job, a pipe): one every ``interval`` seconds [s] of wall
   time or every ``percent`` per cent of the total, whichever comes first;
 * nothing but the callback (``mode="off"`` with ``callback=f``): ``f(info)`` with a :class:`ProgressInfo`.
@@ -182,18 +182,29 @@ class Progress:
         except ValueError:
             return 80
 
+    @staticmethod
+    def _widget() -> bool:
+        """A notebook widget bar (in a Jupyter kernel with ipywidgets installed); else a text bar."""
+        if not in_notebook():
+            return False
+        import importlib.util
+        return importlib.util.find_spec("ipywidgets") is not None
+
     def _draw(self, inf: ProgressInfo) -> None:
         # the bar's own rate and remaining time are not shown (they would count the compilation): the
         # line carries ours, so there is one ETA; tqdm trims the line to ``ncols`` (the terminal's width)
-        notebook = in_notebook()
+        widget = self._widget()
         rate = "?" if math.isnan(inf.steps_per_s) else f"{inf.steps_per_s:.0f}"
         stats = f"t={inf.time:.2e}/{inf.total_time:.2e} s {rate} st/s ETA {format_duration(inf.eta)}"
         fmt = "{desc} {percentage:3.0f}%|{bar}| " + stats
         desc = inf.phase or self.desc
-        ncols = None if notebook else self._columns()
+        ncols = None if widget else self._columns()
         if self._bar is None:
             try:
-                from tqdm.auto import tqdm
+                if widget:
+                    from tqdm.notebook import tqdm
+                else:
+                    from tqdm.std import tqdm
             except ImportError:           # pragma: no cover - tqdm is a dependency
                 self.mode = "plain"
                 self._write(self.line(inf, stamp=True))
