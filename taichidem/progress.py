@@ -108,6 +108,7 @@ class Progress:
         self._last_step = None            # step of the last plain line (never two lines for one step)
         self._bar = None
         self._last_draw = -math.inf
+        self._drawn_step = None           # step of the state the bar shows
         self._closed = False
         self.last: ProgressInfo | None = None
 
@@ -211,6 +212,7 @@ class Progress:
                 return
             self._bar = tqdm(total=1000, initial=int(round(1000 * inf.fraction)), file=self.stream, leave=True,
                              mininterval=0.2, ncols=ncols, bar_format=fmt, desc=desc)
+            self._drawn_step = inf.step
             return
         self._bar.bar_format = fmt
         self._bar.set_description_str(desc, refresh=False)
@@ -218,6 +220,7 @@ class Progress:
             self._bar.ncols = ncols
         self._bar.n = int(round(1000 * inf.fraction))
         self._bar.refresh()
+        self._drawn_step = inf.step
 
     def finish(self, sim=None) -> None:
         """Show the final state now (``sim``: its last state), also when the last update was not shown
@@ -229,7 +232,7 @@ class Progress:
         if self.mode == "plain" and self._last_step != self.last.step:
             self._write(self.line(self.last, stamp=True))
             self._last_step = self.last.step
-        elif self.mode == "bar" and self._bar is not None:
+        elif self.mode == "bar" and self._bar is not None and self._drawn_step != self.last.step:
             self._draw(self.last)
 
     def close(self, sim=None) -> None:
