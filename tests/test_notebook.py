@@ -21,7 +21,7 @@ def test_tutorial_notebook_runs(tmp_path, monkeypatch):
     client.execute()                     # raises CellExecutionError on the first cell that fails
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
-    # the two plot cells show their figures inline
-    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 2
+    # the two plot cells show their figures inline, and so does the Figure that run_figures returns
+    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3
     text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
     assert "frames written" in text and "XDMF sidecar for ParaView: True" in text
