@@ -211,7 +211,8 @@ class Progress:
                 self._write(self.line(inf, stamp=True))
                 return
             self._bar = tqdm(total=1000, initial=int(round(1000 * inf.fraction)), file=self.stream, leave=True,
-                             mininterval=0.2, ncols=ncols, bar_format=fmt, desc=desc)
+                             mininterval=0.2, ncols=ncols, bar_format=fmt, desc=desc,
+                             nrows=None if widget else 24)   # one bar: a terminal that reports 0 rows hid it
             self._drawn_step = inf.step
             return
         self._bar.bar_format = fmt
