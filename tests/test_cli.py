@@ -194,6 +194,9 @@ def test_run_blade_config_runs_the_spreading_schedule(tmp_path, capsys):
     assert any("layer 1/1 settle" in ln for ln in lines) and "layer 1/1 spread" in lines[-1]
     # the planned schedule (settling shortened to what it took, then the stroke) ends where the run does
     assert " 100.0 %" in lines[-1]
+    t_end, t_plan = map(float, re.search(r"t = (\S+) / (\S+) s", lines[-1]).groups())
+    # within a step (0.15 µs here, 3e-5 of 5 ms) and the 4-digit print (5e-5 relative each)
+    assert abs(t_end - t_plan) <= 2e-4 * t_plan
     assert re.search(r"^ +Rq = \S+ m$", out, re.M) and re.search(r"^ +phi_mean = [0-9.]+$", out, re.M)
     m = json.load(open(tmp_path / "out" / "metrics.json"))
     (layer,) = m["layers"]
