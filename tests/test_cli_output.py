@@ -243,6 +243,13 @@ def test_thread_count_from_env(monkeypatch):
     assert runtime.default_cpu_threads() == len(os.sched_getaffinity(0))
 
 
+def test_cli_bad_thread_variable_is_one_line_exit_2(monkeypatch, capsys):
+    monkeypatch.setenv("TAICHIDEM_THREADS", "many")
+    assert cli.main(["info", "whatever.h5"]) == 2
+    assert capsys.readouterr().err == ("taichidem info: error: taichidem: TAICHIDEM_THREADS='many' must be an "
+                                       "integer >= 1 (threads)\n")
+
+
 @pytest.mark.skipif(shutil.which("taskset") is None or not hasattr(os, "sched_getaffinity"),
                     reason="needs taskset (util-linux) and sched_getaffinity")
 def test_thread_count_follows_taskset():

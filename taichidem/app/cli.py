@@ -438,6 +438,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from ..io.hdf5 import OutputError, RunFileError
+    from ..runtime import default_cpu_threads
+    try:
+        default_cpu_threads()          # a bad TAICHIDEM_THREADS is a user error, said before any work
+    except ValueError as e:
+        print(f"taichidem {args.command}: error: {e}", file=sys.stderr)
+        return 2
     try:
         return int(args.func(args) or 0)
     except (RunFileError, OutputError) as e:
