@@ -44,6 +44,7 @@ __all__ = [
     "LogNormal",
     "FromPercentiles",
     "Tabulated",
+    "Discrete",
     "standard_normal_cdf",
     "standard_normal_ppf",
     "as_generator",
@@ -841,3 +842,112 @@ class Tabulated(ParticleSizeDistribution):
             t = np.where(c1 > c0, (c1 - qa) / (c1 - c0), 0.0)
         out = x1 - np.clip(t, 0.0, 1.0) * (x1 - x0)  # exact x1 when q == c1
         return np.where(qa <= 0.0, x[0], out)
+
+
+# ----------------------------------------------------------------------------------------------
+# Discrete
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Discrete(ParticleSizeDistribution):
+    """A powder of a few sizes: ``diameters`` [m] (distinct, > 0, any order) with ``fractions``
+    (dimensionless, > 0, summing to 1) on ``basis``, which must be given: ``"mass"`` when the
+    fractions are mass (= solid volume) fractions, as LIGGGHTS's ``particledistribution/discrete``
+    takes them, or ``"number"`` for fractions of the particle count. The two are related by
+    ``w_i = n_i d_i³ / Σ_j n_j d_j³``.
+
+    The CDF is a step function (``cdf(d)`` is the fraction in the sizes ``≤ d``), :meth:`ppf`
+    returns the smallest listed diameter whose cumulative fraction reaches ``q``, :meth:`sample`
+    draws each size with its number fraction, and the moments are exact sums.
+    :attr:`number_fractions` and :attr:`mass_fractions` give both sets (ordered by diameter).
+    """
+
+    diameters: tuple
+    fractions: tuple
+    _: KW_ONLY
+    basis: str
+
+    def __post_init__(self):
+        o = "Discrete"
+        _check_basis(o, self.basis)
+        try:
+            d = np.asarray(self.diameters, dtype=float).ravel()
+            w = np.asarray(self.fractions, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise ValueError(f"{o}: diameters [m] and fractions (dimensionless) must be numeric "
+                             "sequences") from None
+        if d.size < 1:
+            raise _err(o, "diameters", tuple(d), "m", "needs at least one diameter")
+        if w.size != d.size:
+            raise _err(o, "fractions", tuple(w), "", f"must have as many entries as diameters ({d.size})")
+        if not np.all(np.isfinite(d)) or np.any(d <= 0):
+            bad = d[~(np.isfinite(d) & (d > 0))][0]
+            raise _err(o, "diameters", float(bad), "m", "every diameter must be finite and > 0")
+        if np.unique(d).size != d.size:
+            dup = d[np.nonzero(np.diff(np.sort(d)) == 0)[0][0]]
+            raise _err(o, "diameters", float(dup), "m", "is listed twice (merge its fractions)")
+        if not np.all(np.isfinite(w)) or np.any(w <= 0):
+            bad = w[~(np.isfinite(w) & (w > 0))][0]
+            raise _err(o, "fractions", float(bad), "", "every fraction must be finite and > 0 "
+                       "(leave out a size with no powder)")
+        if abs(w.sum() - 1.0) > 1e-6:
+            hint = " (fractions, not percent: divide by 100)" if abs(w.sum() - 100.0) < 1e-4 else ""
+            raise _err(o, "fractions", tuple(float(v) for v in w), "",
+                       f"must sum to 1, they sum to {float(w.sum())!r}{hint}")
+        order = np.argsort(d)
+        d, w = d[order], w[order] / w.sum()
+        object.__setattr__(self, "diameters", tuple(float(v) for v in d))
+        object.__setattr__(self, "fractions", tuple(float(v) for v in w))
+
+    @cached_property
+    def _probs(self):
+        d = np.asarray(self.diameters)
+        w = np.asarray(self.fractions)
+        if self.basis == "number":
+            pn = w
+            pm = w * d ** 3 / np.sum(w * d ** 3)
+        else:
+            pn = w / d ** 3 / np.sum(w / d ** 3)
+            pm = w
+        return d, {"number": pn, "mass": pm}, {"number": np.cumsum(pn), "mass": np.cumsum(pm)}
+
+    @property
+    def number_fractions(self) -> tuple:
+        """Fraction of the particle count in each size (ordered by diameter, dimensionless)."""
+        return tuple(float(v) for v in self._probs[1]["number"])
+
+    @property
+    def mass_fractions(self) -> tuple:
+        """Fraction of the powder mass in each size (ordered by diameter, dimensionless)."""
+        return tuple(float(v) for v in self._probs[1]["mass"])
+
+    def support(self):
+        """(smallest, largest) listed diameter [m]."""
+        return (self.diameters[0], self.diameters[-1])
+
+    def _cdf_b(self, d, basis):
+        x, _, C = self._probs
+        i = np.searchsorted(x, np.asarray(d, float), side="right")   # number of sizes <= d
+        return np.clip(np.concatenate([[0.0], C[basis]])[i], 0.0, 1.0)
+
+    def _ppf_b(self, q, basis):
+        x, _, C = self._probs
+        c = C[basis].copy()
+        c[-1] = 1.0
+        i = np.clip(np.searchsorted(c, np.asarray(q, float), side="left"), 0, len(x) - 1)
+        return x[i]
+
+    def _stated_cdf(self, d):
+        return self._cdf_b(d, self.basis)
+
+    def _stated_ppf(self, q):
+        return self._ppf_b(q, self.basis)
+
+    def _other_cdf(self, d):
+        return self._cdf_b(d, "mass" if self.basis == "number" else "number")
+
+    def _other_ppf(self, q):
+        return self._ppf_b(q, "mass" if self.basis == "number" else "number")
+
+    def _number_moment(self, k):
+        x, P, _ = self._probs
+        return float(np.sum(P["number"] * x ** float(k)))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import integrate, special, stats
 
-from taichidem.psd import (FromPercentiles, LogNormal, Monodisperse, Normal, Tabulated,
+from taichidem.psd import (Discrete, FromPercentiles, LogNormal, Monodisperse, Normal, Tabulated,
                            TruncatedNormal, standard_normal_cdf, standard_normal_ppf)
 
 N = 100_000
@@ -329,3 +329,63 @@ def test_invalid_call_arguments():
         psd.percentile(150)
     with pytest.raises(TypeError):
         psd.sample(3, rng="seed")
+
+
+# ----------------------------------------------------------------------------------------------
+# Discrete (sizes with mass or number fractions, LIGGGHTS particledistribution/discrete style)
+# ----------------------------------------------------------------------------------------------
+def test_discrete_mass_fractions_convert_exactly_to_number_fractions():
+    # mass fractions w_i -> number fractions n_i ∝ w_i / d_i³: 0.5/20³ : 0.5/40³ = 8 : 1
+    p = Discrete([40 * UM, 20 * UM], [0.5, 0.5], basis="mass")
+    assert p.diameters == (20 * UM, 40 * UM)                     # sorted by diameter
+    assert p.number_fractions == pytest.approx((8 / 9, 1 / 9), rel=1e-15)
+    assert p.mass_fractions == pytest.approx((0.5, 0.5), rel=1e-15)
+    assert p.cdf(30 * UM) == pytest.approx(8 / 9, rel=1e-15)
+    assert p.cdf(30 * UM, basis="mass") == pytest.approx(0.5, rel=1e-15)
+    assert p.cdf(19 * UM) == 0.0 and p.cdf(40 * UM) == 1.0
+    assert p.ppf(0.5) == 20 * UM and p.ppf(0.95) == 40 * UM and p.ppf(1.0) == 40 * UM
+    assert p.ppf(0.5, basis="mass") == 20 * UM and p.ppf(0.51, basis="mass") == 40 * UM
+    # exact moments: E_N[d³] = (8·20³ + 40³)/9 µm³, mean volume π/6 of that
+    assert p.mean_volume() == pytest.approx(math.pi / 6 * (8 * 20 ** 3 + 40 ** 3) / 9 * UM ** 3, rel=1e-14)
+    assert p.mean_diameter() == pytest.approx((8 * 20 + 40) / 9 * UM, rel=1e-14)
+    # by mass the mean diameter is d43 = E_N[d⁴]/E_N[d³] = (0.5·20 + 0.5·40) µm
+    assert p.mean_diameter(basis="mass") == pytest.approx(30 * UM, rel=1e-14)
+    q = Discrete([20 * UM, 40 * UM], [8 / 9, 1 / 9], basis="number")
+    assert q.mass_fractions == pytest.approx((0.5, 0.5), rel=1e-14)
+
+
+def test_discrete_sample_reproduces_the_given_mass_fractions():
+    sizes = np.array([15, 30, 45]) * UM
+    w = np.array([0.2, 0.5, 0.3])                                 # by mass
+    p = Discrete(sizes, w, basis="mass")
+    d = p.sample(N, rng=11)
+    assert set(np.unique(d)) <= set(sizes)                       # only the listed sizes
+    counts = np.array([(d == s).sum() for s in sizes])
+    # number fractions: each count is binomial(N, n_i); 5 standard errors √(n_i(1-n_i)/N)
+    n = np.asarray(p.number_fractions)
+    assert np.all(np.abs(counts / N - n) < 5 * np.sqrt(n * (1 - n) / N))
+    # sampled mass fractions: ratio estimator Σ_k d_k³ 1[d_k = s_i] / Σ_k d_k³; its standard error by
+    # the delta method is √(Var(Y_i - w_i X)/N) / E[X] with X = d³, Y_i = d³ 1[d = s_i]
+    X = d ** 3
+    for i, s in enumerate(sizes):
+        Y = X * (d == s)
+        est = Y.sum() / X.sum()
+        se = np.std(Y - w[i] * X) / math.sqrt(N) / X.mean()
+        assert abs(est - w[i]) < 5 * se
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(diameters=[20e-6, 30e-6], fractions=[0.5, 0.5]), ["basis"]),
+    (dict(diameters=[20e-6, 30e-6], fractions=[50, 50], basis="mass"), ["Discrete", "fractions", "sum to 1", "percent"]),
+    (dict(diameters=[20e-6, 30e-6], fractions=[0.5, 0.4], basis="mass"), ["Discrete", "fractions", "0.9"]),
+    (dict(diameters=[20e-6, 30e-6], fractions=[1.0], basis="mass"), ["Discrete", "fractions", "as many"]),
+    (dict(diameters=[20e-6, -30e-6], fractions=[0.5, 0.5], basis="mass"), ["Discrete", "diameters", "-3e-05", "m"]),
+    (dict(diameters=[20e-6, 20e-6], fractions=[0.5, 0.5], basis="mass"), ["Discrete", "diameters", "twice"]),
+    (dict(diameters=[20e-6, 30e-6], fractions=[1.0, 0.0], basis="mass"), ["Discrete", "fractions", "0.0"]),
+    (dict(diameters=[20e-6], fractions=[1.0], basis="volume"), ["Discrete", "basis", "volume"]),
+])
+def test_discrete_invalid_input(kw, words):
+    with pytest.raises((ValueError, TypeError)) as info:
+        Discrete(**kw)
+    for w in words:
+        assert w in str(info.value)
