@@ -30,7 +30,7 @@ from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
-from .psd import Monodisperse, ParticleSizeDistribution, as_generator
+from .psd import Discrete, Monodisperse, ParticleSizeDistribution, as_generator
 
 __all__ = [
     "fill_box",
@@ -41,7 +41,9 @@ __all__ = [
     "PourBatch",
     "rain_source",
     "InsertionJammedError",
+    "InsertionTooDenseError",
     "MAX_VOLUME_FRACTION",
+    "rsa_fraction_bound",
 ]
 
 #: Upper bound accepted for any requested volume fraction (just below FCC, π/(3√2) ≈ 0.7405).
@@ -65,6 +67,36 @@ class InsertionJammedError(RuntimeError):
         self.reached_fraction = reached_fraction
         self.placed = placed
         self.total = total
+
+
+class InsertionTooDenseError(InsertionJammedError, ValueError):
+    """The requested solid fraction is above :func:`rsa_fraction_bound`: refused before any
+    particle is placed (``placed`` 0, ``reached_fraction`` 0). Also a ``ValueError``."""
+
+
+#: Saturation fraction used by :func:`rsa_fraction_bound` for one size scale (dimensionless):
+#: random sequential addition of equal spheres jams at 0.3841 (Zhang & Torquato 2013), and
+#: ``fill_box`` with its default ``max_attempts`` stops at 0.36-0.40 for the seeds' powders (size
+#: ratios up to 10); 0.45 leaves a margin over both.
+RSA_SATURATION_BOUND = 0.45
+#: Size ratio (dimensionless) per extra scale in :func:`rsa_fraction_bound`: a sphere smaller than
+#: 0.155 D (1/6.46) passes the window between three touching spheres of diameter D, so spheres 7
+#: times smaller can fill the voids left by the larger ones.
+RSA_SCALE_RATIO = 7.0
+
+
+def rsa_fraction_bound(d_min: float, d_max: float) -> float:
+    """Largest solid fraction (dimensionless) :func:`fill_box` attempts for diameters in
+    [``d_min``, ``d_max``] [m]: ``min(0.74, 1 - (1 - 0.45)^(1 + floor(log_7(d_max / d_min))))``.
+
+    One size scale saturates below 0.45 (RSA of equal spheres jams at 0.384, Zhang & Torquato
+    2013); each factor of 7 in size lets the smaller spheres fill the voids between the larger ones
+    (they pass the 0.155 D window between three touching spheres), at most with the same
+    saturation inside those voids; FCC (0.7405) caps everything. A request above the bound cannot
+    succeed, and refusing it at once replaces seconds to minutes of failed attempts."""
+    ratio = max(float(d_max) / float(d_min), 1.0)
+    scales = 1 + int(math.floor(math.log(ratio) / math.log(RSA_SCALE_RATIO) + 1e-12))
+    return min(MAX_VOLUME_FRACTION, 1.0 - (1.0 - RSA_SATURATION_BOUND) ** scales)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -189,10 +221,12 @@ def _draw_diameters(owner, spec, volume_fraction, count, region_volume, gen):
     the nearest to ``volume_fraction · region_volume`` (within one particle's volume)."""
     kind, obj = _diameters_spec(owner, spec)
     if kind == "list":
-        if volume_fraction is not None or count is not None:
-            raise ValueError(f"{owner}: with an explicit list of diameters leave volume_fraction "
-                             "and count unset (the list is placed as given)")
-        return obj.copy()
+        if volume_fraction is None and count is None:
+            return obj.copy()
+        # a list with a volume fraction or a count: the list is a sample of the powder, drawn from
+        # with replacement (each entry one particle's worth of number fraction)
+        vals, counts = np.unique(obj, return_counts=True)
+        obj = Discrete(tuple(vals), tuple(counts / counts.sum()), basis="number")
     if (volume_fraction is None) == (count is None):
         raise ValueError(f"{owner}: give exactly one of volume_fraction (dimensionless) or count "
                          f"(particles); got volume_fraction={volume_fraction!r}, count={count!r}")
@@ -554,6 +588,25 @@ def _check_fit(owner, lo, hi, periodic, d_max, gap):
                        f") for a {kind} axis")
 
 
+def _check_reachable(owner, d, region_volume, volume_fraction, count):
+    """Refuse at once a fill whose solid fraction exceeds :func:`rsa_fraction_bound`."""
+    target = float(np.sum(math.pi / 6.0 * d ** 3)) / region_volume
+    bound = rsa_fraction_bound(float(d.min()), float(d.max()))
+    if target <= bound:
+        return
+    if volume_fraction is not None:
+        what, value, unit = "volume_fraction", volume_fraction, "(dimensionless)"
+    elif count is not None:
+        what, value, unit = "count", count, f"particles (solid fraction {target:.4f})"
+    else:
+        what, value, unit = "diameters_or_psd", f"{d.size} diameters", f"(solid fraction {target:.4f})"
+    raise InsertionTooDenseError(
+        f"{owner}: {what} = {value!r} {unit} is invalid: the solid fraction {target:.4f} of the region "
+        f"({region_volume:.4g} m^3) is above {bound:.3f}, the most random sequential addition reaches "
+        f"for diameters {float(d.min()):.4g}-{float(d.max()):.4g} m (rsa_fraction_bound). {_SUGGEST}",
+        requested=value, reached_fraction=0.0, placed=0, total=int(d.size))
+
+
 # ----------------------------------------------------------------------------------------------
 # public functions
 # ----------------------------------------------------------------------------------------------
@@ -567,9 +620,11 @@ def fill_box(lo, hi, diameters_or_psd, *, volume_fraction=None, count=None, rng=
     lo, hi : 3 floats [m]
         Box corners, ``hi > lo`` on every axis.
     diameters_or_psd :
-        A :class:`~taichidem.psd.ParticleSizeDistribution` (then give ``volume_fraction`` or
-        ``count``), a single diameter [m] (monodisperse, same), or an array of diameters [m] to
-        place as given (then give neither).
+        A :class:`~taichidem.psd.ParticleSizeDistribution` (any: ``Tabulated``, ``Discrete``, ...)
+        or a single diameter [m] (monodisperse), then give ``volume_fraction`` or ``count``; or an
+        array of diameters [m]: with neither it is placed as given, with ``volume_fraction`` or
+        ``count`` it is a sample of the powder, drawn from with replacement (each entry counts as one
+        particle's share by number).
     volume_fraction : float, keyword-only
         Solid volume / box volume (dimensionless, 0 < φ < 0.74): diameters are drawn until the
         total volume is the nearest to φ·V_box (so within one particle's volume of it).
@@ -597,7 +652,9 @@ def fill_box(lo, hi, diameters_or_psd, *, volume_fraction=None, count=None, rng=
 
     Raises
     ------
-    ValueError for invalid arguments; :class:`InsertionJammedError` when RSA cannot place all
+    ValueError for invalid arguments; :class:`InsertionTooDenseError` (a ``ValueError`` and an
+    ``InsertionJammedError``) at once when the particles' solid fraction exceeds
+    :func:`rsa_fraction_bound`; :class:`InsertionJammedError` when RSA cannot place all
     particles (message gives the fraction reached and suggests pouring and settling).
     """
     owner = "fill_box"
@@ -610,6 +667,7 @@ def fill_box(lo, hi, diameters_or_psd, *, volume_fraction=None, count=None, rng=
     vol = float(np.prod(hi - lo))
     d = _draw_diameters(owner, diameters_or_psd, volume_fraction, count, vol, gen)
     _check_fit(owner, lo, hi, per, float(d.max()), gap)
+    _check_reachable(owner, d, vol, volume_fraction, count)
     radii = 0.5 * d
     try:
         pos, _ = _rsa(lo, hi, radii, per, gap, gen, max_attempts, avp, avr, partial=False)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from taichidem.insertion import (InsertionJammedError, PourSource, fill_box, heap_box,
-                                 lattice_fill, rain_source)
-from taichidem.psd import Monodisperse, TruncatedNormal
+from taichidem.insertion import (InsertionJammedError, InsertionTooDenseError, PourSource, fill_box,
+                                 heap_box, lattice_fill, rain_source, rsa_fraction_bound)
+from taichidem.psd import Discrete, Monodisperse, Tabulated, TruncatedNormal
 
 UM = 1e-6
 SEED003 = TruncatedNormal(30 * UM, 10 * UM, 7 * UM, 70 * UM)
@@ -144,9 +144,10 @@ def test_avoids_existing_particles():
 
 def test_impossible_fraction_raises_with_maximum_reached():
     psd = Monodisperse(50 * UM)
-    lo, hi = box_for(1500, psd, 0.5)
+    lo, hi = box_for(1500, psd, 0.42)
+    # 0.42: above RSA's jamming limit (0.384) but below the up-front bound (0.45), so RSA tries
     with pytest.raises(InsertionJammedError) as info:
-        fill_box(lo, hi, psd, volume_fraction=0.5, rng=1, periodic=(True,) * 3)
+        fill_box(lo, hi, psd, volume_fraction=0.42, rng=1, periodic=(True,) * 3)
     e = info.value
     # RSA of monodisperse spheres jams at 0.384; a finite max_attempts stops a little earlier
     assert 0.30 < e.reached_fraction < 0.385
@@ -306,3 +307,58 @@ def test_pour_operation_inserts_batches_into_a_run():
     assert (s["position"][:, 2] > 0).all()          # nothing fell through the floor
     ids = np.concatenate(pour.ids)
     assert len(np.unique(ids)) == 100
+
+
+def test_rsa_fraction_bound_values():
+    # one size scale: 0.45; a factor 7 in size adds a scale: 1 - 0.55² = 0.6975; two: capped at 0.74
+    assert rsa_fraction_bound(50 * UM, 50 * UM) == pytest.approx(0.45, rel=1e-15)
+    assert rsa_fraction_bound(10 * UM, 69.9 * UM) == pytest.approx(0.45, rel=1e-15)
+    assert rsa_fraction_bound(10 * UM, 70 * UM) == pytest.approx(1 - 0.55 ** 2, rel=1e-15)
+    assert rsa_fraction_bound(1 * UM, 49 * UM) == 0.74
+
+
+def test_too_dense_count_is_refused_before_any_attempt():
+    import time
+    d = 50 * UM
+    side = 1e-3
+    n = int(round(0.82 * side ** 3 / (math.pi / 6 * d ** 3)))     # a count that needs φ = 0.82
+    t0 = time.perf_counter()
+    with pytest.raises(InsertionTooDenseError) as info:
+        fill_box((0, 0, 0), (side,) * 3, d, count=n, rng=1)
+    # refused from the volume alone: no RSA attempt (which took 18 s to jam), so well under a second
+    assert time.perf_counter() - t0 < 1.0
+    e = info.value
+    assert isinstance(e, ValueError) and isinstance(e, InsertionJammedError)
+    assert e.placed == 0 and e.total == n
+    msg = str(e)
+    for w in ("fill_box", "count", str(n), "particles", "0.8200", "0.450"):
+        assert w in msg
+    # a volume fraction above the bound, and an explicit list, are refused the same way
+    with pytest.raises(InsertionTooDenseError, match="volume_fraction = 0.5"):
+        fill_box((0, 0, 0), (side,) * 3, d, volume_fraction=0.5, rng=1)
+    with pytest.raises(InsertionTooDenseError, match="diameters_or_psd"):
+        fill_box((0, 0, 0), (side,) * 3, np.full(n, d), rng=1)
+
+
+def _solid(r):
+    return float(np.sum(4 / 3 * math.pi * r ** 3))
+
+
+@pytest.mark.parametrize("make", [
+    lambda: Discrete([30 * UM, 50 * UM], [0.4, 0.6], basis="mass"),
+    lambda: Tabulated([30 * UM, 40 * UM, 60 * UM], [0.0, 0.5, 1.0], basis="mass"),
+    lambda: np.array([30, 30, 50]) * UM,                       # a list drawn from with replacement
+])
+def test_volume_fraction_from_any_distribution(make):
+    spec = make()
+    lo, hi = (0, 0, 0), (0.6e-3, 0.6e-3, 0.4e-3)
+    V = 0.6e-3 * 0.6e-3 * 0.4e-3
+    pos, r = fill_box(lo, hi, spec, volume_fraction=0.25, rng=3, periodic=(True, True, False))
+    # diameters are drawn until the solid volume is the nearest to φ V: within one particle of it
+    assert abs(_solid(r) - 0.25 * V) <= 4 / 3 * math.pi * r.max() ** 3
+    assert min_clearance(pos, r, lo, hi, (True, True, False)) >= 0.0
+    if isinstance(spec, np.ndarray):
+        assert set(np.unique(2 * r)) <= set(spec)
+        # number fractions 2/3 and 1/3; binomial 5-sigma band for this many draws
+        f = np.mean(2 * r == 30 * UM)
+        assert abs(f - 2 / 3) < 5 * math.sqrt(2 / 9 / r.size)
