@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from taichidem.insertion import InsertionJammedError, fill_box
+from taichidem.insertion import InsertionJammedError, fill_box, rsa_fraction_bound
 from taichidem.psd import Monodisperse, TruncatedNormal
 
 UM = 1e-6
@@ -63,13 +63,15 @@ def main():
         for n in sizes:
             cnt, dt, phi, ok = run(n, psd, 0.30)
             print(f"{name:36s} {cnt:7d} {dt:9.2f} {phi:7.4f} {ok}")
-    print("\nlargest fraction reached by RSA (request 0.6, default max_attempts), 1e4 particles:")
+    print("\nlargest fraction reached by RSA (request 0.6 or just below rsa_fraction_bound, default "
+          "max_attempts), 1e4 particles:")
     for name, psd in CASES.items():
-        side = (10_000 * psd.mean_volume() / 0.6) ** (1 / 3)
+        req = min(0.6, 0.999 * rsa_fraction_bound(*psd.support()))   # above the bound fill_box refuses at once
+        side = (10_000 * psd.mean_volume() / req) ** (1 / 3)
         t0 = time.perf_counter()
         try:
-            fill_box((0, 0, 0), (side,) * 3, psd, volume_fraction=0.6, rng=1, periodic=PERIODIC)
-            print(f"{name:36s} reached 0.6 (unexpected)")
+            fill_box((0, 0, 0), (side,) * 3, psd, volume_fraction=req, rng=1, periodic=PERIODIC)
+            print(f"{name:36s} reached {req:.3f} (unexpected)")
         except InsertionJammedError as e:
             print(f"{name:36s} jammed at {e.reached_fraction:.4f} after "
                   f"{time.perf_counter() - t0:.1f} s")
