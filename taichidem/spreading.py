@@ -102,13 +102,18 @@ class SpreadingResult:
 def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: float = 0.0, cells_x: int = 20,
                 cells_y: int = 1, periodic_y: float | None = None) -> dict:
     """Bed quality of the layer between ``floor`` and ``layer_top`` [m] over ``x_range`` [m]: grid
-    packing fraction (mean φ̄ and std S, N−1), the layer's packing density, surface roughness R_q and
-    R_ku of the top profile, coverage, coordination number (if contacts are in ``snap``)."""
+    packing fraction (mean φ̄ ``phi_mean`` and std S ``phi_std``, N−1, seed 002 eqs 12-14: solid
+    volume over the nominal layer ``floor``-``layer_top``, the gap for a spreading pass), the layer's
+    packing density, surface roughness R_q and R_ku of the top profile, coverage, coordination number
+    (if contacts are in ``snap``), and the layer as deposited: ``layer_height`` [m], the mean surface
+    height above ``floor``, and ``phi_below_surface`` [-], the solid fraction between ``floor`` and
+    that mean surface (a layer that fills only part of the gap has φ̄ ≈ phi_below_surface ×
+    layer_height / (layer_top − floor))."""
     x, r = snap["position"], snap["radius"]
     y0 = -0.5 * width
     if len(r) == 0:                      # everything left the domain: an empty bed, said as such
         out = {k: 0.0 for k in ("phi_mean", "phi_std", "packing_density", "surface_mean", "Rq", "Rku",
-                                "coverage")}
+                                "coverage", "layer_height", "phi_below_surface")}
         out["Rku"] = float("nan")
         if "contact_pairs" in snap:
             out["coordination"] = float("nan")
@@ -126,6 +131,10 @@ def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: f
     H = _metrics.surface_profile(x[sel], r[sel], x_edges=hx, y_edges=ye[[0, -1]], floor=floor, periodic_y=periodic_y)
     rough = _metrics.roughness(H)
     out.update({"surface_mean": float(rough.mean), "Rq": float(rough.rq), "Rku": float(rough.rku)})
+    out["layer_height"] = max(float(rough.mean) - floor, 0.0)
+    out["phi_below_surface"] = (float(_metrics.packing_fraction_box(
+        x, r, lo=[x_range[0], y0, floor], hi=[x_range[1], y0 + width, float(rough.mean)], periodic_y=periodic_y))
+        if out["layer_height"] > 0 else 0.0)
     hm = _metrics.surface_height_map(x[sel], r[sel], x_edges=hx, y_edges=np.linspace(y0, y0 + width, 5),
                                      floor=floor, periodic_y=periodic_y)
     out["coverage"] = float(_metrics.coverage(hm, threshold=floor + 0.5 * float(np.median(r))))

@@ -183,3 +183,20 @@ def test_study_state_dict_restores_the_schedule():
     assert "offset" not in st.gate
     # the restored motion gives the poses of the saved schedule
     assert st.motion.pose(5e-3).t[0] == pytest.approx(0.1 * 1e-3, rel=1e-12)
+
+
+def test_bed_metrics_layer_height_and_fraction_below_the_surface_are_exact():
+    # a simple-cubic bed two spheres high in a gap four diameters high: the nominal fraction is
+    # (π/6)·(2D/4D) = π/12, the deposited layer is 2D high and π/6 dense. 80 surface columns of
+    # one diameter each hold one sphere column at their centre, so every column's top is at 2D.
+    from taichidem.spreading import bed_metrics
+    D = 50e-6
+    W = 2 * D
+    ix, iy, iz = np.meshgrid(np.arange(80), np.arange(2), np.arange(2), indexing="ij")
+    x = np.stack([(ix.ravel() + 0.5) * D, -0.5 * W + (iy.ravel() + 0.5) * D, (iz.ravel() + 0.5) * D], axis=1)
+    r = np.full(len(x), 0.5 * D)
+    m = bed_metrics({"position": x, "radius": r}, x_range=(0.0, 80 * D), width=W, layer_top=4 * D,
+                    cells_x=20, periodic_y=W)
+    assert m["phi_mean"] == pytest.approx(math.pi / 12, rel=1e-12)
+    assert m["layer_height"] == pytest.approx(2 * D, rel=1e-12)
+    assert m["phi_below_surface"] == pytest.approx(math.pi / 6, rel=1e-12)
