@@ -185,6 +185,7 @@ class SpreadingStudy:
         self.recoater_start = recoater_start
         self.layers, self.layer_thickness = layers, layer_thickness
         self.seed, self.lift, self.periodic = seed, lift, periodic
+        self.overtravel: float | None = None   # [m] beyond the plate's end per pass (None: 4 gaps + 0.1 mm)
         self.sim: Simulation | None = None
         self.sleep = None                  # the Sleep operation, if attached (attach_sleep)
         self.n_inserted = scene.n_particles
@@ -333,11 +334,16 @@ class SpreadingStudy:
         pz["raised"] = pz.get("raised", 0.0) + rise
         self.sim.run(until=pz["motion"].end_time())
 
+    def _overtravel(self) -> float:
+        """How far [m] the recoater's leading point travels beyond the end of the plate in a pass:
+        ``overtravel`` if set, else 4 gaps + 0.1 mm."""
+        return 4 * self.gap + 1e-4 if self.overtravel is None else float(self.overtravel)
+
     def spread_layer(self):
         """One pass: the recoater travels from its start to beyond the end of the plate."""
         sim = self.sim
         self.open_gate()
-        dist = self.plate_length - self.recoater_start + 4 * self.gap + 1e-4
+        dist = self.plate_length - self.recoater_start + self._overtravel()
         dur = dist / self.speed
         self.motion.add_stroke(start=sim.time, duration=dur, velocity=[self.speed, 0, 0], spin=self.spin)
         sim.run(until=self.motion.end_time())
@@ -346,7 +352,7 @@ class SpreadingStudy:
     def _return_and_lower(self):
         sim = self.sim
         # lift, return and lower the recoater quickly (no powder contact), lower the platform
-        back = self.plate_length - self.recoater_start + 4 * self.gap + 1e-4
+        back = self.plate_length - self.recoater_start + self._overtravel()
         vret = 10 * self.speed
         t = sim.time
         self.motion.add_stroke(start=t, duration=self.lift / vret, velocity=[0, 0, vret])
@@ -488,7 +494,8 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
                 heap_fraction: float = 0.3, blade_thickness: float = 0.2e-3, blade_height: float = 1e-3,
                 step_height: float = 0.0, layers: int = 1, layer_thickness: float | None = None,
                 wall_material: Material | None = None, periodic: bool = True, substrate=None,
-                seed: int = 0, gravity=(0.0, 0.0, -9.81), gate: bool = True) -> SpreadingStudy:
+                seed: int = 0, gravity=(0.0, 0.0, -9.81), gate: bool = True,
+                overtravel: float | None = None) -> SpreadingStudy:
     """A blade spreading a heap over a build plate (seeds 001, 003, 004).
 
     Lengths in m, speed in m/s. ``gap``: blade edge height above the plate; ``heap_*``: the powder box
@@ -499,13 +506,20 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
     (default: the gap) and re-doses between passes. ``gate``: a thin wall at x = 0 holds the heap
     while it settles and is taken out when the stroke starts (without it a loose heap slumps over a
     short plate before the blade arrives). The domain ends a little beyond the plate: powder pushed
-    off the end leaves it and is removed and counted.
+    off the end leaves it and is removed and counted. ``overtravel`` [m]: how far the blade's front
+    goes beyond the end of the plate (default 4 gaps + 0.1 mm; at least the blade thickness, so that
+    the blade has left the plate when the layer is measured).
     """
     layer_thickness = gap if layer_thickness is None else layer_thickness
     wmat = _common(material, psd, gap, blade_speed, plate_length, width, heap_length, heap_height,
                    layer_thickness, layers, wall_material)
     blade_thickness = _check_pos("blade_thickness", blade_thickness)
     blade_height = _check_pos("blade_height", blade_height)
+    if overtravel is not None:
+        overtravel = _check_pos("overtravel", overtravel)
+        if overtravel < blade_thickness:
+            raise ValueError(f"blade_scene: overtravel={overtravel!r} m must be >= blade_thickness="
+                             f"{blade_thickness!r} m (the blade must leave the plate)")
     step_height = _check_pos("step_height", step_height, allow_zero=True)
     if step_height >= gap:
         raise ValueError(f"blade_scene: step_height={step_height} m must be below gap={gap} m")
@@ -538,11 +552,13 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
     if gate:
         g = _add_gate(sc, wmat, x0=0.0, bottom=-1e-4, top=step_height + heap_height + 2 * _d_max(psd),
                       lift=hi[2] - lo[2] + 2 * heap_height + 1e-3)
-    return SpreadingStudy(scene=sc, recoater="blade", motion=blade_motion, platform_motion=platform, material=material,
+    st = SpreadingStudy(scene=sc, recoater="blade", motion=blade_motion, platform_motion=platform, material=material,
                           psd=psd, gap=gap, speed=blade_speed, spin=0.0, plate_length=plate_length, width=width,
                           heap_lo=heap_lo, heap_hi=heap_hi, heap_fraction=heap_fraction, recoater_start=x_start,
                           layers=layers, layer_thickness=layer_thickness, seed=seed, lift=2 * gap + heap_height,
                           periodic=periodic, gate=g)
+    st.overtravel = overtravel
+    return st
 
 
 def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, roller_diameter: float = 3e-3,
@@ -631,25 +647,46 @@ def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, ro
     return st
 
 
+#: units of the metrics ``run_demo`` prints ([-] dimensionless)
+_DEMO_UNITS = {"phi_mean": "-", "phi_std": "-", "packing_density": "-", "surface_mean": "m", "Rq": "m",
+               "Rku": "-", "coverage": "-", "coordination": "contacts per particle", "layer_height": "m",
+               "phi_below_surface": "-", "n_particles": "particles", "n_removed": "particles",
+               "n_inserted": "particles", "n_on_plate": "particles", "n_in_heap": "particles", "time": "s",
+               "wall_time_s": "s", "steps": "steps", "particle_steps_per_s": "1/s", "dt_s": "s"}
+
+
 def demo_study(*, smoke: bool = False) -> SpreadingStudy:
-    """The built-in default scene: 316L-like steel powder with E reduced to 0.21 GPa (reduced moduli are
-    the seeds' practice too: 2.1 GPa in seed 001), truncated-normal PSD 60 ± 8 µm (45–80 µm), a blade
-    at 0.2 m/s spreading a 150 µm layer (2.5 D) over a plate 2 mm long (smoke: 1 mm) in a periodic
-    strip 0.3 mm wide; the heap sits on a feed step 60 µm high."""
+    """The built-in default scene, a blade spreading run that leaves a steady layer.
+
+    316L-like steel powder (ρ = 7980 kg/m³, μ = 0.5, rolling friction 0.05, e = 0.5) with Young's
+    modulus reduced to 21 MPa (reduced moduli are the seeds' practice too: 2.1 GPa in seed 001; at
+    2.1 GPa this scene gave the same layer, and dt grows as E^(-1/2)); truncated-normal PSD 60 ± 8 µm
+    (45–80 µm), 855 particles (smoke: 296). The blade moves at 40 mm/s with its edge 300 µm (5 D)
+    above a 2 mm plate (smoke: 0.6 mm) in a periodic strip 0.3 mm wide, and stops with its back face
+    2 d_max past the plate's end. The heap sits on a feed plate just below the blade edge (the build
+    platform lowered by one layer), so the blade pushes all of it towards the plate.
+
+    Why these values: the layer a blade leaves is fed by powder falling into the gap behind the edge,
+    so its nominal packing fraction (over the gap) falls with the blade speed and rises with gap/D.
+    With this powder φ̄ was 0.06 at 0.2 m/s and 2.5 D, 0.20 at 50 mm/s and 2.5 D, 0.11 at 0.2 m/s and
+    4 D, 0.29 at 50 mm/s and 4 D, 0.31 at 50 mm/s and 5 D (``examples/blade_layer_scan.py``)."""
     from .psd import TruncatedNormal
-    steel = Material("316L", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.5,
+    steel = Material("316L", density=7980.0, youngs_modulus=2.1e7, poisson_ratio=0.3, restitution=0.5,
                      friction=0.5, rolling_friction=0.05)
     psd = TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6)
+    gap = 300e-6
+    kw = dict(material=steel, psd=psd, gap=gap, blade_speed=0.04, width=0.3e-3, step_height=gap - 0.25 * 45e-6,
+              overtravel=0.2e-3 + 2 * 80e-6)     # the blade's back face 2 d_max past the plate's end
     if smoke:
-        return blade_scene(material=steel, psd=psd, gap=150e-6, blade_speed=0.2, plate_length=1.0e-3,
-                           width=0.3e-3, heap_length=0.8e-3, heap_height=0.7e-3, step_height=60e-6)
-    return blade_scene(material=steel, psd=psd, gap=150e-6, blade_speed=0.2, plate_length=2e-3, width=0.3e-3,
-                       heap_length=1.2e-3, heap_height=0.9e-3, step_height=60e-6)
+        return blade_scene(plate_length=0.6e-3, heap_length=0.5e-3, heap_height=0.7e-3, **kw)
+    return blade_scene(plate_length=2e-3, heap_length=1.2e-3, heap_height=0.9e-3, **kw)
 
 
 def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=print) -> dict:
-    """Run the default scene, write ``run.h5`` (frames) and ``metrics.json`` into ``out_dir`` and
-    return the bed metrics."""
+    """Run the default scene (:func:`demo_study`), write ``run.h5`` (frames, if h5py is installed)
+    and ``metrics.json`` into ``out_dir``, print the bed metrics with their units, the files
+    written and the command that views them (through ``progress``, a callable taking one string;
+    None for silence), and return the metrics (SI units, see ``_DEMO_UNITS``)."""
     import json
     import os
     os.makedirs(out_dir, exist_ok=True)
@@ -657,24 +694,36 @@ def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=p
     from .models import RollingEPSD, hertz_mindlin
     sim = st.build(hertz_mindlin(rolling=RollingEPSD()))
     writer = None
+    h5 = os.path.join(out_dir, "run.h5")
     try:
         from .io import WriterHDF5
         from .triggers import Every
-        writer = WriterHDF5(os.path.join(out_dir, "run.h5"), trigger=Every(time=2e-3 if not smoke else 1e-3))
+        writer = WriterHDF5(h5, trigger=Every(time=2e-3 if not smoke else 1e-3))
         sim.add_operation(writer)
     except ImportError:
         pass
     if progress:
         progress(f"taichidem demo: {sim.n_particles} particles, dt = {sim.dt:.3e} s, writing to {out_dir}/")
-    res = st.run(settle_time=0.02)
+    settle = 0.014 if not smoke else 0.008
+    res = st.run(settle_time=settle)
     if writer is not None and hasattr(writer, "close"):
         writer.close()
     m = dict(res.metrics)
-    m.update({"wall_time_s": res.wall_time, "steps": res.steps, "particle_steps_per_s": res.steps * sim.n_particles / max(res.wall_time, 1e-9)})
-    with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
+    m.update({"wall_time_s": res.wall_time, "steps": res.steps, "dt_s": float(sim.dt),
+              "particle_steps_per_s": res.steps * sim.n_particles / max(res.wall_time, 1e-9)})
+    mpath = os.path.join(out_dir, "metrics.json")
+    with open(mpath, "w") as fh:
         json.dump(m, fh, indent=2)
     if progress:
-        progress("bed metrics (layer over 10–90 % of the plate):")
+        lo, hi = 0.1 * st.plate_length, 0.9 * st.plate_length
+        progress(f"bed metrics (layer over x = {lo * 1e3:.2g}-{hi * 1e3:.2g} mm, nominal thickness "
+                 f"{st.gap * 1e6:.0f} um = the blade gap):")
         for k, v in m.items():
-            progress(f"  {k:>22s} = {v:.6g}" if isinstance(v, float) else f"  {k:>22s} = {v}")
+            u = _DEMO_UNITS.get(k, "")
+            val = f"{v:.6g}" if isinstance(v, float) else f"{v}"
+            progress(f"  {k:>22s} = {val} [{u}]" if u else f"  {k:>22s} = {val}")
+        files = [mpath] + ([h5] if writer is not None else [])
+        progress("wrote " + ", ".join(files))
+        if writer is not None:
+            progress(f"view: taichidem view {h5}")
     return m

@@ -85,7 +85,9 @@ def test_two_layers_platform_moves_by_layer_thickness():
 
 
 @pytest.mark.parametrize("kw,match", [(dict(gap=30e-6), "gap"), (dict(layer_thickness=0.0), "layer_thickness"),
-                                      (dict(blade_speed=-0.1), "speed"), (dict(width=-1e-3), "width")])
+                                      (dict(blade_speed=-0.1), "speed"), (dict(width=-1e-3), "width"),
+                                      (dict(overtravel=0.1e-3), "overtravel=0.0001 m must be >= blade_thickness"),
+                                      (dict(overtravel=-1.0), r"overtravel=-1.0 \[m\]")])
 def test_bad_inputs(kw, match):
     args = dict(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
     args.update(kw)
@@ -200,3 +202,23 @@ def test_bed_metrics_layer_height_and_fraction_below_the_surface_are_exact():
     assert m["phi_mean"] == pytest.approx(math.pi / 12, rel=1e-12)
     assert m["layer_height"] == pytest.approx(2 * D, rel=1e-12)
     assert m["phi_below_surface"] == pytest.approx(math.pi / 6, rel=1e-12)
+
+
+def test_demo_smoke_size_leaves_a_layer(tmp_path):
+    from taichidem.spreading import run_demo
+    lines = []
+    m = run_demo(str(tmp_path / "demo"), smoke=True, progress=lines.append)
+    d_mean = 60e-6
+    # a layer, not scattered grains (the former demo left φ̄ = 0.066 and coordination 0): more than
+    # one grain thick, its grains in contact with each other (a random monolayer of touching spheres
+    # on a plane has Z ≈ 2-3 in-plane contacts; a bed more than one grain thick has more), and a
+    # nominal fraction of a bed at least one grain thick over the 4 D gap: π/6 · 0.5 · (1 D / 4 D)
+    # ≈ 0.065 for a half-covering monolayer, so 0.15 needs well over one full grain layer
+    assert m["layer_height"] > 1.5 * d_mean
+    assert m["coordination"] > 2.0
+    assert m["phi_mean"] > 0.15
+    assert m["n_on_plate"] >= 60
+    assert m["n_inserted"] == m["n_particles"] + m["n_removed"]
+    assert (tmp_path / "demo" / "metrics.json").exists()
+    text = "\n".join(lines)
+    assert "phi_mean" in text and "[m]" in text and "metrics.json" in text
