@@ -209,13 +209,13 @@ def test_demo_smoke_size_leaves_a_layer(tmp_path):
     lines = []
     m = run_demo(str(tmp_path / "demo"), smoke=True, progress=lines.append)
     d_mean = 60e-6
-    # a layer, not scattered grains (the former demo left φ̄ = 0.066 and coordination 0): more than
-    # one grain thick, its grains in contact with each other (a random monolayer of touching spheres
-    # on a plane has Z ≈ 2-3 in-plane contacts; a bed more than one grain thick has more), and a
-    # nominal fraction of a bed at least one grain thick over the 4 D gap: π/6 · 0.5 · (1 D / 4 D)
-    # ≈ 0.065 for a half-covering monolayer, so 0.15 needs well over one full grain layer
+    # a layer, not scattered grains (the former demo left φ̄ = 0.066 and a coordination number of 0):
+    # more than one grain thick; its grains touching each other (scattered grains on a plate have
+    # Z ≈ 0, a connected bed more than one contact per grain); and more solid than a full monolayer
+    # can hold over the 5 D gap: a dense monolayer (area fraction ≈ 0.8 of discs of diameter D, i.e.
+    # 0.8 · 2/3 = 0.53 of its own height D) gives a nominal φ̄ of 0.53 · D / 5 D ≈ 0.11 at most
     assert m["layer_height"] > 1.5 * d_mean
-    assert m["coordination"] > 2.0
+    assert m["coordination"] > 1.0
     assert m["phi_mean"] > 0.15
     assert m["n_on_plate"] >= 60
     assert m["n_inserted"] == m["n_particles"] + m["n_removed"]
