@@ -19,7 +19,8 @@ percentile helpers take ``basis=`` too (default ``"number"``), whatever basis th
 stated in.
 
 Conversion between the bases is analytic for :class:`LogNormal` (Hoshino–Hatch: the number median
-is the mass median times ``exp(-3 σ²)``, σ = ln σ_g) and :class:`Monodisperse`; for the other
+is the mass median times ``exp(-3 σ²)``, σ = ln σ_g), :class:`Monodisperse` and :class:`Discrete`
+(exact sums over the listed sizes); for the other
 classes it uses a fine node table of the stated CDF (about 8000 nodes, or the table points of
 :class:`Tabulated`) with the stated density taken as constant between nodes, on which the other
 basis' CDF and its inverse are integrated in closed form (exact for :class:`Tabulated`; relative
