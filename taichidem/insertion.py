@@ -76,8 +76,9 @@ class InsertionTooDenseError(InsertionJammedError, ValueError):
 
 #: Saturation fraction used by :func:`rsa_fraction_bound` for one size scale (dimensionless):
 #: random sequential addition of equal spheres jams at 0.3841 (Zhang & Torquato 2013), and
-#: ``fill_box`` with its default ``max_attempts`` stops at 0.36-0.40 for the seeds' powders (size
-#: ratios up to 10); 0.45 leaves a margin over both.
+#: ``fill_box`` with its default ``max_attempts`` stops at 0.36-0.40 for equal spheres and normal
+#: PSDs capped at 60-120 µm and 7-70 µm (size ratios up to 10, ``benchmarks/bench_insertion.py``);
+#: 0.45 leaves a margin over both.
 RSA_SATURATION_BOUND = 0.45
 #: Size ratio (dimensionless) per extra scale in :func:`rsa_fraction_bound`: a sphere smaller than
 #: 0.155 D (1/6.46) passes the window between three touching spheres of diameter D, so spheres 7

@@ -102,7 +102,8 @@ class SpreadingResult:
 def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: float = 0.0, cells_x: int = 20,
                 cells_y: int = 1, periodic_y: float | None = None) -> dict:
     """Bed quality of the layer between ``floor`` and ``layer_top`` [m] over ``x_range`` [m]: grid
-    packing fraction (mean φ̄ ``phi_mean`` and std S ``phi_std``, N−1, seed 002 eqs 12-14: solid
+    packing fraction (mean φ̄ ``phi_mean`` and std S ``phi_std``, N−1, as in the roller-spreading study
+    of Al2O3 powder-bed density, eqs 12-14: solid
     volume over the nominal layer ``floor``-``layer_top``, the gap for a spreading pass), the layer's
     packing density, surface roughness R_q and R_ku of the top profile, coverage, coordination number
     (if contacts are in ``snap``), and the layer as deposited: ``layer_height`` [m], the mean surface
@@ -659,7 +660,7 @@ def demo_study(*, smoke: bool = False) -> SpreadingStudy:
     """The built-in default scene, a blade spreading run that leaves a steady layer.
 
     316L-like steel powder (ρ = 7980 kg/m³, μ = 0.5, rolling friction 0.05, e = 0.5) with Young's
-    modulus reduced to 21 MPa (reduced moduli are the seeds' practice too: 2.1 GPa in seed 001; at
+    modulus reduced to 21 MPa (reduced moduli are common practice: 2.1 GPa in Amrapurkar's EDEM thesis; at
     2.1 GPa this scene gave the same layer, and dt grows as E^(-1/2)); truncated-normal PSD 60 ± 8 µm
     (45–80 µm), 855 particles (smoke: 296). The blade moves at 40 mm/s with its edge 300 µm (5 D)
     above a 2 mm plate (smoke: 0.6 mm) in a periodic strip 0.3 mm wide, and stops with its back face
