@@ -113,13 +113,19 @@ class SpreadingResult:
 def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: float = 0.0, cells_x: int = 20,
                 cells_y: int = 1, periodic_y: float | None = None) -> dict:
     """Bed quality of the layer between ``floor`` and ``layer_top`` [m] over ``x_range`` [m]: grid
-    packing fraction (mean φ̄ and std S, N−1), the layer's packing density, surface roughness R_q and
-    R_ku of the top profile, coverage, coordination number (if contacts are in ``snap``)."""
+    packing fraction (mean φ̄ ``phi_mean`` and std S ``phi_std``, N−1, as in the roller-spreading study
+    of Al2O3 powder-bed density, eqs 12-14: solid
+    volume over the nominal layer ``floor``-``layer_top``, the gap for a spreading pass), the layer's
+    packing density, surface roughness R_q and R_ku of the top profile, coverage, coordination number
+    (if contacts are in ``snap``), and the layer as deposited: ``layer_height`` [m], the mean surface
+    height above ``floor``, and ``phi_below_surface`` [-], the solid fraction between ``floor`` and
+    that mean surface (a layer that fills only part of the gap has φ̄ ≈ phi_below_surface ×
+    layer_height / (layer_top − floor))."""
     x, r = snap["position"], snap["radius"]
     y0 = -0.5 * width
     if len(r) == 0:                      # everything left the domain: an empty bed, said as such
         out = {k: 0.0 for k in ("phi_mean", "phi_std", "packing_density", "surface_mean", "Rq", "Rku",
-                                "coverage")}
+                                "coverage", "layer_height", "phi_below_surface")}
         out["Rku"] = float("nan")
         if "contact_pairs" in snap:
             out["coordination"] = float("nan")
@@ -137,6 +143,10 @@ def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: f
     H = _metrics.surface_profile(x[sel], r[sel], x_edges=hx, y_edges=ye[[0, -1]], floor=floor, periodic_y=periodic_y)
     rough = _metrics.roughness(H)
     out.update({"surface_mean": float(rough.mean), "Rq": float(rough.rq), "Rku": float(rough.rku)})
+    out["layer_height"] = max(float(rough.mean) - floor, 0.0)
+    out["phi_below_surface"] = (float(_metrics.packing_fraction_box(
+        x, r, lo=[x_range[0], y0, floor], hi=[x_range[1], y0 + width, float(rough.mean)], periodic_y=periodic_y))
+        if out["layer_height"] > 0 else 0.0)
     hm = _metrics.surface_height_map(x[sel], r[sel], x_edges=hx, y_edges=np.linspace(y0, y0 + width, 5),
                                      floor=floor, periodic_y=periodic_y)
     out["coverage"] = float(_metrics.coverage(hm, threshold=floor + 0.5 * float(np.median(r))))
@@ -187,6 +197,7 @@ class SpreadingStudy:
         self.recoater_start = recoater_start
         self.layers, self.layer_thickness = layers, layer_thickness
         self.seed, self.lift, self.periodic = seed, lift, periodic
+        self.overtravel: float | None = None   # [m] beyond the plate's end per pass (None: 4 gaps + 0.1 mm)
         self.sim: Simulation | None = None
         self.sleep = None                  # the Sleep operation, if attached (attach_sleep)
         self.n_inserted = scene.n_particles
@@ -335,11 +346,16 @@ class SpreadingStudy:
         pz["raised"] = pz.get("raised", 0.0) + rise
         self.sim.run(until=pz["motion"].end_time())
 
+    def _overtravel(self) -> float:
+        """How far [m] the recoater's leading point travels beyond the end of the plate in a pass:
+        ``overtravel`` if set, else 4 gaps + 0.1 mm."""
+        return 4 * self.gap + 1e-4 if self.overtravel is None else float(self.overtravel)
+
     def spread_layer(self):
         """One pass: the recoater travels from its start to beyond the end of the plate."""
         sim = self.sim
         self.open_gate()
-        dist = self.plate_length - self.recoater_start + 4 * self.gap + 1e-4
+        dist = self.plate_length - self.recoater_start + self._overtravel()
         dur = dist / self.speed
         self.motion.add_stroke(start=sim.time, duration=dur, velocity=[self.speed, 0, 0], spin=self.spin)
         sim.run(until=self.motion.end_time())
@@ -348,7 +364,7 @@ class SpreadingStudy:
     def _return_and_lower(self):
         sim = self.sim
         # lift, return and lower the recoater quickly (no powder contact), lower the platform
-        back = self.plate_length - self.recoater_start + 4 * self.gap + 1e-4
+        back = self.plate_length - self.recoater_start + self._overtravel()
         vret = 10 * self.speed
         t = sim.time
         self.motion.add_stroke(start=t, duration=self.lift / vret, velocity=[0, 0, vret])
@@ -537,7 +553,8 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
                 heap_fraction: float = 0.3, blade_thickness: float = 0.2e-3, blade_height: float = 1e-3,
                 step_height: float = 0.0, layers: int = 1, layer_thickness: float | None = None,
                 wall_material: Material | None = None, periodic: bool = True, substrate=None,
-                seed: int = 0, gravity=(0.0, 0.0, -9.81), gate: bool = True) -> SpreadingStudy:
+                seed: int = 0, gravity=(0.0, 0.0, -9.81), gate: bool = True,
+                overtravel: float | None = None) -> SpreadingStudy:
     """A blade spreading a heap over a build plate (seeds 001, 003, 004).
 
     Lengths in m, speed in m/s. ``gap``: blade edge height above the plate; ``heap_*``: the powder box
@@ -548,13 +565,20 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
     (default: the gap) and re-doses between passes. ``gate``: a thin wall at x = 0 holds the heap
     while it settles and is taken out when the stroke starts (without it a loose heap slumps over a
     short plate before the blade arrives). The domain ends a little beyond the plate: powder pushed
-    off the end leaves it and is removed and counted.
+    off the end leaves it and is removed and counted. ``overtravel`` [m]: how far the blade's front
+    goes beyond the end of the plate (default 4 gaps + 0.1 mm; at least the blade thickness, so that
+    the blade has left the plate when the layer is measured).
     """
     layer_thickness = gap if layer_thickness is None else layer_thickness
     wmat = _common(material, psd, gap, blade_speed, plate_length, width, heap_length, heap_height,
                    layer_thickness, layers, wall_material)
     blade_thickness = _check_pos("blade_thickness", blade_thickness)
     blade_height = _check_pos("blade_height", blade_height)
+    if overtravel is not None:
+        overtravel = _check_pos("overtravel", overtravel)
+        if overtravel < blade_thickness:
+            raise ValueError(f"blade_scene: overtravel={overtravel!r} m must be >= blade_thickness="
+                             f"{blade_thickness!r} m (the blade must leave the plate)")
     step_height = _check_pos("step_height", step_height, allow_zero=True)
     if step_height >= gap:
         raise ValueError(f"blade_scene: step_height={step_height} m must be below gap={gap} m")
@@ -587,11 +611,13 @@ def blade_scene(*, material: Material, psd, gap: float, blade_speed: float, plat
     if gate:
         g = _add_gate(sc, wmat, x0=0.0, bottom=-1e-4, top=step_height + heap_height + 2 * _d_max(psd),
                       lift=hi[2] - lo[2] + 2 * heap_height + 1e-3)
-    return SpreadingStudy(scene=sc, recoater="blade", motion=blade_motion, platform_motion=platform, material=material,
+    st = SpreadingStudy(scene=sc, recoater="blade", motion=blade_motion, platform_motion=platform, material=material,
                           psd=psd, gap=gap, speed=blade_speed, spin=0.0, plate_length=plate_length, width=width,
                           heap_lo=heap_lo, heap_hi=heap_hi, heap_fraction=heap_fraction, recoater_start=x_start,
                           layers=layers, layer_thickness=layer_thickness, seed=seed, lift=2 * gap + heap_height,
                           periodic=periodic, gate=g)
+    st.overtravel = overtravel
+    return st
 
 
 def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, roller_diameter: float = 3e-3,
@@ -680,26 +706,41 @@ def roller_scene(*, material: Material, psd, gap: float, roller_speed: float, ro
     return st
 
 
+
+
 def demo_study(*, smoke: bool = False) -> SpreadingStudy:
-    """The built-in default scene: 316L-like steel powder with E reduced to 0.21 GPa (reduced moduli are
-    the seeds' practice too: 2.1 GPa in seed 001), truncated-normal PSD 60 ± 8 µm (45–80 µm), a blade
-    at 0.2 m/s spreading a 150 µm layer (2.5 D) over a plate 2 mm long (smoke: 1 mm) in a periodic
-    strip 0.3 mm wide; the heap sits on a feed step 60 µm high."""
+    """The built-in default scene, a blade spreading run that leaves a steady layer.
+
+    316L-like steel powder (ρ = 7980 kg/m³, μ = 0.5, rolling friction 0.05, e = 0.5) with Young's
+    modulus reduced to 21 MPa (reduced moduli are common practice: 2.1 GPa in Amrapurkar's EDEM thesis; at
+    2.1 GPa this scene gave the same layer, and dt grows as E^(-1/2)); truncated-normal PSD 60 ± 8 µm
+    (45–80 µm), 855 particles (smoke: 296). The blade moves at 40 mm/s with its edge 300 µm (5 D)
+    above a 2 mm plate (smoke: 0.6 mm) in a periodic strip 0.3 mm wide, and stops with its back face
+    2 d_max past the plate's end. The heap sits on a feed plate just below the blade edge (the build
+    platform lowered by one layer), so the blade pushes all of it towards the plate.
+
+    Why these values: the layer a blade leaves is fed by powder falling into the gap behind the edge,
+    so its nominal packing fraction (over the gap) falls with the blade speed and rises with gap/D.
+    With this powder φ̄ was 0.06 at 0.2 m/s and 2.5 D, 0.20 at 50 mm/s and 2.5 D, 0.11 at 0.2 m/s and
+    4 D, 0.29 at 50 mm/s and 4 D, 0.31 at 50 mm/s and 5 D (``examples/blade_layer_scan.py``)."""
     from .psd import TruncatedNormal
-    steel = Material("316L", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.5,
+    steel = Material("316L", density=7980.0, youngs_modulus=2.1e7, poisson_ratio=0.3, restitution=0.5,
                      friction=0.5, rolling_friction=0.05)
     psd = TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6)
+    gap = 300e-6
+    kw = dict(material=steel, psd=psd, gap=gap, blade_speed=0.04, width=0.3e-3, step_height=gap - 0.25 * 45e-6,
+              overtravel=0.2e-3 + 2 * 80e-6)     # the blade's back face 2 d_max past the plate's end
     if smoke:
-        return blade_scene(material=steel, psd=psd, gap=150e-6, blade_speed=0.2, plate_length=1.0e-3,
-                           width=0.3e-3, heap_length=0.8e-3, heap_height=0.7e-3, step_height=60e-6)
-    return blade_scene(material=steel, psd=psd, gap=150e-6, blade_speed=0.2, plate_length=2e-3, width=0.3e-3,
-                       heap_length=1.2e-3, heap_height=0.9e-3, step_height=60e-6)
+        return blade_scene(plate_length=0.6e-3, heap_length=0.5e-3, heap_height=0.7e-3, **kw)
+    return blade_scene(plate_length=2e-3, heap_length=1.2e-3, heap_height=0.9e-3, **kw)
 
 
 def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=None, echo=print) -> dict:
-    """Run the default scene, write ``run.h5`` (frames) and ``metrics.json`` into ``out_dir`` and
-    return the bed metrics (``metrics.json`` also holds their ``"units"``). ``progress`` as in :meth:`SpreadingStudy.run`; ``echo`` prints the header,
-    the metrics and the files written (``None``: silent)."""
+    """Run the default scene (:func:`demo_study`), write ``run.h5`` (frames, if h5py is installed)
+    and ``metrics.json`` into ``out_dir`` (with the metrics' ``"units"``) and return the bed metrics
+    (SI units). ``progress`` as in :meth:`SpreadingStudy.run`; ``echo`` (a callable taking one string,
+    ``None``: silent) prints the header, the metrics with their units, the files written and the
+    commands that view them."""
     progress_ = progress
     progress = echo
     import json
@@ -709,24 +750,29 @@ def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=N
     from .models import RollingEPSD, hertz_mindlin
     sim = st.build(hertz_mindlin(rolling=RollingEPSD()))
     writer = None
+    h5 = os.path.join(out_dir, "run.h5")
     try:
         from .io import WriterHDF5
         from .triggers import Every
-        writer = WriterHDF5(os.path.join(out_dir, "run.h5"), trigger=Every(time=2e-3 if not smoke else 1e-3))
+        writer = WriterHDF5(h5, trigger=Every(time=2e-3 if not smoke else 1e-3))
         sim.add_operation(writer)
     except ImportError:
         pass
     if progress:
         progress(f"taichidem demo: {sim.n_particles} particles, dt = {sim.dt:.3e} s, writing to {out_dir}/")
-    res = st.run(settle_time=0.02, progress=progress_)
+    settle = 0.014 if not smoke else 0.008
+    res = st.run(settle_time=settle, progress=progress_)
     if writer is not None and hasattr(writer, "close"):
         writer.close()
     m = _metrics.Metrics(res.metrics)
-    m.update({"wall_time_s": res.wall_time, "steps": res.steps, "particle_steps_per_s": res.steps * sim.n_particles / max(res.wall_time, 1e-9)})
+    m.update({"wall_time_s": res.wall_time, "steps": res.steps, "dt_s": float(sim.dt),
+              "particle_steps_per_s": res.steps * sim.n_particles / max(res.wall_time, 1e-9)})
     with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
         json.dump({**m, "units": m.units}, fh, indent=2)
     if progress:
-        progress("bed metrics (layer over 10–90 % of the plate):")
+        lo, hi = 0.1 * st.plate_length, 0.9 * st.plate_length
+        progress(f"bed metrics (layer over x = {lo * 1e3:.2g}-{hi * 1e3:.2g} mm, nominal thickness "
+                 f"{st.gap * 1e6:.0f} um = the blade gap):")
         for line in m.lines():
             progress(line)
         _files_written(progress, out_dir, writer)
