@@ -207,7 +207,7 @@ def test_bed_metrics_layer_height_and_fraction_below_the_surface_are_exact():
 def test_demo_smoke_size_leaves_a_layer(tmp_path):
     from taichidem.spreading import run_demo
     lines = []
-    m = run_demo(str(tmp_path / "demo"), smoke=True, progress=lines.append)
+    m = run_demo(str(tmp_path / "demo"), smoke=True, echo=lines.append)
     d_mean = 60e-6
     # a layer, not scattered grains (the former demo left φ̄ = 0.066 and a coordination number of 0):
     # more than one grain thick; its grains touching each other (scattered grains on a plate have
@@ -221,4 +221,6 @@ def test_demo_smoke_size_leaves_a_layer(tmp_path):
     assert m["n_inserted"] == m["n_particles"] + m["n_removed"]
     assert (tmp_path / "demo" / "metrics.json").exists()
     text = "\n".join(lines)
-    assert "phi_mean" in text and "[m]" in text and "metrics.json" in text
+    assert "phi_mean" in text and "metrics.json" in text
+    # lengths are printed with their unit
+    assert any(ln.split("=")[0].strip() == "layer_height" and ln.rstrip().endswith(" m") for ln in lines), text
