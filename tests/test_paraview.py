@@ -17,7 +17,8 @@ from taichidem.io import open_run
 from test_io import _write
 
 PVPYTHON = shutil.which("pvpython")
-pytestmark = pytest.mark.skipif(PVPYTHON is None, reason="pvpython not installed (apt-get install paraview python3-paraview)")
+pytestmark = [pytest.mark.external,
+              pytest.mark.skipif(PVPYTHON is None, reason="pvpython not installed (apt-get install paraview python3-paraview)")]
 
 # pvpython script: read the sidecar with one reader, print one JSON line per time step
 _PROBE = r"""

@@ -153,6 +153,7 @@ def _screenshot(url, out, tries=3, timeout=60):
     raise AssertionError(f"chromium gave no screenshot of {url} in {tries} tries of {timeout} s ({last!r})")
 
 
+@pytest.mark.external
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install -y chromium)")
 def test_replay_served_and_rendered_by_chromium(run_file, tmp_path):
     rs = V.serve_replay(run_file, port=0, block=False, verbose=False)
