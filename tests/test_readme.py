@@ -79,6 +79,9 @@ def test_readme_setup_commands_exist():
     assert any(d.startswith("pytest-xdist") for d in deps), "-n needs pytest-xdist in the extra"
     assert test[:3] == ["python", "-m", "pytest"] and "-n" in test
     assert all((ROOT / a).is_dir() for a in test[3:] if not a.startswith("-") and not a.isdigit())
-    # CI runs the same command (with its own -p/arch flags)
+    # CI runs the same tests (with its own -p/arch flags), in two parts whose marker selections are
+    # complementary: "not external" while apt-get installs the external programs, then "external"
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
-    assert f'pip install -q -e ".[{extra}]"' in ci and "-m pytest -q -p no:cacheprovider -n 2 tests" in ci
+    assert f'pip install -q -e ".[{extra}]"' in ci
+    assert '-m pytest -q -p no:cacheprovider -n 2 -m "not external" tests' in ci
+    assert "-m pytest -q -p no:cacheprovider -n 2 -rs -m external tests" in ci
