@@ -1,4 +1,8 @@
-"""Agglomeration of cohesive powder from the graph of enduring contacts (seed 004 §4.5)."""
+"""Agglomeration of cohesive powder from the graph of enduring contacts.
+
+Follows Chakraborty (thesis, *Computational Studies of the Effect of Moisture on Powder Bed Quality
+in Metal Additive Manufacturing*), §4.5.
+"""
 
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ class Agglomeration:
     ----------
     percent_agglomerated : float [%]
         Share of counted particles with at least ``min_enduring_contacts`` enduring contacts
-        (seed 004: "more than two", i.e. >= 3).
+        (Chakraborty's thesis: "more than two", i.e. >= 3).
     percent_in_clusters : float [%]
         Share of counted particles in clusters of at least ``min_cluster_size`` particles.
     enduring_contacts : array (N,) of int
@@ -49,7 +53,7 @@ def agglomeration(pairs, n_particles, *, enduring=None, contact_age=None, age_th
     """Percentage of agglomerated particles and cluster statistics from enduring cohesive contacts.
 
     A contact is enduring when ``enduring`` is True for it, or when its age is at least
-    ``age_threshold``. Seed 004 calls a contact enduring when the liquid-bridge (cohesive) force
+    ``age_threshold``. Chakraborty's thesis calls a contact enduring when the liquid-bridge (cohesive) force
     exceeds the repulsive normal force: pass ``enduring = cohesive_force > repulsive_force``.
     Particle-wall contacts (second index -1) are ignored.
 
@@ -66,7 +70,7 @@ def agglomeration(pairs, n_particles, *, enduring=None, contact_age=None, age_th
     age_threshold : float [s] or None
         Minimum age of an enduring contact.
     mask : array (N,) of bool or None
-        Particles counted in the percentages (seed 004's geometry bin); their contacts with
+        Particles counted in the percentages (the geometry bin of Chakraborty's thesis); their contacts with
         particles outside still count.
     min_enduring_contacts : int
         Enduring contacts that make a particle agglomerated (3: "more than two").

@@ -2,7 +2,11 @@
 
 The solid volume in a cell counts the part of every sphere that lies inside the cell (not whole
 spheres by centre), so cells smaller than a few diameters still give unbiased fractions
-(physics notes §9; seed 002 eqs 12-14; seed 001 eq 5.3; seed 004 eq 4.1).
+(physics notes §9). The definitions are those of the Al2O3 roller-spreading paper (*Discrete Element
+Simulation of the Effect of Roller-Spreading Parameters on Powder-Bed Density in Additive
+Manufacturing*, eqs 12-14), of Amrapurkar (thesis, *Discrete Element Simulations of Powder Spreading in
+Additive Manufacturing*, eq 5.3) and of Chakraborty (thesis, *Computational Studies of the Effect of
+Moisture on Powder Bed Quality in Metal Additive Manufacturing*, eq 4.1).
 
 Method (exact, closed form)
 ---------------------------
@@ -155,15 +159,15 @@ class GridPacking:
     Attributes
     ----------
     phi : array (nx, ny, nz) [-]
-        Solid fraction of each cell (seed 002 eq 12 with the exact sphere part in each cell).
+        Solid fraction of each cell (roller-spreading paper eq 12, with the exact sphere part in each cell).
     solid_volume : array (nx, ny, nz) [m^3]
         Sphere volume inside each cell.
     cell_volume : array (nx, ny, nz) [m^3]
         Volume of each cell.
     mean : float [-]
-        Unweighted mean of the cell fractions, phi-bar (seed 002 eq 13).
+        Unweighted mean of the cell fractions, phi-bar (roller-spreading paper eq 13).
     std : float [-]
-        Sample standard deviation S of the cell fractions with N - 1 (seed 002 eq 14); NaN for one cell.
+        Sample standard deviation S of the cell fractions with N - 1 (roller-spreading paper eq 14); NaN for one cell.
     x_edges, y_edges, z_edges : arrays [m]
         Cell edges.
     """
@@ -212,7 +216,7 @@ def _grid_solid_volume(c: np.ndarray, r: np.ndarray, edges: tuple[np.ndarray, np
 def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, periodic_y=None) -> GridPacking:
     """Solid fraction in every cell of a rectilinear grid, with the exact sphere part per cell.
 
-    Seed 002 uses 4 x 20 cells of 500 um x 500 um x layer height on the build platform:
+    The Al2O3 roller-spreading paper uses 4 x 20 cells of 500 um x 500 um x layer height on the build platform:
     ``x_edges = x0 + 500e-6 * np.arange(21)``, ``y_edges = y0 + 500e-6 * np.arange(5)``,
     ``z_edges = [z_plate, z_plate + layer]``.
 
@@ -248,7 +252,7 @@ def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, period
 
 
 def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
-    """Packing density of one box bin: exact sphere volume inside the box / box volume (seed 001 eq 5.3).
+    """Packing density of one box bin: exact sphere volume inside the box / box volume (Amrapurkar's thesis, eq 5.3).
 
     Parameters
     ----------
@@ -264,7 +268,7 @@ def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
     Returns
     -------
     float [-]
-        Solid fraction in [0, 1] (multiply by 100 for seed 001's percentage).
+        Solid fraction in [0, 1] (multiply by 100 for Amrapurkar's percentage).
     """
     lo_a, hi_a = as_box(lo, hi)
     g = packing_fraction_grid(positions, radii, x_edges=[lo_a[0], hi_a[0]], y_edges=[lo_a[1], hi_a[1]],
@@ -273,7 +277,7 @@ def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
 
 
 def void_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
-    """Void fraction (porosity) of one box bin, 1 - packing fraction (seed 004 eq 4.1 without the x100).
+    """Void fraction (porosity) of one box bin, 1 - packing fraction (Chakraborty's thesis, eq 4.1, without the x100).
 
     Parameters and units as in :func:`packing_fraction_box`. Returns a fraction [-] in [0, 1].
     """

@@ -1,4 +1,7 @@
-"""Angle of repose from a straight-line fit of the free surface of a heap (seed 001 §5.3).
+"""Angle of repose from a straight-line fit of the free surface of a heap.
+
+Follows Amrapurkar (thesis, *Discrete Element Simulations of Powder Spreading in Additive
+Manufacturing*), §5.3.
 
 Input is a surface profile H(x), for instance from :func:`taichidem.metrics.surface.surface_profile`
 over a thin strip through the heap's apex (``method="max"``). The fit uses only the part of each

@@ -1,11 +1,14 @@
-"""Per-particle (Love-Weber) and bin-averaged stress tensors (seed 004 eqs 4.5-4.7).
+"""Per-particle (Love-Weber) and bin-averaged stress tensors.
+
+The bin tensors are those of Chakraborty (thesis, *Computational Studies of the Effect of Moisture on
+Powder Bed Quality in Metal Additive Manufacturing*), eqs 4.5-4.7.
 
 Sign convention: **compression positive** (soil-mechanics convention) by default,
 
     sigma_p = -(1/V_p) sum_c s_c (x) f_c,        [sigma_p]_ab = -(1/V_p) sum_c s_c,a f_c,b
 
 with s_c the branch vector from the particle centre to contact point c and f_c the force *on* the
-particle at c. Two particles pressed together then have positive normal stress. Seed 004 eq 4.5
+particle at c. Two particles pressed together then have positive normal stress. Chakraborty's eq 4.5
 (EDEM) has no minus sign, i.e. tension positive, and writes f_a s_b (the transpose; identical for a
 particle in moment equilibrium): pass ``convention="tension_positive"`` to match EDEM's sign.
 """
@@ -30,7 +33,7 @@ def _sign(convention: str) -> float:
 
 def particle_stress(positions, radii, pairs, forces, *, contact_points=None, periodic_y=None,
                     convention="compression_positive") -> np.ndarray:
-    """Stress tensor of every particle from its contact forces (Love-Weber, seed 004 eq 4.5).
+    """Stress tensor of every particle from its contact forces (Love-Weber; Chakraborty's thesis, eq 4.5).
 
     Parameters
     ----------

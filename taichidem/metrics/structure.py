@@ -151,7 +151,9 @@ def _bin_mean(values: np.ndarray, coord: np.ndarray, edges: np.ndarray, weights:
 def coordination_by_cell(positions, pairs, *, edges, axis="x", mask=None, include_walls=False) -> np.ndarray:
     """Mean coordination number of the particles whose centre lies in each cell along one axis.
 
-    Seed 003 reports Z, packing fraction and grain size by cell along the plate.
+    The GranOO IN718 blade-spreading paper (*A 3D DEM simulation to study the influence of material and
+    process parameters on spreading of metallic powder in additive manufacturing*) reports Z, packing
+    fraction and grain size by cell along the plate.
 
     Parameters
     ----------
@@ -180,7 +182,10 @@ def coordination_by_cell(positions, pairs, *, edges, axis="x", mask=None, includ
 
 
 def mean_diameter_by_cell(positions, radii, *, edges, axis="x", mask=None, weighting="number") -> np.ndarray:
-    """Mean grain diameter of the particles whose centre lies in each cell (segregation, seed 003 §2.4).
+    """Mean grain diameter of the particles whose centre lies in each cell (segregation).
+
+    As in §2.4 of the GranOO IN718 blade-spreading paper (*A 3D DEM simulation to study the influence of
+    material and process parameters on spreading of metallic powder in additive manufacturing*).
 
     Parameters
     ----------
@@ -273,7 +278,11 @@ def force_distribution(forces, *, normals=None, bins=50, max_ratio=None) -> Forc
 
 
 class Zone(enum.IntEnum):
-    """Powder zones of seed 002 §3 (roller spreading)."""
+    """Powder zones of roller spreading.
+
+    From §3 of the Al2O3 roller-spreading paper (*Discrete Element Simulation of the Effect of
+    Roller-Spreading Parameters on Powder-Bed Density in Additive Manufacturing*).
+    """
 
     FREE_FLOW = 0    #: fast particles with weak contact forces
     COMPRESSION = 1  #: strong normal contact forces (compressed under the recoater)
@@ -282,9 +291,9 @@ class Zone(enum.IntEnum):
 
 def classify_zones(velocities, pairs, normal_forces, *, speed_threshold, force_threshold,
                    reference_velocity=None) -> np.ndarray:
-    """Assign every particle to a seed 002 zone by its speed and its largest normal contact force.
+    """Assign every particle to a roller-spreading :class:`Zone` by its speed and its largest normal contact force.
 
-    Rule (thresholds are parameters; seed 002 separates weak and strong forces at 1e-7 N and gives no
+    Rule (thresholds are parameters; the Al2O3 roller-spreading paper separates weak and strong forces at 1e-7 N and gives no
     speed value, so pick one from the speed histogram, e.g. a fraction of the recoater speed):
 
     * largest |F_n| on the particle >= ``force_threshold``  -> ``Zone.COMPRESSION``

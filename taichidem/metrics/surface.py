@@ -1,8 +1,10 @@
 """Free-surface metrics of a powder layer: height maps, profiles H(x), autocorrelation, roughness.
 
-Heights are absolute z [m]. Profile statistics are taken about the profile mean (seed 004 eqs
-4.3-4.4, physics notes §9); the autocorrelation follows seed 000: h = (H - <H>)/sigma_H,
-ACF(x) = <h(x' + x) h(x')>.
+Heights are absolute z [m]. Profile statistics are taken about the profile mean (Chakraborty,
+thesis, *Computational Studies of the Effect of Moisture on Powder Bed Quality in Metal Additive
+Manufacturing*, eqs 4.3-4.4; physics notes §9); the autocorrelation follows the LAMMPS-granular slides
+*Discrete element modeling of powder spreading and flow for metal additive manufacturing*:
+h = (H - <H>)/sigma_H, ACF(x) = <h(x' + x) h(x')>.
 """
 
 from __future__ import annotations
@@ -92,7 +94,7 @@ def surface_profile(positions, radii, *, x_edges, y_edges, floor=0.0, method="ma
                     periodic_y=None) -> np.ndarray:
     """Surface profile H(x): the height map reduced over the y columns.
 
-    Seed 004 averages 20 line profiles across the width (``reduce="mean"`` with 20 y columns);
+    Chakraborty's thesis averages 20 line profiles across the width (``reduce="mean"`` with 20 y columns);
     a single y column with ``method="max"`` gives the highest point of each x slice.
 
     Parameters
@@ -125,7 +127,7 @@ def _heights(name: str, value, *, min_size: int = 2) -> np.ndarray:
 
 
 def normalised_profile(heights) -> np.ndarray:
-    """Normalised profile h = (H - <H>) / sigma_H (seed 000), sigma_H the population std.
+    """Normalised profile h = (H - <H>) / sigma_H (LAMMPS-granular spreading slides), sigma_H the population std.
 
     Parameters
     ----------
@@ -145,7 +147,7 @@ def normalised_profile(heights) -> np.ndarray:
 
 
 def autocorrelation(heights, *, dx, max_lag=None, periodic=False) -> tuple[np.ndarray, np.ndarray]:
-    """Autocorrelation ACF(x) = <h(x' + x) h(x')> of a profile (seed 000), h normalised internally.
+    """Autocorrelation ACF(x) = <h(x' + x) h(x')> of a profile (LAMMPS-granular spreading slides), h normalised internally.
 
     Parameters
     ----------
@@ -223,9 +225,9 @@ class Roughness:
     ----------
     mean : float [m]   mean height mu
     ra : float [m]     arithmetic mean deviation <|z - mu|>
-    rq : float [m]     root-mean-square deviation sqrt(<(z - mu)^2>) (seed 004 eq 4.4 about the mean)
+    rq : float [m]     root-mean-square deviation sqrt(<(z - mu)^2>) (Chakraborty eq 4.4, about the mean)
     rsk : float [-]    skewness <(z - mu)^3> / Rq^3
-    rku : float [-]    kurtosis <(z - mu)^4> / Rq^4 (seed 004 eq 4.3; 3 for a Gaussian, 1.5 for a sine)
+    rku : float [-]    kurtosis <(z - mu)^4> / Rq^4 (Chakraborty eq 4.3; 3 for a Gaussian, 1.5 for a sine)
     """
 
     mean: float
@@ -246,7 +248,7 @@ def roughness(heights) -> Roughness:
     Returns
     -------
     Roughness
-        Population moments (1/n), as in seed 004 eqs 4.3-4.4. Skewness and kurtosis are NaN for a
+        Population moments (1/n), as in Chakraborty's thesis, eqs 4.3-4.4. Skewness and kurtosis are NaN for a
         flat surface.
     """
     z = _heights("heights", heights).ravel()
