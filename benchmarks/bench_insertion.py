@@ -3,8 +3,8 @@
 Run:  python benchmarks/bench_insertion.py [--quick]
 
 For 1e4 and 1e5 particles it times fill_box at volume fraction 0.30 in a cube periodic in x and
-y (walls in z) for a monodisperse 50 µm powder, seed 001's capped normal and seed 003's
-truncated normal, checks for overlaps with a k-d tree (scipy, if available), and finally
+y (walls in z) for a monodisperse 50 µm powder, the capped normal of Amrapurkar's thesis and the
+truncated normal of the GranOO IN718 blade-spreading paper, checks for overlaps with a k-d tree (scipy, if available), and finally
 measures the largest fraction RSA reaches (the jamming error's ``reached_fraction``) for 1e4
 particles. Prints one line per case: particles, seconds, fraction reached.
 """
@@ -20,8 +20,8 @@ from taichidem.psd import Monodisperse, TruncatedNormal
 UM = 1e-6
 CASES = {
     "mono 50 um": Monodisperse(50 * UM),
-    "seed001 N(90,18) capped 60-120 um": TruncatedNormal(90 * UM, 18 * UM, 60 * UM, 120 * UM),
-    "seed003 N(30,10) 7-70 um": TruncatedNormal(30 * UM, 10 * UM, 7 * UM, 70 * UM),
+    "Amrapurkar N(90,18) capped 60-120 um": TruncatedNormal(90 * UM, 18 * UM, 60 * UM, 120 * UM),
+    "GranOO-IN718 N(30,10) 7-70 um": TruncatedNormal(30 * UM, 10 * UM, 7 * UM, 70 * UM),
 }
 PERIODIC = (True, True, False)
 

@@ -61,7 +61,7 @@ def main():
     overl = metrics.contact_overlaps(p, r, pairs, periodic_y=ly)
     enduring = s["rng"].random(len(pairs)) < 0.3
     cases = [
-        ("packing_fraction_grid, 4 x 20 x 1 cells of 500 um (seed 002)",
+        ("packing_fraction_grid, 4 x 20 x 1 cells of 500 um (Al2O3 roller-spreading paper)",
          lambda: metrics.packing_fraction_grid(p, r, x_edges=ex80, y_edges=ey80, z_edges=[0, lz], periodic_y=ly)),
         ("packing_fraction_grid, 100 x 20 x 5 = 10,000 cells",
          lambda: metrics.packing_fraction_grid(p, r, x_edges=np.linspace(0, lx, 101), y_edges=np.linspace(0, ly, 21),

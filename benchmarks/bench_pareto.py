@@ -1,4 +1,4 @@
-"""Run time against error (issue #9 item 1c): time step, precision and Verlet skin vs accuracy.
+"""Run time against error: time step, precision and Verlet skin vs accuracy.
 
 Run:  python benchmarks/bench_pareto.py              # the full sweep (about 20 min of CPU on one core)
       python benchmarks/bench_pareto.py --quick      # a tiny subset (~80 s of CPU, 2 workers), results in
@@ -68,8 +68,7 @@ Z_PLANE = 0.1e-3         # [m] the plane
 IMPACT_DT = (0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 IMPACT_SKIN = (0.1, 0.3, 1.0)
 SPREAD_REF = dict(dt=0.05, prec="f64", skin=0.3)
-DEFAULT = dict(dt=0.2, prec="f64", skin=1.0)     # Simulation(dt="auto") defaults (simulation.py; skin r_min
-#                                                  since session 11, 0.3 r_min before)
+DEFAULT = dict(dt=0.2, prec="f64", skin=1.0)     # Simulation(dt="auto") defaults (simulation.py: skin r_min)
 
 
 def spreading_configs():
@@ -362,7 +361,7 @@ def spreading_worker(args):
     sim = st.build(model, **sim_kw)
     sleep_op = None
     if args.sleep:
-        # sleeping particles (taichidem.Sleep, new in this session) with SpreadingStudy.attach_sleep's
+        # sleeping particles (taichidem.Sleep) with SpreadingStudy.attach_sleep's
         # defaults: at rest below 1 % of the blade speed for 3 checks, a check every 100 steps, nothing
         # sleeps within 4 d_max of the blade or a heap length + 2 d_max ahead of it
         sleep_op = st.attach_sleep(True)

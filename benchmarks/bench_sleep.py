@@ -1,4 +1,4 @@
-"""Sleeping particles (issue #9): CPU cost and error of taichidem.Sleep.
+"""Sleeping particles: CPU cost and error of taichidem.Sleep.
 
 Run:  python benchmarks/bench_sleep.py                 # both cases (~10 min CPU on 1 thread)
       python benchmarks/bench_sleep.py --case spread   # blade spreading only

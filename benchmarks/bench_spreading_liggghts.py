@@ -334,7 +334,7 @@ def td_child(args):
     # compile the step kernels: with several threads the first blocks alternate between the serial
     # and the parallel block kernels (simulation.PathChooser), so two one-step runs compile both; and
     # run on step by step through the first neighbour rebuild, which compiles the rebuild kernel of
-    # several threads (Engine.k_rebuild_par, session 11; ~6 s that session 10's timing would include)
+    # several threads (Engine.k_rebuild_par; ~6 s that would otherwise fall inside the timing)
     n_warm, nr0 = 0, sim.n_rebuilds
     while n_warm < (2 if args.threads > 1 else 1) or (sim.n_rebuilds == nr0 and n_warm < 200):
         sim.run(steps=1)

@@ -56,7 +56,7 @@ RESTITUTION = 0.5
 FRICTION = 0.5
 G = 9.81                        # [m/s^2]
 DT = 5e-8                       # [s] = 0.158 Rayleigh times (T_R = 3.16e-7 s for these constants)
-SKIN = 0.3 * RADIUS             # [m] the skin of both codes (taichidem's default before session 11)
+SKIN = 0.3 * RADIUS             # [m] the skin of both codes (taichidem's own default is r_min)
 PREP_G, PREP_DT = 300 * G, 8e-8  # fast compression of the lattice (preparation only)
 
 
@@ -201,8 +201,8 @@ def td_child(args):
     td.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
     x, r = load_bed()
     t0 = time.perf_counter()
-    # --list half: the default since session 8 (each pair once, reactions added directly); --list
-    # pairbuf: the pair buffer of sessions 4-7, for comparison. With several threads the parallel
+    # --list half: the default (each pair once, reactions added directly); --list pairbuf: the
+    # optional pair buffer (Simulation(pair_buffer=...)), for comparison. With several threads the parallel
     # per-step kernels (serial_below=0): on this dense bed they are the faster path, and the default's
     # block-by-block choice spends its first blocks trying both
     sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, skin=SKIN, **_list_kw(args.list),
@@ -658,7 +658,7 @@ def main_all(args):
     import taichidem
     info["taichidem_source"] = os.path.dirname(taichidem.__file__)
     configs = [("td", "f32", 1), ("td", "f32", 2), ("td", "f64", 1), ("td", "f64", 2), ("lig", 1), ("lig", 2)]
-    if args.with_pairbuf:        # the pair buffer of sessions 4-7 beside the half list, same rounds
+    if args.with_pairbuf:        # the optional pair buffer beside the half list, same rounds
         configs[4:4] = [("tdpb", "f32", 2), ("tdpb", "f64", 2)]
     for rnd in range(args.rounds):
         rows = []

@@ -1,4 +1,4 @@
-"""Share of the time step spent on wall contacts, in a spreading-size scene (issue #4).
+"""Share of the time step spent on wall contacts, in a spreading-size scene.
 
 Scene: 20,000 settled spheres (R = 30 µm, the first 40 % along x of the 50k bed cached by
 ``bench_throughput.py prepare``), on a build plate, with a blade (a trimesh-built ``WallMesh`` of 76

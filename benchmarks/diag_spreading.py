@@ -1,7 +1,7 @@
-"""Diagnostics of the spreading benchmark's taichidem runs (issue #9): where the time of a blade or roller
+"""Diagnostics of the spreading benchmark's taichidem runs: where the time of a blade or roller
 run goes, how much the second CPU thread gains at a given state, and what a second thread gains on a plain
-memory stream of the same size on this machine. Not a timed test; the figures are in
-``docs/session12_notes.md`` and ``benchmarks/results/spreading_liggghts.md`` ("Session 12").
+memory stream of the same size on the same machine. Not a timed test; the figures are in
+``benchmarks/results/spreading_liggghts.md``.
 
 Needs the heap and STL caches of ``bench_spreading_liggghts.py`` (``prepare --size full``; see README of
 ``benchmarks/``).

@@ -1,4 +1,4 @@
-"""Sleeping particles: freeze what has come to rest, wake it when something disturbs it (issue #9).
+"""Sleeping particles: freeze what has come to rest, wake it when something disturbs it.
 
 A particle whose speed ``|v|`` and rim speed ``|ω| R`` stayed below ``speed`` [m/s] for ``checks``
 consecutive checks is put to sleep: the engine flag ``fixed`` becomes 2 and its velocities are zeroed.
