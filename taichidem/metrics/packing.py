@@ -1,8 +1,8 @@
 """Packing fraction from the exact volume of each sphere inside axis-aligned boxes.
 
 The solid volume in a cell counts the part of every sphere that lies inside the cell (not whole
-spheres by centre), so cells smaller than a few diameters still give unbiased fractions
-(physics notes §9). The definitions are those of the Al2O3 roller-spreading paper (*Discrete Element
+spheres by centre), so cells smaller than a few diameters still give unbiased fractions.
+The definitions are those of the Al2O3 roller-spreading paper (*Discrete Element
 Simulation of the Effect of Roller-Spreading Parameters on Powder-Bed Density in Additive
 Manufacturing*, eqs 12-14), of Amrapurkar (thesis, *Discrete Element Simulations of Powder Spreading in
 Additive Manufacturing*, eq 5.3) and of Chakraborty (thesis, *Computational Studies of the Effect of

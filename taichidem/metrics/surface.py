@@ -2,7 +2,7 @@
 
 Heights are absolute z [m]. Profile statistics are taken about the profile mean (Chakraborty,
 thesis, *Computational Studies of the Effect of Moisture on Powder Bed Quality in Metal Additive
-Manufacturing*, eqs 4.3-4.4; physics notes §9); the autocorrelation follows the LAMMPS-granular slides
+Manufacturing*, eqs 4.3-4.4); the autocorrelation follows the LAMMPS-granular slides
 *Discrete element modeling of powder spreading and flow for metal additive manufacturing*:
 h = (H - <H>)/sigma_H, ACF(x) = <h(x' + x) h(x')>.
 """
