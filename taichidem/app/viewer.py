@@ -65,7 +65,8 @@ def check_host(host: str, allow_remote: bool = False) -> bool:
 
 
 def tunnel_command(port: int) -> str:
-    """The SSH command that forwards ``port`` of this machine's loopback to the same local port."""
+    """The SSH command that forwards ``port`` of the simulation host's loopback to the same local port
+    of the machine that runs the browser."""
     try:
         user = getpass.getuser()
     except Exception:  # pragma: no cover - no user name in the environment
