@@ -291,10 +291,11 @@ class Zone(enum.IntEnum):
 
 def classify_zones(velocities, pairs, normal_forces, *, speed_threshold, force_threshold,
                    reference_velocity=None) -> np.ndarray:
-    """Assign every particle to a roller-spreading :class:`Zone` by its speed and its largest normal contact force.
+    """Assign every particle to a roller-spreading :class:`Zone` by its speed and largest normal contact force.
 
-    Rule (thresholds are parameters; the Al2O3 roller-spreading paper separates weak and strong forces at 1e-7 N and gives no
-    speed value, so pick one from the speed histogram, e.g. a fraction of the recoater speed):
+    Rule (thresholds are parameters; the Al2O3 roller-spreading paper separates weak and strong forces at
+    1e-7 N and gives no speed value, so pick one from the speed histogram, e.g. a fraction of the recoater
+    speed):
 
     * largest |F_n| on the particle >= ``force_threshold``  -> ``Zone.COMPRESSION``
     * else speed |v - v_ref| >= ``speed_threshold``           -> ``Zone.FREE_FLOW``
