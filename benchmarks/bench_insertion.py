@@ -4,9 +4,9 @@ Run:  python benchmarks/bench_insertion.py [--quick]
 
 For 1e4 and 1e5 particles it times fill_box at volume fraction 0.30 in a cube periodic in x and
 y (walls in z) for a monodisperse 50 µm powder, the capped normal of Amrapurkar's thesis and the
-truncated normal of the GranOO IN718 blade-spreading paper, checks for overlaps with a k-d tree (scipy, if available), and finally
-measures the largest fraction RSA reaches (the jamming error's ``reached_fraction``) for 1e4
-particles. Prints one line per case: particles, seconds, fraction reached.
+truncated normal of the GranOO IN718 blade-spreading paper, checks for overlaps with a k-d tree
+(scipy, if available), and finally measures the largest fraction RSA reaches (the jamming error's
+``reached_fraction``) for 1e4 particles. Prints one line per case: particles, seconds, fraction reached.
 """
 import argparse
 import math

@@ -44,7 +44,7 @@ def in_box(positions, *, lo, hi, periodic_y=None) -> np.ndarray:
 
 
 def count_in_box(positions, *, lo, hi, periodic_y=None) -> int:
-    """Number of particles whose centre lies in the box (e.g. the layer zone of the Al2O3 roller-spreading paper).
+    """Number of particles whose centre lies in the box (e.g. the roller-spreading paper's layer zone).
 
     Parameters as in :func:`in_box` ([m]). Returns an int.
     """
@@ -68,7 +68,7 @@ def mass_in_box(positions, masses, *, lo, hi, periodic_y=None) -> float:
 
 def mass_flow_rate(positions, velocities, masses, *, lo, hi, axis="x", sensor_velocity=None,
                    periodic_y=None) -> float:
-    """Mass flow rate through a sensor slab (Amrapurkar, thesis, eq 5.2): M_dot = sum_i m_i (v_i - u) . l_hat / l.
+    """Mass flow rate through a sensor slab (Amrapurkar eq 5.2): M_dot = sum_i m_i (v_i - u) . l_hat / l.
 
     The sensor is the box ``[lo, hi)``; its length l is the box extent along ``axis`` and l_hat the
     unit vector of ``axis`` (+x by default), so a positive rate means mass moving towards +axis.

@@ -167,7 +167,8 @@ class GridPacking:
     mean : float [-]
         Unweighted mean of the cell fractions, phi-bar (roller-spreading paper eq 13).
     std : float [-]
-        Sample standard deviation S of the cell fractions with N - 1 (roller-spreading paper eq 14); NaN for one cell.
+        Sample standard deviation S of the cell fractions with N - 1 (roller-spreading paper eq 14);
+        NaN for one cell.
     x_edges, y_edges, z_edges : arrays [m]
         Cell edges.
     """
@@ -216,8 +217,8 @@ def _grid_solid_volume(c: np.ndarray, r: np.ndarray, edges: tuple[np.ndarray, np
 def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, periodic_y=None) -> GridPacking:
     """Solid fraction in every cell of a rectilinear grid, with the exact sphere part per cell.
 
-    The Al2O3 roller-spreading paper uses 4 x 20 cells of 500 um x 500 um x layer height on the build platform:
-    ``x_edges = x0 + 500e-6 * np.arange(21)``, ``y_edges = y0 + 500e-6 * np.arange(5)``,
+    The Al2O3 roller-spreading paper uses 4 x 20 cells of 500 um x 500 um x layer height on the build
+    platform: ``x_edges = x0 + 500e-6 * np.arange(21)``, ``y_edges = y0 + 500e-6 * np.arange(5)``,
     ``z_edges = [z_plate, z_plate + layer]``.
 
     Parameters
@@ -252,7 +253,7 @@ def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, period
 
 
 def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
-    """Packing density of one box bin: exact sphere volume inside the box / box volume (Amrapurkar's thesis, eq 5.3).
+    """Packing density of one box bin: exact sphere volume inside the box / box volume (Amrapurkar eq 5.3).
 
     Parameters
     ----------
@@ -277,7 +278,7 @@ def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
 
 
 def void_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
-    """Void fraction (porosity) of one box bin, 1 - packing fraction (Chakraborty's thesis, eq 4.1, without the x100).
+    """Void fraction (porosity) of one box bin, 1 - packing fraction (Chakraborty eq 4.1 without the x100).
 
     Parameters and units as in :func:`packing_fraction_box`. Returns a fraction [-] in [0, 1].
     """

@@ -127,7 +127,7 @@ def _heights(name: str, value, *, min_size: int = 2) -> np.ndarray:
 
 
 def normalised_profile(heights) -> np.ndarray:
-    """Normalised profile h = (H - <H>) / sigma_H (LAMMPS-granular spreading slides), sigma_H the population std.
+    """Normalised profile h = (H - <H>) / sigma_H (LAMMPS-granular slides), sigma_H the population std.
 
     Parameters
     ----------
@@ -147,7 +147,9 @@ def normalised_profile(heights) -> np.ndarray:
 
 
 def autocorrelation(heights, *, dx, max_lag=None, periodic=False) -> tuple[np.ndarray, np.ndarray]:
-    """Autocorrelation ACF(x) = <h(x' + x) h(x')> of a profile (LAMMPS-granular spreading slides), h normalised internally.
+    """Autocorrelation ACF(x) = <h(x' + x) h(x')> of a profile, h normalised internally.
+
+    As in the LAMMPS-granular slides.
 
     Parameters
     ----------
