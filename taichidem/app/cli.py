@@ -7,6 +7,7 @@
     taichidem export run.h5 --format vtp|dump --out DIR
     taichidem repair run.h5 [--out FIXED.h5]
     taichidem plot run.h5 --out DIR [--frame -1]
+    taichidem sweep STUDY.toml [--executor local|slurm]   (taichidem.sweep.cli: also collect, calibrate)
 
 ``run`` prints a progress line (simulated time, steps/s, ETA): a rich progress bar on a terminal, plain
 periodic lines otherwise. Ctrl-C (SIGINT) or SIGTERM stops after the current block of steps: the run
@@ -403,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--frame", type=int, default=-1, help="frame for the maps (default: last)")
     pl.add_argument("--cell", metavar="LENGTH", help='map cell size, e.g. "100 um" (default: 4 mean diameters)')
     pl.set_defaults(func=_cmd_plot)
+    from ..sweep.cli import add_parsers as _sweep_parsers   # sweep, collect, calibrate
+    _sweep_parsers(sub)
     return p
 
 
