@@ -76,6 +76,13 @@ def case_hash(overrides: dict) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
+def _quantity(v, key) -> float:
+    try:
+        return parse_quantity(v, "time", key)
+    except ConfigError as e:
+        raise SweepError(f"{e} (a time limit: \"30 min\", \"2 h\", \"1:30:00\" or a time with a unit)") from None
+
+
 def _time_limit(v, key) -> float:
     """A job time limit [s] from "30 min", "2 h", "1:30:00" (h:mm:ss) or a time with a unit ("90 s")."""
     if isinstance(v, str):
@@ -96,9 +103,9 @@ def _time_limit(v, key) -> float:
                                          f"\"1:30:00\")") from None
                     break
             else:
-                out = parse_quantity(v, "time", key)
+                out = _quantity(v, key)
     else:
-        out = parse_quantity(v, "time", key)
+        out = _quantity(v, key)
     if not (math.isfinite(out) and out > 0):
         raise SweepError(f"{key}: {v!r} must be a positive time limit [s]")
     return out

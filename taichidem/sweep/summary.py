@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-__all__ = ["SUMMARIES", "summarise", "bed_summary", "heap_summary"]
+__all__ = ["SUMMARIES", "METRICS", "summarise", "bed_summary", "heap_summary"]
 
 
 def _columns(lo, hi, d):
@@ -76,6 +76,10 @@ def heap_summary(frame: dict, bounds, periodic) -> dict:
 
 #: Summary name (``[sweep] summary = ...``) -> function(frame, bounds, periodic) -> dict of scalars.
 SUMMARIES = {"bed": bed_summary, "heap": heap_summary}
+
+_BED = ("n_particles", "time_s", "step", "surface_height", "packing_fraction", "kinetic_energy", "max_speed")
+#: Summary name -> the metrics it writes (what a calibration may target).
+METRICS = {"bed": _BED, "heap": _BED + ("repose_angle", "repose_left", "repose_right", "heap_height")}
 
 
 def summarise(run_path: str, name: str = "bed") -> dict:
