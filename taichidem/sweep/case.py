@@ -117,18 +117,27 @@ def run_case(case_dir: str, *, threads: int | None = None, arch: str | None = No
     with open(log, "a") as fh:
         fh.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
         fh.flush()
+        import threading
+        main = threading.current_thread() is threading.main_thread()
         old = {}
+        if main and hasattr(signal, "SIGUSR2"):
+            # Slurm's warning signal before a time limit or pre-emption reaches every process of the job
+            # step; the case ignores it (SIGUSR2 would end it) and the job's handler checkpoints it
+            # (CaseJob.checkpoint): ignored dispositions survive exec, so set it around the start only
+            old_usr2 = signal.signal(signal.SIGUSR2, signal.SIG_IGN)
         p = subprocess.Popen(cmd, cwd=case_dir, stdout=fh, stderr=subprocess.STDOUT, env=e)
+        if main and hasattr(signal, "SIGUSR2"):
+            signal.signal(signal.SIGUSR2, old_usr2)
         _child["proc"] = p
         try:
-            import threading
-            if threading.current_thread() is threading.main_thread():
-                old = {s: signal.signal(s, _forward) for s in (signal.SIGTERM, signal.SIGINT)}
+            if main and not os.environ.get("SLURM_JOB_ID"):
+                # `kill RUNNER_PID` reaches the case too (Ctrl-C and Slurm signal the whole process group)
+                old = {signal.SIGTERM: signal.signal(signal.SIGTERM, _forward)}
             rc = p.wait()
         finally:
             _child["proc"] = None
-            for s, h in old.items():
-                signal.signal(s, h)
+            for s_, h in old.items():
+                signal.signal(s_, h)
     wall = time.time() - t0
     if rc == 130:
         return {"status": "interrupted", "rc": rc, "checkpoint": latest_checkpoint(case_dir)}
