@@ -7,7 +7,6 @@ import math
 import os
 import textwrap
 
-import numpy as np
 import pytest
 
 from taichidem.sweep import SweepError, case_hash, collect, dump_toml, load_sweep, run_local
@@ -264,3 +263,21 @@ def test_six_case_local_sweep_skips_finished_cases_and_reports_a_failed_one(tmp_
     failed = json.load(open(rep3.logs[rep3.failed[0]].replace("log.txt", "failed.json")))
     assert failed["rc"] != 0 and "volume_fraction" in failed["log_tail"] + open(rep3.logs[rep3.failed[0]]).read()
     assert any("failed" in m and "log" in m for m in msgs)
+
+
+def test_cli_sweep_collect_calibrate_help_and_errors(tmp_path, capsys):
+    from taichidem.app import cli
+    for sub in ("sweep", "collect", "calibrate"):
+        with pytest.raises(SystemExit) as e:
+            cli.main([sub, "--help"])
+        assert e.value.code == 0 and f"usage: taichidem {sub}" in capsys.readouterr().out
+    bad = write_study(tmp_path, "[sweep]\nrealisations = -2\n")
+    assert cli.main(["sweep", bad]) == 2
+    assert "sweep.realisations: -2" in capsys.readouterr().err
+    assert cli.main(["collect", str(tmp_path / "nothing")]) == 2
+    assert "is not a directory" in capsys.readouterr().err
+    out = tmp_path / "runs"
+    _fake_case(out, "a" * 10, {"x": 1.0}, 0, 1, {"phi": 0.5}, ["x"])
+    assert cli.main(["collect", str(out), "--no-figures"]) == 0
+    text = capsys.readouterr().out
+    assert "1 cases (1 done), 1 points" in text and "cases.csv" in text
