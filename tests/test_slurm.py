@@ -102,3 +102,26 @@ def test_six_case_sweep_on_slurm_skips_finished_and_resumes_a_cancelled_case(clu
     log = open(os.path.join(c3.dir, "log.txt")).read()
     m = re.findall(r"resumed from \S+ at step (\d+)", log)
     assert m and int(m[-1]) >= step_ck
+
+    # the time-limit warning (submitit's signal, USR2) checkpoints the case and requeues the task, which
+    # resumes from that checkpoint and finishes in the same submission
+    p5 = write_study(tmp_path, """
+        [sweep]
+        name = "slurm6"
+        out = "runs"
+        checkpoint_every = 200
+        [[cases]]
+        "materials.steel.friction" = 0.6
+        [executor.slurm]
+        time = "10 min"
+    """, steps=15000, name="requeue.toml")
+    sw5 = load_sweep(p5)
+    (c5,) = sw5.cases
+    _, jobs5 = submit_slurm(sw5, echo=msgs.append)
+    _wait_for(lambda: latest_checkpoint(c5.dir) is not None, 300, "the first checkpoint of the requeued case")
+    jobs5[0][1]._interrupt(timeout=True)
+    rep5 = wait_slurm(jobs5, timeout=400, echo=msgs.append)
+    log = open(os.path.join(c5.dir, "log.txt")).read()
+    assert rep5.done == [c5.id], log[-3000:]
+    assert "SIGTERM received" in log and re.search(r"resumed from \S+ at step [1-9]\d*", log), log[-3000:]
+    assert json.load(open(os.path.join(c5.dir, "summary.json")))["metrics"]["step"] == 15000
