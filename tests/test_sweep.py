@@ -7,6 +7,7 @@ import math
 import os
 import textwrap
 
+import numpy as np
 import pytest
 
 from taichidem.sweep import SweepError, case_hash, collect, dump_toml, load_sweep, run_local
@@ -281,3 +282,40 @@ def test_cli_sweep_collect_calibrate_help_and_errors(tmp_path, capsys):
     assert cli.main(["collect", str(out), "--no-figures"]) == 0
     text = capsys.readouterr().out
     assert "1 cases (1 done), 1 points" in text and "cases.csv" in text
+
+
+# ------------------------------------------------------------------------------------------ summaries
+def test_bed_summary_of_a_simple_cubic_lattice_is_pi_over_six():
+    from taichidem.sweep.summary import bed_summary
+    d, m, n = 1e-4, 6, 10                          # 6 x 6 columns (periodic x, y), 10 layers
+    g = (np.arange(m) + 0.5) * d
+    x, y, z = np.meshgrid(g, g, (np.arange(n) + 0.5) * d, indexing="ij")
+    pos = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    fr = {"position": pos, "radius": np.full(len(pos), d / 2), "velocity": np.zeros_like(pos),
+          "mass": np.ones(len(pos)), "time": 0.0, "step": 0}
+    s = bed_summary(fr, ([0, 0, 0], [m * d, m * d, 2 * n * d]), (True, True, False))
+    assert s["n_particles"] == m * m * n
+    assert s["surface_height"] == pytest.approx(n * d, rel=1e-12)     # every column tops out at n d
+    # the slab from 2 d to (n - 2) d holds whole lattice cells: the solid fraction is pi / 6 exactly
+    assert s["packing_fraction"] == pytest.approx(np.pi / 6, rel=1e-9)
+    assert s["kinetic_energy"] == 0.0 and s["max_speed"] == 0.0
+
+
+@pytest.mark.parametrize("theta", [25.0, 35.0])
+def test_heap_summary_returns_the_angle_of_a_tent_of_spheres(theta):
+    from taichidem.sweep.summary import heap_summary
+    d, L = 1e-4, 6e-3
+    xs = np.arange(d / 2, L, d / 4)
+    tops = np.tan(np.radians(theta)) * (L / 2 - np.abs(xs - L / 2))
+    pos = np.stack([xs, np.full_like(xs, d / 2), tops - d / 2], axis=1)
+    keep = pos[:, 2] > d / 2
+    pos = pos[keep]
+    fr = {"position": pos, "radius": np.full(len(pos), d / 2), "velocity": np.zeros_like(pos),
+          "mass": np.ones(len(pos)), "time": 0.0, "step": 0}
+    s = heap_summary(fr, ([0, 0, 0], [L, d, L]), (False, True, False))
+    # the column maxima of z + r follow the tent up to the rounding of each sphere's cap over a column
+    # 2 d wide (a fraction of d in height, the same on every column of a flank): the slope is kept to
+    # within half a degree
+    assert s["repose_left"] == pytest.approx(theta, abs=0.5)
+    assert s["repose_right"] == pytest.approx(theta, abs=0.5)
+    assert s["heap_height"] == pytest.approx(np.tan(np.radians(theta)) * L / 2, rel=0.05)
