@@ -313,9 +313,9 @@ def test_heap_summary_returns_the_angle_of_a_tent_of_spheres(theta):
     fr = {"position": pos, "radius": np.full(len(pos), d / 2), "velocity": np.zeros_like(pos),
           "mass": np.ones(len(pos)), "time": 0.0, "step": 0}
     s = heap_summary(fr, ([0, 0, 0], [L, d, L]), (False, True, False))
-    # the column maxima of z + r follow the tent up to the rounding of each sphere's cap over a column
-    # 2 d wide (a fraction of d in height, the same on every column of a flank): the slope is kept to
-    # within half a degree
-    assert s["repose_left"] == pytest.approx(theta, abs=0.5)
-    assert s["repose_right"] == pytest.approx(theta, abs=0.5)
+    # each column maximum of z + r is the top of a sphere on the tent line (spheres every d / 4, columns
+    # 2 d wide), shifted along x by the same amount on every column of a flank: the fitted slope is the
+    # tent's; 0.01 deg allows for the columns that straddle the apex or the 20 % / 80 % band edges
+    assert s["repose_left"] == pytest.approx(theta, abs=0.01)
+    assert s["repose_right"] == pytest.approx(theta, abs=0.01)
     assert s["heap_height"] == pytest.approx(np.tan(np.radians(theta)) * L / 2, rel=0.05)
