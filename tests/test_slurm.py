@@ -119,7 +119,18 @@ def test_six_case_sweep_on_slurm_skips_finished_and_resumes_a_cancelled_case(clu
     (c5,) = sw5.cases
     _, jobs5 = submit_slurm(sw5, echo=msgs.append)
     _wait_for(lambda: latest_checkpoint(c5.dir) is not None, 300, "the first checkpoint of the requeued case")
+    jid = jobs5[0][1].job_id
     jobs5[0][1]._interrupt(timeout=True)
+
+    def release():
+        # Slurm makes a requeued job eligible again only after a fixed delay (about two minutes): release
+        # it at once (what an administrator would do with the same command)
+        r = subprocess.run(["squeue", "-h", "-j", jid, "-o", "%r"], capture_output=True, text=True)
+        if "BeginTime" in r.stdout:
+            subprocess.run(["scontrol", "update", f"JobId={jid}", "StartTime=now"], check=True, capture_output=True)
+            return True
+        return os.path.exists(os.path.join(c5.dir, "summary.json"))
+    _wait_for(release, 120, "the requeued job to wait for its begin time")
     rep5 = wait_slurm(jobs5, timeout=400, echo=msgs.append)
     log = open(os.path.join(c5.dir, "log.txt")).read()
     assert rep5.done == [c5.id], log[-3000:]

@@ -149,11 +149,24 @@ class CaseJob:
         _case._forward(None, None)               # the running case writes a checkpoint and exits
         p = _case._child["proc"]
         if p is not None:
-            try:
-                p.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                pass
+            # the interrupted run_case holds the Popen's wait lock: watch the process state instead
+            t0 = time.time()
+            while time.time() - t0 < 60.0 and _running(p.pid):
+                time.sleep(0.2)
         return submitit.helpers.DelayedSubmission(CaseJob(self.threads, self.arch), case_dir)
+
+
+def _running(pid: int) -> bool:
+    """True while the process ``pid`` exists and has not exited (a zombie has exited)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        try:
+            os.kill(pid, 0)
+        except OSError:
+            return False
+        return True
 
 
 def _minutes(t):
