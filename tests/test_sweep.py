@@ -12,6 +12,7 @@ import pytest
 
 from taichidem.sweep import SweepError, case_hash, collect, dump_toml, load_sweep, run_local
 from taichidem.sweep.collect import axis_value
+from taichidem.sweep.executors import available_cores
 
 try:
     import tomllib
@@ -226,7 +227,7 @@ def test_six_case_local_sweep_skips_finished_cases_and_reports_a_failed_one(tmp_
     for c in sw.cases:
         s = json.load(open(os.path.join(c.dir, "summary.json")))
         m = s["metrics"]
-        assert m["step"] == 300 and s["threads"] == 1                # 2 cores / 2 parallel cases
+        assert m["step"] == 300 and s["threads"] == max(1, available_cores() // 2)   # cores / 2 parallel cases
         # fill_box stops within one particle volume of 0.25 x V_box: V = 0.5 x 0.5 x 0.8 mm3, v = pi/6 (0.1 mm)^3
         n_exact = 0.25 * 0.5 * 0.5 * 0.8 / (math.pi / 6 * 0.1 ** 3)
         assert abs(m["n_particles"] - n_exact) <= 1.0
