@@ -320,3 +320,17 @@ def test_heap_summary_returns_the_angle_of_a_tent_of_spheres(theta):
     assert s["repose_left"] == pytest.approx(theta, abs=0.01)
     assert s["repose_right"] == pytest.approx(theta, abs=0.01)
     assert s["heap_height"] == pytest.approx(np.tan(np.radians(theta)) * L / 2, rel=0.05)
+
+
+def test_example_studies_and_calibrations_load():
+    from taichidem.app.config import load_config
+    from taichidem.sweep.calibrate import load_calibration
+    here = os.path.join(os.path.dirname(__file__), "..", "examples", "studies")
+    sw = load_sweep(os.path.join(here, "tiny_box.toml"))
+    assert len(sw.cases) == 5
+    sw.check()
+    for name in ("pour_packing.toml", "heap_repose.toml"):
+        load_config(os.path.join(here, name))
+    for name in ("calibrate_packing.toml", "calibrate_heap.toml"):
+        cal = load_calibration(os.path.join(here, name))
+        cal.sweep([{k: lo for k, (lo, hi) in cal.parameters.items()}], "probe").check()
