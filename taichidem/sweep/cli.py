@@ -39,7 +39,7 @@ def _cmd_sweep(args) -> int:
         res = collect(sw.out)
         print(f"collected {len(res['rows'])} cases: {', '.join(res['files'][:3])}"
               + (f" and {len(res['files']) - 3} figures" if len(res["files"]) > 3 else ""))
-    return 1 if rep.failed else 0
+    return 130 if getattr(rep, "stopped", False) else (1 if rep.failed else 0)
 
 
 def _cmd_collect(args) -> int:

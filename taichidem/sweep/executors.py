@@ -32,6 +32,7 @@ class SweepReport:
     def __init__(self):
         self.done, self.skipped, self.failed, self.interrupted, self.submitted = [], [], [], [], []
         self.logs = {}
+        self.stopped = False
 
     def lines(self) -> list[str]:
         out = [f"{len(self.done)} done, {len(self.skipped)} skipped (finished before), {len(self.failed)} failed"
@@ -124,8 +125,26 @@ def run_local(sw: Sweep, *, parallel: int | None = None, threads: int | None = N
 
     echo(f"sweep {sw.name}: {len(sw.cases)} cases, {len(done)} finished before, running {len(todo)} "
          f"({parallel} at a time, {threads} thread(s) each{', ' + str(gpus) + ' GPU(s)' if gpus else ''}) in {sw.out}")
-    with ThreadPoolExecutor(max_workers=min(parallel, max(1, len(todo)))) as ex:
-        list(ex.map(one, todo))
+    stop = threading.Event()
+
+    def guarded(c):
+        if stop.is_set():                    # Ctrl-C: no new case starts
+            return None
+        return one(c)
+
+    ex = ThreadPoolExecutor(max_workers=min(parallel, max(1, len(todo))))
+    try:
+        futures = [ex.submit(guarded, c) for c in todo]
+        for f in futures:
+            f.result()
+    except KeyboardInterrupt:
+        # the running cases got the interrupt too (same process group): they checkpoint and stop
+        stop.set()
+        echo("taichidem sweep: interrupted; the running cases checkpoint and stop (submit again to resume them)")
+        ex.shutdown(wait=True, cancel_futures=True)
+        rep.stopped = True
+    finally:
+        ex.shutdown(wait=True)
     return rep
 
 
