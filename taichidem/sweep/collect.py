@@ -46,6 +46,24 @@ def axis_value(v):
     return None
 
 
+#: Units of the summary metrics, for the figure labels.
+METRIC_UNITS = {"surface_height": "m", "packing_fraction": "-", "kinetic_energy": "J", "max_speed": "m/s",
+                "time_s": "s", "repose_angle": "deg", "repose_left": "deg", "repose_right": "deg",
+                "heap_height": "m", "wall_time_s": "s"}
+
+
+def axis_unit(v) -> str | None:
+    """The SI unit of an axis value given with a unit (``"0.4 mm"`` -> ``"m"``), else None."""
+    if not isinstance(v, str):
+        return None
+    m = _QRE.match(v)
+    if not m or not m.group(2):
+        return None
+    from ..app.config import _SI, _UNIT_TO_DIM
+    dim = _UNIT_TO_DIM.get(m.group(2))
+    return _SI.get(dim) if dim else None
+
+
 def _label(v):
     return v if isinstance(v, str) else json.dumps(v)
 
@@ -170,11 +188,11 @@ def _figures(out_dir, rows, axes, metrics) -> list[str]:
             if not numeric:
                 ax.set_xticks(range(len(cats)))
                 ax.set_xticklabels(cats)
-            ax.set_xlabel(a + (" [SI]" if numeric and any(isinstance(xv, str) for s in series.values()
-                                                            for xv, _ in s.values()) else ""))
-            ax.set_ylabel(m)
+            units = {axis_unit(xv) for s in series.values() for xv, _ in s.values()} - {None}
+            ax.set_xlabel(a + (f" [{units.pop()}]" if numeric and len(units) == 1 else ""))
+            ax.set_ylabel(m + (f" [{METRIC_UNITS[m]}]" if m in METRIC_UNITS else ""))
             ax.set_title(f"{m} vs {a.split('.')[-1]} (mean ± 1 s.d. over realisations)", fontsize=8)
-            if any(series):
+            if any(k for k in series):
                 ax.legend(fontsize=6)
             fig.tight_layout()
             p = os.path.join(fig_dir, f"{_safe(m)}__{_safe(a)}.png")
