@@ -144,3 +144,30 @@ def test_calibration_recovers_the_friction_of_a_target_made_by_the_simulator(tmp
     # twice the spread over realisations (the target's own realisations add their scatter to the fit's)
     assert sd < 0.6 / 3
     assert abs(mu - true_mu) <= 2.0 * sd
+
+
+def test_points_without_a_value_are_not_used_and_none_at_all_is_an_error(tmp_path):
+    cal = load_calibration(write_cal(tmp_path, """
+        [calibration]
+        base = "BASE"
+        out = "runs"
+        realisations = 3
+        grid_points = 4
+        refine = 0
+        [parameters]
+        "materials.powder.friction" = [0.05, 0.8]
+        [targets]
+        packing_fraction = 0.601
+    """))
+
+    def gappy(points, tag):        # no value at the lowest friction (as a heap too flat to fit)
+        return [{"packing_fraction": (0.62 - 0.05 * p["materials.powder.friction"] + NOISE)
+                 if p["materials.powder.friction"] > 0.1 else np.full(3, np.nan)} for p in points]
+
+    res = calibrate(cal, evaluate=gappy, echo=lambda *a: None)
+    # grid 0.05, 0.3, 0.55, 0.8: the best usable point is 0.3 (0.62 - 0.015 = 0.605, nearest to 0.601)
+    assert res.values["materials.powder.friction"] == pytest.approx(0.3)
+    assert res.sensitivity["packing_fraction"]["materials.powder.friction"] == pytest.approx(-0.05, rel=1e-9)
+    with pytest.raises(SweepError, match="no finite value of packing_fraction"):
+        calibrate(cal, evaluate=lambda pts, tag: [{"packing_fraction": np.full(3, np.nan)} for _ in pts],
+                  echo=lambda *a: None)

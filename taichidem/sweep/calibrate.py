@@ -209,11 +209,16 @@ def calibrate(cal: Calibration, *, parallel: int | None = None, echo=print, eval
         scale[t] = s if s and math.isfinite(s) and s > 0 else max(abs(val) * 1e-3, 1e-12)
 
     def objective(vals):
+        if not all(vals[t].size and np.all(np.isfinite(vals[t])) for t in cal.targets):
+            return float("inf")              # the virtual test gave no value there (e.g. no heap to fit)
         return float(sum(((vals[t].mean() - cal.targets[t][0]) / scale[t]) ** 2 for t in cal.targets))
 
     for e in evals:
         e["objective"] = objective(e["values"])
     best = min(evals, key=lambda e: e["objective"])
+    if not math.isfinite(best["objective"]):
+        raise SweepError(f"calibration {cal.name}: the virtual test gave no finite value of "
+                         f"{', '.join(cal.targets)} at any grid point (see the cases in {cal.out})")
     # bounded optimiser in the grid cell around the best grid point
     x_best = np.array([best["point"][k] for k in keys])
     h = (lohi[:, 1] - lohi[:, 0]) / (cal.grid_points - 1)
@@ -256,7 +261,7 @@ def _scatter(evals, targets) -> dict:
     """Pooled realisation standard deviation of each target over the evaluated points."""
     out = {}
     for t in targets:
-        devs = [e["values"][t] - e["values"][t].mean() for e in evals if e["values"][t].size > 1]
+        devs = [v - v.mean() for v in (e["values"][t][np.isfinite(e["values"][t])] for e in evals) if v.size > 1]
         dof = sum(d.size - 1 for d in devs)
         out[t] = float(math.sqrt(sum(float(np.sum(d * d)) for d in devs) / dof)) if dof > 0 else float("nan")
     return out
@@ -275,10 +280,11 @@ def analyse(cal: Calibration, evals: list, *, cell=None, scale=None) -> Calibrat
     x_star = np.array([best["point"][k] for k in keys])
     if cell is None:
         cell = lohi
-    near = [e for e in evals if all(cell[j][0] - 1e-12 <= e["point"][k] <= cell[j][1] + 1e-12
-                                    for j, k in enumerate(keys))]
+    usable = [e for e in evals if math.isfinite(e["objective"])]
+    near = [e for e in usable if all(cell[j][0] - 1e-12 <= e["point"][k] <= cell[j][1] + 1e-12
+                                     for j, k in enumerate(keys))]
     if len(near) < len(keys) + 1:
-        near = evals
+        near = usable
     X = np.array([[1.0] + [e["point"][k] for k in keys] for e in near])
     sens = {}
     S = np.zeros((len(cal.targets), len(keys)))
