@@ -24,6 +24,7 @@ nav:
       - Output files and checkpoints: guide/io.md
       - Viewer: guide/viewer.md
       - Command line and TOML studies: guide/cli.md
+      - Parameter studies and calibration: sweeps.md
       - Run-file reliability: reliability.md
   - Gallery:
       - Overview: gallery.md
