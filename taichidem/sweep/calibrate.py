@@ -28,9 +28,10 @@ deviation over the grid). All realisations share their seeds at every point (com
 so the differences between points are not masked by the powder realisation.
 
 The uncertainty: the local sensitivity S = d mean / d parameter (least squares over the grid cell
-around the optimum) turns each realisation's residual at the optimum into the parameter value that
-realisation alone would give, p_k = p* + S⁺ (target - m_k(p*)); the spread of the p_k is the
-parameter's uncertainty over realisations (linearised). A parameter whose effect over its bounds on
+around the optimum) turns the realisation scatter of the targets (their standard deviation over
+realisations, pooled over every evaluated point) into the parameter's: the standard deviation of the
+value one realisation alone would give (linearised). The values the realisations of the optimum give
+one by one, p_k = p* + S⁺ (target - m_k(p*)), are reported too. A parameter whose effect over its bounds on
 every target stays within two realisation standard deviations is reported as not determined by the
 targets (a warning, not an error).
 """
@@ -134,7 +135,8 @@ class Calibration:
 
 class CalibrationResult:
     """``values`` (parameter -> fitted value), ``uncertainty`` (parameter -> standard deviation over
-    realisations), ``per_realisation`` (parameter -> the values each realisation alone gives),
+    realisations, from the pooled scatter), ``per_realisation`` (parameter -> the values each
+    realisation of the optimum alone gives),
     ``sensitivity`` (target -> parameter -> d mean / d parameter), ``scatter`` (target -> realisation
     standard deviation), ``evaluations`` (every point evaluated: its values, target means and stds,
     objective), ``warnings`` (sentences), ``prediction`` (target -> mean at the fitted values)."""
@@ -300,7 +302,14 @@ def analyse(cal: Calibration, evals: list, *, cell=None, scale=None) -> Calibrat
     dp = np.linalg.lstsq(W @ S, W @ (tv - R), rcond=None)[0] if np.any(S) else np.zeros((len(keys), R.shape[1]))
     pk = np.clip(x_star[:, None] + dp, lohi[:, :1], lohi[:, 1:])
     per = {k: pk[j].tolist() for j, k in enumerate(keys)}
-    unc = {k: float(np.std(pk[j], ddof=1)) if pk.shape[1] > 1 else float("nan") for j, k in enumerate(keys)}
+    # uncertainty: the realisation scatter (pooled over every evaluated point: a better estimate than the
+    # few realisations of the optimum alone) propagated through the weighted local sensitivity J = W S:
+    # Cov = J+ (W Sigma W) J+^T with Sigma = diag(scatter^2)
+    J = W @ S
+    sig = np.array([scatter[t] if math.isfinite(scatter[t]) else scale[t] for t in cal.targets])
+    Jp = np.linalg.pinv(J)
+    cov = Jp @ np.diag((sig / np.array([scale[t] for t in cal.targets])) ** 2) @ Jp.T
+    unc = {k: (float(np.sqrt(cov[j, j])) if np.any(S[:, j]) else float("inf")) for j, k in enumerate(keys)}
     # insensitivity: the effect over the bounds against two realisation standard deviations
     warns = []
     for j, k in enumerate(keys):
