@@ -8,6 +8,7 @@
     taichidem repair run.h5 [--out FIXED.h5]
     taichidem plot run.h5 --out DIR [--frame -1]
     taichidem --version
+    taichidem sweep STUDY.toml [--executor local|slurm]   (taichidem.sweep.cli: also collect, calibrate)
 
 ``run`` and ``demo`` report progress (simulated time, step, steps/s, one ETA measured after the first,
 compiling block) through :mod:`taichidem.progress` on stderr: a bar on a terminal, timestamped lines
@@ -432,6 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--frame", type=int, default=-1, help="frame for the maps (default: last)")
     pl.add_argument("--cell", metavar="LENGTH", help='map cell size, e.g. "100 um" (default: 4 mean diameters)')
     pl.set_defaults(func=_cmd_plot)
+    from ..sweep.cli import add_parsers as _sweep_parsers   # sweep, collect, calibrate
+    _sweep_parsers(sub)
     return p
 
 
