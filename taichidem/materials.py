@@ -8,31 +8,51 @@ wall has a material too; a rigid wall has ``youngs_modulus=math.inf``).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Callable, Optional
 
-__all__ = ["Material", "PairProperties", "MIXING_RULES", "mix"]
+from . import checks
+
+__all__ = ["Material", "MaterialProperty", "MATERIAL_PROPERTIES", "PairProperty", "PAIR_PROPERTIES",
+           "declare_pair_property", "PairProperties", "MIXING_RULES", "mix"]
 
 
-def _check(obj: str, name: str, value, unit: str, *, lo=None, hi=None, lo_open=False, hi_open=False,
-           allow_inf=False, allow_none=False):
-    if value is None:
-        if allow_none:
-            return None
-        raise ValueError(f"{obj}: {name} is required [{unit}]")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{obj}: {name}={value!r} must be a number [{unit}]") from None
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{obj}: {name}={v} [{unit}] must be finite")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ValueError(f"{obj}: {name}={v} [{unit}] must be {'>' if lo_open else '>='} {lo}")
-    if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise ValueError(f"{obj}: {name}={v} [{unit}] must be {'<' if hi_open else '<='} {hi}")
-    return v
+@dataclass(frozen=True)
+class MaterialProperty:
+    """Declaration of one intrinsic :class:`Material` property: SI ``unit`` and allowed range (``lo``/``hi``,
+    inclusive unless ``*_open``; ``allow_inf`` admits +inf, ``optional`` admits None). Read by
+    :class:`Material`'s validation and by the study-file schema (``app.config``)."""
+    name: str
+    unit: str
+    lo: Optional[float] = None
+    hi: Optional[float] = None
+    lo_open: bool = False
+    hi_open: bool = False
+    allow_inf: bool = False
+    optional: bool = False
+
+    def check(self, obj: str, value):
+        return checks.number(obj, self.name, value, self.unit, lo=self.lo, hi=self.hi, lo_open=self.lo_open,
+                             hi_open=self.hi_open, allow_inf=self.allow_inf, allow_none=self.optional)
+
+
+_MP = MaterialProperty
+#: Declared intrinsic material properties (every field of :class:`Material` but ``name``).
+MATERIAL_PROPERTIES = {p.name: p for p in (
+    _MP("density", "kg/m^3", lo=0.0, lo_open=True),
+    _MP("youngs_modulus", "Pa", lo=0.0, lo_open=True, allow_inf=True),
+    _MP("poisson_ratio", "-", lo=-1.0, hi=0.5, lo_open=True, hi_open=True),
+    _MP("restitution", "-", lo=0.01, hi=1.0),
+    _MP("friction", "-", lo=0.0),
+    _MP("rolling_friction", "-", lo=0.0),
+    _MP("twisting_friction", "-", lo=0.0),
+    _MP("surface_energy", "J/m^2", lo=0.0),
+    _MP("stiffness", "N/m", lo=0.0, lo_open=True, optional=True),
+    _MP("surface_tension", "N/m", lo=0.0),
+    _MP("contact_angle", "rad", lo=0.0, hi=math.pi / 2, hi_open=True),
+    _MP("liquid_volume", "m^3", lo=0.0),
+)}
 
 
 @dataclass(frozen=True)
@@ -72,24 +92,10 @@ class Material:
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"Material: name={self.name!r} must be a non-empty string")
+            checks.fail("Material", "name", self.name, None, "must be a non-empty string")
         o = f"Material {self.name!r}"
-        s = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        s("density", _check(o, "density", self.density, "kg/m^3", lo=0.0, lo_open=True))
-        s("youngs_modulus", _check(o, "youngs_modulus", self.youngs_modulus, "Pa", lo=0.0, lo_open=True,
-                                   allow_inf=True))
-        s("poisson_ratio", _check(o, "poisson_ratio", self.poisson_ratio, "-", lo=-1.0, hi=0.5,
-                                  lo_open=True, hi_open=True))
-        s("restitution", _check(o, "restitution", self.restitution, "-", lo=0.01, hi=1.0))
-        s("friction", _check(o, "friction", self.friction, "-", lo=0.0))
-        s("rolling_friction", _check(o, "rolling_friction", self.rolling_friction, "-", lo=0.0))
-        s("twisting_friction", _check(o, "twisting_friction", self.twisting_friction, "-", lo=0.0))
-        s("surface_energy", _check(o, "surface_energy", self.surface_energy, "J/m^2", lo=0.0))
-        s("stiffness", _check(o, "stiffness", self.stiffness, "N/m", lo=0.0, lo_open=True, allow_none=True))
-        s("surface_tension", _check(o, "surface_tension", self.surface_tension, "N/m", lo=0.0))
-        s("contact_angle", _check(o, "contact_angle", self.contact_angle, "rad", lo=0.0, hi=math.pi / 2,
-                                  hi_open=True))
-        s("liquid_volume", _check(o, "liquid_volume", self.liquid_volume, "m^3", lo=0.0))
+        for key, decl in MATERIAL_PROPERTIES.items():
+            object.__setattr__(self, key, decl.check(o, getattr(self, key)))
 
     @property
     def shear_modulus(self) -> float:
@@ -124,36 +130,100 @@ def _effective_modulus(a: Material, b: Material) -> float:
     ca = 0.0 if math.isinf(a.youngs_modulus) else (1 - a.poisson_ratio ** 2) / a.youngs_modulus
     cb = 0.0 if math.isinf(b.youngs_modulus) else (1 - b.poisson_ratio ** 2) / b.youngs_modulus
     if ca + cb == 0:
-        raise ValueError(f"pair ({a.name!r}, {b.name!r}): both materials are rigid (youngs_modulus=inf)")
+        raise ValueError(_rigid(a, b, "effective_modulus"))
     return 1.0 / (ca + cb)
+
+
+def _rigid(a: Material, b: Material, key: str) -> str:
+    return (f"pair ({a.name!r}, {b.name!r}): {key} is undefined: both materials are rigid "
+            f"(youngs_modulus=inf [Pa]); give one of them a finite youngs_modulus, or set {key} [Pa] for "
+            f"this pair with set_pair({a.name!r}, {b.name!r}, {key}=...)")
 
 
 def _effective_shear(a: Material, b: Material) -> float:
     ca = 0.0 if math.isinf(a.youngs_modulus) else (2 - a.poisson_ratio) / a.shear_modulus
     cb = 0.0 if math.isinf(b.youngs_modulus) else (2 - b.poisson_ratio) / b.shear_modulus
     if ca + cb == 0:
-        raise ValueError(f"pair ({a.name!r}, {b.name!r}): both materials are rigid (youngs_modulus=inf)")
+        raise ValueError(_rigid(a, b, "effective_shear_modulus"))
     return 1.0 / (ca + cb)
 
 
-#: Declared mixing rule of every pair property (name -> (rule name, function of the two materials)).
-MIXING_RULES = {
-    "effective_modulus": ("Hertz: 1/E* = (1-ν_i²)/E_i + (1-ν_j²)/E_j", _effective_modulus),
-    "effective_shear_modulus": ("Mindlin: 1/G* = (2-ν_i)/G_i + (2-ν_j)/G_j", _effective_shear),
-    "restitution": ("geometric mean", lambda a, b: _geometric(a.restitution, b.restitution)),
-    "friction": ("geometric mean", lambda a, b: _geometric(a.friction, b.friction)),
-    "rolling_friction": ("geometric mean", lambda a, b: _geometric(a.rolling_friction, b.rolling_friction)),
-    "twisting_friction": ("geometric mean", lambda a, b: _geometric(a.twisting_friction, b.twisting_friction)),
-    "surface_energy": ("geometric mean (Berthelot)", lambda a, b: _geometric(a.surface_energy, b.surface_energy)),
-    "stiffness": ("harmonic mean 2k_i k_j/(k_i+k_j)", lambda a, b: _harmonic(a.stiffness, b.stiffness)),
-    "surface_tension": ("arithmetic mean", lambda a, b: _mean(a.surface_tension, b.surface_tension)),
-    "contact_angle": ("arithmetic mean", lambda a, b: _mean(a.contact_angle, b.contact_angle)),
-    "liquid_volume": ("arithmetic mean", lambda a, b: _mean(a.liquid_volume, b.liquid_volume)),
-}
+@dataclass(frozen=True)
+class PairProperty:
+    """Declaration of one pair property: the one place that says what it is.
 
-_UNITS = {"effective_modulus": "Pa", "effective_shear_modulus": "Pa", "restitution": "-", "friction": "-",
-          "rolling_friction": "-", "twisting_friction": "-", "surface_energy": "J/m^2", "stiffness": "N/m",
-          "surface_tension": "N/m", "contact_angle": "rad", "liquid_volume": "m^3"}
+    ``name`` (the key terms read and ``set_pair`` sets), SI ``unit``, allowed range of a ``set_pair``
+    override (``lo``/``hi``, inclusive unless ``*_open``), ``rule`` (the mixing rule in words, for
+    documentation and output files) and ``mix`` (a function of the two :class:`Material` objects giving
+    the mixed value; it raises ``ValueError`` with a message naming both materials when the pair has no
+    value, e.g. two rigid materials). ``mix=None``: the property has no mixing rule; it is ``default``
+    unless ``set_pair`` gives it (NaN ``default``: required from ``set_pair`` by any term that reads it).
+    Terms list the pair properties they read in ``Term.pair_properties`` (by name, or a new
+    :class:`PairProperty`, which is declared then).
+    """
+    name: str
+    unit: str
+    rule: str
+    mix: Optional[Callable] = None
+    lo: Optional[float] = 0.0
+    hi: Optional[float] = None
+    lo_open: bool = False
+    hi_open: bool = False
+    default: float = math.nan
+
+    def check(self, obj: str, value) -> float:
+        return checks.number(obj, self.name, value, self.unit, lo=self.lo, hi=self.hi, lo_open=self.lo_open,
+                             hi_open=self.hi_open)
+
+
+#: Every declared pair property, by name (filled by :func:`declare_pair_property`).
+PAIR_PROPERTIES: dict = {}
+#: name -> (rule in words, mixing function of the two materials), kept in step with PAIR_PROPERTIES.
+MIXING_RULES: dict = {}
+
+
+def declare_pair_property(prop: PairProperty) -> PairProperty:
+    """Register a pair property (idempotent for an equal declaration; a different declaration of a
+    taken name is an error). Returns the registered declaration."""
+    if not isinstance(prop, PairProperty):
+        checks.fail("declare_pair_property", "prop", prop, None, "must be a materials.PairProperty", exc=TypeError)
+    if not prop.name.isidentifier():
+        checks.fail("PairProperty", "name", prop.name, None, "must be a Python identifier")
+    old = PAIR_PROPERTIES.get(prop.name)
+    if old is not None and old != prop:
+        raise ValueError(f"PairProperty {prop.name!r}: declared twice with different contents "
+                         f"({old.unit}, {old.rule!r} vs {prop.unit}, {prop.rule!r})")
+    PAIR_PROPERTIES[prop.name] = prop
+    MIXING_RULES[prop.name] = (prop.rule, prop.mix)
+    return prop
+
+
+def _geo(key):
+    return lambda a, b: _geometric(getattr(a, key), getattr(b, key))
+
+
+def _arith(key):
+    return lambda a, b: _mean(getattr(a, key), getattr(b, key))
+
+
+_PP = PairProperty
+for _p in (
+    _PP("effective_modulus", "Pa", "Hertz: 1/E* = (1-ν_i²)/E_i + (1-ν_j²)/E_j", _effective_modulus, lo_open=True),
+    _PP("effective_shear_modulus", "Pa", "Mindlin: 1/G* = (2-ν_i)/G_i + (2-ν_j)/G_j", _effective_shear,
+        lo_open=True),
+    _PP("restitution", "-", "geometric mean", _geo("restitution"), lo=0.01, hi=1.0),
+    _PP("friction", "-", "geometric mean", _geo("friction")),
+    _PP("rolling_friction", "-", "geometric mean", _geo("rolling_friction")),
+    _PP("twisting_friction", "-", "geometric mean", _geo("twisting_friction")),
+    _PP("surface_energy", "J/m^2", "geometric mean (Berthelot)", _geo("surface_energy")),
+    _PP("stiffness", "N/m", "harmonic mean 2k_i k_j/(k_i+k_j)", lambda a, b: _harmonic(a.stiffness, b.stiffness),
+        lo_open=True),
+    _PP("surface_tension", "N/m", "arithmetic mean", _arith("surface_tension")),
+    _PP("contact_angle", "rad", "arithmetic mean", _arith("contact_angle"), hi=math.pi / 2),
+    _PP("liquid_volume", "m^3", "arithmetic mean", _arith("liquid_volume")),
+):
+    declare_pair_property(_p)
+del _p
 
 
 @dataclass(frozen=True)
@@ -162,6 +232,8 @@ class PairProperties:
     a: str
     b: str
     values: dict = field(default_factory=dict)
+    #: why a property has no value for this pair (name -> message naming both materials)
+    undefined: dict = field(default_factory=dict)
 
     def __getitem__(self, key):
         return self.values[key]
@@ -171,25 +243,28 @@ class PairProperties:
 
 
 def check_pair_override(key: str, value, a: str, b: str):
-    """Validate one ``Scene.set_pair`` override and return it as float."""
-    if key not in MIXING_RULES:
-        near = difflib.get_close_matches(key, MIXING_RULES, n=1)
-        hint = f" (did you mean {near[0]!r}?)" if near else ""
-        raise KeyError(f"set_pair({a!r}, {b!r}): unknown pair property {key!r}{hint}; "
-                       f"known: {sorted(MIXING_RULES)}")
-    lim = {"restitution": (0.01, 1.0), "contact_angle": (0.0, math.pi / 2)}.get(key, (0.0, None))
-    return _check(f"set_pair({a!r}, {b!r})", key, value, _UNITS[key], lo=lim[0], hi=lim[1],
-                  lo_open=key in ("effective_modulus", "effective_shear_modulus", "stiffness"))
+    """Validate one ``Scene.set_pair`` override against its declaration and return it as float."""
+    where = f"set_pair({a!r}, {b!r})"
+    checks.name(where, "pair property", key, PAIR_PROPERTIES, what="pair property")
+    return PAIR_PROPERTIES[key].check(where, value)
 
 
 def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperties:
     """Pair properties of materials ``a`` and ``b`` by the declared rules, then ``overrides``."""
-    vals = {}
-    for key, (_, fn) in MIXING_RULES.items():
+    vals, why = {}, {}
+    for key, prop in PAIR_PROPERTIES.items():
+        if prop.mix is None:
+            vals[key] = prop.default
+            if math.isnan(prop.default):
+                why[key] = (f"pair ({a.name!r}, {b.name!r}): {key} [{prop.unit}] has no mixing rule; "
+                            f"set it with set_pair({a.name!r}, {b.name!r}, {key}=...)")
+            continue
         try:
-            vals[key] = fn(a, b)
-        except ValueError:
+            vals[key] = prop.mix(a, b)
+        except ValueError as e:
             vals[key] = math.nan    # e.g. rigid-rigid modulus: only an error if a term needs it
+            why[key] = str(e)
     for k, v in (overrides or {}).items():
         vals[k] = v
-    return PairProperties(a.name, b.name, vals)
+        why.pop(k, None)
+    return PairProperties(a.name, b.name, vals, why)

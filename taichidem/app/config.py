@@ -9,7 +9,8 @@ Rules
 * Units: every value is SI. A number may be given bare in the unit of the table below, or as a string
   with an explicit unit, ``"50 um"``, ``"7.8 g/cm3"``, ``"200 GPa"``, ``"1 ms"``. **Lengths and times
   need an explicit unit** (``diameter = 50`` is an error: 50 m or 50 µm?), as do builder keyword
-  arguments documented in [m] or [s] in the builder's docstring.
+  arguments declared as lengths or times in :data:`BUILDER_UNITS` (the declared dimension of every
+  builder argument; docstrings play no part in what a file means).
 
 ==================  ============  =================================================
 quantity            bare number   accepted unit strings
@@ -33,8 +34,9 @@ Sections
 ``[materials.<name>]`` the fields of :class:`~taichidem.Material`.  ``[[pairs]]`` a, b and pair
 overrides (``Scene.set_pair``).  ``[psd]`` ``type`` = Monodisperse | Normal | TruncatedNormal |
 LogNormal | FromPercentiles | Tabulated and that class's arguments (diameters with units).
-``[model]`` slots normal, damping, tangential, rolling, twisting, cohesion: a class name from
-:mod:`taichidem.models` or ``{type = "...", <keyword options>}`` (cohesion: also a list).
+``[model]`` slots normal, damping, tangential, rolling, twisting, cohesion: the ``name`` of a registered
+term of that slot (``taichidem.models.registered_terms(slot)``) or ``{type = "...", <keyword options>}``
+(cohesion: also a list).
 ``[scene]`` ``builder`` = "box" | "blade" | "roller" and the builder's keyword arguments (checked
 against its signature: :func:`box_scene`, ``taichidem.spreading.blade_scene`` / ``roller_scene``); a
 string naming a material becomes that :class:`Material`; ``psd`` defaults to the ``[psd]`` table.
@@ -206,18 +208,35 @@ def _check_table(table, spec: dict, where: str, *, extra_ok=False) -> dict:
     return out
 
 
-_MATERIAL = {
-    "density": F("float", "density", lo=0, lo_open=True), "youngs_modulus": F("float", "pressure", lo=0, lo_open=True,
-                                                                               allow_inf=True),
-    "poisson_ratio": F("float", lo=-1, lo_open=True, hi=0.5), "restitution": F("float", lo=0.01, hi=1.0),
-    "friction": F("float", lo=0), "rolling_friction": F("float", lo=0, default=0.0),
-    "twisting_friction": F("float", lo=0, default=0.0), "surface_energy": F("float", "surface_energy", lo=0, default=0.0),
-    "stiffness": F("float", "stiffness", lo=0, lo_open=True, default=None),
-    "surface_tension": F("float", "stiffness", lo=0, default=0.0), "contact_angle": F("float", "angle", lo=0, default=0.0),
-    "liquid_volume": F("float", "volume", lo=0, default=0.0),
-}
-_PAIR_DIMS = {"effective_modulus": "pressure", "effective_shear_modulus": "pressure", "surface_energy": "surface_energy",
-              "stiffness": "stiffness", "surface_tension": "stiffness", "contact_angle": "angle", "liquid_volume": "volume"}
+def _dim_of(unit: str) -> str:
+    """Config dimension of a declared SI unit string (``"Pa"`` -> pressure, ``"-"`` -> dimensionless)."""
+    if unit in ("-", ""):
+        return "dimensionless"
+    u = unit.replace("^", "")
+    dim = _UNIT_TO_DIM.get(unit) or _UNIT_TO_DIM.get(u)
+    if dim is None:
+        raise KeyError(f"app.config: declared unit {unit!r} has no dimension in the unit table")
+    return dim
+
+
+def _material_spec() -> dict:
+    """Schema of ``[materials.<name>]`` from the declared material properties (units, bounds, defaults)."""
+    import dataclasses
+    from ..materials import MATERIAL_PROPERTIES, Material
+    defaults = {f.name: f.default for f in dataclasses.fields(Material)}
+    out = {}
+    for k, d in MATERIAL_PROPERTIES.items():
+        dflt = defaults[k] if defaults[k] is not dataclasses.MISSING else _MISSING
+        out[k] = F("float", _dim_of(d.unit), lo=d.lo, lo_open=d.lo_open, hi=d.hi, allow_inf=d.allow_inf, default=dflt)
+    return out
+
+
+def _pair_spec() -> dict:
+    """Schema of the pair overrides of ``[[pairs]]`` from the declared pair properties."""
+    from ..materials import PAIR_PROPERTIES
+    return {k: F("float", _dim_of(p.unit), default=None, lo=p.lo, lo_open=p.lo_open, hi=p.hi)
+            for k, p in PAIR_PROPERTIES.items()}
+
 _PSD_LENGTHS = {"diameter", "mean", "std", "lo", "hi", "median", "d10", "d50", "d90"}
 _SECTIONS = {"study", "runtime", "materials", "pairs", "psd", "model", "scene", "simulation", "run", "output", "metrics"}
 _STUDY = {"name": F("str", default="study"), "seed": F("int", default=0, lo=0), "description": F("str", default="")}
@@ -301,47 +320,56 @@ def box_scene(*, size, fill_height, material, psd, volume_fraction: float = 0.3,
     return sc
 
 
+#: Declared dimension of every argument of every scene builder (``[scene] builder = ...``): a unit
+#: dimension of the table above (``"length"``: needs an explicit unit), ``"dimensionless"``, ``"count"``
+#: or None (not a quantity: materials, the PSD, flags, option strings, seeds). This table, not the
+#: builders' docstrings, says what a number in ``[scene]`` means; ``tests/test_config.py`` checks that it
+#: covers every argument. A builder may carry its own table as ``fn.__arg_units__`` (then that is read).
+BUILDER_UNITS = {
+    "box": {"size": "length", "fill_height": "length", "material": None, "psd": None,
+            "volume_fraction": "dimensionless", "wall_material": None, "periodic": None, "gravity": "acceleration",
+            "seed": None},
+    "blade": {"material": None, "psd": None, "gap": "length", "blade_speed": "velocity", "plate_length": "length",
+              "width": "length", "heap_length": "length", "heap_height": "length", "heap_fraction": "dimensionless",
+              "blade_thickness": "length", "blade_height": "length", "step_height": "length", "layers": "count",
+              "layer_thickness": "length", "wall_material": None, "periodic": None, "substrate": None, "seed": None,
+              "gravity": "acceleration", "gate": None},
+    "roller": {"material": None, "psd": None, "gap": "length", "roller_speed": "velocity",
+               "roller_diameter": "length", "angular_velocity": "angular_velocity", "plate_length": "length",
+               "width": "length", "heap_length": "length", "heap_height": "length", "heap_fraction": "dimensionless",
+               "layers": "count", "layer_thickness": "length", "wall_material": None, "periodic": None, "seed": None,
+               "gravity": "acceleration", "gate": None, "feed": None, "dose_factor": "dimensionless",
+               "piston_speed": "velocity"},
+}
+#: Where each builder lives.
+_BUILDER_FUNCS = {"box": ("taichidem.app.config", "box_scene"), "blade": ("taichidem.spreading", "blade_scene"),
+                  "roller": ("taichidem.spreading", "roller_scene")}
+
+
 def _builder(name):
-    if name == "box":
-        return box_scene
     import importlib
-    mod = importlib.import_module("taichidem.spreading")
-    return getattr(mod, {"blade": "blade_scene", "roller": "roller_scene"}[name])
+    mod, fn = _BUILDER_FUNCS[name]
+    return getattr(importlib.import_module(mod), fn)
+
+
+def builder_units(name: str) -> dict:
+    """Declared dimension of each argument of builder ``name`` (see :data:`BUILDER_UNITS`)."""
+    fn = _builder(name)
+    own = getattr(fn, "__arg_units__", None)
+    return dict(own) if own is not None else dict(BUILDER_UNITS[name])
 
 
 #: Scene builders for ``[scene] builder = ...``.
-BUILDERS = ("box", "blade", "roller")
-
-_DOC_UNIT = re.compile(r"^\s*(\w+)\s*(?:[:(]|\s-)[^\n\[]*\[([^\]]+)\]", re.M)
-
-
-_NAME_DIMS = ((re.compile(r"(^|_)(length|height|thickness|diameter|radius|width|gap|size|lift)$"), "length"),
-              (re.compile(r"^angular_velocity$|(^|_)spin$"), "angular_velocity"),
-              (re.compile(r"(^|_)(speed|velocity)$"), "velocity"),
-              (re.compile(r"(^|_)(time|duration)$"), "time"))
-
-
-def _name_dim(name: str):
-    """Dimension guessed from a builder argument's name (``gap``, ``heap_height``: length; ``*_speed``:
-    velocity; ``angular_velocity``: angular velocity), for builders documenting "lengths in m"."""
-    for rx, dim in _NAME_DIMS:
-        if rx.search(name):
-            return dim
-    return None
-
-
-def _doc_units(fn) -> dict:
-    """Parameter -> unit from docstring lines like ``size: (3,) box size [m]``."""
-    out = {}
-    for name, unit in _DOC_UNIT.findall(inspect.getdoc(fn) or ""):
-        unit = unit.strip().replace("²", "2").replace("³", "3")
-        dim = "dimensionless" if unit in ("-", "") else _UNIT_TO_DIM.get(unit)
-        if dim and name not in out:
-            out[name] = dim
-    return out
+BUILDERS = tuple(BUILDER_UNITS)
 
 
 # ---------------------------------------------------------------------------------------------- Study
+def _is_bare_number(v) -> bool:
+    if isinstance(v, list):
+        return any(_is_bare_number(x) for x in v)
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _suggest(key, options):
     near = difflib.get_close_matches(key, list(options), n=1)
     return f" (did you mean {near[0]!r}?)" if near else ""
@@ -369,14 +397,14 @@ class Study:
         cfg = {"study": _check_table(raw.get("study", {}), _STUDY, "study"),
                "runtime": _check_table(raw.get("runtime", {}), _RUNTIME, "runtime")}
         self.seed = cfg["study"]["seed"]
-        from ..materials import MIXING_RULES, Material
+        from ..materials import Material
         mats = raw.get("materials")
         if not isinstance(mats, dict) or not mats:
             raise ConfigError("materials: at least one [materials.<name>] table is required")
         cfg["materials"] = {}
         self.materials = {}
         for name, tab in mats.items():
-            vals = _check_table(tab, _MATERIAL, f"materials.{name}")
+            vals = _check_table(tab, _material_spec(), f"materials.{name}")
             cfg["materials"][name] = vals
             try:
                 self.materials[name] = Material(name=name, **vals)
@@ -387,7 +415,7 @@ class Study:
         if not isinstance(pairs, list):
             raise ConfigError("pairs: expected an array of tables [[pairs]]")
         pspec = {"a": F("str", choices=tuple(self.materials)), "b": F("str", choices=tuple(self.materials))}
-        pspec.update({k: F("float", _PAIR_DIMS.get(k, "dimensionless"), default=None, lo=0) for k in MIXING_RULES})
+        pspec.update(_pair_spec())
         for i, p in enumerate(pairs):
             vals = _check_table(p, pspec, f"pairs[{i}]")
             cfg["pairs"].append({k: v for k, v in vals.items() if v is not None})
@@ -471,18 +499,17 @@ class Study:
         return vals
 
     def _term(self, slot, value, where):
-        from .. import models
-        from ..models.base import Term
+        from ..models import registered_terms
         if isinstance(value, str):
             value = {"type": value}
         if not isinstance(value, dict) or "type" not in value:
             raise ConfigError(f"{where}: expected a class name or a table with 'type', got {value!r}")
-        names = [n for n in models.__all__ if isinstance(getattr(models, n), type)
-                 and issubclass(getattr(models, n), Term) and getattr(getattr(models, n), "slot", None) == slot]
+        known = registered_terms(slot)
+        names = list(known)
         t = value["type"]
         if t not in names:
             raise ConfigError(f"{where}.type: {t!r} is not a {slot} term{_suggest(str(t), names)}; choose from {names}")
-        cls = getattr(models, t)
+        cls = known[t]
         sig = inspect.signature(cls.__init__)
         params = {p.name: p for p in sig.parameters.values() if p.name != "self"}
         kw = {}
@@ -505,10 +532,10 @@ class Study:
             raise ConfigError(f"{where}: {e}") from None
 
     def _model(self, tab):
-        from ..models import ContactModel
+        from ..models import SLOTS, ContactModel
         if not isinstance(tab, dict):
             raise ConfigError("model: expected a table")
-        slots = ("normal", "damping", "tangential", "rolling", "twisting", "cohesion")
+        slots = tuple(s for s in SLOTS if s != "cohesion") + ("cohesion",)
         for k in tab:
             if k not in slots:
                 raise ConfigError(f"model.{k}: unknown slot{_suggest(k, slots)}; slots: {list(slots)}")
@@ -545,7 +572,7 @@ class Study:
             raise ConfigError(f"scene.builder: builder {b!r} is not available ({e})") from None
         sig = inspect.signature(fn)
         params = {p.name: p for p in sig.parameters.values() if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
-        units = _doc_units(fn)
+        units = builder_units(b)
         kw, resolved = {}, {"builder": b}
         for k, v in tab.items():
             if k == "builder":
@@ -553,7 +580,14 @@ class Study:
             if k not in params:
                 raise ConfigError(f"scene.{k}: {fn.__name__}() has no argument {k!r}{_suggest(k, params)}; "
                                   f"arguments: {sorted(params)}")
-            dim = units.get(k) or _name_dim(k)
+            if k not in units and _is_bare_number(v):
+                raise ConfigError(f"scene.{k}={v!r}: {fn.__name__}() argument {k!r} has no declared unit "
+                                  f"(app.config.BUILDER_UNITS[{b!r}]); give the value with a unit, e.g. \"1 mm\"")
+            dim = units.get(k)
+            if dim == "count":
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise ConfigError(f"scene.{k}: expected an integer (count), got {v!r}")
+                dim = None
             kw[k], resolved[k] = self._scene_value(k, v, dim, params[k], f"scene.{k}")
         if "psd" in params and "psd" not in kw and self.psd is not None:
             kw["psd"], resolved["psd"] = self.psd, "psd"

@@ -31,9 +31,11 @@ from typing import ClassVar, Sequence
 import numpy as np
 import taichi as ti
 
-from ..materials import PairProperties
+from .. import checks
+from ..materials import PAIR_PROPERTIES, PairProperties, PairProperty, declare_pair_property
 
-__all__ = ["Term", "ContactModel", "contact_type", "SLOTS"]
+__all__ = ["Term", "ContactModel", "contact_type", "SLOTS", "DECLARATIONS", "SLOT_DECLARATIONS",
+           "registered_terms", "term_class"]
 
 #: Evaluation order of the slots.
 SLOTS = ("normal", "damping", "cohesion", "tangential", "rolling", "twisting")
@@ -49,34 +51,135 @@ def contact_type(real):
     )
 
 
-class Term:
-    """Base class of a contact term. Subclasses set the class attributes and implement
-    :meth:`coefficients` (host, per material pair) and ``apply`` (a ``@ti.func``)."""
+#: What each required declaration of a term class controls (checked when the class is defined).
+DECLARATIONS = {
+    "slot": "str, one of SLOTS: where the term sits in the model and the order it is evaluated in",
+    "name": "str: the registry key, the term's TOML name ([model] normal = \"<name>\") and the 'type' of "
+            "describe()",
+    "pair_properties": "tuple of pair-property names or materials.PairProperty declarations: what the term "
+                       "may read (units, bounds and mixing rule live in the declaration); a missing value "
+                       "for a pair is reported when the model is built",
+    "history_size": "int >= 0: history reals per contact (an instance may lower it, e.g. an option)",
+    "history_parity": "tuple of +1/-1, one per history real: the sign of that real seen from the other "
+                      "side of the pair (tangential spring: -1); the half list and the pair buffer store "
+                      "one history per pair and flip these entries for j",
+    "pair_symmetric": "bool: evaluating from j gives exactly the mirrored result (see Term.pair_symmetric); "
+                      "a model whose terms all say True is evaluated once per pair (faster list layout)",
+    "applies_torque": "bool: the term adds to c.torque; the pair buffer then stores the torque for j",
+    "needs_rotation": "bool: the term produces or reads rotation; the engine then integrates ω",
+    "cohesive": "bool: the term can attract; damping then never clips the normal force at 0",
+}
+#: Extra declarations of the terms of one slot.
+SLOT_DECLARATIONS = {
+    "normal": {"exponent": "float > 0: force exponent p of the elastic law F ∝ δ^p (Hertz 1.5, Hooke 1); "
+                           "DampingRestitution calibrates its coefficient for it and the LIGGGHTS rolling "
+                           "form divides kn δ by it to get the elastic force"},
+}
 
-    slot: ClassVar[str] = ""
-    #: pair properties (see ``materials.MIXING_RULES``) this term reads
-    requires: ClassVar[tuple] = ()
-    #: names of the per-pair coefficients (columns of the table)
+_REGISTRY: dict = {}
+
+
+def registered_terms(slot: str | None = None) -> dict:
+    """Registered term classes by TOML name, all or those of one ``slot``, in registration order."""
+    return {k: c for k, c in _REGISTRY.items() if slot is None or c.slot == slot}
+
+
+def term_class(name: str, slot: str | None = None):
+    """The registered term class called ``name`` (of ``slot`` when given); KeyError with a "did you mean"."""
+    known = registered_terms(slot)
+    checks.name("models.term_class", "name", name, known, what=f"{slot or 'contact'} term")
+    return known[name]
+
+
+def _declared(cls, key) -> bool:
+    for k in cls.__mro__:
+        if k is Term:
+            return False
+        if key in vars(k):
+            return True
+    return False
+
+
+class Term:
+    """Base class of a contact term. A term class declares, in its body, every entry of
+    :data:`DECLARATIONS` (and of :data:`SLOT_DECLARATIONS` for its slot); a missing or malformed
+    declaration is a ``TypeError`` when the class is defined, and the class is registered under its
+    ``name`` (see ARCHITECTURE.md, "Adding a contact term"). It implements ``apply`` (a ``@ti.func``)
+    and, when its table has columns, :meth:`coefficients`. A base class meant only to be subclassed is
+    declared with ``class MyBase(Term, abstract=True)``."""
+
+    #: per-pair coefficient columns of the term's table (default: none)
     coefficient_names: ClassVar[tuple] = ()
-    #: history reals per contact
-    history_size: ClassVar[int] = 0
-    #: True if the term produces torque (then rotation is integrated)
-    needs_rotation: ClassVar[bool] = False
-    #: True if the term can attract (normal cohesion or a cohesion term)
-    cohesive: ClassVar[bool] = False
+    #: pair properties this instance reads: the names of :attr:`pair_properties` unless an option
+    #: narrows it in ``__init__`` (``TwistingSDS(limit=...)``)
+    requires: ClassVar[tuple] = ()
     #: True if evaluating the term from the side of j gives exactly the mirrored result: it reads only
     #: pair-symmetric inputs (delta, Rs, ms, vn, dt, is_wall, the normal/cohesion outputs) or ones
     #: that flip sign with the side (n, vt, ft, wrel, the history of parity -1), does not read ``Ri``,
     #: ``Ii`` or ``wi``, and any ``c.torque`` it adds is exactly the negative seen from j (then set
     #: :attr:`applies_torque`). A model whose terms are all pair-symmetric is evaluated once per pair
-    #: (engine pair buffer); otherwise from both sides.
-    pair_symmetric: ClassVar[bool] = False
-    #: True if the term adds to ``c.torque`` (rolling, twisting): the pair buffer then also stores it
-    applies_torque: ClassVar[bool] = False
+    #: (engine pair buffer); otherwise from both sides. (Declared by every term class.)
+    pair_symmetric: ClassVar[bool]
 
-    def history_parity(self) -> tuple:
-        """Sign of each history real seen from the other side of a pair (+1 symmetric, -1 flips)."""
-        return (1,) * self.history_size
+    def __init_subclass__(cls, abstract: bool = False, **kw):
+        super().__init_subclass__(**kw)
+        if abstract:
+            return
+        where = f"term class {cls.__module__}.{cls.__qualname__}"
+        keys = dict(DECLARATIONS)
+        slot = vars(cls).get("slot", getattr(cls, "slot", None))
+        if slot in SLOTS:
+            keys.update(SLOT_DECLARATIONS.get(slot, {}))
+        missing = [k for k in keys if not _declared(cls, k)]
+        if missing:
+            raise TypeError(f"{where}: missing declaration{'s' if len(missing) > 1 else ''} "
+                            + "; ".join(f"{k} ({keys[k]})" for k in missing))
+        checks.choice(where, "slot", cls.slot, SLOTS, exc=TypeError)
+        if not (isinstance(cls.name, str) and cls.name.isidentifier()):
+            checks.fail(where, "name", cls.name, None, "must be a Python identifier (the TOML name)", exc=TypeError)
+        for k in ("pair_symmetric", "applies_torque", "needs_rotation", "cohesive"):
+            if not isinstance(getattr(cls, k), bool):
+                checks.fail(where, k, getattr(cls, k), None, "must be True or False", exc=TypeError)
+        h = cls.history_size
+        if isinstance(h, bool) or not isinstance(h, int) or h < 0:
+            checks.fail(where, "history_size", h, "count", "must be an integer >= 0", exc=TypeError)
+        par = cls.history_parity
+        if not isinstance(par, tuple) or len(par) != h or any(v not in (1, -1) or isinstance(v, bool) for v in par):
+            checks.fail(where, "history_parity", par, None,
+                        f"must be a tuple of {h} entries, each +1 or -1 (one per history real)", exc=TypeError)
+        if "exponent" in keys:
+            checks.number(where, "exponent", cls.exponent, "-", lo=0.0, lo_open=True)
+        props = cls.pair_properties
+        if not isinstance(props, tuple):
+            checks.fail(where, "pair_properties", props, None, "must be a tuple", exc=TypeError)
+        names = []
+        for p in props:
+            if isinstance(p, PairProperty):
+                declare_pair_property(p)
+                names.append(p.name)
+            elif isinstance(p, str) and p in PAIR_PROPERTIES:
+                names.append(p)
+            else:
+                checks.name(where, "pair_properties", p, PAIR_PROPERTIES, what="pair property", exc=TypeError)
+        cls.pair_properties = tuple(names)
+        if "requires" not in vars(cls):
+            cls.requires = tuple(names)
+        if not callable(getattr(cls, "apply", None)):
+            raise TypeError(f"{where}: no apply(self, c, h) (a @ti.func)")
+        if cls.coefficient_names and cls.coefficients is Term.coefficients:
+            raise TypeError(f"{where}: coefficient_names={cls.coefficient_names!r} but no coefficients(pair)")
+        old = _REGISTRY.get(cls.name)
+        if old is not None and (old.__module__, old.__qualname__) != (cls.__module__, cls.__qualname__):
+            raise TypeError(f"{where}: name={cls.name!r} is taken by {old.__module__}.{old.__qualname__}")
+        _REGISTRY[cls.name] = cls
+
+    def parity(self) -> tuple:
+        """:attr:`history_parity` for this instance's :attr:`history_size`."""
+        par = tuple(self.history_parity)
+        if self.history_size > len(par):
+            raise RuntimeError(f"{type(self).__name__}: history_size={self.history_size} but history_parity has "
+                               f"{len(par)} entries")
+        return par[:self.history_size]
 
     def coefficients(self, pair: PairProperties) -> Sequence[float]:
         """Per-pair coefficients (same order as :attr:`coefficient_names`) from mixed properties."""
@@ -101,15 +204,16 @@ class Term:
 
     def describe(self) -> dict:
         """A JSON-able description (class name and constructor options) for output files."""
-        d = {"type": type(self).__name__}
+        d = {"type": self.name}
         for k, v in vars(self).items():
-            if not k.startswith("_") and k not in ("table", "hoff") and isinstance(v, (int, float, str, bool)):
+            if not k.startswith("_") and k not in ("table", "hoff", "requires", "history_size", "pair_symmetric") \
+                    and isinstance(v, (int, float, str, bool)):
                 d[k] = v
         return d
 
     def __repr__(self):
         opts = ", ".join(f"{k}={v!r}" for k, v in self.describe().items() if k != "type")
-        return f"{type(self).__name__}({opts})"
+        return f"{self.name}({opts})"
 
 
 class ContactModel:
@@ -126,12 +230,20 @@ class ContactModel:
         coh = () if cohesion is None else (tuple(cohesion) if isinstance(cohesion, (tuple, list)) else (cohesion,))
         if normal is None:
             raise ValueError("ContactModel: a normal term is required")
-        for slot, term in given.items():
-            if term is not None and (not isinstance(term, Term) or term.slot != slot):
-                raise TypeError(f"ContactModel: {slot}={term!r} is not a {slot} term")
-        for term in coh:
-            if not isinstance(term, Term) or term.slot != "cohesion":
-                raise TypeError(f"ContactModel: cohesion={term!r} is not a cohesion term")
+        for slot, term in [*given.items(), *(("cohesion", t) for t in coh)]:
+            if term is None:
+                continue
+            if not isinstance(term, Term):
+                checks.fail("ContactModel", slot, term, None, f"must be a {slot} term (a models.Term); "
+                            f"registered: {sorted(registered_terms(slot))}", exc=TypeError)
+            if term.slot != slot:
+                checks.fail("ContactModel", slot, term, None, f"is a {term.slot} term; {slot} terms: "
+                            f"{sorted(registered_terms(slot))}", exc=TypeError)
+            extra = [k for k in term.requires if k not in term.pair_properties]
+            if extra:
+                raise TypeError(f"ContactModel: {term.name}.requires reads {extra}, which its class does not "
+                                f"declare in pair_properties {term.pair_properties}")
+            term.parity()
         # each model owns copies of its terms: a term object given to two models must not share the
         # history offset (hoff) or the coefficient table of one of them
         cp = lambda t: None if t is None else copy.copy(t)  # noqa: E731
@@ -179,15 +291,11 @@ class ContactModel:
         """Sign of each real of the contact history seen from the other side of a pair."""
         out = ()
         for t in self.terms:
-            par = tuple(int(v) for v in t.history_parity())
-            if len(par) != t.history_size:
-                raise RuntimeError(f"{type(t).__name__}.history_parity has {len(par)} entries, "
-                                   f"expected {t.history_size}")
-            out += par
+            out += t.parity()
         return out
 
     def required_properties(self) -> dict:
-        return {type(t).__name__: tuple(t.requires) for t in self.terms}
+        return {t.name: tuple(t.requires) for t in self.terms}
 
     def describe(self) -> dict:
         d = {"normal": self.normal.describe()}
@@ -217,8 +325,9 @@ class ContactModel:
                     bad = [k for k in t.requires
                            if pp.get(k) is None or (isinstance(pp.get(k), float) and math.isnan(pp.get(k)))]
                     if bad:
-                        missing.append(f"{type(t).__name__} needs {', '.join(bad)} for the pair "
-                                       f"({pp.a!r}, {pp.b!r})")
+                        why = [pp.undefined[k] for k in bad if k in getattr(pp, "undefined", {})]
+                        missing.append(f"{t.name} needs {', '.join(bad)} for the pair ({pp.a!r}, {pp.b!r})"
+                                       + "".join(f"\n    {w}" for w in why))
                         continue
                     row = t.coefficients(pp)
                     if len(row) != len(t.coefficient_names):
@@ -226,7 +335,7 @@ class ContactModel:
                     tab[a, b, :] = row
             tables.append(tab)
         if missing:
-            raise ValueError("contact model cannot be built; missing material properties:\n  - "
+            raise ValueError("contact model cannot be built; missing pair properties:\n  - "
                              + "\n  - ".join(dict.fromkeys(missing)))
         return tables
 

@@ -87,12 +87,17 @@ class NormalJKR(Term):
     rolling limits use |F_n + 2 F_pull-off|, which stays > 0 on the whole stable branch).
     ``reach`` = |δ_c| for the largest R* (a sphere against a wall: R* = radius_max).
     """
-    pair_symmetric = True
     slot = "normal"
-    requires = ("effective_modulus", "surface_energy")
-    coefficient_names = ("E_star", "gamma")
+    name = "NormalJKR"
+    pair_properties = ("effective_modulus", "surface_energy")
+    history_size = 1
+    history_parity = (1,)     # the bond flag (used with hysteretic=True; history_size is 0 otherwise)
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
     exponent = 1.5
+    coefficient_names = ("E_star", "gamma")
 
     def __init__(self, *, hysteretic: bool = False):
         self.hysteretic = bool(hysteretic)
@@ -187,12 +192,17 @@ class NormalDMT(Term):
     ``bond = 1`` while the attraction acts; ``fn_off += 4πγR*`` so the friction limits see the Hertz
     part. No history. ``reach = gap``.
     """
-    pair_symmetric = True
     slot = "normal"
-    requires = ("effective_modulus", "surface_energy")
-    coefficient_names = ("E_star", "gamma")
+    name = "NormalDMT"
+    pair_properties = ("effective_modulus", "surface_energy")
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
     exponent = 1.5
+    coefficient_names = ("E_star", "gamma")
 
     def __init__(self, *, gap: float = 0.0):
         if not (gap >= 0 and math.isfinite(gap)):
@@ -237,11 +247,16 @@ class CohesionConstantAdhesion(Term):
     Pair the term with a non-clipping damping (``DampingRestitution(clip=False)``) if the damping must
     not be clipped before the adhesion is added (the clip happens in the damping slot, before cohesion).
     """
-    pair_symmetric = True
     slot = "cohesion"
-    requires = ("surface_energy",)
-    coefficient_names = ("gamma",)
+    name = "CohesionConstantAdhesion"
+    pair_properties = ("surface_energy",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
+    coefficient_names = ("gamma",)
 
     def __init__(self, *, factor: float = 1.0):
         if not (factor >= 0 and math.isfinite(factor)):
@@ -278,8 +293,14 @@ class CohesionSJKR(Term):
     known through R*, and recovering it breaks bit-identical pair arithmetic). ``fn -= F``,
     ``fn_off += F``, ``bond = 1``. Not JKR: no pull-off at touch.
     """
-    pair_symmetric = True
     slot = "cohesion"
+    name = "CohesionSJKR"
+    pair_properties = ()
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
 
     def __init__(self, *, k_coh: float, area: str = "sjkr2"):

@@ -23,9 +23,15 @@ class DampingRestitution(Term):
     force may turn slightly attractive near separation, which also returns the input e exactly.
     For cohesive normal terms (JKR, DMT) the force is never clipped.
     """
-    pair_symmetric = True
     slot = "damping"
-    requires = ("restitution",)
+    name = "DampingRestitution"
+    pair_properties = ("restitution",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
+    cohesive = False
     coefficient_names = ("C",)
 
     def __init__(self, *, clip: bool = True):
@@ -34,7 +40,7 @@ class DampingRestitution(Term):
         self.normal_cohesive = False
 
     def _bind(self, normal):
-        self.exponent = float(getattr(normal, "exponent", 1.5))
+        self.exponent = float(normal.exponent)
         self.normal_cohesive = bool(normal.cohesive)
 
     def coefficients(self, pair):

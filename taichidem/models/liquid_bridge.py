@@ -41,12 +41,16 @@ class CohesionLiquidBridge(Term):
     (valid for size ratios up to 1:100; beyond, a bridge would be cut slightly early by the neighbour
     cut-off).
     """
-    pair_symmetric = True
     slot = "cohesion"
-    requires = ("surface_tension", "contact_angle", "liquid_volume")
-    coefficient_names = ("gamma_l", "theta", "V_b")
+    name = "CohesionLiquidBridge"
+    pair_properties = ("surface_tension", "contact_angle", "liquid_volume")
     history_size = 1
+    history_parity = (1,)     # the bridge flag
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
+    coefficient_names = ("gamma_l", "theta", "V_b")
 
     def __init__(self, *, wall_b_log: float = WALL_B_LOG):
         self.wall_b_log = float(wall_b_log)

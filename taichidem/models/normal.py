@@ -14,11 +14,17 @@ class NormalHertz(Term):
 
     Needs the pair property ``effective_modulus`` E* [Pa] (from the materials' E and ν).
     """
-    pair_symmetric = True
     slot = "normal"
-    requires = ("effective_modulus",)
-    coefficient_names = ("E_star",)
+    name = "NormalHertz"
+    pair_properties = ("effective_modulus",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
+    cohesive = False
     exponent = 1.5
+    coefficient_names = ("E_star",)
 
     def coefficients(self, pair):
         return (pair["effective_modulus"],)
@@ -38,11 +44,17 @@ class NormalHertz(Term):
 @ti.data_oriented
 class NormalHooke(Term):
     """Linear spring ``F_n = k δ`` [N] (seed 003, GranOO), with k the pair property ``stiffness`` [N/m]."""
-    pair_symmetric = True
     slot = "normal"
-    requires = ("stiffness",)
-    coefficient_names = ("k",)
+    name = "NormalHooke"
+    pair_properties = ("stiffness",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
+    cohesive = False
     exponent = 1.0
+    coefficient_names = ("k",)
 
     def coefficients(self, pair):
         return (pair["stiffness"],)

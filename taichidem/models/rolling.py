@@ -67,10 +67,15 @@ class RollingConstantTorque(Term):
     force. Pair property: ``rolling_friction`` μ_r [-].
     """
     slot = "rolling"
-    requires = ("rolling_friction",)
-    coefficient_names = ("mu_r",)
-    needs_rotation = True
+    name = "RollingConstantTorque"
+    pair_properties = ("rolling_friction",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = False    # the instance says True for convention="liggghts"
     applies_torque = True
+    needs_rotation = True
+    cohesive = False
+    coefficient_names = ("mu_r",)
     CONVENTIONS = ("edem", "liggghts")
 
     def __init__(self, *, convention: str = "edem", share_wall: float = 0.5, share_pair: float = 0.25):
@@ -89,7 +94,7 @@ class RollingConstantTorque(Term):
     def _bind(self, normal):
         """Take the force exponent p of the ``normal`` term (F ∝ δ^p, ``exponent``; Hertz 1.5, Hooke 1):
         the ``liggghts`` convention's elastic normal force is ``kn δ / p``."""
-        self._exponent = float(getattr(normal, "exponent", 1.5))
+        self._exponent = float(normal.exponent)
 
     def describe(self) -> dict:
         d = super().describe()
@@ -153,15 +158,15 @@ class RollingEPSD(Term):
     so the torque on j is exactly −M on i and a pair is evaluated once (engine pair buffer).
     """
     slot = "rolling"
-    requires = ("rolling_friction",)
-    coefficient_names = ("mu_r",)
+    name = "RollingEPSD"
+    pair_properties = ("rolling_friction",)
     history_size = 3
-    needs_rotation = True
-    applies_torque = True
+    history_parity = (-1, -1, -1)     # the spring torque on i is minus the one on j
     pair_symmetric = True
-
-    def history_parity(self):
-        return (-1, -1, -1)        # the spring torque on i is minus the one on j
+    applies_torque = True
+    needs_rotation = True
+    cohesive = False
+    coefficient_names = ("mu_r",)
 
     def __init__(self, *, damping_ratio: float = 0.3):
         if not (damping_ratio >= 0 and math.isfinite(damping_ratio)):

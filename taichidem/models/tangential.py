@@ -49,12 +49,16 @@ class TangentialMindlin(Term):
     steady gross sliding; they differ while the dashpot force is comparable to the limit (onset of
     sliding, impacts) and in the spring left after sliding (``tests/test_conventions.py``).
     """
-    pair_symmetric = True
     slot = "tangential"
-    requires = ("effective_shear_modulus", "friction", "restitution")
-    coefficient_names = ("G_star", "mu", "C_t")
+    name = "TangentialMindlin"
+    pair_properties = ("effective_shear_modulus", "friction", "restitution")
     history_size = 3
+    history_parity = (-1, -1, -1)     # the tangential displacement flips with the side
+    pair_symmetric = True
+    applies_torque = False
     needs_rotation = True
+    cohesive = False
+    coefficient_names = ("G_star", "mu", "C_t")
     SLIDING = ("edem", "liggghts", "lammps")
 
     def __init__(self, *, damping: bool = True, sliding: str = "edem"):
@@ -62,9 +66,6 @@ class TangentialMindlin(Term):
             raise ValueError(f"TangentialMindlin: sliding={sliding!r}; choose one of {self.SLIDING}")
         self.damping = bool(damping)
         self.sliding = str(sliding)
-
-    def history_parity(self):
-        return (-1, -1, -1)        # the tangential displacement flips with the side
 
     def coefficients(self, pair):
         ct = -2.0 * math.sqrt(5.0 / 6.0) * beta(pair["restitution"]) if self.damping else 0.0
@@ -121,11 +122,16 @@ class TangentialMindlin(Term):
 class TangentialRegularizedCoulomb(Term):
     """History-free regularised Coulomb friction (seed 003, GranOO):
     ``F_t = -μ tanh(|v_t| / v_reg) |F_n + F_off| v_t/|v_t|`` [N]. ``v_reg`` [m/s] sets the regularisation."""
-    pair_symmetric = True
     slot = "tangential"
-    requires = ("friction",)
-    coefficient_names = ("mu",)
+    name = "TangentialRegularizedCoulomb"
+    pair_properties = ("friction",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
     needs_rotation = True
+    cohesive = False
+    coefficient_names = ("mu",)
 
     def __init__(self, *, v_reg: float = 1e-4):
         if not (v_reg > 0 and math.isfinite(v_reg)):

@@ -34,10 +34,14 @@ class TwistingSDS(Term):
     ``friction`` or ``twisting_friction``.
     """
     slot = "twisting"
+    name = "TwistingSDS"
+    pair_properties = ("effective_shear_modulus", "friction", "twisting_friction")
     history_size = 1
-    needs_rotation = True
+    history_parity = (1,)     # θ_T is the same seen from both sides
+    pair_symmetric = True     # the torque along n flips with n
     applies_torque = True
-    pair_symmetric = True          # θ_T symmetric (parity +1), the torque along n flips with n
+    needs_rotation = True
+    cohesive = False
     coefficient_names = ("G_star", "kappa")
 
     def __init__(self, *, limit: str = "marshall", damping_ratio: float = 0.3):
