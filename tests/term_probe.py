@@ -64,3 +64,64 @@ class TermProbe:
     @property
     def history(self):
         return np.asarray(self.hist.to_numpy()).reshape(-1)
+
+
+#: Columns of a :class:`BatchProbe` input row (floats) and output row.
+BATCH_IN = ("nx", "ny", "nz", "delta", "Rs", "ms", "Ri", "vn", "vtx", "vty", "vtz", "wix", "wiy", "wiz",
+            "wrx", "wry", "wrz", "Ii", "dt")
+BATCH_OUT = ("fn", "kn", "fn_off", "a", "touch", "bond", "ftx", "fty", "ftz", "tqx", "tqy", "tqz")
+
+
+@ti.data_oriented
+class BatchProbe:
+    """Evaluate a ContactModel on K hand-made contact records at once, each keeping its own history
+    between calls: one compiled kernel per model, however many records and steps.
+
+    ``step(rows, ints)``: ``rows`` (K, len(BATCH_IN)) floats, ``ints`` (K, 3) = (mi, mj, is_wall); returns
+    (K, len(BATCH_OUT)) outputs; ``history`` is the (K, H) history after the call."""
+
+    def __init__(self, model, scene, K: int):
+        self.model = model
+        self.real = runtime.real()
+        self.C = contact_type(self.real)
+        self.tables = model._tables(scene.pair_properties())
+        n = len(scene.materials)
+        for t, tab in zip(model.terms, self.tables):
+            t._allocate(n, self.real, tab)
+        self.K = K
+        self.H = max(1, model.history_size)
+        self.hist = ti.Vector.field(self.H, self.real, K)
+        self.inp = ti.field(self.real, (K, len(BATCH_IN)))
+        self.iin = ti.field(ti.i32, (K, 3))
+        self.out = ti.field(self.real, (K, len(BATCH_OUT)))
+
+    def reach(self, radius_max):
+        return self.model.reach(self.tables, radius_max)
+
+    @ti.kernel
+    def _k(self):
+        for k in range(self.K):
+            q = ti.Vector([self.inp[k, j] for j in ti.static(range(len(BATCH_IN)))])
+            zero = ti.Vector([0.0, 0.0, 0.0])
+            c = self.C(n=ti.Vector([q[0], q[1], q[2]]), delta=q[3], Rs=q[4], ms=q[5], Ri=q[6], vn=q[7],
+                       vt=ti.Vector([q[8], q[9], q[10]]), wi=ti.Vector([q[11], q[12], q[13]]),
+                       wrel=ti.Vector([q[14], q[15], q[16]]), Ii=q[17], dt=q[18], mi=self.iin[k, 0],
+                       mj=self.iin[k, 1], is_wall=self.iin[k, 2], fn=0.0, kn=0.0, fn_off=0.0, a=0.0, touch=0,
+                       ft=zero, torque=zero, bond=0)
+            c, h = self.model.evaluate(c, self.hist[k])
+            self.hist[k] = h
+            o = ti.Vector([c.fn, c.kn, c.fn_off, c.a, ti.cast(c.touch, self.real), ti.cast(c.bond, self.real),
+                           c.ft[0], c.ft[1], c.ft[2], c.torque[0], c.torque[1], c.torque[2]])
+            for j in ti.static(range(len(BATCH_OUT))):
+                self.out[k, j] = o[j]
+
+    def step(self, rows, ints):
+        dt = np.float64 if self.real == ti.f64 else np.float32
+        self.inp.from_numpy(np.ascontiguousarray(rows, dtype=dt))
+        self.iin.from_numpy(np.ascontiguousarray(ints, dtype=np.int32))
+        self._k()
+        return self.out.to_numpy().astype(np.float64)
+
+    @property
+    def history(self):
+        return self.hist.to_numpy().astype(np.float64).reshape(self.K, self.H)

@@ -173,6 +173,13 @@ class Term:
             raise TypeError(f"{where}: name={cls.name!r} is taken by {old.__module__}.{old.__qualname__}")
         _REGISTRY[cls.name] = cls
 
+    @classmethod
+    def examples(cls) -> tuple:
+        """Instances that ``tests/test_term_conformance.py`` checks: one per option that changes a
+        declaration or a code path. Default ``(cls(),)``; a term whose constructor needs arguments, or
+        whose options change ``pair_symmetric`` or the history, overrides it."""
+        return (cls(),)
+
     def parity(self) -> tuple:
         """:attr:`history_parity` for this instance's :attr:`history_size`."""
         par = tuple(self.history_parity)

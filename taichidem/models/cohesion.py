@@ -104,6 +104,10 @@ class NormalJKR(Term):
         self.history_size = 1 if self.hysteretic else 0
         self._tol = 1e-15
 
+    @classmethod
+    def examples(cls):
+        return (cls(), cls(hysteretic=True))
+
     def _allocate(self, n_mat, real, table):
         self._tol = 1e-15 if real == ti.f64 else 1e-7
         super()._allocate(n_mat, real, table)
@@ -310,6 +314,10 @@ class CohesionSJKR(Term):
             raise ValueError(f"CohesionSJKR: area={area!r} must be 'sjkr2' or 'hertz'")
         self.k_coh = float(k_coh)
         self.area = area
+
+    @classmethod
+    def examples(cls):
+        return (cls(k_coh=2e5),)
 
     @ti.func
     def apply(self, c, h):

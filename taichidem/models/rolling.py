@@ -91,6 +91,10 @@ class RollingConstantTorque(Term):
         self.pair_symmetric = self.convention == "liggghts"
         self._exponent = 1.5
 
+    @classmethod
+    def examples(cls):
+        return (cls(), cls(convention="liggghts"))
+
     def _bind(self, normal):
         """Take the force exponent p of the ``normal`` term (F ∝ δ^p, ``exponent``; Hertz 1.5, Hooke 1):
         the ``liggghts`` convention's elastic normal force is ``kn δ / p``."""

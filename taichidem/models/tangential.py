@@ -67,6 +67,10 @@ class TangentialMindlin(Term):
         self.damping = bool(damping)
         self.sliding = str(sliding)
 
+    @classmethod
+    def examples(cls):
+        return (cls(),)
+
     def coefficients(self, pair):
         ct = -2.0 * math.sqrt(5.0 / 6.0) * beta(pair["restitution"]) if self.damping else 0.0
         return (pair["effective_shear_modulus"], pair["friction"], ct)
