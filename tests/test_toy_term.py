@@ -20,9 +20,7 @@ from term_probe import TermProbe
 # --- the how-to's example (ARCHITECTURE.md) -------------------------------------------------------------
 @ti.data_oriented
 class ToyAdhesion(Term):
-    """Adhesion that remembers the deepest overlap of the contact: an attraction ``F = k_a δ_max`` [N]
-    while the normal term reports a contact, with ``k_a`` [N/m] the pair property ``toy_adhesion`` and
-    ``δ_max`` [m] the largest overlap since the contact began (1 history real, cleared when it ends)."""
+    """Attraction F = k_a δ_max [N] while touching; k_a [N/m] the pair property toy_adhesion."""
     slot = "cohesion"
     name = "ToyAdhesion"
     pair_properties = (PairProperty("toy_adhesion", "N/m", "no mixing rule: 0 unless set_pair gives it",
@@ -75,6 +73,12 @@ STUDY = {
               "volume_fraction": 0.2, "material": "steel", "gravity": [0.0, 0.0, -9.81]},
     "run": {"steps": 5},
 }
+
+
+def test_the_howto_example_is_this_class():
+    import inspect
+    doc = open(os.path.join(os.path.dirname(__file__), "..", "ARCHITECTURE.md"), encoding="utf-8").read()
+    assert inspect.getsource(ToyAdhesion) in doc
 
 
 def test_registered_by_name():
