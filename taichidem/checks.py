@@ -9,7 +9,7 @@ for example ``Material 'steel': density=-1.0 [kg/m^3] must be > 0`` or
 names the thing being built (``"Material 'steel'"``, ``"WallCylinder"``, ``"Scene.add_particles"``),
 ``field`` the argument, ``unit`` its SI unit (``"-"`` for a dimensionless number, ``"count"`` for an
 integer count). Numbers that fail raise ``ValueError`` (``TypeError`` when the value is not a number at
-all); unknown names raise ``KeyError`` or ``ValueError`` as the caller asks, with a "did you mean"
+all: :class:`ArgumentTypeError`, which is both); unknown names raise ``KeyError`` or ``ValueError`` as the caller asks, with a "did you mean"
 suggestion when a known name is close.
 
 The checks run on the host before any kernel is compiled. Each returns the checked value converted to
@@ -26,8 +26,13 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["message", "fail", "suggest", "number", "integer", "vector", "array", "choice", "name",
+__all__ = ["ArgumentTypeError", "message", "fail", "suggest", "number", "integer", "vector", "array", "choice", "name",
            "booleans", "deprecated_alias"]
+
+
+class ArgumentTypeError(TypeError, ValueError):
+    """A value of the wrong kind (not a number, not an integer): both a ``TypeError`` and a
+    ``ValueError``, so callers that catch either see it."""
 
 
 def _show(value) -> str:
@@ -57,6 +62,7 @@ def suggest(value, options: Iterable[str]) -> str:
 
 
 def _bounds_text(lo, hi, lo_open, hi_open) -> str:
+    lo, hi = (b if b is None or not isinstance(b, float) or not b.is_integer() else int(b) for b in (lo, hi))
     if lo is not None and hi is not None:
         return f"must lie in {'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
     if lo is not None:
@@ -73,11 +79,11 @@ def number(obj: str, field: str, value, unit: str, *, lo=None, hi=None, lo_open:
             return None
         fail(obj, field, value, unit, "is required")
     if isinstance(value, bool):
-        fail(obj, field, value, unit, "must be a number, not a boolean", exc=TypeError)
+        fail(obj, field, value, unit, "must be a number, not a boolean", exc=ArgumentTypeError)
     try:
         v = float(value)
     except (TypeError, ValueError):
-        fail(obj, field, value, unit, "must be a number", exc=TypeError)
+        fail(obj, field, value, unit, "must be a number", exc=ArgumentTypeError)
     if math.isnan(v) or (math.isinf(v) and not allow_inf):
         b = "" if lo is None and hi is None else _bounds_text(lo, hi, lo_open, hi_open)
         fail(obj, field, v, unit, "must be finite" + (" and " + (b[8:] if b.startswith("must be ") else b[5:])
@@ -88,12 +94,10 @@ def number(obj: str, field: str, value, unit: str, *, lo=None, hi=None, lo_open:
 
 
 def integer(obj: str, field: str, value, *, lo=None, hi=None, unit: str = "count") -> int:
-    """``value`` as an int (a bool or a float with a fraction is refused) in ``[lo, hi]``."""
+    """``value`` as an int in ``[lo, hi]`` (a bool or a float is refused)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, (float, np.floating)) and float(value).is_integer():
-            value = int(value)
-        else:
-            fail(obj, field, value, unit, "must be an integer" + ("" if lo is None else f" >= {lo}"), exc=TypeError)
+        fail(obj, field, value, unit, "must be an integer" + ("" if lo is None else f" >= {lo}"),
+             exc=ArgumentTypeError)
     v = int(value)
     if (lo is not None and v < lo) or (hi is not None and v > hi):
         fail(obj, field, v, unit, _bounds_text(lo, hi, False, False))

@@ -6,9 +6,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import checks
 from .materials import Material, check_pair_override, mix
 
 __all__ = ["Scene", "WallEntry"]
+
+
+def _mesh_units():
+    from .geometry.mesh import UNITS
+    return UNITS
 
 
 @dataclass
@@ -32,20 +38,19 @@ class Scene:
     """
 
     def __init__(self, *, bounds, periodic=(False, False, False), gravity=(0.0, 0.0, -9.81)):
-        lo, hi = (np.asarray(b, dtype=float).reshape(3) for b in bounds)
-        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-            raise ValueError(f"Scene: bounds={bounds!r} [m] must be finite")
+        try:
+            nb = len(bounds)
+        except TypeError:
+            nb = -1
+        if nb != 2:
+            checks.fail("Scene", "bounds", bounds, "m", "must be (lo, hi), two 3-vectors")
+        lo = checks.vector("Scene", "bounds lo", bounds[0], "m")
+        hi = checks.vector("Scene", "bounds hi", bounds[1], "m")
         if np.any(hi <= lo):
-            raise ValueError(f"Scene: bounds hi={hi.tolist()} must exceed lo={lo.tolist()} [m] on every axis")
+            raise ValueError(f"Scene: bounds hi={hi.tolist()} [m] must exceed lo={lo.tolist()} on every axis")
         self.lo, self.hi = lo, hi
-        per = tuple(bool(p) for p in periodic)
-        if len(per) != 3:
-            raise ValueError(f"Scene: periodic={periodic!r} must be three booleans")
-        self.periodic = per
-        g = np.asarray(gravity, dtype=float).reshape(-1)
-        if g.shape != (3,) or not np.all(np.isfinite(g)):
-            raise ValueError(f"Scene: gravity={gravity!r} must be three finite numbers [m/s^2]")
-        self.gravity = g
+        self.periodic = checks.booleans("Scene", "periodic", periodic)
+        self.gravity = checks.vector("Scene", "gravity", gravity, "m/s^2")
         self.materials: list[Material] = []
         self._pos, self._rad, self._vel, self._omg, self._mat, self._fixed = [], [], [], [], [], []
         self.walls: list[WallEntry] = []
@@ -55,7 +60,7 @@ class Scene:
     # materials -----------------------------------------------------------------------------------
     def _material_index(self, material: Material) -> int:
         if not isinstance(material, Material):
-            raise TypeError(f"Scene: material={material!r} must be a taichidem.Material")
+            checks.fail("Scene", "material", material, None, "must be a taichidem.Material", exc=TypeError)
         for k, m in enumerate(self.materials):
             if m.name == material.name:
                 if m != material:
@@ -95,19 +100,19 @@ class Scene:
     # particles -----------------------------------------------------------------------------------
     def add_particles(self, *, positions, radii, material: Material, velocities=None,
                       angular_velocities=None, fixed: bool = False) -> np.ndarray:
-        """Add spheres. ``positions`` (N,3) [m], ``radii`` (N,) or scalar [m], ``velocities`` (N,3) [m/s],
-        ``angular_velocities`` (N,3) [rad/s]. ``fixed=True`` makes them immobile (e.g. a rough
+        """Add spheres. ``positions`` (N,3) [m], ``radii`` (N,) or scalar [m], ``velocities`` (N,3) or one
+        (3,) for all [m/s], ``angular_velocities`` (N,3) or (3,) [rad/s]. ``fixed=True`` makes them immobile (e.g. a rough
         substrate). Returns the indices of the new particles in the scene."""
-        x = np.asarray(positions, dtype=float)
-        if x.ndim != 2 or x.shape[1] != 3:
-            raise ValueError(f"Scene.add_particles: positions must have shape (N, 3) [m], got {x.shape}")
+        o = "Scene.add_particles"
+        x = checks.array(o, "positions", positions, "m", shape=(None, 3))
         n = len(x)
-        r = np.broadcast_to(np.asarray(radii, dtype=float), (n,)).copy()
-        if not np.all(np.isfinite(x)):
-            raise ValueError("Scene.add_particles: positions [m] must be finite")
-        if np.any(~np.isfinite(r)) or np.any(r <= 0):
-            bad = r[~(np.isfinite(r) & (r > 0))][0]
-            raise ValueError(f"Scene.add_particles: radii must be finite and > 0 [m], got {bad}")
+        r = np.asarray(radii, dtype=float) if np.ndim(radii) else np.full(n, float(radii))
+        r = checks.array(o, "radii", r, "m", shape=(n,), finite=False,
+                         why=f"one per position, or one number for all; {n} positions")
+        bad = ~(np.isfinite(r) & (r > 0))
+        if bad.any():
+            k = int(np.nonzero(bad)[0][0])
+            checks.fail(o, f"radii[{k}]", float(r[k]), "m", "must be finite and > 0")
         for ax in range(3):
             if not self.periodic[ax]:
                 out = (x[:, ax] < self.lo[ax]) | (x[:, ax] > self.hi[ax])
@@ -115,10 +120,15 @@ class Scene:
                     k = int(np.nonzero(out)[0][0])
                     raise ValueError(f"Scene.add_particles: particle {k} position[{ax}]={x[k, ax]} [m] lies "
                                      f"outside the bounds [{self.lo[ax]}, {self.hi[ax]}]")
-        v = np.zeros((n, 3)) if velocities is None else np.asarray(velocities, float).reshape(n, 3)
-        w = np.zeros((n, 3)) if angular_velocities is None else np.asarray(angular_velocities, float).reshape(n, 3)
-        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
-            raise ValueError("Scene.add_particles: velocities [m/s] and angular_velocities [rad/s] must be finite")
+        why = f"one 3-vector per position, or one for all; {n} positions"
+        if velocities is not None and np.shape(velocities) == (3,):
+            velocities = np.tile(np.asarray(velocities, float), (n, 1))
+        if angular_velocities is not None and np.shape(angular_velocities) == (3,):
+            angular_velocities = np.tile(np.asarray(angular_velocities, float), (n, 1))
+        v = np.zeros((n, 3)) if velocities is None else checks.array(o, "velocities", velocities, "m/s",
+                                                                     shape=(n, 3), why=why)
+        w = np.zeros((n, 3)) if angular_velocities is None else checks.array(
+            o, "angular_velocities", angular_velocities, "rad/s", shape=(n, 3), why=why)
         mi = self._material_index(material)
         start = self.n_particles
         self._pos.append(x.copy()); self._rad.append(r); self._vel.append(v.copy()); self._omg.append(w.copy())
@@ -142,16 +152,38 @@ class Scene:
         ``material``, optionally moving with a prescribed ``motion`` (``geometry.Motion*``)."""
         from .geometry.walls import Wall
         if not isinstance(wall, Wall):
-            raise TypeError(f"Scene.add_wall: {wall!r} is not a taichidem wall")
+            checks.fail("Scene.add_wall", "wall", wall, None, "must be a taichidem wall (geometry.WallPlane, "
+                        "WallBox, WallCylinder or WallMesh)", exc=TypeError)
         if motion is not None and not hasattr(motion, "pose"):
-            raise TypeError(f"Scene.add_wall: motion={motion!r} has no pose(time) method")
+            checks.fail("Scene.add_wall", "motion", motion, None, "must have a pose(time) method "
+                        "(geometry.Motion*)", exc=TypeError)
         self._material_index(material)
+        if getattr(wall, "kind", "") == "mesh":
+            self._check_mesh_extent(wall)
         nm = name or f"{type(wall).__name__.lower()}{len(self.walls)}"
         if any(w.name == nm for w in self.walls):
             raise ValueError(f"Scene.add_wall: a wall named {nm!r} exists already")
         entry = WallEntry(wall, material, motion, nm)
         self.walls.append(entry)
         return entry
+
+    #: a mesh larger than this many times the domain's largest side, or smaller than this fraction of
+    #: it, draws a units warning (an STL in mm read as m is 1000x too large, one in m read as mm 1000x
+    #: too small)
+    MESH_EXTENT_LARGE = 50.0
+    MESH_EXTENT_SMALL = 1.0 / 500.0
+
+    def _check_mesh_extent(self, wall) -> None:
+        import warnings
+        ext = float(np.ptp(wall.vertices, axis=0).max())
+        dom = float((self.hi - self.lo).max())
+        ratio = ext / dom
+        if ratio > self.MESH_EXTENT_LARGE or ratio < self.MESH_EXTENT_SMALL:
+            how = (f"read with units={wall.units!r}" if getattr(wall, "units", None)
+                   else "given in metres")
+            warnings.warn(f"Scene.add_wall: mesh {getattr(wall, 'name', '')!r} extent={ext:.4g} [m] is {ratio:.3g} "
+                          f"times the domain's largest side ({dom:.4g} m); it was {how}: check the units "
+                          f"(WallMesh.from_stl(units=...): one of {sorted(_mesh_units())})", UserWarning, stacklevel=3)
 
     def describe(self) -> dict:
         return {"bounds": [self.lo.tolist(), self.hi.tolist()], "periodic": list(self.periodic),

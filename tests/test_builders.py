@@ -178,7 +178,7 @@ def test_stl_requires_units(tmp_path):
     m = plate_mesh(length=1e-3, width=1e-3, thickness=1e-4)
     with pytest.raises(TypeError):
         export_stl(m, tmp_path / "a.stl")  # units is required (STL has none)
-    with pytest.raises(ValueError, match=r"export_stl: units must be one of .*'cm'"):
+    with pytest.raises(ValueError, match=r"export_stl: units=.* must be one of .*'cm'"):
         export_stl(m, tmp_path / "a.stl", units="cm")
 
 
@@ -254,24 +254,24 @@ def test_rough_substrate_seeded():
 @pytest.mark.parametrize(
     "make,match",
     [
-        (lambda: blade_mesh(thickness=-1e-3, height=1e-3, width=1e-3), r"blade_mesh: thickness must be > 0, got -0\.001 m"),
-        (lambda: blade_mesh(thickness=1e-3, height=math.nan, width=1e-3), r"blade_mesh: height must be finite, got nan m"),
-        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_angle=2.0), r"blade_mesh: edge_angle must be in .* rad"),
-        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_angle=0.5), r"blade_mesh: edge_angle .* bevel rise .* m"),
-        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_radius=6e-4), r"blade_mesh: edge_radius 0\.0006 m is too large"),
-        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_radius=-1.0), r"blade_mesh: edge_radius must be >= 0"),
-        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, bevel="front"), r"blade_mesh: bevel"),
-        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_segments=0), r"blade_mesh: edge_segments must be >= 1"),
-        (lambda: roller_mesh(diameter=0.0, length=1e-3), r"roller_mesh: diameter must be > 0, got 0\.0 m"),
-        (lambda: roller_mesh(diameter=1e-3, length=1e-3, segments=2), r"roller_mesh: segments must be >= 3"),
-        (lambda: roller_mesh(diameter=1e-3, length=1e-3, segments=8.0), r"roller_mesh: segments must be an integer"),
-        (lambda: plate_mesh(length=1e-3, width=-1.0, thickness=1e-4), r"plate_mesh: width must be > 0, got -1\.0 m"),
-        (lambda: feed_box_mesh(length=1e-3, width=1e-3, depth=1e-3, wall_thickness=0), r"feed_box_mesh: wall_thickness must be > 0, got 0\.0 m"),
-        (lambda: stepped_bed_mesh(plate_length=1e-3, width=1e-3, step_height=math.inf, heap_length=1e-3), r"stepped_bed_mesh: step_height must be finite, got inf m"),
-        (lambda: rough_substrate(length=1e-3, width=1e-3, sphere_diameter=-3e-5), r"rough_substrate: sphere_diameter must be > 0, got -3e-05 m"),
-        (lambda: rough_substrate(length=1e-3, width=1e-5, sphere_diameter=3e-5), r"rough_substrate: width must be >= sphere_diameter"),
-        (lambda: rough_substrate(length=1e-3, width=1e-3, sphere_diameter=3e-5, pattern="hex"), r"rough_substrate: pattern"),
-        (lambda: export_stl("not a mesh", "x.stl", units="mm"), r"export_stl: mesh must be a trimesh.Trimesh"),
+        (lambda: blade_mesh(thickness=-1e-3, height=1e-3, width=1e-3), r"blade_mesh:\ thickness=\-0\.001\ \[m\]\ must\ be\ >\ 0"),
+        (lambda: blade_mesh(thickness=1e-3, height=math.nan, width=1e-3), r"blade_mesh:\ height=nan\ \[m\]\ must\ be\ finite\ and\ >\ 0"),
+        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_angle=2.0), r"blade_mesh:\ edge_angle=2\.0\ \[rad\]\ must\ lie\ in\ \(0,\ pi/2\]"),
+        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_angle=0.5), r"blade_mesh:\ edge_angle=0\.5\ \[rad\]\ gives\ a\ bevel\ rise\ 0\.001830487721712452\ m\ >=\ height\ 0\.001\ m;\ must\ be\ smaller"),
+        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_radius=6e-4), r"blade_mesh:\ edge_radius=0\.0006\ \[m\]\ is\ too\ large\ for\ the\ blade\ profile"),
+        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_radius=-1.0), r"blade_mesh:\ edge_radius=\-1\.0\ \[m\]\ must\ be\ >=\ 0"),
+        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, bevel="front"), r"blade_mesh:\ bevel='front'\ must\ be\ 'trailing'\ or\ 'leading'"),
+        (lambda: blade_mesh(thickness=1e-3, height=1e-3, width=1e-3, edge_segments=0), r"blade_mesh:\ edge_segments=0\ \[count\]\ must\ be\ >=\ 1"),
+        (lambda: roller_mesh(diameter=0.0, length=1e-3), r"roller_mesh:\ diameter=0\.0\ \[m\]\ must\ be\ >\ 0"),
+        (lambda: roller_mesh(diameter=1e-3, length=1e-3, segments=2), r"roller_mesh:\ segments=2\ \[count\]\ must\ be\ >=\ 3"),
+        (lambda: roller_mesh(diameter=1e-3, length=1e-3, segments=8.0), r"roller_mesh:\ segments=8\.0\ \[count\]\ must\ be\ an\ integer\ >=\ 3"),
+        (lambda: plate_mesh(length=1e-3, width=-1.0, thickness=1e-4), r"plate_mesh:\ width=\-1\.0\ \[m\]\ must\ be\ >\ 0"),
+        (lambda: feed_box_mesh(length=1e-3, width=1e-3, depth=1e-3, wall_thickness=0), r"feed_box_mesh:\ wall_thickness=0\.0\ \[m\]\ must\ be\ >\ 0"),
+        (lambda: stepped_bed_mesh(plate_length=1e-3, width=1e-3, step_height=math.inf, heap_length=1e-3), r"stepped_bed_mesh:\ step_height=inf\ \[m\]\ must\ be\ finite\ and\ >\ 0"),
+        (lambda: rough_substrate(length=1e-3, width=1e-3, sphere_diameter=-3e-5), r"rough_substrate:\ sphere_diameter=\-3e\-05\ \[m\]\ must\ be\ >\ 0"),
+        (lambda: rough_substrate(length=1e-3, width=1e-5, sphere_diameter=3e-5), r"rough_substrate:\ width=1e\-05\ \[m\]\ must\ be\ >=\ sphere_diameter\ \(3e\-05\ m\)"),
+        (lambda: rough_substrate(length=1e-3, width=1e-3, sphere_diameter=3e-5, pattern="hex"), r"rough_substrate:\ pattern='hex'\ must\ be\ 'regular'\ or\ 'random'"),
+        (lambda: export_stl("not a mesh", "x.stl", units="mm"), r"export_stl:\ mesh='not\ a\ mesh'\ must\ be\ a\ trimesh\.Trimesh"),
     ],
 )
 def test_invalid_inputs(make, match):

@@ -19,6 +19,8 @@ import math
 import os
 
 import numpy as np
+
+from .. import checks
 import trimesh
 
 __all__ = [
@@ -40,28 +42,15 @@ STL_UNITS = {"m": 1.0, "mm": 1e3, "um": 1e6}
 # validation
 # ----------------------------------------------------------------------------
 def _num(owner: str, field: str, value, unit: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}: {field} must be a number [{unit}], got {value!r}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{owner}: {field} must be finite, got {x!r} {unit}")
-    return x
+    return checks.number(owner, field, value, unit)
 
 
 def _pos(owner: str, field: str, value, unit: str = "m") -> float:
-    x = _num(owner, field, value, unit)
-    if x <= 0.0:
-        raise ValueError(f"{owner}: {field} must be > 0, got {x!r} {unit}")
-    return x
+    return checks.number(owner, field, value, unit, lo=0.0, lo_open=True)
 
 
 def _count(owner: str, field: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{owner}: {field} must be an integer >= {minimum} (count), got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{owner}: {field} must be >= {minimum} (count), got {value!r}")
-    return int(value)
+    return checks.integer(owner, field, value, lo=minimum)
 
 
 # ----------------------------------------------------------------------------
@@ -166,8 +155,8 @@ def _round_corners(poly: np.ndarray, corners: list[int], radius: float, segments
     for k in range(m):
         e = np.linalg.norm(poly[(k + 1) % m] - poly[k])
         if cut[k] + cut[(k + 1) % m] > e * (1.0 + 1e-12):
-            raise ValueError(f"{owner}: edge_radius {radius!r} m is too large for the blade profile "
-                             f"(an edge of length {e!r} m would need {cut[k] + cut[(k + 1) % m]!r} m)")
+            checks.fail(owner, "edge_radius", radius, "m", f"is too large for the blade profile: an edge of length "
+                        f"{float(e):.6g} m would need {float(cut[k] + cut[(k + 1) % m]):.6g} m; must be smaller")
     for k in range(m):
         p = poly[k]
         if cut[k] == 0.0:
@@ -230,16 +219,16 @@ def blade_mesh(*, thickness: float, height: float, width: float, edge_angle: flo
     w = _pos(owner, "width", width)
     ang = _num(owner, "edge_angle", edge_angle, "rad")
     if not (0.0 < ang <= math.pi / 2 + 1e-12):
-        raise ValueError(f"{owner}: edge_angle must be in (0, pi/2] rad, got {ang!r} rad")
+        checks.fail(owner, 'edge_angle', ang, 'rad', 'must lie in (0, pi/2]')
     if bevel not in ("trailing", "leading"):
-        raise ValueError(f"{owner}: bevel must be 'trailing' or 'leading', got {bevel!r}")
+        checks.fail(owner, 'bevel', bevel, None, "must be 'trailing' or 'leading'")
     r = _num(owner, "edge_radius", edge_radius, "m")
     if r < 0.0:
-        raise ValueError(f"{owner}: edge_radius must be >= 0, got {r!r} m")
+        checks.fail(owner, 'edge_radius', r, 'm', 'must be >= 0')
     nseg = _count(owner, "edge_segments", edge_segments, 1)
     rise = 0.0 if abs(ang - math.pi / 2) <= 1e-12 else th / math.tan(ang)
     if rise >= h:
-        raise ValueError(f"{owner}: edge_angle {ang!r} rad gives a bevel rise {rise!r} m >= height {h!r} m")
+        checks.fail(owner, "edge_angle", ang, "rad", f"gives a bevel rise {rise!r} m >= height {h!r} m; must be smaller")
     # CCW in (x, z): edge, top front, top back, heel
     prof = np.array([[0.0, 0.0], [0.0, h], [-th, h], [-th, rise]])
     if r > 0.0:
@@ -406,16 +395,16 @@ def rough_substrate(*, length: float, width: float, sphere_diameter: float, patt
     z0 = _num(owner, "z", z, "m")
     r = 0.5 * d
     if ln < d:
-        raise ValueError(f"{owner}: length must be >= sphere_diameter ({d!r} m), got {ln!r} m")
+        checks.fail(owner, 'length', ln, 'm', f"must be >= sphere_diameter ({d!r} m)")
     if w < d:
-        raise ValueError(f"{owner}: width must be >= sphere_diameter ({d!r} m), got {w!r} m")
+        checks.fail(owner, 'width', w, 'm', f"must be >= sphere_diameter ({d!r} m)")
     if pattern == "regular":
         xy = _hex_lattice(ln, w, d, periodic_y)
     elif pattern == "random":
         gs = d / 8.0 if grid_step is None else _pos(owner, "grid_step", grid_step)
         xy = _rsa(ln, w, d, periodic_y, np.random.default_rng(seed), gs)
     else:
-        raise ValueError(f"{owner}: pattern must be 'regular' or 'random', got {pattern!r}")
+        checks.fail(owner, 'pattern', pattern, None, "must be 'regular' or 'random'")
     pos = np.column_stack([xy, np.full(len(xy), z0 + r)])
     return pos, np.full(len(xy), r)
 
@@ -579,9 +568,9 @@ def export_stl(mesh: trimesh.Trimesh, path, *, units: str) -> str:
     """
     owner = "export_stl"
     if not isinstance(mesh, trimesh.Trimesh):
-        raise ValueError(f"{owner}: mesh must be a trimesh.Trimesh, got {type(mesh).__name__}")
+        checks.fail(owner, 'mesh', mesh, None, 'must be a trimesh.Trimesh')
     if units not in STL_UNITS:
-        raise ValueError(f"{owner}: units must be one of {sorted(STL_UNITS)}, got {units!r}")
+        checks.fail(owner, 'units', units, None, f"must be one of {sorted(STL_UNITS)}")
     out = mesh.copy()
     out.apply_scale(STL_UNITS[units])
     path = os.fspath(path)

@@ -55,9 +55,10 @@ import weakref
 import numpy as np
 import taichi as ti
 
+from .. import checks
 from .walls import Wall
 
-__all__ = ["WallMesh", "UNITS"]
+__all__ = ["WallMesh", "UNITS", "merge_vertices"]
 
 
 def _round8(k: int) -> int:
@@ -97,6 +98,16 @@ def _drop_compiled_kernels(*owners) -> int:
                            f"larger slots= value") from exc
     return dropped
 
+def merge_vertices(vertices: np.ndarray, faces: np.ndarray, rel_tol: float = 1e-9):
+    """Vertices closer than ``rel_tol`` times the mesh extent merged into one: (unique vertices [m],
+    faces re-indexed). The mesh geometry is unchanged; only shared edges become shared."""
+    v = np.asarray(vertices, float)
+    scale = max(float(np.ptp(v, axis=0).max()), 1e-30)
+    key = np.round(v / (rel_tol * scale)).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return v[first], inv.reshape(-1)[np.asarray(faces, np.int64)]
+
+
 #: length units accepted by :meth:`WallMesh.from_stl` (factor to metres)
 UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "cm": 1e-2, "in": 0.0254}
 
@@ -118,16 +129,18 @@ class WallMesh(Wall):
     n_features = 0
 
     def __init__(self, vertices, faces, *, slots: int = 16, feature_angle: float = 20.0, name: str = "mesh"):
-        v = np.asarray(vertices, dtype=float)
+        o = f"WallMesh {name!r}"
+        v = checks.array(o, "vertices", vertices, "m", shape=(None, 3))
         f = np.asarray(faces)
-        if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-            raise ValueError(f"WallMesh {name!r}: vertices must have shape (V, 3) [m] with V > 0, got {v.shape}")
+        if len(v) == 0:
+            checks.fail(o, "vertices", v, "m", "must hold at least one vertex (empty mesh)")
         if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
-            raise ValueError(f"WallMesh {name!r}: faces must have shape (F, 3) with F > 0 (empty mesh), got {f.shape}")
-        if not np.all(np.isfinite(v)):
-            raise ValueError(f"WallMesh {name!r}: vertices [m] must be finite")
+            raise ValueError(f"{o}: faces has shape {f.shape}; must have shape (F, 3) with F > 0 (empty mesh)")
+        if not np.issubdtype(f.dtype, np.integer):
+            checks.fail(o, "faces", f"<{f.dtype} array>", None, "must hold integer vertex indices", exc=TypeError)
         if f.min() < 0 or f.max() >= len(v):
-            raise ValueError(f"WallMesh {name!r}: face indices must lie in [0, {len(v) - 1}]")
+            k = int(np.argmax((f < 0) | (f >= len(v))) // 3)
+            checks.fail(o, f"faces[{k}]", f[k].tolist(), None, f"must be vertex indices in [0, {len(v) - 1}]")
         f = f.astype(np.int64)
         a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
         area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
@@ -137,19 +150,21 @@ class WallMesh(Wall):
             raise ValueError(f"WallMesh {name!r}: triangle {int(bad[0])} is degenerate (area {area[bad[0]]:.3e} m^2)"
                              f"; {len(bad)} degenerate triangles in all")
         self.vertices, self.faces = v, f
-        if int(slots) < 1:
-            raise ValueError(f"WallMesh {name!r}: slots={slots} (the initial candidate count per particle) must be >= 1")
-        self.slots = int(slots)
-        if not 0.0 < float(feature_angle) < 90.0:
-            raise ValueError(f"WallMesh {name!r}: feature_angle={feature_angle} [deg] must lie in (0, 90)")
-        self.feature_angle = float(feature_angle)
+        self.slots = checks.integer(o, "slots", slots, lo=1)
+        self.feature_angle = checks.number(o, "feature_angle", feature_angle, "deg", lo=0.0, hi=90.0, lo_open=True,
+                                           hi_open=True)
         self._cos_feature = math.cos(math.radians(self.feature_angle))
         self.n_grown = 0
         self.grow_seconds = 0.0
         self.name = name
+        #: the length unit the mesh was read in (``from_stl``), None when given in metres
+        self.units = None
         try:
             import trimesh
-            tm = trimesh.Trimesh(v, f, process=False)
+            # an STL stores each triangle with its own three vertices: merge coincident ones first, or
+            # no mesh is ever closed (nor its winding compared across an edge)
+            vm, fm = merge_vertices(v, f)
+            tm = trimesh.Trimesh(vm, fm, process=False)
             if not tm.is_winding_consistent:
                 warnings.warn(f"WallMesh {name!r}: inconsistent triangle winding (contacts are two-sided; "
                               f"exported normals may be wrong)")
@@ -164,9 +179,7 @@ class WallMesh(Wall):
         """Load an STL file. ``units`` is required (STL carries none): one of ``UNITS``. The mesh is
         scaled to metres, rotated by ``rotation`` (3×3 matrix) and shifted by ``origin`` [m]."""
         import trimesh
-        if units not in UNITS:
-            raise ValueError(f"WallMesh.from_stl: units={units!r} must be one of {sorted(UNITS)} "
-                             f"(STL files carry no units)")
+        checks.choice("WallMesh.from_stl", "units", units, list(UNITS))
         if not os.path.isfile(path):
             raise FileNotFoundError(f"WallMesh.from_stl: no such file {path!r}")
         tm = trimesh.load(path, file_type="stl", force="mesh", process=False)
@@ -177,7 +190,9 @@ class WallMesh(Wall):
             v = v @ np.asarray(rotation, dtype=float).T
         v = v + np.asarray(origin, dtype=float)
         kw.setdefault("name", os.path.splitext(os.path.basename(path))[0])
-        return cls(v, np.asarray(tm.faces), **kw)
+        mesh = cls(v, np.asarray(tm.faces), **kw)
+        mesh.units = units
+        return mesh
 
     @classmethod
     def from_trimesh(cls, mesh, **kw) -> "WallMesh":
@@ -190,8 +205,7 @@ class WallMesh(Wall):
 
     def export_stl(self, path, *, units: str = "m"):
         """Write the mesh as binary STL in ``units``."""
-        if units not in UNITS:
-            raise ValueError(f"WallMesh.export_stl: units={units!r} must be one of {sorted(UNITS)}")
+        checks.choice("WallMesh.export_stl", "units", units, list(UNITS))
         tm = self.trimesh()
         tm.vertices = tm.vertices / UNITS[units]
         tm.export(path, file_type="stl")

@@ -34,6 +34,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .. import checks
+
 __all__ = [
     "Pose",
     "Motion",
@@ -55,34 +57,24 @@ _EYE = np.eye(3)
 # validation helpers
 # ----------------------------------------------------------------------------
 def _vec3(owner: str, field: str, value, unit: str) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}: {field} must be a 3-vector [{unit}], got {value!r}") from None
-    if arr.shape != (3,):
-        raise ValueError(f"{owner}: {field} must be a 3-vector [{unit}], got {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{owner}: {field} must be finite, got {arr.tolist()} {unit}")
-    return arr
+    return checks.vector(owner, field, value, unit)
 
 
 def _scalar(owner: str, field: str, value, unit: str, *, allow_inf: bool = False) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}: {field} must be a number [{unit}], got {value!r}") from None
-    if math.isnan(x) or (math.isinf(x) and not allow_inf):
-        raise ValueError(f"{owner}: {field} must be finite, got {x!r} {unit}")
-    return x
+    return checks.number(owner, field, value, unit, allow_inf=allow_inf)
+
+
+def _positive(owner: str, field: str, value, unit: str) -> float:
+    return checks.number(owner, field, value, unit, lo=0.0, lo_open=True)
 
 
 def _window(owner: str, start_time, end_time) -> tuple[float, float]:
     s = _scalar(owner, "start_time", start_time, "s")
     e = _scalar(owner, "end_time", end_time, "s", allow_inf=True)
     if e == -math.inf:
-        raise ValueError(f"{owner}: end_time must be finite or +inf, got {e!r} s")
+        checks.fail(owner, "end_time", e, "s", "must be finite or +inf")
     if e < s:
-        raise ValueError(f"{owner}: end_time must be >= start_time ({s!r} s), got {e!r} s")
+        checks.fail(owner, "end_time", e, "s", f"must be >= start_time ({s!r} s)")
     return s, e
 
 
@@ -90,11 +82,7 @@ def _times(owner: str, times) -> np.ndarray:
     arr = np.asarray(times, dtype=float)
     if arr.ndim == 0:
         arr = arr.reshape(1)
-    if arr.ndim != 1:
-        raise ValueError(f"{owner}: times must be a 1-D array [s], got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{owner}: times must be finite, got non-finite values [s]")
-    return arr
+    return checks.array(owner, "times", arr, "s", shape=(None,))
 
 
 def _skew(w: np.ndarray) -> np.ndarray:
@@ -120,7 +108,7 @@ def rotation_matrix(axis, angle) -> np.ndarray:
     a = _vec3("rotation_matrix", "axis", axis, "dimensionless")
     n = np.linalg.norm(a)
     if n == 0.0:
-        raise ValueError("rotation_matrix: axis must be non-zero, got [0, 0, 0] (dimensionless)")
+        checks.fail("rotation_matrix", "axis", [0.0, 0.0, 0.0], "-", "must be non-zero")
     a = a / n
     th = np.asarray(angle, dtype=float)
     k = _skew(a)
@@ -176,7 +164,7 @@ class Pose:
     def __post_init__(self):
         r = np.array(self.R, dtype=float)
         if r.shape != (3, 3) or not np.all(np.isfinite(r)):
-            raise ValueError(f"Pose: R must be a finite (3, 3) rotation matrix (dimensionless), got {self.R!r}")
+            checks.fail('Pose', 'R', self.R, '-', 'must be a finite (3, 3) rotation matrix')
         t = _vec3("Pose", "t", self.t, "m")
         v = _vec3("Pose", "v", self.v, "m/s")
         w = _vec3("Pose", "omega", self.omega, "rad/s")
@@ -253,7 +241,7 @@ class Motion:
         """
         rad = _scalar(type(self).__name__, "radius", radius, "m")
         if rad < 0.0:
-            raise ValueError(f"{type(self).__name__}: radius must be >= 0, got {rad!r} m")
+            checks.fail(type(self).__name__, "radius", rad, "m", "must be >= 0")
         _, _, v, w = self.poses(times)
         return float(np.max(np.linalg.norm(v, axis=1) + np.linalg.norm(w, axis=1) * rad))
 
@@ -291,9 +279,9 @@ class MotionStatic(Motion):
         else:
             r = np.array(rotation, dtype=float)
             if r.shape != (3, 3) or not np.all(np.isfinite(r)):
-                raise ValueError(f"MotionStatic: rotation must be a finite (3, 3) matrix (dimensionless), got {rotation!r}")
+                checks.fail('MotionStatic', 'rotation', rotation, '-', 'must be a finite (3, 3) matrix')
             if not np.allclose(r.T @ r, _EYE, atol=1e-9) or np.linalg.det(r) < 0:
-                raise ValueError(f"MotionStatic: rotation must be a proper rotation matrix (dimensionless), got {r.tolist()}")
+                checks.fail('MotionStatic', 'rotation', r.tolist(), '-', 'must be a proper rotation matrix')
         self.rotation = r
         self.translation = np.zeros(3) if translation is None else _vec3("MotionStatic", "translation", translation, "m")
 
@@ -326,9 +314,9 @@ class MotionLinear(Motion):
         d = _scalar("MotionLinear.stroke", "distance", distance, "m")
         s = _scalar("MotionLinear.stroke", "speed", speed, "m/s")
         if d <= 0.0:
-            raise ValueError(f"MotionLinear.stroke: distance must be > 0, got {d!r} m")
+            checks.fail('MotionLinear.stroke', 'distance', d, 'm', 'must be > 0')
         if s <= 0.0:
-            raise ValueError(f"MotionLinear.stroke: speed must be > 0, got {s!r} m/s")
+            checks.fail('MotionLinear.stroke', 'speed', s, 'm/s', 'must be > 0')
         u = _unit("MotionLinear.stroke", "direction", direction)
         st = _scalar("MotionLinear.stroke", "start_time", start_time, "s")
         return cls(u * s, start_time=st, end_time=st + d / s)
@@ -350,7 +338,7 @@ def _unit(owner: str, field: str, value) -> np.ndarray:
     a = _vec3(owner, field, value, "dimensionless")
     n = float(np.linalg.norm(a))
     if n == 0.0:
-        raise ValueError(f"{owner}: {field} must be non-zero, got {a.tolist()} (dimensionless)")
+        checks.fail(owner, field, a.tolist(), '-', 'must be non-zero')
     return a / n
 
 
@@ -408,7 +396,7 @@ class MotionCompose(Motion):
     def __init__(self, outer: Motion, inner: Motion):
         for name, m in (("outer", outer), ("inner", inner)):
             if not isinstance(m, Motion):
-                raise ValueError(f"MotionCompose: {name} must be a Motion, got {type(m).__name__}")
+                checks.fail('MotionCompose', name, m, None, 'must be a Motion')
         self.outer = outer
         self.inner = inner
 
@@ -442,27 +430,27 @@ class MotionSequence(Motion):
     def __init__(self, segments: Sequence[tuple[Motion, float]], *, repeat: bool = False):
         segs = list(segments)
         if not segs:
-            raise ValueError("MotionSequence: segments must not be empty, got []")
+            checks.fail("MotionSequence", "segments", [], None, "must not be empty")
         motions: list[Motion] = []
         durations: list[float] = []
         for i, seg in enumerate(segs):
             try:
                 m, d = seg
             except (TypeError, ValueError):
-                raise ValueError(f"MotionSequence: segments[{i}] must be (motion, duration [s]), got {seg!r}") from None
+                checks.fail('MotionSequence', f"segments[{i}]", seg, None, 'must be (motion, duration [s])')
             if not isinstance(m, Motion):
-                raise ValueError(f"MotionSequence: segments[{i}] motion must be a Motion, got {type(m).__name__}")
+                checks.fail("MotionSequence", f"segments[{i}] motion", m, None, "must be a Motion")
             last = i == len(segs) - 1
             dd = _scalar("MotionSequence", f"segments[{i}] duration", d, "s", allow_inf=last)
             if dd <= 0.0:
-                raise ValueError(f"MotionSequence: segments[{i}] duration must be > 0, got {dd!r} s")
+                checks.fail("MotionSequence", f"segments[{i}] duration", dd, "s", "must be > 0")
             motions.append(m)
             durations.append(dd)
         self.repeat = bool(repeat)
         self.motions = motions
         self.durations = np.array(durations)
         if self.repeat and not np.isfinite(self.durations.sum()):
-            raise ValueError("MotionSequence: repeat=True needs finite durations, got an inf duration [s]")
+            checks.fail("MotionSequence", "repeat", True, None, "needs finite durations; a segment lasts inf s")
         self.starts = np.concatenate([[0.0], np.cumsum(self.durations)[:-1]])
         self.total_duration = float(self.durations.sum())
         # start poses P_k (rest), k = 0..n (P_n = end of the cycle)
@@ -555,10 +543,10 @@ class MotionFunction(Motion):
 
     def __init__(self, func: Callable[[float], object], *, fd_step: float = 1e-6):
         if not callable(func):
-            raise ValueError(f"MotionFunction: func must be callable, got {type(func).__name__}")
+            checks.fail('MotionFunction', 'func', func, None, 'must be callable')
         h = _scalar("MotionFunction", "fd_step", fd_step, "s")
         if h <= 0.0:
-            raise ValueError(f"MotionFunction: fd_step must be > 0, got {h!r} s")
+            checks.fail('MotionFunction', 'fd_step', h, 's', 'must be > 0')
         self.func = func
         self.fd_step = h
 
@@ -569,7 +557,7 @@ class MotionFunction(Motion):
         if isinstance(out, tuple) and len(out) in (2, 4):
             r = np.array(out[0], dtype=float)
             if r.shape != (3, 3) or not np.all(np.isfinite(r)):
-                raise ValueError(f"MotionFunction: func({time!r} s) returned R that is not a finite (3, 3) matrix (dimensionless)")
+                checks.fail("MotionFunction", f"func({float(time)!r} s) R", r, "-", "must be a finite (3, 3) matrix")
             t = _vec3("MotionFunction", f"func({time!r} s) t", out[1], "m")
             if len(out) == 4:
                 return (r, t, _vec3("MotionFunction", f"func({time!r} s) v", out[2], "m/s"),
@@ -624,15 +612,15 @@ def return_stroke(distance: float, speed: float, *, return_speed: float | None =
     dw = _scalar(owner, "dwell", dwell, "s")
     st = _scalar(owner, "start_time", start_time, "s")
     if d <= 0.0:
-        raise ValueError(f"{owner}: distance must be > 0, got {d!r} m")
+        checks.fail(owner, 'distance', d, 'm', 'must be > 0')
     if s <= 0.0:
-        raise ValueError(f"{owner}: speed must be > 0, got {s!r} m/s")
+        checks.fail(owner, 'speed', s, 'm/s', 'must be > 0')
     if rs <= 0.0:
-        raise ValueError(f"{owner}: return_speed must be > 0, got {rs!r} m/s")
+        checks.fail(owner, 'return_speed', rs, 'm/s', 'must be > 0')
     if dw < 0.0:
-        raise ValueError(f"{owner}: dwell must be >= 0, got {dw!r} s")
+        checks.fail(owner, 'dwell', dw, 's', 'must be >= 0')
     if st < 0.0:
-        raise ValueError(f"{owner}: start_time must be >= 0, got {st!r} s")
+        checks.fail(owner, 'start_time', st, 's', 'must be >= 0')
     u = _unit(owner, "direction", direction)
     segs: list[tuple[Motion, float]] = []
     if st > 0.0:

@@ -13,24 +13,18 @@ import math
 import numpy as np
 import taichi as ti
 
+from .. import checks
+
 __all__ = ["Wall", "WallPlane", "WallBox", "WallCylinder"]
 
 
 def _vec(obj, name, value, unit="m", allow_inf=False):
-    a = np.asarray(value, dtype=float).reshape(-1)
-    if a.shape != (3,):
-        raise ValueError(f"{obj}: {name}={value!r} must be 3 numbers [{unit}]")
-    if np.any(np.isnan(a)) or (not allow_inf and np.any(np.isinf(a))):
-        raise ValueError(f"{obj}: {name}={value!r} [{unit}] must be finite")
-    return a
+    return checks.vector(obj, name, value, unit, allow_inf=allow_inf)
 
 
 def _unit(obj, name, value):
-    a = _vec(obj, name, value, "-")
-    n = np.linalg.norm(a)
-    if n == 0:
-        raise ValueError(f"{obj}: {name}={value!r} must be a non-zero vector")
-    return a / n
+    a = checks.vector(obj, name, value, "-", nonzero=True)
+    return a / np.linalg.norm(a)
 
 
 class Wall:
@@ -96,7 +90,7 @@ class WallBox(Wall):
         self.lo = _vec("WallBox", "lo", lo, allow_inf=True)
         self.hi = _vec("WallBox", "hi", hi, allow_inf=True)
         if np.any(self.hi <= self.lo):
-            raise ValueError(f"WallBox: hi={self.hi.tolist()} must exceed lo={self.lo.tolist()} [m] on every axis")
+            checks.fail("WallBox", "hi", self.hi, "m", f"must exceed lo={self.lo.tolist()} on every axis")
         self.inside = bool(inside)
         self.n_features = 6 if self.inside else 1
         self._lo = [max(-1e30, float(v)) for v in self.lo]
@@ -162,11 +156,9 @@ class WallCylinder(Wall):
     def __init__(self, *, center, axis, radius: float, length: float = math.inf, inside: bool = False):
         self.center = _vec("WallCylinder", "center", center)
         self.axis = _unit("WallCylinder", "axis", axis)
-        if not (radius > 0 and math.isfinite(radius)):
-            raise ValueError(f"WallCylinder: radius={radius} [m] must be finite and > 0")
-        if not length > 0:
-            raise ValueError(f"WallCylinder: length={length} [m] must be > 0")
-        self.radius, self.length, self.inside = float(radius), float(length), bool(inside)
+        radius = checks.number("WallCylinder", "radius", radius, "m", lo=0.0, lo_open=True)
+        length = checks.number("WallCylinder", "length", length, "m", lo=0.0, lo_open=True, allow_inf=True)
+        self.radius, self.length, self.inside = radius, length, bool(inside)
         self._c, self._a = [float(v) for v in self.center], [float(v) for v in self.axis]
 
     @ti.func
