@@ -71,7 +71,7 @@ class Material:
     twisting_friction: twisting (torsion) friction coefficient [-], >= 0.
     surface_energy: surface energy γ [J/m²] (taichidem's convention: EDEM/LAMMPS JKR γ; pull-off 3πγR*
         in the load-controlled JKR limit; see ``models.NormalJKR``), >= 0.
-    stiffness: linear contact stiffness k [N/m] for ``NormalHooke`` (seed 003: 0.1 N/m), or None.
+    stiffness: linear contact stiffness k [N/m] for ``NormalHooke`` (the GranOO IN718 paper: 0.1 N/m), or None.
     surface_tension: liquid surface tension γ_l [N/m] for liquid bridges, >= 0.
     contact_angle: liquid–solid contact angle θ [rad], in [0, π/2).
     liquid_volume: liquid bridge volume per contact V_b [m³] for liquid bridges, >= 0.

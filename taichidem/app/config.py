@@ -341,15 +341,21 @@ BUILDER_UNITS = {
                "gravity": "acceleration", "gate": None, "feed": None, "dose_factor": "dimensionless",
                "piston_speed": "velocity"},
 }
-#: Where each builder lives.
-_BUILDER_FUNCS = {"box": ("taichidem.app.config", "box_scene"), "blade": ("taichidem.spreading", "blade_scene"),
-                  "roller": ("taichidem.spreading", "roller_scene")}
+#: Where each builder lives: module and function names, the first that exists is used (the spreading
+#: builders return a ``SpreadingStudy``; ``*_study`` is the name that says so, ``*_scene`` the older one).
+_BUILDER_FUNCS = {"box": ("taichidem.app.config", ("box_scene",)),
+                  "blade": ("taichidem.spreading", ("blade_study", "blade_scene")),
+                  "roller": ("taichidem.spreading", ("roller_study", "roller_scene"))}
 
 
 def _builder(name):
     import importlib
-    mod, fn = _BUILDER_FUNCS[name]
-    return getattr(importlib.import_module(mod), fn)
+    mod, names = _BUILDER_FUNCS[name]
+    m = importlib.import_module(mod)
+    for fn in names:
+        if hasattr(m, fn):
+            return getattr(m, fn)
+    raise AttributeError(f"{mod} has none of {names}")
 
 
 def builder_units(name: str) -> dict:

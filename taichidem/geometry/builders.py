@@ -330,7 +330,8 @@ def feed_box_mesh(*, length: float, width: float, depth: float, wall_thickness: 
 
 def stepped_bed_mesh(*, plate_length: float, width: float, step_height: float, heap_length: float,
                      base_thickness: float | None = None) -> trimesh.Trimesh:
-    """Stepped bed for blade spreading (seeds 001 and 003): a raised heap region and a lower plate.
+    """Stepped bed for blade spreading (Amrapurkar, EDEM thesis; the GranOO IN718 paper): a raised heap
+    region and a lower plate.
 
     Parameters
     ----------
@@ -364,7 +365,7 @@ def stepped_bed_mesh(*, plate_length: float, width: float, step_height: float, h
 def rough_substrate(*, length: float, width: float, sphere_diameter: float, pattern: str = "regular",
                     seed: int | None = None, z: float = 0.0, periodic_y: bool = True,
                     grid_step: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Fixed spheres making a rough plate (seed 003: 7, 30 or 50 um spheres).
+    """Fixed spheres making a rough plate (the GranOO IN718 paper: 7, 30 or 50 um spheres).
 
     Parameters
     ----------

@@ -21,7 +21,7 @@ Sign conventions
   ``V_s`` [m/s] and spins at signed ``angular_velocity`` ``w`` [rad/s] about
   ``+y`` has, at its lowest point (the contact with the bed), the surface
   velocity ``V_s - w R`` along ``x``. ``w = +V_s / R`` is rolling without slip;
-  *counter-rotation* (the recoater case of seed 002, surface at the bottom
+  *counter-rotation* (the recoater case of the Al2O3 roller-spreading paper, surface at the bottom
   moving forward, against the powder) is ``w < 0``, giving ``V_s + |w| R``.
   :func:`roller_motion` follows this convention.
 """
@@ -643,7 +643,7 @@ def roller_motion(*, center, speed: float, angular_velocity: float, direction=(1
     angular_velocity : signed spin rate about ``axis`` [rad/s]. For ``direction = +x``
         and ``axis = +y`` the bottom surface moves at ``speed - angular_velocity * R``
         along x: negative values counter-rotate (bottom surface moving forward,
-        seed 002); ``+speed / R`` rolls without slip. rpm -> rad/s: ``* 2 pi / 60``.
+        the Al2O3 roller-spreading paper); ``+speed / R`` rolls without slip. rpm -> rad/s: ``* 2 pi / 60``.
     axis : roller axis direction (normalised).
     start_time, end_time : common time window [s].
 

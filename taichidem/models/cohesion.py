@@ -12,7 +12,7 @@ so that the load-controlled JKR pull-off force is **3 π γ R***. Conversions:
 
 * classical JKR/DMT written with the work of adhesion w [J/m²]: ``w = 2 γ`` (pull-off 1.5 π w R*);
 * DMT with this γ: constant attraction ``4 π γ R*`` (= 2 π w R*), see :class:`NormalDMT`;
-* seed 003 (GranOO) constant adhesion ``γ R*``: :class:`CohesionConstantAdhesion` with ``factor=1``
+* the GranOO IN718 paper: constant adhesion ``γ R*``: :class:`CohesionConstantAdhesion` with ``factor=1``
   uses the same number γ (its pull-off is then 1/(3π) of the JKR one with the same γ);
 * LIGGGHTS ``sjkr``/``sjkr2`` cohesion energy density ``k_coh`` [J/m³] is not a surface energy:
   :class:`CohesionSJKR` takes it as a parameter. (For a Hertzian contact with π a² = π R* δ,
@@ -23,7 +23,7 @@ touch (δ = 0) F = -(8/3)πγR*; maximum pull 3πγR* at δ ≈ -1.2277 ℓ; fix
 a_fg³ = πγR*²/(4E*), δ_fg ≈ -2.5537 ℓ, F_fg = -(5/3)πγR*; EDEM critical gap δ_c ≈ 0.99654 δ_fg
 (a_c on the unstable branch, F(a_c) = -1.5πγR*); on the stable branch at δ_c the force is ≈ -1.832πγR*.
 
-Note (physics-notes §8): seeds reduce E by ~100×; cohesive behaviour (pull-off distance ∝ E*^{-2/3},
+Note (physics-notes §8): the spreading studies reduce E by ~100×; cohesive behaviour (pull-off distance ∝ E*^{-2/3},
 bond energy) is *not* invariant under that reduction.
 """
 
@@ -33,6 +33,7 @@ import taichi as ti
 
 from .. import fmath
 
+from .. import checks
 from .base import Term
 
 __all__ = ["NormalJKR", "NormalDMT", "CohesionConstantAdhesion", "CohesionSJKR", "jkr_curve",
@@ -209,9 +210,7 @@ class NormalDMT(Term):
     coefficient_names = ("E_star", "gamma")
 
     def __init__(self, *, gap: float = 0.0):
-        if not (gap >= 0 and math.isfinite(gap)):
-            raise ValueError(f"NormalDMT: gap={gap} [m] must be finite and >= 0")
-        self.gap = float(gap)
+        self.gap = checks.number("NormalDMT", "gap", gap, "m", lo=0.0)
 
     def coefficients(self, pair):
         return (pair["effective_modulus"], pair["surface_energy"])
@@ -243,9 +242,9 @@ class NormalDMT(Term):
 
 @ti.data_oriented
 class CohesionConstantAdhesion(Term):
-    """Constant adhesion (slot ``cohesion``), seed 003 (GranOO) eq 5: an attraction
+    """Constant adhesion (slot ``cohesion``), the GranOO IN718 paper, eq 5: an attraction
     ``F_a = factor · γ R*`` [N] while the normal term reports a contact (``touch``), with γ the pair
-    ``surface_energy`` [J/m²]. Seed 003 uses ``factor = 1`` ("γ taken as the whole constant"): default.
+    ``surface_energy`` [J/m²]. That study uses ``factor = 1`` ("γ taken as the whole constant"): default.
     ``factor = 3π`` gives the JKR pull-off and ``4π`` the DMT one for the same γ.
     ``fn -= F_a``, ``fn_off += F_a`` (limits use the repulsive part), ``bond = 1``. No history, no reach.
     Pair the term with a non-clipping damping (``DampingRestitution(clip=False)``) if the damping must
@@ -263,9 +262,7 @@ class CohesionConstantAdhesion(Term):
     coefficient_names = ("gamma",)
 
     def __init__(self, *, factor: float = 1.0):
-        if not (factor >= 0 and math.isfinite(factor)):
-            raise ValueError(f"CohesionConstantAdhesion: factor={factor} must be finite and >= 0")
-        self.factor = float(factor)
+        self.factor = checks.number("CohesionConstantAdhesion", "factor", factor, "-", lo=0.0)
 
     def coefficients(self, pair):
         return (self.factor * pair["surface_energy"],)
@@ -308,11 +305,8 @@ class CohesionSJKR(Term):
     cohesive = True
 
     def __init__(self, *, k_coh: float, area: str = "sjkr2"):
-        if not (k_coh >= 0 and math.isfinite(k_coh)):
-            raise ValueError(f"CohesionSJKR: k_coh={k_coh} [J/m^3] must be finite and >= 0")
-        if area not in ("sjkr2", "hertz"):
-            raise ValueError(f"CohesionSJKR: area={area!r} must be 'sjkr2' or 'hertz'")
-        self.k_coh = float(k_coh)
+        self.k_coh = checks.number("CohesionSJKR", "k_coh", k_coh, "J/m^3", lo=0.0)
+        checks.choice("CohesionSJKR", "area", area, ("sjkr2", "hertz"))
         self.area = area
 
     @classmethod

@@ -19,9 +19,16 @@ class DampingRestitution(Term):
     ``clip=True`` the total normal force of a non-cohesive model is kept ``>= 0`` (damping never pulls
     spheres together) and C is calibrated (``models.restitution``) so that a head-on impact returns
     exactly the input e, for Hertz and Hooke alike. With ``clip=False`` C is the closed form: EDEM's
-    ``-2 sqrt(5/6) β`` (Hertz) or ``-2 β`` (Hooke, seed 003), β = ln e / sqrt(ln² e + π²), and the
+    ``-2 sqrt(5/6) β`` (Hertz) or ``-2 β`` (Hooke, the GranOO IN718 paper), β = ln e / sqrt(ln² e + π²), and the
     force may turn slightly attractive near separation, which also returns the input e exactly.
     For cohesive normal terms (JKR, DMT) the force is never clipped.
+
+    What it takes from the normal term (bound once, when the ``ContactModel`` is built): ``exponent``,
+    the normal term's declared force exponent p of ``F ∝ δ^p`` (1.5 for Hertz, JKR and DMT, 1 for Hooke;
+    see ``models.SLOT_DECLARATIONS``). The calibrated C depends on it: the same e needs a different C
+    for a Hertzian and a linear spring (``models.restitution.damping_coefficient(e, exponent=p)``); and
+    ``normal_cohesive`` (the normal term's ``cohesive``), which turns the clip off. Both appear in
+    ``describe()``.
     """
     slot = "damping"
     name = "DampingRestitution"
@@ -40,6 +47,7 @@ class DampingRestitution(Term):
         self.normal_cohesive = False
 
     def _bind(self, normal):
+        """Take the force exponent (``normal.exponent``) and ``normal.cohesive`` of the model's normal term."""
         self.exponent = float(normal.exponent)
         self.normal_cohesive = bool(normal.cohesive)
 

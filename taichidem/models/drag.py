@@ -1,4 +1,4 @@
-"""One-way gas drag on the particles (a ``Simulation(body_forces=...)`` object), seed 004 §2.2 /
+"""One-way gas drag on the particles (a ``Simulation(body_forces=...)`` object), Chakraborty, thesis, §2.2 /
 physics-notes §7.
 
 Gidaspow's drag: Ergun for ε_f < 0.8, Wen–Yu above, with ε_f the local gas volume fraction from a
@@ -14,7 +14,7 @@ from .. import fmath
 
 __all__ = ["GasDrag", "ARGON_DENSITY", "ARGON_KINEMATIC_VISCOSITY", "gidaspow_beta"]
 
-#: Argon (seed 004 Table 3.4): density [kg/m³] and kinematic viscosity [m²/s].
+#: Argon (Chakraborty, thesis, Table 3.4): density [kg/m³] and kinematic viscosity [m²/s].
 ARGON_DENSITY = 1.69
 ARGON_KINEMATIC_VISCOSITY = 1.24e-5
 
@@ -60,7 +60,7 @@ class GasDrag:
     (``_update``), i.e. whenever some particle has moved half a skin, and on :meth:`update_voidage`.
     The force on particle i is ``F = V_i β / (1 - ε_f) (u_f - v_i)`` (see :func:`gidaspow_beta`), with
     the engine's predicted velocity v_i(t+dt). ``GasDrag.argon(...)`` presets ρ_f = 1.69 kg/m³,
-    ν_f = 1.24e-5 m²/s (seed 004). Field ``voidage`` (numpy via :meth:`voidage_grid`) holds ε_f.
+    ν_f = 1.24e-5 m²/s (Chakraborty, thesis). Field ``voidage`` (numpy via :meth:`voidage_grid`) holds ε_f.
     Explicit stability needs dt well below the particle response time ρ_p d² / (18 μ_f).
     """
 
@@ -96,7 +96,7 @@ class GasDrag:
 
     @classmethod
     def argon(cls, **kw):
-        """Argon shield gas (seed 004): ρ = 1.69 kg/m³, ν = 1.24e-5 m²/s (μ = 2.0956e-5 Pa s)."""
+        """Argon shield gas (Chakraborty, thesis): ρ = 1.69 kg/m³, ν = 1.24e-5 m²/s (μ = 2.0956e-5 Pa s)."""
         return cls(gas_density=ARGON_DENSITY, kinematic_viscosity=ARGON_KINEMATIC_VISCOSITY, **kw)
 
     # ------------------------------------------------------------------ Simulation hooks

@@ -1,8 +1,8 @@
-"""Pure-python helpers for liquid bridges (seed 004): Mikami et al. (1998) fits, Shi & McCarthy bridge
-volume, relative humidity → moisture content (Ma et al., seed 004 eq 2.36).
+"""Pure-python helpers for liquid bridges (Chakraborty, thesis): Mikami et al. (1998) fits, Shi & McCarthy bridge
+volume, relative humidity → moisture content (Ma et al.; Chakraborty, thesis, eq 2.36).
 
 Conventions (SI): radii [m], volumes [m³], surface tension γ_l [N/m], contact angle θ [rad], ln the
-natural logarithm. The dimensionless groups use R = R_eff, the Derjaguin radius of seed 004 eq 2.23
+natural logarithm. The dimensionless groups use R = R_eff, the Derjaguin radius of Chakraborty, thesis, eq 2.23
 (1/R_eff = (1/r_i + 1/r_j)/2, i.e. R_eff = 2R*) for two spheres, and the sphere radius for a sphere
 against a wall (Mikami's sphere–plane fit is written with the sphere radius; see ``WALL_B_LOG``).
 """
@@ -12,14 +12,14 @@ import math
 __all__ = ["mikami_coefficients", "mikami_force", "mikami_rupture_distance", "saturation_vapour_pressure",
            "relative_humidity_to_moisture", "moisture_to_bridge_volume", "WALL_B_LOG", "R_VAPOUR"]
 
-#: Coefficient of ln V̂ in Mikami's sphere–wall B. Seed 004 eq 2.20 and physics-notes §6 print -0.12;
+#: Coefficient of ln V̂ in Mikami's sphere–wall B. Chakraborty, thesis (eq 2.20) and physics-notes §6 print -0.12;
 #: with it the sphere–plane force at contact for θ = 0, V̂ = 1e-4 is 10.0 π R γ_l, 2.5 times the
 #: capillary limit 4πRγ_l that the same notes require. Mikami et al. (1998) give -0.012 (a lost zero
 #: in the seed), which yields 3.77 π R γ_l (within 6 % of 4). taichidem uses -0.012; pass
 #: ``wall_b_log=-0.12`` to ``CohesionLiquidBridge`` to reproduce the seed's printed value.
 WALL_B_LOG = -0.012
 
-#: Specific gas constant of water vapour [J/(kg K)] (seed 004).
+#: Specific gas constant of water vapour [J/(kg K)] (Chakraborty, thesis).
 R_VAPOUR = 461.5
 
 
@@ -64,16 +64,16 @@ def saturation_vapour_pressure(T):
 
 def relative_humidity_to_moisture(relative_humidity, *, porosity=0.48, temperature=298.15,
                                   liquid_density=997.05, saturation_pressure=None):
-    """Microscale moisture content w_c [-] from the relative humidity (seed 004 eq 2.36, Ma et al.):
+    """Microscale moisture content w_c [-] from the relative humidity (Ma et al.; Chakraborty, thesis, eq 2.36):
 
         w_c = ν_p / (1 - ν_p) · RH e_w / (R_v T ρ_w)
 
     ``relative_humidity`` RH as a fraction in [0, 1] (0.5 for 50 % RH); ``porosity`` ν_p [-] of the
-    particle assembly (seed 004: 0.48); ``temperature`` T [K]; ``liquid_density`` ρ_w [kg/m³] (water at
+    particle assembly (Chakraborty, thesis: 0.48); ``temperature`` T [K]; ``liquid_density`` ρ_w [kg/m³] (water at
     25 °C); ``saturation_pressure`` e_w [Pa] (default :func:`saturation_vapour_pressure` (T)).
     RH e_w/(R_v T) is the vapour density, so w_c is a *volume* ratio: liquid volume per solid volume
     (void volume ν/(1-ν) per solid volume, times the liquid-per-gas volume of the saturated vapour).
-    Seed 004 Table 2.1 lists 100 w_c (in percent): 2.138e-3 % at 100 % RH.
+    Chakraborty, thesis (Table 2.1) lists 100 w_c (in percent): 2.138e-3 % at 100 % RH.
     """
     if not (0.0 <= relative_humidity <= 1.0):
         raise ValueError(f"relative_humidity={relative_humidity} must be a fraction in [0, 1]")
@@ -84,7 +84,7 @@ def relative_humidity_to_moisture(relative_humidity, *, porosity=0.48, temperatu
 
 
 def moisture_to_bridge_volume(moisture_content, r_i, r_j=None):
-    """Liquid bridge volume V_b [m³] of a contact after Shi & McCarthy (seed 004 eq 2.24):
+    """Liquid bridge volume V_b [m³] of a contact after Shi & McCarthy (Chakraborty, thesis, eq 2.24):
     V_b = V_bi + V_bj, V_bi = L_i/2 (1 - sqrt(1 - r_j²/(r_i + r_j)²)), with L_i = w_c (4/3) π r_i³ the
     liquid volume carried by particle i (w_c: liquid volume per solid volume, see
     :func:`relative_humidity_to_moisture`). ``r_j=None`` means r_j = r_i; ``r_j=math.inf`` is a wall

@@ -1,4 +1,5 @@
-"""Capillary (pendular liquid bridge) cohesion after Mikami et al. (1998), seed 004 (slot ``cohesion``).
+"""Capillary (pendular liquid bridge) cohesion after Mikami et al. (1998), as used in Chakraborty's thesis
+(slot ``cohesion``).
 
 Helpers (pure python, also importable from here): :func:`relative_humidity_to_moisture`,
 :func:`moisture_to_bridge_volume`, :func:`mikami_force` (see ``models.liquid``).
@@ -10,6 +11,7 @@ import taichi as ti
 
 from .. import fmath
 
+from .. import checks
 from .base import Term
 from .liquid import (WALL_B_LOG, mikami_coefficients, mikami_force, mikami_rupture_distance,
                      moisture_to_bridge_volume, relative_humidity_to_moisture)
@@ -26,7 +28,7 @@ class CohesionLiquidBridge(Term):
     gap [m] (0 while overlapping), γ_l the pair ``surface_tension`` [N/m], θ the pair
     ``contact_angle`` [rad] and V_b the pair ``liquid_volume`` [m³] (bridge volume per contact: use
     :func:`moisture_to_bridge_volume` to derive it from a moisture content, or ``Scene.set_pair``).
-    R is R_eff = 2R* (seed 004 eq 2.23) for two spheres and the sphere radius R_i for a sphere–wall
+    R is R_eff = 2R* (Chakraborty, thesis, eq 2.23) for two spheres and the sphere radius R_i for a sphere–wall
     contact (``c.is_wall`` selects the sphere–wall fit). A, B, C and the rupture distance ĥ_c are the
     sphere–sphere / sphere–wall fits of the notes, except the ln V̂ coefficient of the wall B term,
     ``wall_b_log`` (default -0.012, Mikami's value; the seed's -0.12 violates the 4πRγ_l limit — see
@@ -53,7 +55,7 @@ class CohesionLiquidBridge(Term):
     coefficient_names = ("gamma_l", "theta", "V_b")
 
     def __init__(self, *, wall_b_log: float = WALL_B_LOG):
-        self.wall_b_log = float(wall_b_log)
+        self.wall_b_log = checks.number("CohesionLiquidBridge", "wall_b_log", wall_b_log, "-")
 
     def coefficients(self, pair):
         return (pair["surface_tension"], pair["contact_angle"], pair["liquid_volume"])

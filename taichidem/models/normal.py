@@ -43,7 +43,7 @@ class NormalHertz(Term):
 
 @ti.data_oriented
 class NormalHooke(Term):
-    """Linear spring ``F_n = k δ`` [N] (seed 003, GranOO), with k the pair property ``stiffness`` [N/m]."""
+    """Linear spring ``F_n = k δ`` [N] (the GranOO IN718 paper), with k the pair property ``stiffness`` [N/m]."""
     slot = "normal"
     name = "NormalHooke"
     pair_properties = ("stiffness",)

@@ -12,7 +12,7 @@ taichidem's ``DampingRestitution``), ``e(C)`` has no closed form; it is tabulate
 integrating that equation with RK4 for a fine grid of ``C`` and inverted by interpolation (the Thornton et
 al. 2013 approach: a corrected damping law so that the input restitution is the measured one).
 
-For ``p = 1`` without clipping the exact result is ``C = -2 ln e / sqrt(ln² e + π²)`` (seed 003), which
+For ``p = 1`` without clipping the exact result is ``C = -2 ln e / sqrt(ln² e + π²)`` (the GranOO IN718 paper), which
 the tests use to check the tabulation.
 """
 from __future__ import annotations

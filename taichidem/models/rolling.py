@@ -15,6 +15,7 @@ import math
 
 import taichi as ti
 
+from .. import checks
 from .base import Term
 
 __all__ = ["RollingConstantTorque", "RollingEPSD"]
@@ -80,10 +81,9 @@ class RollingConstantTorque(Term):
 
     def __init__(self, *, convention: str = "edem", share_wall: float = 0.5, share_pair: float = 0.25):
         if convention not in self.CONVENTIONS:
-            raise ValueError(f"RollingConstantTorque: convention={convention!r}; choose one of {self.CONVENTIONS}")
+            checks.choice("RollingConstantTorque", "convention", convention, self.CONVENTIONS)
         for k, v in (("share_wall", share_wall), ("share_pair", share_pair)):
-            if not (0 < v <= 1):
-                raise ValueError(f"RollingConstantTorque: {k}={v} must lie in (0, 1]")
+            checks.number("RollingConstantTorque", k, v, "-", lo=0.0, hi=1.0, lo_open=True)
         self.convention = str(convention)
         self.share_wall = float(share_wall)
         self.share_pair = float(share_pair)
@@ -173,9 +173,7 @@ class RollingEPSD(Term):
     coefficient_names = ("mu_r",)
 
     def __init__(self, *, damping_ratio: float = 0.3):
-        if not (damping_ratio >= 0 and math.isfinite(damping_ratio)):
-            raise ValueError(f"RollingEPSD: damping_ratio={damping_ratio} must be finite and >= 0")
-        self.damping_ratio = float(damping_ratio)
+        self.damping_ratio = checks.number("RollingEPSD", "damping_ratio", damping_ratio, "-", lo=0.0)
 
     def coefficients(self, pair):
         return (pair["rolling_friction"],)

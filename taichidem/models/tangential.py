@@ -7,6 +7,7 @@ import taichi as ti
 
 from .. import fmath
 
+from .. import checks
 from .base import Term
 from .restitution import beta
 
@@ -63,7 +64,7 @@ class TangentialMindlin(Term):
 
     def __init__(self, *, damping: bool = True, sliding: str = "edem"):
         if sliding not in self.SLIDING:
-            raise ValueError(f"TangentialMindlin: sliding={sliding!r}; choose one of {self.SLIDING}")
+            checks.choice("TangentialMindlin", "sliding", sliding, self.SLIDING)
         self.damping = bool(damping)
         self.sliding = str(sliding)
 
@@ -124,7 +125,7 @@ class TangentialMindlin(Term):
 
 @ti.data_oriented
 class TangentialRegularizedCoulomb(Term):
-    """History-free regularised Coulomb friction (seed 003, GranOO):
+    """History-free regularised Coulomb friction (the GranOO IN718 paper):
     ``F_t = -μ tanh(|v_t| / v_reg) |F_n + F_off| v_t/|v_t|`` [N]. ``v_reg`` [m/s] sets the regularisation."""
     slot = "tangential"
     name = "TangentialRegularizedCoulomb"
@@ -138,9 +139,7 @@ class TangentialRegularizedCoulomb(Term):
     coefficient_names = ("mu",)
 
     def __init__(self, *, v_reg: float = 1e-4):
-        if not (v_reg > 0 and math.isfinite(v_reg)):
-            raise ValueError(f"TangentialRegularizedCoulomb: v_reg={v_reg} [m/s] must be > 0")
-        self.v_reg = float(v_reg)
+        self.v_reg = checks.number("TangentialRegularizedCoulomb", "v_reg", v_reg, "m/s", lo=0.0, lo_open=True)
 
     def coefficients(self, pair):
         return (pair["friction"],)

@@ -4,6 +4,7 @@ import math
 
 import taichi as ti
 
+from .. import checks
 from .base import Term
 
 __all__ = ["TwistingSDS"]
@@ -13,7 +14,8 @@ _LIMITS = {"marshall": 2.0 / 3.0, "hertz": 3.0 * math.pi / 16.0, "twisting_frict
 
 @ti.data_oriented
 class TwistingSDS(Term):
-    """Spring–dashpot–slider on the relative twist angle θ_T = ∫ Ω_T dt (seed 000, LAMMPS ``twisting``).
+    """Spring–dashpot–slider on the relative twist angle θ_T = ∫ Ω_T dt (LAMMPS ``twisting``, as in the
+    LAMMPS granular slides on powder spreading).
 
     ``Ω_T = (ω_i - ω_j)·n`` [rad/s] (wall: ω_wall), θ_T [rad] is the 1 history real. Torque on i
     ``M = -(k_tw θ_T + c_tw Ω_T) n`` [N m] with
@@ -45,12 +47,8 @@ class TwistingSDS(Term):
     coefficient_names = ("G_star", "kappa")
 
     def __init__(self, *, limit: str = "marshall", damping_ratio: float = 0.3):
-        if limit not in _LIMITS:
-            raise ValueError(f"TwistingSDS: limit={limit!r} must be one of {sorted(_LIMITS)}")
-        if not (damping_ratio >= 0 and math.isfinite(damping_ratio)):
-            raise ValueError(f"TwistingSDS: damping_ratio={damping_ratio} must be finite and >= 0")
-        self.limit = limit
-        self.damping_ratio = float(damping_ratio)
+        self.limit = checks.choice("TwistingSDS", "limit", limit, sorted(_LIMITS))
+        self.damping_ratio = checks.number("TwistingSDS", "damping_ratio", damping_ratio, "-", lo=0.0)
         self.requires = ("effective_shear_modulus", "twisting_friction" if limit == "twisting_friction"
                          else "friction")
 
