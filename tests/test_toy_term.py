@@ -87,6 +87,17 @@ def test_registered_by_name():
     assert ToyAdhesion.requires == ("toy_adhesion",)
 
 
+def test_toml_names_come_from_the_registry():
+    from taichidem.app.config import ConfigError
+    bad = {**STUDY, "model": {**STUDY["model"], "cohesion": "ToyAdhesoin"}}
+    with pytest.raises(ConfigError, match=r"model.cohesion\[0\].type: 'ToyAdhesoin' is not a cohesion term "
+                                          r"\(did you mean 'ToyAdhesion'\?\)"):
+        load_config(bad)
+    wrong_slot = {**STUDY, "model": {**STUDY["model"], "tangential": "ToyAdhesion"}}
+    with pytest.raises(ConfigError, match=r"model.tangential.type: 'ToyAdhesion' is not a tangential term"):
+        load_config(wrong_slot)
+
+
 def test_toml_study_runs_with_the_toy_term():
     study = load_config(STUDY)
     assert [t.name for t in study.model.cohesion] == ["ToyAdhesion"]
