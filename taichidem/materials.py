@@ -1,7 +1,8 @@
 """Materials and pair-property mixing.
 
 A :class:`Material` carries intrinsic properties in SI units. Contact terms need *pair* properties;
-each pair property is mixed from the two materials by the rule declared in :data:`MIXING_RULES` and can
+each pair property is declared once (:class:`PairProperty` in :data:`PAIR_PROPERTIES`: unit, bounds of an
+override, mixing rule), mixed from the two materials by that rule and can
 be overridden for a given pair of materials with ``Scene.set_pair``. Walls use the same machinery (a
 wall has a material too; a rigid wall has ``youngs_modulus=math.inf``).
 """
@@ -228,7 +229,7 @@ del _p
 
 @dataclass(frozen=True)
 class PairProperties:
-    """Mixed properties of one (material, material) pair. Values are SI; see :data:`MIXING_RULES`."""
+    """Mixed properties of one (material, material) pair. Values are SI; see :data:`PAIR_PROPERTIES`."""
     a: str
     b: str
     values: dict = field(default_factory=dict)

@@ -78,7 +78,7 @@ class Scene:
 
     def set_pair(self, a: Material | str, b: Material | str, **properties) -> None:
         """Override mixed pair properties (e.g. ``friction=0.3``) for materials ``a`` and ``b``
-        (particle–particle or particle–wall). Keys are those of ``materials.MIXING_RULES``."""
+        (particle–particle or particle–wall). Keys are the declared pair properties (``materials.PAIR_PROPERTIES``, units there)."""
         na = a.name if isinstance(a, Material) else str(a)
         nb = b.name if isinstance(b, Material) else str(b)
         for mat in (a, b):

@@ -121,9 +121,17 @@ def _run(cls, k):
 _CACHE = {}
 
 
-def _results(cls, k, precision):
+def _results(cls, k, precision, batch=True):
+    """Results of example k of ``cls`` in ``precision``, cached: a fresh runtime costs seconds, so the
+    first float32 request computes every float64 result still missing before it switches (a test worker
+    then switches once, whichever f64 tests it ran)."""
     key = (cls, k, precision)
     if key not in _CACHE:
+        if batch and precision == "f32" and runtime.precision() == "f64":
+            for p in _examples():
+                c, j = p.values
+                if (c, j, "f64") not in _CACHE:
+                    _CACHE[(c, j, "f64")] = _run(c, j)
         if runtime.precision() != precision:
             td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision=precision)
         _CACHE[key] = _run(cls, k)
@@ -179,9 +187,9 @@ F32_TOL = 2e-4
 
 
 @pytest.mark.parametrize("cls,k", _examples())
-def test_term_f32_matches_f64(cls, k):
+def test_term_f32_matches_f64(cls, k, batch=True):
     r64 = _results(cls, k, "f64")
-    r32 = _results(cls, k, "f32")
+    r32 = _results(cls, k, "f32", batch)
     a, b = r64["out"], r32["out"]
     assert np.isfinite(b).all() and np.isfinite(r32["hist"]).all()
     for rec in range(5):

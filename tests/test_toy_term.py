@@ -130,7 +130,7 @@ def test_toy_force_is_hertz_minus_k_delta_max():
 def test_toy_term_passes_the_conformance_checks(k):
     import test_term_conformance as conf
     conf.test_term_f64(ToyAdhesion, k)
-    conf.test_term_f32_matches_f64(ToyAdhesion, k)
+    conf.test_term_f32_matches_f64(ToyAdhesion, k, batch=False)
 
 
 def test_a_missing_declaration_is_an_error_at_class_definition():
