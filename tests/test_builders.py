@@ -178,7 +178,7 @@ def test_stl_requires_units(tmp_path):
     m = plate_mesh(length=1e-3, width=1e-3, thickness=1e-4)
     with pytest.raises(TypeError):
         export_stl(m, tmp_path / "a.stl")  # units is required (STL has none)
-    with pytest.raises(ValueError, match=r"export_stl: units=.* must be one of .*'cm'"):
+    with pytest.raises(ValueError, match=r"export_stl: units='cm' must be one of \['m', 'mm', 'um'\]"):
         export_stl(m, tmp_path / "a.stl", units="cm")
 
 
