@@ -100,13 +100,21 @@ def _model(term):
 def _examples():
     out = []
     for name, cls in models.registered_terms().items():
-        for k, ex in enumerate(cls.examples()):
+        try:
+            n = len(cls.examples())
+        except TypeError:       # the constructor needs arguments: the test says to override examples()
+            n = 1
+        for k in range(n):
             out.append(pytest.param(cls, k, id=f"{name}-{k}"))
     return out
 
 
 def _run(cls, k):
-    term = cls.examples()[k]
+    try:
+        term = cls.examples()[k]
+    except TypeError as e:
+        raise TypeError(f"{cls.__name__}.examples() failed ({e}); a term whose constructor needs arguments "
+                        f"overrides the classmethod examples()") from e
     model = _model(term)
     probe = BatchProbe(model, _scene(), 10)
     reach = probe.reach(RI)
