@@ -138,6 +138,14 @@ def test_absent_terms_generate_no_code():
     @ti.data_oriented
     class SpyRolling(Term):
         slot = "rolling"
+        name = "SpyRolling"
+        pair_properties = ()
+        history_size = 0
+        history_parity = ()
+        pair_symmetric = True
+        applies_torque = False
+        needs_rotation = True
+        cohesive = False
 
         @ti.func
         def apply(self, c, h):
