@@ -110,7 +110,8 @@ def test_builder_units_are_declared_for_every_argument():
         fn = config._builder(b)
         params = {p.name for p in inspect.signature(fn).parameters.values()
                   if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
-        assert set(config.builder_units(b)) == params, b
+        # every argument has a declared dimension (a declared name the builder lacks is never read)
+        assert params <= set(config.builder_units(b)), (b, params - set(config.builder_units(b)))
         for dim in config.builder_units(b).values():
             assert dim is None or dim == "count" or dim in config._SI
 

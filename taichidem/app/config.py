@@ -333,7 +333,7 @@ BUILDER_UNITS = {
               "width": "length", "heap_length": "length", "heap_height": "length", "heap_fraction": "dimensionless",
               "blade_thickness": "length", "blade_height": "length", "step_height": "length", "layers": "count",
               "layer_thickness": "length", "wall_material": None, "periodic": None, "substrate": None, "seed": None,
-              "gravity": "acceleration", "gate": None},
+              "gravity": "acceleration", "gate": None, "overtravel": "length"},
     "roller": {"material": None, "psd": None, "gap": "length", "roller_speed": "velocity",
                "roller_diameter": "length", "angular_velocity": "angular_velocity", "plate_length": "length",
                "width": "length", "heap_length": "length", "heap_height": "length", "heap_fraction": "dimensionless",
