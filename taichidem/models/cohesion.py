@@ -12,7 +12,7 @@ so that the load-controlled JKR pull-off force is **3 π γ R***. Conversions:
 
 * classical JKR/DMT written with the work of adhesion w [J/m²]: ``w = 2 γ`` (pull-off 1.5 π w R*);
 * DMT with this γ: constant attraction ``4 π γ R*`` (= 2 π w R*), see :class:`NormalDMT`;
-* seed 003 (GranOO) constant adhesion ``γ R*``: :class:`CohesionConstantAdhesion` with ``factor=1``
+* the GranOO IN718 paper: constant adhesion ``γ R*``: :class:`CohesionConstantAdhesion` with ``factor=1``
   uses the same number γ (its pull-off is then 1/(3π) of the JKR one with the same γ);
 * LIGGGHTS ``sjkr``/``sjkr2`` cohesion energy density ``k_coh`` [J/m³] is not a surface energy:
   :class:`CohesionSJKR` takes it as a parameter. (For a Hertzian contact with π a² = π R* δ,
@@ -23,7 +23,7 @@ touch (δ = 0) F = -(8/3)πγR*; maximum pull 3πγR* at δ ≈ -1.2277 ℓ; fix
 a_fg³ = πγR*²/(4E*), δ_fg ≈ -2.5537 ℓ, F_fg = -(5/3)πγR*; EDEM critical gap δ_c ≈ 0.99654 δ_fg
 (a_c on the unstable branch, F(a_c) = -1.5πγR*); on the stable branch at δ_c the force is ≈ -1.832πγR*.
 
-Note (physics-notes §8): seeds reduce E by ~100×; cohesive behaviour (pull-off distance ∝ E*^{-2/3},
+Note (physics-notes §8): the spreading studies reduce E by ~100×; cohesive behaviour (pull-off distance ∝ E*^{-2/3},
 bond energy) is *not* invariant under that reduction.
 """
 
@@ -33,6 +33,7 @@ import taichi as ti
 
 from .. import fmath
 
+from .. import checks
 from .base import Term
 
 __all__ = ["NormalJKR", "NormalDMT", "CohesionConstantAdhesion", "CohesionSJKR", "jkr_curve",
@@ -87,17 +88,26 @@ class NormalJKR(Term):
     rolling limits use |F_n + 2 F_pull-off|, which stays > 0 on the whole stable branch).
     ``reach`` = |δ_c| for the largest R* (a sphere against a wall: R* = radius_max).
     """
-    pair_symmetric = True
     slot = "normal"
-    requires = ("effective_modulus", "surface_energy")
-    coefficient_names = ("E_star", "gamma")
+    name = "NormalJKR"
+    pair_properties = ("effective_modulus", "surface_energy")
+    history_size = 1
+    history_parity = (1,)     # the bond flag (used with hysteretic=True; history_size is 0 otherwise)
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
     exponent = 1.5
+    coefficient_names = ("E_star", "gamma")
 
     def __init__(self, *, hysteretic: bool = False):
         self.hysteretic = bool(hysteretic)
         self.history_size = 1 if self.hysteretic else 0
         self._tol = 1e-15
+
+    @classmethod
+    def examples(cls):
+        return (cls(), cls(hysteretic=True))
 
     def _allocate(self, n_mat, real, table):
         self._tol = 1e-15 if real == ti.f64 else 1e-7
@@ -187,17 +197,20 @@ class NormalDMT(Term):
     ``bond = 1`` while the attraction acts; ``fn_off += 4πγR*`` so the friction limits see the Hertz
     part. No history. ``reach = gap``.
     """
-    pair_symmetric = True
     slot = "normal"
-    requires = ("effective_modulus", "surface_energy")
-    coefficient_names = ("E_star", "gamma")
+    name = "NormalDMT"
+    pair_properties = ("effective_modulus", "surface_energy")
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
     exponent = 1.5
+    coefficient_names = ("E_star", "gamma")
 
     def __init__(self, *, gap: float = 0.0):
-        if not (gap >= 0 and math.isfinite(gap)):
-            raise ValueError(f"NormalDMT: gap={gap} [m] must be finite and >= 0")
-        self.gap = float(gap)
+        self.gap = checks.number("NormalDMT", "gap", gap, "m", lo=0.0)
 
     def coefficients(self, pair):
         return (pair["effective_modulus"], pair["surface_energy"])
@@ -229,24 +242,27 @@ class NormalDMT(Term):
 
 @ti.data_oriented
 class CohesionConstantAdhesion(Term):
-    """Constant adhesion (slot ``cohesion``), seed 003 (GranOO) eq 5: an attraction
+    """Constant adhesion (slot ``cohesion``), the GranOO IN718 paper, eq 5: an attraction
     ``F_a = factor · γ R*`` [N] while the normal term reports a contact (``touch``), with γ the pair
-    ``surface_energy`` [J/m²]. Seed 003 uses ``factor = 1`` ("γ taken as the whole constant"): default.
+    ``surface_energy`` [J/m²]. That study uses ``factor = 1`` ("γ taken as the whole constant"): default.
     ``factor = 3π`` gives the JKR pull-off and ``4π`` the DMT one for the same γ.
     ``fn -= F_a``, ``fn_off += F_a`` (limits use the repulsive part), ``bond = 1``. No history, no reach.
     Pair the term with a non-clipping damping (``DampingRestitution(clip=False)``) if the damping must
     not be clipped before the adhesion is added (the clip happens in the damping slot, before cohesion).
     """
-    pair_symmetric = True
     slot = "cohesion"
-    requires = ("surface_energy",)
-    coefficient_names = ("gamma",)
+    name = "CohesionConstantAdhesion"
+    pair_properties = ("surface_energy",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
+    coefficient_names = ("gamma",)
 
     def __init__(self, *, factor: float = 1.0):
-        if not (factor >= 0 and math.isfinite(factor)):
-            raise ValueError(f"CohesionConstantAdhesion: factor={factor} must be finite and >= 0")
-        self.factor = float(factor)
+        self.factor = checks.number("CohesionConstantAdhesion", "factor", factor, "-", lo=0.0)
 
     def coefficients(self, pair):
         return (self.factor * pair["surface_energy"],)
@@ -278,17 +294,24 @@ class CohesionSJKR(Term):
     known through R*, and recovering it breaks bit-identical pair arithmetic). ``fn -= F``,
     ``fn_off += F``, ``bond = 1``. Not JKR: no pull-off at touch.
     """
-    pair_symmetric = True
     slot = "cohesion"
+    name = "CohesionSJKR"
+    pair_properties = ()
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
+    needs_rotation = False
     cohesive = True
 
     def __init__(self, *, k_coh: float, area: str = "sjkr2"):
-        if not (k_coh >= 0 and math.isfinite(k_coh)):
-            raise ValueError(f"CohesionSJKR: k_coh={k_coh} [J/m^3] must be finite and >= 0")
-        if area not in ("sjkr2", "hertz"):
-            raise ValueError(f"CohesionSJKR: area={area!r} must be 'sjkr2' or 'hertz'")
-        self.k_coh = float(k_coh)
+        self.k_coh = checks.number("CohesionSJKR", "k_coh", k_coh, "J/m^3", lo=0.0)
+        checks.choice("CohesionSJKR", "area", area, ("sjkr2", "hertz"))
         self.area = area
+
+    @classmethod
+    def examples(cls):
+        return (cls(k_coh=2e5),)
 
     @ti.func
     def apply(self, c, h):

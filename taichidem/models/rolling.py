@@ -15,6 +15,7 @@ import math
 
 import taichi as ti
 
+from .. import checks
 from .base import Term
 
 __all__ = ["RollingConstantTorque", "RollingEPSD"]
@@ -67,18 +68,22 @@ class RollingConstantTorque(Term):
     force. Pair property: ``rolling_friction`` μ_r [-].
     """
     slot = "rolling"
-    requires = ("rolling_friction",)
-    coefficient_names = ("mu_r",)
-    needs_rotation = True
+    name = "RollingConstantTorque"
+    pair_properties = ("rolling_friction",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = False    # the instance says True for convention="liggghts"
     applies_torque = True
+    needs_rotation = True
+    cohesive = False
+    coefficient_names = ("mu_r",)
     CONVENTIONS = ("edem", "liggghts")
 
     def __init__(self, *, convention: str = "edem", share_wall: float = 0.5, share_pair: float = 0.25):
         if convention not in self.CONVENTIONS:
-            raise ValueError(f"RollingConstantTorque: convention={convention!r}; choose one of {self.CONVENTIONS}")
+            checks.choice("RollingConstantTorque", "convention", convention, self.CONVENTIONS)
         for k, v in (("share_wall", share_wall), ("share_pair", share_pair)):
-            if not (0 < v <= 1):
-                raise ValueError(f"RollingConstantTorque: {k}={v} must lie in (0, 1]")
+            checks.number("RollingConstantTorque", k, v, "-", lo=0.0, hi=1.0, lo_open=True)
         self.convention = str(convention)
         self.share_wall = float(share_wall)
         self.share_pair = float(share_pair)
@@ -86,10 +91,14 @@ class RollingConstantTorque(Term):
         self.pair_symmetric = self.convention == "liggghts"
         self._exponent = 1.5
 
+    @classmethod
+    def examples(cls):
+        return (cls(), cls(convention="liggghts"))
+
     def _bind(self, normal):
         """Take the force exponent p of the ``normal`` term (F ∝ δ^p, ``exponent``; Hertz 1.5, Hooke 1):
         the ``liggghts`` convention's elastic normal force is ``kn δ / p``."""
-        self._exponent = float(getattr(normal, "exponent", 1.5))
+        self._exponent = float(normal.exponent)
 
     def describe(self) -> dict:
         d = super().describe()
@@ -153,20 +162,18 @@ class RollingEPSD(Term):
     so the torque on j is exactly −M on i and a pair is evaluated once (engine pair buffer).
     """
     slot = "rolling"
-    requires = ("rolling_friction",)
-    coefficient_names = ("mu_r",)
+    name = "RollingEPSD"
+    pair_properties = ("rolling_friction",)
     history_size = 3
-    needs_rotation = True
-    applies_torque = True
+    history_parity = (-1, -1, -1)     # the spring torque on i is minus the one on j
     pair_symmetric = True
-
-    def history_parity(self):
-        return (-1, -1, -1)        # the spring torque on i is minus the one on j
+    applies_torque = True
+    needs_rotation = True
+    cohesive = False
+    coefficient_names = ("mu_r",)
 
     def __init__(self, *, damping_ratio: float = 0.3):
-        if not (damping_ratio >= 0 and math.isfinite(damping_ratio)):
-            raise ValueError(f"RollingEPSD: damping_ratio={damping_ratio} must be finite and >= 0")
-        self.damping_ratio = float(damping_ratio)
+        self.damping_ratio = checks.number("RollingEPSD", "damping_ratio", damping_ratio, "-", lo=0.0)
 
     def coefficients(self, pair):
         return (pair["rolling_friction"],)

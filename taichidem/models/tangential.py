@@ -7,6 +7,7 @@ import taichi as ti
 
 from .. import fmath
 
+from .. import checks
 from .base import Term
 from .restitution import beta
 
@@ -49,22 +50,27 @@ class TangentialMindlin(Term):
     steady gross sliding; they differ while the dashpot force is comparable to the limit (onset of
     sliding, impacts) and in the spring left after sliding (``tests/test_conventions.py``).
     """
-    pair_symmetric = True
     slot = "tangential"
-    requires = ("effective_shear_modulus", "friction", "restitution")
-    coefficient_names = ("G_star", "mu", "C_t")
+    name = "TangentialMindlin"
+    pair_properties = ("effective_shear_modulus", "friction", "restitution")
     history_size = 3
+    history_parity = (-1, -1, -1)     # the tangential displacement flips with the side
+    pair_symmetric = True
+    applies_torque = False
     needs_rotation = True
+    cohesive = False
+    coefficient_names = ("G_star", "mu", "C_t")
     SLIDING = ("edem", "liggghts", "lammps")
 
     def __init__(self, *, damping: bool = True, sliding: str = "edem"):
         if sliding not in self.SLIDING:
-            raise ValueError(f"TangentialMindlin: sliding={sliding!r}; choose one of {self.SLIDING}")
+            checks.choice("TangentialMindlin", "sliding", sliding, self.SLIDING)
         self.damping = bool(damping)
         self.sliding = str(sliding)
 
-    def history_parity(self):
-        return (-1, -1, -1)        # the tangential displacement flips with the side
+    @classmethod
+    def examples(cls):
+        return (cls(),)
 
     def coefficients(self, pair):
         ct = -2.0 * math.sqrt(5.0 / 6.0) * beta(pair["restitution"]) if self.damping else 0.0
@@ -119,18 +125,21 @@ class TangentialMindlin(Term):
 
 @ti.data_oriented
 class TangentialRegularizedCoulomb(Term):
-    """History-free regularised Coulomb friction (seed 003, GranOO):
+    """History-free regularised Coulomb friction (the GranOO IN718 paper):
     ``F_t = -μ tanh(|v_t| / v_reg) |F_n + F_off| v_t/|v_t|`` [N]. ``v_reg`` [m/s] sets the regularisation."""
-    pair_symmetric = True
     slot = "tangential"
-    requires = ("friction",)
-    coefficient_names = ("mu",)
+    name = "TangentialRegularizedCoulomb"
+    pair_properties = ("friction",)
+    history_size = 0
+    history_parity = ()
+    pair_symmetric = True
+    applies_torque = False
     needs_rotation = True
+    cohesive = False
+    coefficient_names = ("mu",)
 
     def __init__(self, *, v_reg: float = 1e-4):
-        if not (v_reg > 0 and math.isfinite(v_reg)):
-            raise ValueError(f"TangentialRegularizedCoulomb: v_reg={v_reg} [m/s] must be > 0")
-        self.v_reg = float(v_reg)
+        self.v_reg = checks.number("TangentialRegularizedCoulomb", "v_reg", v_reg, "m/s", lo=0.0, lo_open=True)
 
     def coefficients(self, pair):
         return (pair["friction"],)
