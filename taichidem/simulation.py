@@ -10,6 +10,7 @@ import numpy as np
 
 from . import runtime
 from .engine import Engine
+from . import guards as _guards
 from .models.base import ContactModel
 from .scene import Scene
 from .triggers import Trigger
@@ -139,13 +140,19 @@ class Simulation:
         each pair evaluated once. Needs a pair-symmetric model. ``None`` (default): on for pair-symmetric
         models without ``pair_buffer=True``, else off (every pair evaluated from both sides). Runs with
         one and two CPU threads give the same bits; the sums differ in rounding from the full list.
+    guards: run guards and start-state checks (``taichidem.guards``): ``None`` (defaults: a NaN, a
+        blown-up speed, an overlap above 0.25 of the smaller radius or a particle lost through a wall
+        raise :class:`~taichidem.guards.RunGuardError`; energy growth in a closed scene warns; start
+        overlaps above 0.05 of the smaller radius, coincident centres and particles in or behind walls
+        raise :class:`~taichidem.guards.StartStateError`), one mode ``"error"``/``"warn"``/``"off"`` for
+        all, or a dict overriding single guards and limits, e.g. ``{"start": "relax", "speed_factor": 20}``.
     """
 
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
                  pose_block: int = 128, body_forces=(), serial_below: int | None = None, pair_buffer=None,
-                 half_list=None):
+                 half_list=None, guards=None):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
@@ -158,6 +165,8 @@ class Simulation:
         pairs = scene.pair_properties()
         self._pairs = pairs
         P = scene.particle_arrays()
+        self.guard_settings = _guards.parse_guards(guards)
+        self._start_findings = _guards.start_state(P, scene, self.guard_settings)
         pm = set(P["material"].tolist()) | set(getattr(scene, "insert_materials", ()))
         nm = len(scene.materials)
         self._active_pairs = [[(a in pm) or (b in pm) for b in range(nm)] for a in range(nm)]
@@ -249,6 +258,7 @@ class Simulation:
         self._paths = PathChooser()
         self._paths_short = PathChooser()
         self.step_paths = {"serial": 0, "parallel": 0}
+        self._guards = _guards.RunGuards(self, self.guard_settings, P)
 
     # ------------------------------------------------------------------ set-up helpers
     def _choose_dt(self, dt, P, impact_velocity, strict):
@@ -380,6 +390,8 @@ class Simulation:
         if n_keep < n_before:
             ids = e.pid.to_numpy()[n_keep:n_before]
             xs = e.x.to_numpy()[n_keep:n_before]
+            if getattr(self, "_guards", None) is not None and self._guards.active:
+                self._guards.on_removed(ids, e.v.to_numpy()[n_keep:n_before])
             self.removed.append({"step": self.step, "time": self.time, "ids": ids, "positions": xs})
             self.n_removed += len(ids)
             if not fused:
@@ -544,11 +556,21 @@ class Simulation:
                 raise ValueError(f"Simulation.run: steps={steps} must be a non-negative integer")
             target = self.step + int(steps)
         else:
-            target = max(self.step, int(math.ceil(float(until) / self.dt - 1e-9)))
+            try:
+                u = float(until)
+            except (TypeError, ValueError):
+                u = float("nan")
+            if not math.isfinite(u):
+                raise ValueError(f"Simulation.run: until={until!r} [s] must be a finite time")
+            target = max(self.step, int(math.ceil(u / self.dt - 1e-9)))
         t0 = _time.perf_counter()
+        g = self._guards
         while self.step < target:
             nxt = min([target] + [op[2] for op in self.operations])
-            self._advance(nxt - self.step)
+            # blocks of at most KB steps between guard checks (the same blocks as one long _advance)
+            self._advance(min(nxt - self.step, self.engine.KB) if g.active else nxt - self.step)
+            if g.due(end=self.step >= target, force=any(op[2] <= self.step for op in self.operations)):
+                g.check()
             for op in self.operations:
                 if op[2] <= self.step:
                     op[0](self)
@@ -788,6 +810,7 @@ class Simulation:
         e.np_[None] = n + k
         self._next_pid += k
         self.n_inserted = getattr(self, "n_inserted", 0) + k
+        self._guards.note_speeds(v)
         self._rebuild()
         return ids
 
@@ -871,6 +894,7 @@ class Simulation:
             if s_op is not None and hasattr(op[0], "load_state_dict"):
                 op[0].load_state_dict(s_op)
             op[2] = nxt
+        self._guards.restart()
         # wall reactions of the last step are recomputed by the next step
 
     def _convert_list(self, st, rows_st, to_half):
@@ -910,6 +934,12 @@ class Simulation:
         c[:nb] = cnt
         e.nb_cnt.from_numpy(c)
         return out, len(rows)
+
+    def guard_report(self) -> dict:
+        """What the run guards saw: number of checks, particles removed through open faces of the
+        domain and through walls, the speed limit [m/s] and scale [m/s], whether the energy guard
+        applies (closed scene), and the guards that warned."""
+        return self._guards.report()
 
     def kinetic_energy(self) -> float:
         """Translational plus rotational kinetic energy of the mobile particles [J] (sleeping particles
