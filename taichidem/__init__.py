@@ -1,7 +1,7 @@
 """taichidem: discrete element method for powder spreading in powder-bed additive manufacturing, on Taichi.
 
 Public entry points: :func:`init`, :class:`Material`, :class:`Scene`, :class:`Simulation`,
-:class:`Every`, :class:`Sleep`, and the subpackages ``models``, ``geometry``, ``metrics``, ``io``.
+:class:`Every`, :class:`Sleep`, :class:`RunGuardError`, :class:`StartStateError`, and the subpackages ``models``, ``geometry``, ``metrics``, ``io``.
 """
 __version__ = "0.1.0"
 
@@ -11,6 +11,7 @@ from .scene import Scene
 from .simulation import Simulation
 from .triggers import Every, At
 from .sleep import Sleep
+from .guards import RunGuardError, StartStateError
 from . import models, geometry
 
-__all__ = ["init", "Material", "Scene", "Simulation", "Every", "At", "Sleep", "models", "geometry", "__version__"]
+__all__ = ["init", "Material", "Scene", "Simulation", "Every", "At", "Sleep", "RunGuardError", "StartStateError", "models", "geometry", "__version__"]

@@ -65,9 +65,10 @@ class RunGuardError(RuntimeError):
         self.quantity, self.value, self.limit, self.unit = quantity, value, limit, unit
         self.cause, self.checkpoint = cause, checkpoint
         who = f"particle {particle_id}" if particle_id is not None else "the run"
-        ck = f"; last good checkpoint: {checkpoint}" if checkpoint else ""
-        super().__init__(f"run guard '{guard}' at step {self.step} (t = {self.time:.6g} s): {who}: {quantity} = "
-                         f"{_fmt(value)} {unit}, limit {_fmt(limit)} {unit}; likely cause: {cause}{ck}")
+        #: the message without the checkpoint
+        self.summary = (f"run guard '{guard}' at step {self.step} (t = {self.time:.6g} s): {who}: {quantity} = "
+                        f"{_fmt(value)} {unit}, limit {_fmt(limit)} {unit}; likely cause: {cause}")
+        super().__init__(self.summary + (f"; last good checkpoint: {checkpoint}" if checkpoint else ""))
 
 
 class RunGuardWarning(UserWarning):
@@ -125,6 +126,10 @@ def parse_guards(arg, where: str = "Simulation") -> dict:
 
 
 # ---------------------------------------------------------------------------------------- start state
+#: the largest overlap [fraction of the smaller radius] that :func:`relax_start` leaves
+RELAX_TARGET = 1e-3
+
+
 def _pairs_within(x, r, lo, hi, periodic, extra=0.0):
     """Index pairs (i < j) of spheres closer than r_i + r_j + ``extra`` [m]: a numpy cell list with cells
     of 2 r_max + extra. Returns (i, j, centre distance [m])."""
@@ -291,21 +296,23 @@ def check_start(P, scene, settings, *, where="Simulation"):
 
 
 def relax_start(P, scene, settings):
-    """Push the particles of ``P`` apart (in place) until no overlap exceeds ``start_overlap`` of the
-    smaller radius and no particle overlaps an analytic wall by more than that fraction of its radius.
+    """Push the particles of ``P`` apart (in place) until no overlap exceeds ``RELAX_TARGET`` (1e-3) of
+    the smaller radius, nor an analytic wall overlap that fraction of the particle's radius.
 
-    Geometric relaxation (Jacobi iterations, at most ``relax_iterations``): each pair above the limit
-    moves apart along its centre line to an overlap of half the limit, shared in proportion to the
-    other particle's mass (fixed particles do not move); coincident centres get a fixed pseudo-random
-    direction (seed 0); a particle in or behind a wall moves along the wall normal to the powder side.
-    Moved particles start at rest. Returns the number of iterations taken; raises
-    :class:`StartStateError` if the limit is not reached."""
+    Geometric relaxation (Jacobi iterations, at most ``relax_iterations``): each pair above the target
+    moves apart along its centre line by half its overlap, shared in proportion to the other
+    particle's mass (fixed particles do not move); coincident centres get a fixed pseudo-random
+    direction (seed 0); a particle in or behind a wall moves along the wall normal to touch it. Moved
+    particles start at rest. The target is far below ``start_overlap``: the elastic energy of an
+    overlap of 2.5 % of the radius launches a 50 um steel sphere at about 1.6 m/s (Hertz, E = 2.1 GPa),
+    of 1e-3 at 0.03 m/s. Returns the number of iterations taken; raises :class:`StartStateError` if
+    ``start_overlap`` is still exceeded after them."""
     x = np.asarray(P["position"], float)
     r = np.asarray(P["radius"], float)
     fixed = np.asarray(P["fixed"], bool)
     n = len(r)
-    lim = float(settings["start_overlap"])
-    target = 0.5 * lim
+    lim = min(RELAX_TARGET, float(settings["start_overlap"]))
+    target = 0.0
     rng = np.random.default_rng(0)
     mobile = (~fixed).astype(float)
     w_mass = r ** 3

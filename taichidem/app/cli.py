@@ -14,6 +14,10 @@ file is closed (last frame written) and a checkpoint is saved, so ``--resume`` c
 Ctrl-C aborts inside the block: then no checkpoint is written (the state is not at a step boundary) and
 the last good one is named. A full disk stops the run with one line (exit 2), the last good checkpoint
 intact. Unreadable run files (truncated, foreign, corrupt) and bad arguments give one line, exit 2.
+So do a scene or simulation a builder refuses (a ValueError: ``--strict`` with a dt above the critical
+one, an unphysical start state), a checkpoint that does not fit the study (``--resume``), and a run
+guard that stops the run (``taichidem.guards.RunGuardError``: the file ends at its last checked frame and
+the last good checkpoint is named).
 """
 from __future__ import annotations
 
@@ -100,15 +104,30 @@ def _close_outputs(study, *, last_frame: bool, sim):
 
 
 def _cmd_run(args) -> int:
+    from ..guards import RunGuardError
     from ..io import OutputError, load_checkpoint, save_checkpoint
+    from ..io.hdf5 import RunFileError
     from .config import ConfigError, load_config, parse_override
     try:
         overrides = dict(parse_override(s) for s in args.set)
         study = load_config(args.config, overrides)
         sim = study.build(outputs=False)
+    except (ConfigError, ValueError) as e:
+        # a bad config, or a scene/simulation the builders refuse (--strict dt, start state)
+        print(f"taichidem run: error: {e}", file=sys.stderr)
+        return 2
+    except OutputError as e:
+        return _disk_error(e)
+    try:
         if args.resume:
             meta = load_checkpoint(sim, args.resume)
             print(f"resumed from {args.resume} at step {meta['step']}", flush=True)
+    except (ValueError, KeyError, RunFileError) as e:
+        # a checkpoint of another study (dt, capacity, layout) or not a checkpoint at all
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"taichidem run: error: --resume {args.resume}: does not fit this study: {msg}", file=sys.stderr)
+        return 2
+    try:
         study.add_outputs(sim, resume=bool(args.resume), out_dir=args.out)
     except ConfigError as e:
         print(f"taichidem run: error: {e}", file=sys.stderr)
@@ -133,7 +152,7 @@ def _cmd_run(args) -> int:
     plain = args.plain or not sys.stdout.isatty()
     prog = _Progress(total, sim.step, sim.dt, plain=plain, interval=args.progress_interval)
     block = 1
-    aborted = failed = None
+    aborted = failed = guard = None
     try:
         while sim.step < total and not stop["flag"]:
             n = min(block, total - sim.step)
@@ -147,6 +166,8 @@ def _cmd_run(args) -> int:
         aborted = e                  # raised anywhere inside a block: the state is not at a step boundary
     except OutputError as e:
         failed = e                   # an output could not be written (disk full): the state is good, the disk not
+    except RunGuardError as e:
+        guard = e                    # the state went wrong: no last frame, no checkpoint of it
     except BaseException:
         prog.close()
         for s, h in old.items():
@@ -165,6 +186,10 @@ def _cmd_run(args) -> int:
                   f"so no checkpoint was written and the run file ends at its last complete frame; "
                   f"{_last_good(study, args)}", file=sys.stderr, flush=True)
             return 130
+        if guard is not None:
+            _close_outputs(study, last_frame=False, sim=sim)
+            print(f"taichidem run: error: {guard.summary}; {_last_good(study, args)}", file=sys.stderr, flush=True)
+            return 2
         if failed is not None:
             try:
                 _close_outputs(study, last_frame=False, sim=sim)
@@ -190,6 +215,9 @@ def _cmd_run(args) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     prog.update(sim.step, force=True)
+    n_open = sim.guard_report()["removed_open"]
+    if n_open:
+        print(f"{n_open} particle(s) left through open faces of the domain", flush=True)
     if study.writer is not None:
         print(f"wrote {study.writer.path} ({study.writer.n_frames} frames)", flush=True)
     return 130 if interrupted else 0

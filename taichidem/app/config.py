@@ -38,7 +38,9 @@ LogNormal | FromPercentiles | Tabulated and that class's arguments (diameters wi
 ``[scene]`` ``builder`` = "box" | "blade" | "roller" and the builder's keyword arguments (checked
 against its signature: :func:`box_scene`, ``taichidem.spreading.blade_scene`` / ``roller_scene``); a
 string naming a material becomes that :class:`Material`; ``psd`` defaults to the ``[psd]`` table.
-``[simulation]`` dt ("auto" or a time), dt_fraction, skin, capacity, reserve, max_radius, impact_velocity.
+``[simulation]`` dt ("auto" or a time), dt_fraction, skin, capacity, reserve, max_radius, impact_velocity,
+guards (a mode "error"/"warn"/"off" for every run guard, or a table such as ``{ speed = "warn", start =
+"relax" }``: ``taichidem.guards``).
 ``[run]`` steps or duration.  ``[output.hdf5]`` path, every_steps | every_time, precision, contacts,
 compression, initial.  ``[output.checkpoint]`` directory, every_steps, keep, format ("h5"/"npz").
 ``[metrics]`` observables: names from :data:`OBSERVABLES` recorded in the HDF5 file.
@@ -226,7 +228,8 @@ _RUNTIME = {"arch": F("str", default=None, choices=("cpu", "gpu", "cuda", "vulka
 _SIM = {"dt": F("any", default="auto"), "dt_fraction": F("float", default=0.2, lo=0, lo_open=True, hi=1.0),
         "skin": F("float", "length", default=None, lo=0, lo_open=True), "capacity": F("int", default=None, lo=1),
         "reserve": F("int", default=0, lo=0), "max_radius": F("float", "length", default=None, lo=0, lo_open=True),
-        "impact_velocity": F("float", "velocity", default=None, lo=0, lo_open=True), "strict": F("bool", default=False)}
+        "impact_velocity": F("float", "velocity", default=None, lo=0, lo_open=True), "strict": F("bool", default=False),
+        "guards": F("any", default=None)}
 _RUN = {"steps": F("int", default=None, lo=0), "duration": F("float", "time", default=None, lo=0)}
 _HDF5 = {"path": F("str", default="run.h5"), "every_steps": F("int", default=None, lo=1),
          "every_time": F("float", "time", default=None, lo=0, lo_open=True),
@@ -394,6 +397,12 @@ class Study:
         cfg["psd"] = self._psd(raw.get("psd"))
         cfg["model"] = self._model(raw.get("model", {}))
         cfg["simulation"] = _check_table(raw.get("simulation", {}), _SIM, "simulation")
+        if cfg["simulation"]["guards"] is not None:
+            from ..guards import parse_guards
+            try:
+                parse_guards(cfg["simulation"]["guards"], "simulation.guards")
+            except ValueError as e:
+                raise ConfigError(str(e)) from None
         dt = cfg["simulation"]["dt"]
         if dt != "auto":
             cfg["simulation"]["dt"] = F("float", "time", lo=0, lo_open=True).convert(dt, "simulation.dt")
@@ -629,14 +638,15 @@ class Study:
         if hasattr(res, "build") and hasattr(res, "scene"):
             # a spreading study builds its own Simulation (its defaults for reserve, impact velocity)
             kw = {k: s[k] for k in ("dt", "dt_fraction", "impact_velocity", "skin", "strict", "capacity",
-                                    "max_radius") if s[k] is not None}
+                                    "max_radius", "guards") if s[k] is not None}
             if s["reserve"]:
                 kw["reserve"] = s["reserve"]
             sim = res.build(self.model, **kw)
         else:
             sim = Simulation(scene, self.model, dt=s["dt"], dt_fraction=s["dt_fraction"],
                              impact_velocity=s["impact_velocity"], skin=s["skin"], strict=s["strict"],
-                             capacity=s["capacity"], reserve=s["reserve"], max_radius=s["max_radius"])
+                             capacity=s["capacity"], reserve=s["reserve"], max_radius=s["max_radius"],
+                             guards=s["guards"])
         r = self.config["run"]
         self.steps = r["steps"] if r["steps"] is not None else int(math.ceil(r["duration"] / sim.dt - 1e-9))
         if outputs:
