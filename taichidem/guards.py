@@ -5,8 +5,11 @@ stiffness too low for its cohesion does not fail by itself: the spheres gain ene
 domain and are deleted, and the run ends normally. The guards below turn that into an error that says
 what happened and why (LAMMPS and LIGGGHTS stop with "Lost atoms" for the same reason).
 
-Running guards (checked every ``Engine.KB`` steps, before every operation fires, and at the end of a
-``Simulation.run`` of at least 16 steps; one kernel launch over the particles and the neighbour list):
+``dt`` (at construction): an explicit dt above the critical step min(T_R, t_c / 10) (Rayleigh time, Hertz
+contact time at the impact speed). Default ``"warn"``; ``"error"`` is ``Simulation(strict=True)``.
+
+Running guards (checked every ``Engine.KB`` steps, before every operation fires, and at the end of every
+``Simulation.run``; one kernel launch over the particles and the neighbour list):
 
 ``nonfinite``  a NaN or Inf in a position or a velocity.
 ``speed``      a speed above ``speed_factor`` (10) times the scene's speed scale: the largest of the
@@ -16,10 +19,10 @@ Running guards (checked every ``Engine.KB`` steps, before every operation fires,
 ``lost``       a removed particle whose path since the last check crossed a wall (a plane, a face of a
                confining box, a solid box) instead of an open face of the domain. Removals through open
                faces are allowed and counted (``Simulation.guard_report()``).
-``energy``     in a closed scene (no moving wall, no insertion, no body force, no cohesion, nothing
-               removed) the kinetic plus gravitational energy grew by more than ``energy_tolerance``
-               (0.1) of the reference energy (initial kinetic energy plus the potential energy above
-               the domain floor). Default ``"warn"``.
+``energy``     in a closed scene (no moving wall, no insertion, no body force, no cohesion, no gravity
+               along a periodic axis, nothing removed) the kinetic plus gravitational energy grew by
+               more than ``energy_tolerance`` (0.1) of the reference energy (the initial kinetic energy
+               plus the potential energy above the lowest corner of the domain) since the start.
 
 Start-state checks (before any kernel runs, in numpy): overlaps above ``start_overlap`` (0.05) of the
 smaller radius, coincident centres, and particles overlapping analytic walls by more than that
@@ -44,8 +47,8 @@ log = logging.getLogger("taichidem")
 
 MODES = ("error", "warn", "off")
 RUNNING = ("nonfinite", "speed", "overlap", "lost", "energy")
-DEFAULT_GUARDS = {"nonfinite": "error", "speed": "error", "overlap": "error", "lost": "error", "energy": "warn",
-                  "start": "error", "speed_factor": 10.0, "overlap_limit": 0.25, "start_overlap": 0.05,
+DEFAULT_GUARDS = {"nonfinite": "error", "speed": "error", "overlap": "error", "lost": "error", "energy": "error",
+                  "start": "error", "dt": "warn", "speed_factor": 10.0, "overlap_limit": 0.25, "start_overlap": 0.05,
                   "energy_tolerance": 0.1, "relax_iterations": 500}
 _NUMBERS = {"speed_factor": ("-", 1.0), "overlap_limit": ("of the smaller radius", 0.0),
             "start_overlap": ("of the smaller radius", 0.0), "energy_tolerance": ("of the reference energy", 0.0),
@@ -100,7 +103,7 @@ def parse_guards(arg, where: str = "Simulation") -> dict:
     if isinstance(arg, str):
         if arg not in MODES:
             raise ValueError(f"{where}: guards={arg!r} must be one of {MODES} or a dict of them")
-        for k in RUNNING + ("start",):
+        for k in RUNNING + ("start", "dt"):
             out[k] = arg
         return out
     if not isinstance(arg, dict):
@@ -473,8 +476,6 @@ def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f
 class RunGuards:
     """The running guards of one Simulation (bookkeeping between checks; see the module docstring)."""
 
-    MIN_END_STEPS = 16
-
     def __init__(self, sim, settings, P):
         self.sim = sim
         self.s = settings
@@ -507,11 +508,11 @@ class RunGuards:
         self.v_scale = max(v0, vg, vw, 0.1, float(sim.dt_info.get("impact_velocity", 0.0)) if
                            sim.dt_info.get("mode") == "auto" else 0.0)
         self.v_scale_parts = {"initial": v0, "gravity": vg, "walls": vw}
-        self.closed = (not any(w.motion is not None for w in sc.walls) and not sim.body_forces
-                       and float(sim.reach) == 0.0)
-        self.e0 = None
-        self.e_ref = None
         self.g = np.asarray(sc.gravity, float)
+        self.closed = (not any(w.motion is not None for w in sc.walls) and not sim.body_forces
+                       and float(sim.reach) == 0.0
+                       and not any(sc.periodic[ax] and self.g[ax] != 0 for ax in range(3)))
+        self._energy_start(P)
         self.floor = None
         nr = sim._np_real()
         cap = sim.capacity
@@ -545,7 +546,7 @@ class RunGuards:
         self.removed_seen = len(sim.removed)
         self.removed_speed.clear()
         self.prev = (sim.engine.x.to_numpy()[:n].astype(float), sim.engine.pid.to_numpy()[:n])
-        self.e0 = None
+        self.e0 = None              # the start energy of a resumed run is not known
 
     def due(self, *, end=False, force=False) -> bool:
         if not self.active:
@@ -553,7 +554,7 @@ class RunGuards:
         k = self.sim.step - self.last_step
         if force:
             return k > 0
-        return k >= self.sim.engine.KB or (end and k >= self.MIN_END_STEPS)
+        return k >= self.sim.engine.KB or (end and k > 0)
 
     # ---------------------------------------------------------------- the check
     def check(self):
@@ -594,31 +595,33 @@ class RunGuards:
         self._check_removed(b)
         if s["energy"] != "off" and self.closed and sim.n_removed == 0 and not getattr(sim, "n_inserted", 0):
             etot = float(self.so[0] + self.so[1])
-            if self.e0 is None:
-                self._energy_start(etot)
-            elif etot > self.e0 + s["energy_tolerance"] * self.e_ref:
+            if self.e0 is not None and etot > self.e0 + s["energy_tolerance"] * self.e_ref:
                 self._fire("energy", None, "kinetic + gravitational energy growth", etot - self.e0,
                            s["energy_tolerance"] * self.e_ref, "J")
         self.prev = (self.xo[b][:n], self.po[b][:n])
 
-    def _energy_start(self, etot):
-        """The reference: the energy at the first check, against the kinetic energy plus the potential
-        energy above the domain's lowest point along gravity (a positive scale for the tolerance)."""
-        sim = self.sim
+    def _energy_start(self, P):
+        """The energy at the start [J] (kinetic, rotational and gravitational -m g.x of the mobile
+        particles, from the scene's arrays) and the scale of the tolerance: the kinetic energy plus the
+        potential energy above the domain's lowest corner along gravity."""
+        sc = self.sim.scene
+        n = len(P["radius"])
+        if n == 0:
+            self.e0, self.e_ref = 0.0, 1e-300
+            return
+        rho = np.array([sc.materials[k].density for k in P["material"]])
+        r = np.asarray(P["radius"], float)
+        m = 4.0 / 3.0 * math.pi * r ** 3 * rho * (~np.asarray(P["fixed"], bool))
+        x = np.asarray(P["position"], float)
+        ke = float(0.5 * np.sum(m * np.sum(np.asarray(P["velocity"], float) ** 2, 1))
+                   + 0.5 * np.sum(0.4 * m * r ** 2 * np.sum(np.asarray(P["angular_velocity"], float) ** 2, 1)))
         g = self.g
-        gn = float(np.linalg.norm(g))
-        ke = float(self.so[0])
-        if gn > 0:
-            corners = np.array([[sim.scene.lo[0] if i & 1 else sim.scene.hi[0],
-                                 sim.scene.lo[1] if i & 2 else sim.scene.hi[1],
-                                 sim.scene.lo[2] if i & 4 else sim.scene.hi[2]] for i in range(8)])
-            base = float(np.min(-(corners @ g)))     # the lowest potential per unit mass
-            mass = float(np.sum(sim.engine.m.to_numpy()[: sim.n_particles]))
-            pe_above = float(self.so[1]) - mass * base
-        else:
-            pe_above = 0.0
-        self.e0 = etot
-        self.e_ref = max(ke + pe_above, 1e-300)
+        pe = float(-np.sum(m * (x @ g)))
+        corners = np.array([[(sc.hi if i & 1 else sc.lo)[0], (sc.hi if i & 2 else sc.lo)[1],
+                             (sc.hi if i & 4 else sc.lo)[2]] for i in range(8)])
+        base = float(np.min(-(corners @ g)))          # the lowest potential per unit mass in the box
+        self.e0 = ke + pe
+        self.e_ref = max(ke + pe - float(np.sum(m)) * base, 1e-300)
 
     def _check_removed(self, b):
         sim = self.sim

@@ -117,7 +117,7 @@ class Simulation:
         default before session 11). Measured on 2 CPU threads (``benchmarks/results/pareto.md``, session
         11): against 0.3 r_min, 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.63x the CPU of
         the impact test, 1.01-1.06x the time of a settled 50,000-sphere bed.
-    strict: raise instead of warn when an explicit dt exceeds the critical value.
+    strict: raise instead of warn when an explicit dt exceeds the critical value (``guards={"dt": "error"}``).
     capacity: particle capacity (default: the scene's count plus ``reserve``).
     max_radius: the largest radius [m] that will ever be present (for later insertions).
     body_forces: extra per-particle forces (e.g. ``models.GasDrag``): objects with ``_prepare(sim)``
@@ -312,10 +312,11 @@ class Simulation:
             if not (value > 0 and math.isfinite(value)):
                 raise ValueError(f"Simulation: dt={dt} [s] must be finite and > 0")
             info["mode"] = "explicit"
-            if value > crit:
+            mode = "error" if strict else self.guard_settings["dt"]      # the dt guard (taichidem.guards)
+            if value > crit and mode != "off":
                 msg = (f"Simulation: dt={value:.3e} s exceeds the critical value {crit:.3e} s "
                        f"(Rayleigh time {t_r:.3e} s, contact time/10 {t_c / 10:.3e} s)")
-                if strict:
+                if mode == "error":
                     raise ValueError(msg)
                 warnings.warn(msg)
         return value, info

@@ -50,9 +50,12 @@ def t_rayleigh(E=E_Y, r=R):
 
 
 def _build(sc, model=None, **kw):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return td.Simulation(sc, model or td.models.hertz_mindlin(), **kw)
+    """The Simulation; ``sim.dt_warned``: whether the dt guard warned (dt above the critical step)."""
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        sim = td.Simulation(sc, model or td.models.hertz_mindlin(), **kw)
+    sim.dt_warned = any("exceeds the critical value" in str(x.message) for x in w)
+    return sim
 
 
 def _run_guarded(sim, steps):
@@ -83,7 +86,8 @@ def dt_restitution(fraction, e=0.5, v0=1.0):
         e_meas = float(s["velocity"][0, 2] / v0)
     err = abs(e_meas - e) / e if math.isfinite(e_meas) else float("inf")
     return {"case": "dt_restitution", "fraction": fraction, "dt_s": dt, "e": e, "e_measured": e_meas,
-            "rel_error": err, "guard": guard, "message": msg, "steps_per_contact": t_c / dt}
+            "rel_error": err, "guard": guard, "dt_warning": sim.dt_warned, "message": msg,
+            "steps_per_contact": t_c / dt, "dt_over_critical": dt / sim.dt_info["critical_dt"]}
 
 
 def _box_bed(mat, n_side=(4, 4, 5), gap=0.2, radii=None, seed=0):
@@ -106,8 +110,12 @@ def dt_bed(fraction, steps=4000):
     guard, msg = _run_guarded(sim, steps)
     off = _build(_box_bed(_mat()), dt=fraction * t_rayleigh(), guards="off")
     off.run(steps=steps)
-    return {"case": "dt_bed", "fraction": fraction, "guard": guard, "message": msg,
-            "lost_without_guards": int(off.n_removed), "of": 80}
+    return {"case": "dt_bed", "fraction": fraction, "guard": guard, "dt_warning": sim.dt_warned, "message": msg,
+            "lost_without_guards": int(off.n_removed), "of": 80, "step": _step(msg)}
+
+
+def _step(msg):
+    return int(msg.split(" at step ")[1].split()[0]) if msg else None
 
 
 def materials(steps=3000):
