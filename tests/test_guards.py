@@ -187,3 +187,79 @@ def test_bad_guard_settings_name_the_key_and_the_value():
                      ({"start_overlap": float("nan")}, r"guards\['start_overlap'\]=nan \[of the smaller radius\]")):
         with pytest.raises(ValueError, match=msg):
             td.Simulation(_pair_scene(3 * R), td.models.hertz_mindlin(), guards=arg)
+
+
+# ------------------------------------------------------------------ the command line
+STUDY = """
+[study]
+seed = 2
+[materials.steel]
+density = 7800
+youngs_modulus = "0.1 GPa"
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+[psd]
+type = "Monodisperse"
+diameter = "50 um"
+[model]
+normal = "NormalHertz"
+damping = "DampingRestitution"
+[scene]
+builder = "box"
+size = ["0.4 mm", "0.4 mm", "0.8 mm"]
+fill_height = "0.3 mm"
+volume_fraction = 0.25
+material = "steel"
+[simulation]
+dt = "DT"
+[run]
+steps = 3000
+[output.checkpoint]
+directory = "out/ckpt"
+every_steps = 256
+"""
+
+
+def _study(tmp_path, dt="auto", extra=""):
+    p = tmp_path / "study.toml"
+    p.write_text(STUDY.replace("DT", dt) + extra)
+    return str(p)
+
+
+def _one_line_exit_2(capsys, argv):
+    from taichidem.app import cli
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code = cli.main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [e for e in err if not e.startswith("[Taichi]")]
+    assert code == 2 and len(err) == 1 and err[0].startswith("taichidem run: error: "), (code, err)
+    return err[0]
+
+
+def test_cli_dt_twenty_microseconds_stops_with_one_line_and_the_last_good_checkpoint(tmp_path, capsys):
+    # issue 28: dt = "20 us" (16 Rayleigh times here) printed one warning and exited 0 with the bed gone
+    line = _one_line_exit_2(capsys, ["run", _study(tmp_path, "20 us"), "--plain"])
+    assert "run guard '" in line and "critical step" in line
+    assert "last good checkpoint: " in line or "no checkpoint was written" in line
+
+
+def test_cli_strict_and_bad_guard_settings_are_one_line(tmp_path, capsys):
+    line = _one_line_exit_2(capsys, ["run", _study(tmp_path, "20 us"), "--set", "simulation.strict=true"])
+    assert "exceeds the critical value" in line
+    line = _one_line_exit_2(capsys, ["run", _study(tmp_path, "auto", ""), "--set", 'simulation.guards="stop"'])
+    assert "simulation.guards: guards='stop' must be one of" in line
+
+
+def test_cli_resume_from_a_checkpoint_of_another_study_is_one_line(tmp_path, capsys):
+    from taichidem.app.config import load_config
+    from taichidem.io import save_checkpoint
+    study = load_config(_study(tmp_path))
+    sim = study.build(outputs=False)
+    ck = save_checkpoint(sim, str(tmp_path / "ck.h5"))
+    line = _one_line_exit_2(capsys, ["run", _study(tmp_path, "1e-8 s"), "--resume", ck])
+    assert f"--resume {ck}: cannot resume from it: " in line and "dt=" in line
+    (tmp_path / "not.h5").write_text("text")
+    line = _one_line_exit_2(capsys, ["run", _study(tmp_path), "--resume", str(tmp_path / "not.h5")])
+    assert f"--resume {tmp_path / 'not.h5'}: cannot resume from it: " in line

@@ -106,7 +106,6 @@ def _close_outputs(study, *, last_frame: bool, sim):
 def _cmd_run(args) -> int:
     from ..guards import RunGuardError
     from ..io import OutputError, load_checkpoint, save_checkpoint
-    from ..io.hdf5 import RunFileError
     from .config import ConfigError, load_config, parse_override
     try:
         overrides = dict(parse_override(s) for s in args.set)
@@ -122,10 +121,10 @@ def _cmd_run(args) -> int:
         if args.resume:
             meta = load_checkpoint(sim, args.resume)
             print(f"resumed from {args.resume} at step {meta['step']}", flush=True)
-    except (ValueError, KeyError, RunFileError) as e:
-        # a checkpoint of another study (dt, capacity, layout) or not a checkpoint at all
+    except (ValueError, KeyError, OSError) as e:
+        # a checkpoint of another study (dt, capacity, layout), not a checkpoint, or no file at all
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"taichidem run: error: --resume {args.resume}: does not fit this study: {msg}", file=sys.stderr)
+        print(f"taichidem run: error: --resume {args.resume}: cannot resume from it: {msg}", file=sys.stderr)
         return 2
     try:
         study.add_outputs(sim, resume=bool(args.resume), out_dir=args.out)
