@@ -90,25 +90,29 @@ def dt_restitution(fraction, e=0.5, v0=1.0):
             "steps_per_contact": t_c / dt, "dt_over_critical": dt / sim.dt_info["critical_dt"]}
 
 
-def _box_bed(mat, n_side=(4, 4, 5), gap=0.2, radii=None, seed=0):
+def _box_bed(mat, n_side=(4, 4, 5), gap=0.2, radii=None, seed=0, gravity=(0.0, 0.0, -9.81)):
     nx, ny, nz = n_side
     d = (2 + gap) * (R if radii is None else float(np.max(radii)))
     L = max(nx, ny) * d + 2 * R
-    sc = td.Scene(bounds=([0, 0, 0], [L, L, 3 * nz * d + 4 * R]))
+    sc = td.Scene(bounds=([0, 0, 0], [L, L, 3 * nz * d + 4 * R]), gravity=gravity)
     sc.add_wall(WallBox(lo=[0, 0, 0], hi=[L, L, math.inf]), material=mat, name="box")
     g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
     x = g * d + 0.5 * d + 0.5 * R
-    x[:, :2] += np.random.default_rng(seed).uniform(0, 0.05 * d, (len(x), 2))
+    # a jitter that breaks the lattice symmetry but keeps the gaps open
+    x[:, :2] += np.random.default_rng(seed).uniform(0, 0.4 * gap * d / (2 + gap), (len(x), 2))
     sc.add_particles(positions=x, radii=R if radii is None else radii[: len(x)], material=mat)
     return sc
 
 
-def dt_bed(fraction, steps=4000):
-    """80 spheres dropped into a box at dt = ``fraction`` T_R: spheres lost, guard fired."""
-    sc = _box_bed(_mat())
+def dt_bed(fraction, duration=6e-4):
+    """80 spheres dropped into a box under g = 1000 m/s² (they land after about 0.3 ms and bounce) for
+    ``duration`` [s] at dt = ``fraction`` T_R: spheres lost, guard fired."""
+    g = (0.0, 0.0, -1000.0)
+    sc = _box_bed(_mat(), gravity=g)
+    steps = int(math.ceil(duration / (fraction * t_rayleigh())))
     sim = _build(sc, dt=fraction * t_rayleigh())
     guard, msg = _run_guarded(sim, steps)
-    off = _build(_box_bed(_mat()), dt=fraction * t_rayleigh(), guards="off")
+    off = _build(_box_bed(_mat(), gravity=g), dt=fraction * t_rayleigh(), guards="off")
     off.run(steps=steps)
     return {"case": "dt_bed", "fraction": fraction, "guard": guard, "dt_warning": sim.dt_warned, "message": msg,
             "lost_without_guards": int(off.n_removed), "of": 80, "step": _step(msg)}
@@ -119,9 +123,10 @@ def _step(msg):
 
 
 def materials(steps=3000):
+    """Touching lattices (loaded from the first step) of very soft and very stiff spheres."""
     out = []
     for E in (1e6, 2e11):
-        sim = _build(_box_bed(_mat(E=E)))
+        sim = _build(_box_bed(_mat(E=E), gap=0.0))
         guard, msg = _run_guarded(sim, steps)
         out.append({"case": "materials", "E_Pa": E, "dt_s": sim.dt, "guard": guard, "message": msg,
                     "removed": int(sim.n_removed), "max_overlap_rel": _max_overlap(sim)})
@@ -137,10 +142,11 @@ def _max_overlap(sim):
 
 
 def wide_psd(ratio=10.0, steps=3000):
+    """Log-uniform radii with D90/D10 = ``ratio`` (the span b/a = ratio^(1/0.8) of a log-uniform
+    distribution), largest R."""
     rng = np.random.default_rng(1)
-    r10 = R / math.sqrt(ratio) * 1.0
-    # log-uniform radii between r10 and r90 = ratio r10 (D90/D10 = ratio up to the tails)
-    radii = np.exp(rng.uniform(math.log(r10), math.log(ratio * r10), 80))
+    span = ratio ** 1.25
+    radii = np.exp(rng.uniform(math.log(R / span), math.log(R), 80))
     sc = _box_bed(_mat(), radii=radii)
     sim = _build(sc)
     guard, msg = _run_guarded(sim, steps)

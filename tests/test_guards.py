@@ -263,3 +263,26 @@ def test_cli_resume_from_a_checkpoint_of_another_study_is_one_line(tmp_path, cap
     (tmp_path / "not.h5").write_text("text")
     line = _one_line_exit_2(capsys, ["run", _study(tmp_path), "--resume", str(tmp_path / "not.h5")])
     assert f"--resume {tmp_path / 'not.h5'}: cannot resume from it: " in line
+
+
+def test_the_project_builders_start_states_pass_the_start_checks():
+    # the box builder of study files and the blade/roller spreading scenes of the gallery (seeds 000-004:
+    # heaps by random sequential addition, a rough substrate of fixed spheres, a stepped bed)
+    from taichidem.app.config import box_scene
+    from taichidem.geometry.builders import rough_substrate
+    from taichidem.psd import TruncatedNormal
+    from taichidem.spreading import blade_scene, roller_scene
+    psd = TruncatedNormal(30e-6, 10e-6, 7e-6, 70e-6)
+    mat = steel(0.5, 0.5, name="powder")
+    scenes = [box_scene(size=[4e-4, 4e-4, 8e-4], fill_height=3e-4, volume_fraction=0.25, material=mat,
+                        psd=psd, seed=1),
+              blade_scene(material=mat, psd=psd, gap=1e-4, blade_speed=0.1, plate_length=1e-3, heap_length=3e-4,
+                          heap_height=2e-4, substrate=rough_substrate(length=1e-3, width=0.3e-3,
+                                                                      sphere_diameter=30e-6), seed=3).scene,
+              blade_scene(material=mat, psd=psd, gap=1e-4, blade_speed=0.1, plate_length=1e-3, heap_length=3e-4,
+                          heap_height=2e-4, step_height=5e-5, seed=4).scene,
+              roller_scene(material=mat, psd=psd, gap=1e-4, roller_speed=0.1, plate_length=1e-3, heap_length=3e-4,
+                           heap_height=2e-4, seed=2).scene]
+    for sc in scenes:
+        assert sc.n_particles > 50
+        assert check_start(sc.particle_arrays(), sc, parse_guards(None)) == []
