@@ -418,12 +418,14 @@ def start_state(P, scene, settings, where="Simulation"):
 # ---------------------------------------------------------------------------------------- running
 @ti.kernel
 def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f64, big: ti.f64,
-            fo: ti.types.ndarray(), io: ti.types.ndarray(), so: ti.types.ndarray(),
+            energy: ti.i32, fo: ti.types.ndarray(), io: ti.types.ndarray(), so: ti.types.ndarray(),
             xo: ti.types.ndarray(), po: ti.types.ndarray()):
     """One pass: fo[0] largest speed [m/s], fo[1] largest overlap / smaller radius; io[0] non-finite
     count, io[1] a particle id with a non-finite value, io[2] the id at the largest speed, io[3], io[4]
     the ids of the worst pair; so[0] kinetic energy [J], so[1] gravitational potential -m g.x [J];
-    xo, po: positions and ids (for the lost-particle check)."""
+    xo, po: positions and ids (for the lost-particle check). The energies only with ``energy`` != 0.
+    Maxima are read before the atomic (most values are below the running maximum, and an atomic max
+    on the CPU is a compare-and-swap that writes the shared cache line even then)."""
     n = e.np_[None]
     g = ti.Vector([gx, gy, gz])
     for a in range(n):
@@ -440,14 +442,17 @@ def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f
             ti.atomic_add(io[0], 1)
             io[1] = e.pid[a]
         elif e.fixed[a] != 1:
-            sp = va.norm()
-            ti.atomic_max(fo[0], ti.cast(sp, ti.f32))
-            m = ti.cast(e.m[a], ti.f64)
-            so[0] += 0.5 * m * va.norm_sqr()
-            if ti.static(e.rotation):
-                wa = ti.cast(e.w[a], ti.f64)
-                so[0] += 0.5 * wa.norm_sqr() * 0.4 * m * ti.cast(e.r[a], ti.f64) ** 2
-            so[1] -= m * g.dot(xa)
+            sp = ti.cast(va.norm(), ti.f32)
+            if sp > fo[0]:
+                ti.atomic_max(fo[0], sp)
+            if energy != 0:
+                m = ti.cast(e.m[a], ti.f64)
+                ek = 0.5 * m * va.norm_sqr()
+                if ti.static(e.rotation):
+                    wa = ti.cast(e.w[a], ti.f64)
+                    ek += 0.5 * wa.norm_sqr() * 0.4 * m * ti.cast(e.r[a], ti.f64) ** 2
+                so[0] += ek
+                so[1] -= m * g.dot(xa)
     nb = e.n_built[None]
     for a in range(nb):
         for k in range(e.nb_start[a], e.nb_start[a + 1]):
@@ -455,9 +460,9 @@ def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f
             d = e.min_image(e.x[a] - e.x[b])
             ra = e.r[a]
             rb = e.r[b]
-            ratio = (ra + rb - d.norm()) / ti.min(ra, rb)
-            if ratio > 0:
-                ti.atomic_max(fo[1], ti.cast(ratio, ti.f32))
+            ratio = ti.cast((ra + rb - d.norm()) / ti.min(ra, rb), ti.f32)
+            if ratio > fo[1]:
+                ti.atomic_max(fo[1], ratio)
     for a in range(n):
         if e.fixed[a] != 1 and ti.cast(e.v[a].norm(), ti.f32) >= fo[0]:
             io[2] = e.pid[a]
@@ -570,7 +575,9 @@ class RunGuards:
         self.fo[:] = 0
         self.io[:] = 0
         self.so[:] = 0
-        _k_scan(e, sim._store, float(self.g[0]), float(self.g[1]), float(self.g[2]), self.big,
+        want_e = (self.s["energy"] != "off" and self.closed and sim.n_removed == 0
+                  and not getattr(sim, "n_inserted", 0) and self.e0 is not None)
+        _k_scan(e, sim._store, float(self.g[0]), float(self.g[1]), float(self.g[2]), self.big, int(want_e),
                 self.fo, self.io, self.so, self.xo[b], self.po[b])
         n = sim.n_particles
         vmax, omax = float(self.fo[0]), float(self.fo[1])
@@ -593,9 +600,9 @@ class RunGuards:
             self._fire("overlap", int(self.io[3]), f"overlap with particle {int(self.io[4])} / smaller radius",
                        omax, s["overlap_limit"], "(-)")
         self._check_removed(b)
-        if s["energy"] != "off" and self.closed and sim.n_removed == 0 and not getattr(sim, "n_inserted", 0):
+        if want_e:
             etot = float(self.so[0] + self.so[1])
-            if self.e0 is not None and etot > self.e0 + s["energy_tolerance"] * self.e_ref:
+            if etot > self.e0 + s["energy_tolerance"] * self.e_ref:
                 self._fire("energy", None, "kinetic + gravitational energy growth", etot - self.e0,
                            s["energy_tolerance"] * self.e_ref, "J")
         self.prev = (self.xo[b][:n], self.po[b][:n])

@@ -90,11 +90,11 @@ def dt_restitution(fraction, e=0.5, v0=1.0):
             "steps_per_contact": t_c / dt, "dt_over_critical": dt / sim.dt_info["critical_dt"]}
 
 
-def _box_bed(mat, n_side=(4, 4, 5), gap=0.2, radii=None, seed=0, gravity=(0.0, 0.0, -9.81)):
+def _box_bed(mat, n_side=(4, 4, 5), gap=0.2, radii=None, seed=0, gravity=(0.0, 0.0, -9.81), height=None):
     nx, ny, nz = n_side
     d = (2 + gap) * (R if radii is None else float(np.max(radii)))
     L = max(nx, ny) * d + 2 * R
-    sc = td.Scene(bounds=([0, 0, 0], [L, L, 3 * nz * d + 4 * R]), gravity=gravity)
+    sc = td.Scene(bounds=([0, 0, 0], [L, L, height or 3 * nz * d + 4 * R]), gravity=gravity)
     sc.add_wall(WallBox(lo=[0, 0, 0], hi=[L, L, math.inf]), material=mat, name="box")
     g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
     x = g * d + 0.5 * d + 0.5 * R
@@ -173,7 +173,7 @@ def cohesion(bond=1e3, steps=3000, soften=1.0):
 def insertion(growth=10, steps_between=400):
     mat = _mat()
     n0 = 16
-    sc = _box_bed(mat, n_side=(4, 4, 1))
+    sc = _box_bed(mat, n_side=(4, 4, 1), height=(growth + 4) * 3 * R)
     sim = _build(sc, capacity=n0 * growth)
     L = float(sc.hi[0])
     rng = np.random.default_rng(2)
@@ -193,7 +193,7 @@ def insertion(growth=10, steps_between=400):
             "guard": guard, "message": msg, "removed": int(sim.n_removed)}
 
 
-def heap_at_rest(steps=1_000_000, settle=20000):
+def heap_at_rest(steps=1_000_000, settle=200_000):
     """A bed settled for ``settle`` steps, then ``steps`` more: kinetic energy and the drift of kinetic
     plus gravitational energy [J] relative to the potential energy above the floor."""
     sim = _build(_box_bed(_mat()))
