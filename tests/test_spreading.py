@@ -85,7 +85,9 @@ def test_two_layers_platform_moves_by_layer_thickness():
 
 
 @pytest.mark.parametrize("kw,match", [(dict(gap=30e-6), "gap"), (dict(layer_thickness=0.0), "layer_thickness"),
-                                      (dict(blade_speed=-0.1), "speed"), (dict(width=-1e-3), "width")])
+                                      (dict(blade_speed=-0.1), "speed"), (dict(width=-1e-3), "width"),
+                                      (dict(overtravel=0.1e-3), "overtravel=0.0001 m must be >= blade_thickness"),
+                                      (dict(overtravel=-1.0), r"overtravel=-1.0 \[m\]")])
 def test_bad_inputs(kw, match):
     args = dict(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
     args.update(kw)
@@ -183,3 +185,42 @@ def test_study_state_dict_restores_the_schedule():
     assert "offset" not in st.gate
     # the restored motion gives the poses of the saved schedule
     assert st.motion.pose(5e-3).t[0] == pytest.approx(0.1 * 1e-3, rel=1e-12)
+
+
+def test_bed_metrics_layer_height_and_fraction_below_the_surface_are_exact():
+    # a simple-cubic bed two spheres high in a gap four diameters high: the nominal fraction is
+    # (π/6)·(2D/4D) = π/12, the deposited layer is 2D high and π/6 dense. 80 surface columns of
+    # one diameter each hold one sphere column at their centre, so every column's top is at 2D.
+    from taichidem.spreading import bed_metrics
+    D = 50e-6
+    W = 2 * D
+    ix, iy, iz = np.meshgrid(np.arange(80), np.arange(2), np.arange(2), indexing="ij")
+    x = np.stack([(ix.ravel() + 0.5) * D, -0.5 * W + (iy.ravel() + 0.5) * D, (iz.ravel() + 0.5) * D], axis=1)
+    r = np.full(len(x), 0.5 * D)
+    m = bed_metrics({"position": x, "radius": r}, x_range=(0.0, 80 * D), width=W, layer_top=4 * D,
+                    cells_x=20, periodic_y=W)
+    assert m["phi_mean"] == pytest.approx(math.pi / 12, rel=1e-12)
+    assert m["layer_height"] == pytest.approx(2 * D, rel=1e-12)
+    assert m["phi_below_surface"] == pytest.approx(math.pi / 6, rel=1e-12)
+
+
+def test_demo_smoke_size_leaves_a_layer(tmp_path):
+    from taichidem.spreading import run_demo
+    lines = []
+    m = run_demo(str(tmp_path / "demo"), smoke=True, echo=lines.append)
+    d_mean = 60e-6
+    # a layer, not scattered grains (the former demo left φ̄ = 0.066 and a coordination number of 0):
+    # more than one grain thick; its grains touching each other (scattered grains on a plate have
+    # Z ≈ 0, a connected bed more than one contact per grain); and more solid than a full monolayer
+    # can hold over the 5 D gap: a dense monolayer (area fraction ≈ 0.8 of discs of diameter D, i.e.
+    # 0.8 · 2/3 = 0.53 of its own height D) gives a nominal φ̄ of 0.53 · D / 5 D ≈ 0.11 at most
+    assert m["layer_height"] > 1.5 * d_mean
+    assert m["coordination"] > 1.0
+    assert m["phi_mean"] > 0.15
+    assert m["n_on_plate"] >= 60
+    assert m["n_inserted"] == m["n_particles"] + m["n_removed"]
+    assert (tmp_path / "demo" / "metrics.json").exists()
+    text = "\n".join(lines)
+    assert "phi_mean" in text and "metrics.json" in text
+    # lengths are printed with their unit
+    assert any(ln.split("=")[0].strip() == "layer_height" and ln.rstrip().endswith(" m") for ln in lines), text

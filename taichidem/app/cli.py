@@ -1,23 +1,29 @@
 """The ``taichidem`` command line: run studies, inspect, export, repair and plot run files.
 
-    taichidem run study.toml [--set key=value ...] [--resume CHECKPOINT] [--out DIR]
+    taichidem run study.toml [--set key=value ...] [--resume CHECKPOINT] [--out DIR] [--view [--port N]]
     taichidem demo [--out DIR] [--smoke]
     taichidem view run.h5 [--host 127.0.0.1] [--port 8080]
-    taichidem info run.h5
+    taichidem info run.h5 [--json]
     taichidem export run.h5 --format vtp|dump --out DIR
     taichidem repair run.h5 [--out FIXED.h5]
     taichidem plot run.h5 --out DIR [--frame -1]
+    taichidem --version
 
-``run`` prints a progress line (simulated time, steps/s, ETA): a rich progress bar on a terminal, plain
-periodic lines otherwise. Ctrl-C (SIGINT) or SIGTERM stops after the current block of steps: the run
-file is closed (last frame written) and a checkpoint is saved, so ``--resume`` continues it. A second
-Ctrl-C aborts inside the block: then no checkpoint is written (the state is not at a step boundary) and
-the last good one is named. A full disk stops the run with one line (exit 2), the last good checkpoint
-intact. Unreadable run files (truncated, foreign, corrupt) and bad arguments give one line, exit 2.
-So do a scene or simulation a builder refuses (a ValueError: ``--strict`` with a dt above the critical
-one, an unphysical start state), a checkpoint that does not fit the study (``--resume``), and a run
-guard that stops the run (``taichidem.guards.RunGuardError``: the file ends at its last checked frame and
-the last good checkpoint is named).
+``run`` and ``demo`` report progress (simulated time, step, steps/s, one ETA measured after the first,
+compiling block) through :mod:`taichidem.progress` on stderr: a bar on a terminal, timestamped lines
+every ``--progress-interval`` seconds or 5 % otherwise (``--plain``: lines on a terminal too). Results
+(metrics, JSON, the files written) go to stdout; Taichi's banner is switched off. ``run --view`` (or
+``[output.view]`` in the config) serves the running simulation in the browser.
+
+Ctrl-C (SIGINT) or SIGTERM stops after the current block of steps: the run file is closed (last frame
+written) and a checkpoint is saved, so ``--resume`` continues it. A second Ctrl-C aborts inside the
+block: then no checkpoint is written (the state is not at a step boundary) and the last good one is
+named. A full disk stops the run with one line (exit 2), the last good checkpoint intact. Unreadable
+run files (truncated, foreign, corrupt) and bad arguments give one line, exit 2. So do a scene or
+simulation a builder refuses (a ValueError: ``--strict`` with a dt above the critical one, an
+unphysical start state), a checkpoint that does not fit the study (``--resume``), and a run guard that
+stops the run (``taichidem.guards.RunGuardError``: the file ends at its last checked frame and the last
+good checkpoint is named). Exit statuses: :data:`EXIT_CODES`.
 """
 from __future__ import annotations
 
@@ -28,52 +34,46 @@ import signal
 import sys
 import time
 
-__all__ = ["main"]
+__all__ = ["main", "EXIT_CODES"]
+
+EXIT_CODES = """exit status:
+  0    done
+  1    an unexpected error (a traceback), a missing or unreadable input file, a missing optional
+       dependency
+  2    a user error: bad arguments or config (one line naming the key), an unreadable run file, an
+       output that could not be written (disk full), a scene or checkpoint the run refuses, a run
+       guard that stopped the run (the cause and the last good checkpoint named)
+  130  interrupted (Ctrl-C / SIGTERM): run stops after the block, writes a checkpoint and names it"""
 
 
-def _fmt_time(s: float) -> str:
-    if s != s or s == float("inf"):
-        return "?"
-    s = int(s)
-    return f"{s // 3600:d}:{s // 60 % 60:02d}:{s % 60:02d}"
+def _progress(args, desc):
+    """The command's progress reporter (``--plain``: timestamped lines even on a terminal)."""
+    from ..progress import Progress
+    return Progress(0.0, desc=desc, mode="plain" if getattr(args, "plain", False) else "auto",
+                    interval=getattr(args, "progress_interval", 10.0))
 
 
-class _Progress:
-    def __init__(self, total: int, start: int, dt: float, *, plain: bool, interval: float = 5.0):
-        self.total, self.start, self.dt, self.plain, self.interval = total, start, dt, plain, interval
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.bar = None
-        if not plain:
-            try:
-                from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-                self.bar = Progress(TextColumn("[bold]taichidem"), BarColumn(), TextColumn("{task.description}"),
-                                    TimeRemainingColumn())
-                self.bar.start()
-                self.task = self.bar.add_task("", total=total - start)
-            except ImportError:
-                self.plain = True
-
-    def line(self, step: int) -> str:
-        el = time.perf_counter() - self.t0
-        done = step - self.start
-        rate = done / el if el > 0 else 0.0
-        eta = (self.total - step) / rate if rate > 0 else float("inf")
-        return (f"step {step}/{self.total}  t = {step * self.dt:.6e} s  {rate:.1f} steps/s  "
-                f"elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
-
-    def update(self, step: int, *, force: bool = False):
-        if self.bar is not None:
-            self.bar.update(self.task, completed=step - self.start, description=self.line(step))
-            return
-        now = time.perf_counter()
-        if force or now - self.last >= self.interval:
-            print(self.line(step), flush=True)
-            self.last = now
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.stop()
+def _start_view(args, study, sim):
+    """The live viewer of a run (``--view`` or the config's ``[output.view]``), closed with the outputs."""
+    from .config import ConfigError
+    cfg = study.config["output"].get("view")
+    if not args.view and cfg is None:
+        return None
+    cfg = dict(cfg or {})
+    port = args.port if args.port is not None else cfg.get("port", 8080)
+    try:
+        from . import viewer  # optional dependency (viser); imported lazily
+        from ..triggers import Every
+        op = viewer.ViewerOperation(host=cfg.get("host", "127.0.0.1"), port=port,
+                                    every=Every(steps=cfg.get("every_steps", 200)), max_fps=cfg.get("max_fps", 10.0),
+                                    allow_remote=cfg.get("allow_remote", False))
+    except ImportError as e:
+        raise ConfigError(f"--view: the viewer is not available ({e})") from None
+    except ValueError as e:
+        raise ConfigError(f"--view: {e}") from None
+    sim.add_operation(op)
+    study.operations.append(op)
+    return op
 
 
 def _last_good(study, args) -> str:
@@ -128,6 +128,7 @@ def _cmd_run(args) -> int:
         return 2
     try:
         study.add_outputs(sim, resume=bool(args.resume), out_dir=args.out)
+        _start_view(args, study, sim)
     except ConfigError as e:
         print(f"taichidem run: error: {e}", file=sys.stderr)
         return 2
@@ -148,8 +149,8 @@ def _cmd_run(args) -> int:
               f"(again to abort)", file=sys.stderr, flush=True)
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    plain = args.plain or not sys.stdout.isatty()
-    prog = _Progress(total, sim.step, sim.dt, plain=plain, interval=args.progress_interval)
+    prog = _progress(args, "run")
+    prog.total_time, prog.start_time = total * sim.dt, sim.time
     block = 1
     aborted = failed = guard = None
     try:
@@ -160,7 +161,7 @@ def _cmd_run(args) -> int:
             el = time.perf_counter() - t0
             # aim for blocks of about 0.5 s so that Ctrl-C and progress respond quickly
             block = max(1, min(int(block * 2), int(n * 0.5 / el) if el > 0 else block * 2))
-            prog.update(sim.step)
+            prog.update(sim)
     except KeyboardInterrupt as e:
         aborted = e                  # raised anywhere inside a block: the state is not at a step boundary
     except OutputError as e:
@@ -168,12 +169,12 @@ def _cmd_run(args) -> int:
     except RunGuardError as e:
         guard = e                    # the state went wrong: no last frame, no checkpoint of it
     except BaseException:
-        prog.close()
+        prog.close(sim)
         for s, h in old.items():
             signal.signal(s, h)
         _close_outputs(study, last_frame=False, sim=sim)
         raise
-    prog.close()
+    prog.close(sim)
     # clean-up: a further Ctrl-C only says that it is waiting (the checkpoint is written atomically)
     for s in old:
         signal.signal(s, lambda *a: print("taichidem: finishing the clean-up (a few seconds)",
@@ -213,7 +214,6 @@ def _cmd_run(args) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-    prog.update(sim.step, force=True)
     n_open = sim.guard_report()["removed_open"]
     if n_open:
         print(f"{n_open} particle(s) left through open faces of the domain", flush=True)
@@ -240,17 +240,21 @@ def _run_spreading(args, study, sim, spread) -> int:
     settle = study.steps * sim.dt
     print(f"taichidem run: spreading study, {sim.n_particles} particles, dt = {sim.dt:.3e} s, "
           f"{spread.layers} layer(s), settle ≤ {settle:.3g} s each", flush=True)
+    prog = _progress(args, "spreading")
     try:
-        res = spread.run(settle_time=settle)
+        res = spread.run(settle_time=settle, progress=prog)
     finally:
+        prog.close(sim)
         study.close(sim)
     out = args.out or study.base_dir
     os.makedirs(out, exist_ok=True)
     path = os.path.join(out, "metrics.json")
     with open(path, "w") as fh:
-        json.dump({"layers": res.layers, "wall_time_s": res.wall_time, "steps": res.steps}, fh, indent=2)
-    for k, v in res.metrics.items():
-        print(f"  {k:>22s} = {v:.6g}" if isinstance(v, float) else f"  {k:>22s} = {v}")
+        json.dump({"layers": res.layers, "wall_time_s": res.wall_time, "steps": res.steps,
+                   "units": {**res.units, "wall_time_s": "s", "steps": "count"}}, fh, indent=2)
+    from ..metrics import Metrics
+    for line in Metrics(res.metrics).lines():
+        print(line)
     print(f"wrote {path}" + (f" and {study.writer.path} ({study.writer.n_frames} frames)"
                              if study.writer is not None else ""), flush=True)
     return 0
@@ -360,7 +364,11 @@ def _cmd_demo(args) -> int:
     except ImportError as e:
         print(f"taichidem demo: error: taichidem.spreading is not available ({e})", file=sys.stderr)
         return 1
-    spreading.run_demo(args.out, smoke=args.smoke)
+    prog = _progress(args, "demo")
+    try:
+        spreading.run_demo(args.out, smoke=args.smoke, progress=prog)
+    finally:
+        prog.close()
     return 0
 
 
@@ -378,8 +386,22 @@ def _cmd_view(args) -> int:
     return 0
 
 
+def _seconds(text: str) -> float:
+    """argparse type of ``--progress-interval``: a positive number of seconds."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of seconds")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="taichidem", description="taichidem: DEM for powder spreading on Taichi.")
+    from .. import __version__
+    p = argparse.ArgumentParser(prog="taichidem", description="taichidem: DEM for powder spreading on Taichi.",
+                                epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"taichidem {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     r = sub.add_parser("run", help="run a study file (TOML)", description="Run a study file (TOML).")
@@ -389,12 +411,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint file")
     r.add_argument("--out", metavar="DIR", help="directory for relative output paths (default: the config's)")
     r.add_argument("--plain", action="store_true", help="plain progress lines even on a terminal")
-    r.add_argument("--progress-interval", type=float, default=5.0, metavar="S",
-                   help="seconds between plain progress lines (default 5)")
+    r.add_argument("--view", action="store_true",
+                   help="serve the running simulation in the browser (viser; as [output.view] in the config)")
+    r.add_argument("--port", type=int, default=None, metavar="N",
+                   help="port of --view (default: the config's, else 8080; 0 picks a free one)")
+    r.add_argument("--progress-interval", type=_seconds, default=10.0, metavar="S",
+                   help="seconds between plain progress lines (default 10; also one every 5 %%)")
     r.set_defaults(func=_cmd_run)
     d = sub.add_parser("demo", help="run the spreading demo", description="Run the spreading demo.")
     d.add_argument("--out", default="taichidem-demo", metavar="DIR")
     d.add_argument("--smoke", action="store_true", help="tiny and fast (for CI)")
+    d.add_argument("--plain", action="store_true", help="plain progress lines even on a terminal")
+    d.add_argument("--progress-interval", type=_seconds, default=10.0, metavar="S",
+                   help="seconds between plain progress lines (default 10; also one every 5 %%)")
     d.set_defaults(func=_cmd_demo)
     v = sub.add_parser("view", help="replay a run in the browser (viser)",
                        description="Replay a run in the browser. Binds 127.0.0.1 by default; from another "
@@ -436,6 +465,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from ..io.hdf5 import OutputError, RunFileError
+    from ..runtime import default_cpu_threads
+    try:
+        default_cpu_threads()          # a bad TAICHIDEM_THREADS is a user error, said before any work
+    except ValueError as e:
+        print(f"taichidem {args.command}: error: {e}", file=sys.stderr)
+        return 2
     try:
         return int(args.func(args) or 0)
     except (RunFileError, OutputError) as e:
