@@ -232,9 +232,10 @@ def _one_line_exit_2(capsys, argv):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         code = cli.main(argv)
-    err = capsys.readouterr().err.strip().splitlines()
-    err = [e for e in err if not e.startswith("[Taichi]")]
-    assert code == 2 and len(err) == 1 and err[0].startswith("taichidem run: error: "), (code, err)
+    text = capsys.readouterr().err
+    # stderr also carries the progress lines; the error is one line and there is no traceback
+    err = [e for e in text.splitlines() if e.startswith("taichidem run: error: ")]
+    assert code == 2 and len(err) == 1 and "Traceback" not in text, (code, text)
     return err[0]
 
 
