@@ -63,8 +63,11 @@ def _cli(args, cwd, timeout=240):
 
 
 def _err_lines(p):
-    """stderr without Taichi's banner lines."""
-    return [ln for ln in p.stderr.splitlines() if ln.strip() and not ln.startswith("[Taichi]")]
+    """stderr without Taichi's banner lines and the progress lines ("HH:MM:SS run: ...")."""
+    import re
+    prog = re.compile(r"^\d\d:\d\d:\d\d \w+: ")
+    return [ln for ln in p.stderr.splitlines() if ln.strip() and not ln.startswith("[Taichi]")
+            and not prog.match(ln)]
 
 
 @pytest.fixture(scope="module")
