@@ -141,8 +141,9 @@ class Simulation:
         models without ``pair_buffer=True``, else off (every pair evaluated from both sides). Runs with
         one and two CPU threads give the same bits; the sums differ in rounding from the full list.
     guards: run guards and start-state checks (``taichidem.guards``): ``None`` (defaults: a NaN, a
-        blown-up speed, an overlap above 0.25 of the smaller radius or a particle lost through a wall
-        raise :class:`~taichidem.guards.RunGuardError`; energy growth in a closed scene warns; start
+        blown-up speed, an overlap above 0.25 of the smaller radius, a particle lost through a wall or
+        energy growth in a closed scene raise :class:`~taichidem.guards.RunGuardError`; an explicit dt
+        above the critical step warns; start
         overlaps above 0.05 of the smaller radius, coincident centres and particles in or behind walls
         raise :class:`~taichidem.guards.StartStateError`), one mode ``"error"``/``"warn"``/``"off"`` for
         all, or a dict overriding single guards and limits, e.g. ``{"start": "relax", "speed_factor": 20}``.
