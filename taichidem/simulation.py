@@ -10,6 +10,7 @@ import numpy as np
 
 from . import runtime
 from .engine import Engine
+from . import guards as _guards
 from .models.base import ContactModel
 from .scene import Scene
 from .triggers import Trigger
@@ -116,7 +117,7 @@ class Simulation:
         default before session 11). Measured on 2 CPU threads (``benchmarks/results/pareto.md``, session
         11): against 0.3 r_min, 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.63x the CPU of
         the impact test, 1.01-1.06x the time of a settled 50,000-sphere bed.
-    strict: raise instead of warn when an explicit dt exceeds the critical value.
+    strict: raise instead of warn when an explicit dt exceeds the critical value (``guards={"dt": "error"}``).
     capacity: particle capacity (default: the scene's count plus ``reserve``).
     max_radius: the largest radius [m] that will ever be present (for later insertions).
     body_forces: extra per-particle forces (e.g. ``models.GasDrag``): objects with ``_prepare(sim)``
@@ -139,13 +140,20 @@ class Simulation:
         each pair evaluated once. Needs a pair-symmetric model. ``None`` (default): on for pair-symmetric
         models without ``pair_buffer=True``, else off (every pair evaluated from both sides). Runs with
         one and two CPU threads give the same bits; the sums differ in rounding from the full list.
+    guards: run guards and start-state checks (``taichidem.guards``): ``None`` (defaults: a NaN, a
+        blown-up speed, an overlap above 0.25 of the smaller radius, a particle lost through a wall or
+        energy growth in a closed scene raise :class:`~taichidem.guards.RunGuardError`; an explicit dt
+        above the critical step warns; start
+        overlaps above 0.05 of the smaller radius, coincident centres and particles in or behind walls
+        raise :class:`~taichidem.guards.StartStateError`), one mode ``"error"``/``"warn"``/``"off"`` for
+        all, or a dict overriding single guards and limits, e.g. ``{"start": "relax", "speed_factor": 20}``.
     """
 
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
                  pose_block: int = 128, body_forces=(), serial_below: int | None = None, pair_buffer=None,
-                 half_list=None):
+                 half_list=None, guards=None):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
@@ -158,6 +166,8 @@ class Simulation:
         pairs = scene.pair_properties()
         self._pairs = pairs
         P = scene.particle_arrays()
+        self.guard_settings = _guards.parse_guards(guards)
+        self._start_findings = _guards.start_state(P, scene, self.guard_settings)
         pm = set(P["material"].tolist()) | set(getattr(scene, "insert_materials", ()))
         nm = len(scene.materials)
         self._active_pairs = [[(a in pm) or (b in pm) for b in range(nm)] for a in range(nm)]
@@ -249,6 +259,7 @@ class Simulation:
         self._paths = PathChooser()
         self._paths_short = PathChooser()
         self.step_paths = {"serial": 0, "parallel": 0}
+        self._guards = _guards.RunGuards(self, self.guard_settings, P)
 
     # ------------------------------------------------------------------ set-up helpers
     def _choose_dt(self, dt, P, impact_velocity, strict):
@@ -302,10 +313,11 @@ class Simulation:
             if not (value > 0 and math.isfinite(value)):
                 raise ValueError(f"Simulation: dt={dt} [s] must be finite and > 0")
             info["mode"] = "explicit"
-            if value > crit:
+            mode = "error" if strict else self.guard_settings["dt"]      # the dt guard (taichidem.guards)
+            if value > crit and mode != "off":
                 msg = (f"Simulation: dt={value:.3e} s exceeds the critical value {crit:.3e} s "
                        f"(Rayleigh time {t_r:.3e} s, contact time/10 {t_c / 10:.3e} s)")
-                if strict:
+                if mode == "error":
                     raise ValueError(msg)
                 warnings.warn(msg)
         return value, info
@@ -380,6 +392,8 @@ class Simulation:
         if n_keep < n_before:
             ids = e.pid.to_numpy()[n_keep:n_before]
             xs = e.x.to_numpy()[n_keep:n_before]
+            if getattr(self, "_guards", None) is not None and self._guards.active:
+                self._guards.on_removed(ids, e.v.to_numpy()[n_keep:n_before])
             self.removed.append({"step": self.step, "time": self.time, "ids": ids, "positions": xs})
             self.n_removed += len(ids)
             if not fused:
@@ -549,15 +563,31 @@ class Simulation:
                 raise ValueError(f"Simulation.run: steps={steps} must be a non-negative integer")
             target = self.step + int(steps)
         else:
-            target = max(self.step, int(math.ceil(float(until) / self.dt - 1e-9)))
+            try:
+                u = float(until)
+            except (TypeError, ValueError):
+                u = float("nan")
+            if not math.isfinite(u):
+                raise ValueError(f"Simulation.run: until={until!r} [s] must be a finite time")
+            target = max(self.step, int(math.ceil(u / self.dt - 1e-9)))
         t0 = _time.perf_counter()
         prog, owned = self._progress_for(progress, target)
         chunk = self.engine.KB                 # steps between progress reports (grows to ~0.5 s of wall time)
+        g = self._guards
         while self.step < target:
             nxt = min([target] + [op[2] for op in self.operations])
             if prog is not None:
                 nxt, tb = min(nxt, self.step + chunk), _time.perf_counter()
-            self._advance(nxt - self.step)
+            if g.active:
+                # blocks of at most KB steps between guard checks (the same blocks as one long _advance);
+                # a check before operations fire, so that every frame and checkpoint written passed them
+                while self.step < nxt:
+                    self._advance(min(nxt - self.step, self.engine.KB))
+                    ops_due = self.step >= nxt and any(op[2] <= self.step for op in self.operations)
+                    if g.due(end=self.step >= target, force=ops_due):
+                        g.check()
+            else:
+                self._advance(nxt - self.step)
             for op in self.operations:
                 if op[2] <= self.step:
                     op[0](self)
@@ -818,6 +848,7 @@ class Simulation:
         e.np_[None] = n + k
         self._next_pid += k
         self.n_inserted = getattr(self, "n_inserted", 0) + k
+        self._guards.note_speeds(v)
         self._rebuild()
         return ids
 
@@ -901,6 +932,7 @@ class Simulation:
             if s_op is not None and hasattr(op[0], "load_state_dict"):
                 op[0].load_state_dict(s_op)
             op[2] = nxt
+        self._guards.restart()
         # wall reactions of the last step are recomputed by the next step
 
     def _convert_list(self, st, rows_st, to_half):
@@ -940,6 +972,12 @@ class Simulation:
         c[:nb] = cnt
         e.nb_cnt.from_numpy(c)
         return out, len(rows)
+
+    def guard_report(self) -> dict:
+        """What the run guards saw: number of checks, particles removed through open faces of the
+        domain and through walls, the speed limit [m/s] and scale [m/s], whether the energy guard
+        applies (closed scene), and the guards that warned."""
+        return self._guards.report()
 
     def kinetic_energy(self) -> float:
         """Translational plus rotational kinetic energy of the mobile particles [J] (sleeping particles

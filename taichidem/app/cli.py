@@ -20,8 +20,11 @@ Ctrl-C (SIGINT) or SIGTERM stops after the current block of steps: the run file 
 written) and a checkpoint is saved, so ``--resume`` continues it. A second Ctrl-C aborts inside the
 block: then no checkpoint is written (the state is not at a step boundary) and the last good one is
 named. A full disk stops the run with one line (exit 2), the last good checkpoint intact. Unreadable
-run files (truncated, foreign, corrupt) and bad arguments give one line, exit 2. Exit statuses:
-:data:`EXIT_CODES`.
+run files (truncated, foreign, corrupt) and bad arguments give one line, exit 2. So do a scene or
+simulation a builder refuses (a ValueError: ``--strict`` with a dt above the critical one, an
+unphysical start state), a checkpoint that does not fit the study (``--resume``), and a run guard that
+stops the run (``taichidem.guards.RunGuardError``: the file ends at its last checked frame and the last
+good checkpoint is named). Exit statuses: :data:`EXIT_CODES`.
 """
 from __future__ import annotations
 
@@ -39,7 +42,8 @@ EXIT_CODES = """exit status:
   1    an unexpected error (a traceback), a missing or unreadable input file, a missing optional
        dependency
   2    a user error: bad arguments or config (one line naming the key), an unreadable run file, an
-       output that could not be written (disk full)
+       output that could not be written (disk full), a scene or checkpoint the run refuses, a run
+       guard that stopped the run (the cause and the last good checkpoint named)
   130  interrupted (Ctrl-C / SIGTERM): run stops after the block, writes a checkpoint and names it"""
 
 
@@ -101,15 +105,29 @@ def _close_outputs(study, *, last_frame: bool, sim):
 
 
 def _cmd_run(args) -> int:
+    from ..guards import RunGuardError
     from ..io import OutputError, load_checkpoint, save_checkpoint
     from .config import ConfigError, load_config, parse_override
     try:
         overrides = dict(parse_override(s) for s in args.set)
         study = load_config(args.config, overrides)
         sim = study.build(outputs=False)
+    except (ConfigError, ValueError) as e:
+        # a bad config, or a scene/simulation the builders refuse (--strict dt, start state)
+        print(f"taichidem run: error: {e}", file=sys.stderr)
+        return 2
+    except OutputError as e:
+        return _disk_error(e)
+    try:
         if args.resume:
             meta = load_checkpoint(sim, args.resume)
             print(f"resumed from {args.resume} at step {meta['step']}", flush=True)
+    except (ValueError, KeyError, OSError) as e:
+        # a checkpoint of another study (dt, capacity, layout), not a checkpoint, or no file at all
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"taichidem run: error: --resume {args.resume}: cannot resume from it: {msg}", file=sys.stderr)
+        return 2
+    try:
         study.add_outputs(sim, resume=bool(args.resume), out_dir=args.out)
         _start_view(args, study, sim)
     except ConfigError as e:
@@ -135,7 +153,7 @@ def _cmd_run(args) -> int:
     prog = _progress(args, "run")
     prog.total_time, prog.start_time = total * sim.dt, sim.time
     block = 1
-    aborted = failed = None
+    aborted = failed = guard = None
     try:
         while sim.step < total and not stop["flag"]:
             n = min(block, total - sim.step)
@@ -149,6 +167,8 @@ def _cmd_run(args) -> int:
         aborted = e                  # raised anywhere inside a block: the state is not at a step boundary
     except OutputError as e:
         failed = e                   # an output could not be written (disk full): the state is good, the disk not
+    except RunGuardError as e:
+        guard = e                    # the state went wrong: no last frame, no checkpoint of it
     except BaseException:
         prog.close(sim)
         for s, h in old.items():
@@ -167,6 +187,10 @@ def _cmd_run(args) -> int:
                   f"so no checkpoint was written and the run file ends at its last complete frame; "
                   f"{_last_good(study, args)}", file=sys.stderr, flush=True)
             return 130
+        if guard is not None:
+            _close_outputs(study, last_frame=False, sim=sim)
+            print(f"taichidem run: error: {guard.summary}; {_last_good(study, args)}", file=sys.stderr, flush=True)
+            return 2
         if failed is not None:
             try:
                 _close_outputs(study, last_frame=False, sim=sim)
@@ -191,6 +215,9 @@ def _cmd_run(args) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+    n_open = sim.guard_report()["removed_open"]
+    if n_open:
+        print(f"{n_open} particle(s) left through open faces of the domain", flush=True)
     if study.writer is not None:
         print(f"wrote {study.writer.path} ({study.writer.n_frames} frames)", flush=True)
     return 130 if interrupted else 0
