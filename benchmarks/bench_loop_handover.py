@@ -7,8 +7,8 @@ script times one kernel of two light loops (``a[i] += 1``, ``a[i] *= 0.5`` over 
 the engine's copies and kicks) with the loops parallel and with ``ti.loop_config(serialize=True)``, for
 several N, on 1 and on 2 threads (one subprocess each: the thread count is fixed by ``ti.init``). Both
 variants alternate in the same process; min and median of 40 calls are reported. The crossing point
-sets ``engine.SERIAL_LIGHT_BELOW`` (light loops serialised below it when several threads run) and shows
-why every loop is serialised with one thread (``Engine.serial_heavy``). Units: ms per kernel call.
+sets ``EngineOptions.serial_light_below`` (light loops serialised below it when several threads run) and shows
+why every loop is serialised with one thread (``Engine.serialize_all``). Units: ms per kernel call.
 """
 from __future__ import annotations
 

@@ -123,7 +123,7 @@ def td_child(args):
     # (simulation.PathChooser): warm up through them, so that the timed steps show the settled choice
     warm = args.warmup
     if getattr(sim, "_auto_path", False):
-        warm = max(warm, 7 * sim.engine.KB)
+        warm = max(warm, 7 * sim.engine.pose_block)
     sim.run(steps=warm)
     import taichi as ti
     ti.sync()

@@ -319,7 +319,7 @@ def profile_child(args):
     e, n, B = sim.engine, sim.n_particles, args.steps
     st = sim._store
     res = {"precision": args.precision, "threads": args.threads, "n": n, "block": B, "reps": args.reps,
-           "pose_block": e.KB, "list_entries_per_particle": int(e.total[None]) / n}
+           "pose_block": e.pose_block, "list_entries_per_particle": int(e.total[None]) / n}
     res["contacts_per_particle"] = _contacts_per_particle(sim)[0]
 
     def k_step_of(s):
@@ -331,7 +331,7 @@ def profile_child(args):
              ("k_step_plus_maxdisp_read", lambda: (e.maxdisp[None], e.k_step(st, 1, 1, True)), B, 1),
              ("maxdisp_read", lambda: e.maxdisp[None], 5 * B, 1),
              ("k_kick_drift", e.k_kick_drift, B, 1),
-             ("set_poses", lambda: sim._set_poses((sim.step + np.arange(e.KB + 1)) * sim.dt), 10, 1),
+             ("set_poses", lambda: sim._set_poses((sim.step + np.arange(e.pose_block + 1)) * sim.dt), 10, 1),
              ("rebuild", sim._rebuild, 2, 1),
              ("k_save_old", lambda: e.k_save_old(st), 2, 1), ("k_sort", e.k_sort, 2, 1),
              ("k_permute", e.k_permute, 2, 1), ("k_count", lambda: e.k_count(sim._store), 2, 1),

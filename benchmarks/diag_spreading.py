@@ -69,29 +69,29 @@ def profile(args):
 
 
 def paths(args):
-    import taichidem.simulation as S
+    from taichidem.engine import BlockPath, PathChooser
     args.threads = 2
     args.serial_below = 0                       # no chooser during --pre: the parallel path throughout
     sim, _ = _sim(args)
     sim.run(steps=args.pre)
     log = []
-    orig = S.PathChooser.record
+    orig = PathChooser.record
 
     def rec(self, path, sps, counted=True):
         log.append((path, sps))
         return orig(self, path, sps, counted)
-    S.PathChooser.record = rec
+    PathChooser.record = rec
     sim._auto_path = True                       # the block timing of auto mode, with a forced alternation
     k = [0]
 
     def pick(kk=None):
         k[0] += 1
-        return k[0] % 2 == 0
+        return BlockPath.SERIAL if k[0] % 2 == 0 else BlockPath.PARALLEL
     sim._pick_path = pick
-    sim.run(steps=sim.engine.KB * args.blocks)
-    ser = [t for p, t in log[2:] if p]
-    par = [t for p, t in log[2:] if not p]
-    print(f"{args.scene} after {args.pre} steps, N {sim.n_particles}, {len(log)} blocks of {sim.engine.KB}: "
+    sim.run(steps=sim.engine.pose_block * args.blocks)
+    ser = [t for p, t in log[2:] if p is BlockPath.SERIAL]
+    par = [t for p, t in log[2:] if p is BlockPath.PARALLEL]
+    print(f"{args.scene} after {args.pre} steps, N {sim.n_particles}, {len(log)} blocks of {sim.engine.pose_block}: "
           f"serial {1e3 * np.median(ser):.3f} ms/step, parallel {1e3 * np.median(par):.3f} ms/step (medians), "
           f"serial/parallel {np.median(ser) / np.median(par):.2f}")
 

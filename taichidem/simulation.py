@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 
 from . import runtime
-from .engine import Engine
+from .engine import BlockPath, Engine, EngineOptions, PathChooser
 from .models.base import ContactModel
 from .scene import Scene
 from .triggers import Trigger
@@ -34,70 +34,6 @@ def _rotation_change_norm(R, R0) -> float:
     if abs(float(np.vdot(R, R)) - 3.0) < 1e-9 and abs(float(np.vdot(R0, R0)) - 3.0) < 1e-9:
         return math.sqrt(max(3.0 - float(np.vdot(R, R0)), 0.0) + 1e-14)
     return float(np.linalg.norm(np.asarray(R) - np.asarray(R0), 2))
-
-
-class PathChooser:
-    """Chooses, block by block, between the serial block kernel (``True``) and the parallel path
-    (``False``: the parallel block kernel ``Engine.k_multi_par`` with the half list, else one parallel
-    ``k_step`` per step) on a multi-threaded CPU; pure bookkeeping of measured seconds per step.
-
-    The first six blocks alternate (the first run of each path may compile and is not counted). Then the
-    faster path runs, judged by the best of its last three blocks (the noise of a shared machine only
-    slows a block down) against the other path's latest time. The other path is tried again after
-    (r - 1) / ``overhead`` blocks of the faster one, r being how much slower its last trial was, so that
-    the trials cost about ``overhead`` (5 %) of the run; at least ``first_interval`` (4: also the wait
-    after a switch, or at the start) and at most ``long_interval`` (64) blocks. It is tried at once when
-    the particle count has changed by a factor of two since the last trial (a heap leaving the plate, a
-    pour). The first block after a switch or a trial replaces the older times of its path: they are
-    from another phase of the run (the costs of the two paths change fast while a heap forms or
-    spreads)."""
-
-    def __init__(self, *, first_interval: int = 4, long_interval: int = 64, overhead: float = 0.05):
-        self.times = {True: [], False: []}
-        self.blocks = 0
-        self.first_interval, self.long_interval, self.overhead = first_interval, long_interval, overhead
-        self.wait = first_interval
-        self.since = 0
-        self.trial_n = None
-        self._trial = None
-        self._last = None
-
-    def choose(self, n: int) -> bool:
-        """The path of the next block; ``n``: the particle count now."""
-        b = self.blocks
-        self.blocks += 1
-        if b < 6:
-            self.trial_n = n
-            return b % 2 == 0
-        best = self.best()
-        self.since += 1
-        moved = self.trial_n is not None and not (0.5 * self.trial_n <= n <= 2.0 * self.trial_n)
-        if self.since > self.wait or moved:
-            self.since, self.trial_n, self._trial = 0, n, (not best)
-            return not best
-        self._trial = None
-        return best
-
-    def best(self) -> bool:
-        t = {p: min(v) if v else 0.0 for p, v in self.times.items()}
-        return t[True] <= t[False]
-
-    def record(self, path: bool, seconds_per_step: float, counted: bool = True) -> None:
-        """The measured time of the block just run on ``path`` (``counted`` False: it compiled)."""
-        trial, self._trial = self._trial, None
-        last, self._last = self._last, path
-        if not counted:
-            return
-        if self.blocks > 6 and path != last:
-            # the first block after a switch or a trial: the path's older times are from another phase
-            self.times[path] = [seconds_per_step]
-        else:
-            self.times[path] = (self.times[path] + [seconds_per_step])[-3:]
-        if trial is not None and trial == path:
-            other = self.times[not path]
-            r = seconds_per_step / min(other) if other else 1.0
-            # a trial r times slower costs r - 1 blocks: one every (r - 1) / overhead blocks
-            self.wait = int(min(self.long_interval, max(self.first_interval, math.ceil((r - 1.0) / self.overhead))))
 
 
 class Simulation:
@@ -139,13 +75,15 @@ class Simulation:
         each pair evaluated once. Needs a pair-symmetric model. ``None`` (default): on for pair-symmetric
         models without ``pair_buffer=True``, else off (every pair evaluated from both sides). Runs with
         one and two CPU threads give the same bits; the sums differ in rounding from the full list.
+    engine_options: :class:`~taichidem.engine.EngineOptions`, the engine's code-path choices (default:
+        ``EngineOptions()``); none changes the results.
     """
 
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
                  pose_block: int = 128, body_forces=(), serial_below: int | None = None, pair_buffer=None,
-                 half_list=None):
+                 half_list=None, engine_options: EngineOptions | None = None):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation: scene={scene!r} must be a taichidem.Scene")
@@ -198,7 +136,7 @@ class Simulation:
                              cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block,
                              body_forces=body_forces, mesh_bin_size=2 * (self.r_max + self.skin + self.reach),
                              pair_buffer=pair_buffer, static_walls=self._static_walls,
-                             half_list=self._want_half(half_list, pair_buffer))
+                             half_list=self._want_half(half_list, pair_buffer), options=engine_options)
         self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
         self._mesh_ref = {}
         self.body_forces = tuple(body_forces)
@@ -225,7 +163,7 @@ class Simulation:
         # forces at t = 0; on the CPU with the block kernel, so that a run that never takes the per-step
         # path never compiles k_step
         if runtime.arch_name() == "cpu":
-            self.engine.k_multi(self._store, 0, 0, math.inf, math.inf)
+            self.engine.k_block_serial(self._store, 0, 0, math.inf, math.inf)
         else:
             self.engine.k_step(self._store, 0, 0, False)
         self.wall_time = 0.0
@@ -239,7 +177,7 @@ class Simulation:
             serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
         self.serial_steps = (runtime.arch_name() == "cpu" and n < serial_below)
         #: with several CPU threads and the default ``serial_below``, larger scenes pick, block by block,
-        #: whichever of the parallel path (k_multi_par, or per-step k_step without the half list) and the
+        #: whichever of the parallel path (k_block_threaded, or per-step k_step without the half list) and the
         #: serial block kernel is faster (they are bit-identical, so only the run time depends on it):
         #: dense phases favour the parallel one, light ones (a thinning spreading heap) may favour the
         #: serial one. ``step_paths`` counts the blocks of each.
@@ -335,7 +273,7 @@ class Simulation:
         e.mat.from_numpy(pad1(P["material"], np.int32))
         e.pid.from_numpy(pad1(np.arange(n), np.int32))
         e.fixed.from_numpy(pad1(fixed, np.int32))
-        e.np_[None] = n
+        e.n_particles[None] = n
         e.n_built[None] = 0
         e.nb_start.fill(0)
         self._next_pid = n
@@ -362,41 +300,13 @@ class Simulation:
 
     def _rebuild_lists(self, initial: bool = False):
         e = self.engine
-        n_before = int(e.np_[None])
-        old_total = int(e.total[None])
         self._sync_history()
-        # several CPU threads: the whole rebuild in one launch (Engine.k_rebuild_par), unless the rows
-        # outgrow the store; then the fill goes on below as after k_count (the initial build always
-        # does: its store holds one entry)
-        fused = e.fused_rebuild and not initial
-        done = False
-        if fused:
-            done = bool(e.k_rebuild_par(self._store))
-            n_keep = int(e.np_[None])
-        else:
-            e.k_save_old(self._store)
-            n_keep = int(e.k_sort())
-            e.k_permute()
+        self._store, n_before, n_keep = e.rebuild(self._store, initial)
         if n_keep < n_before:
             ids = e.pid.to_numpy()[n_keep:n_before]
             xs = e.x.to_numpy()[n_keep:n_before]
             self.removed.append({"step": self.step, "time": self.time, "ids": ids, "positions": xs})
             self.n_removed += len(ids)
-            if not fused:
-                e.np_[None] = n_keep
-        if not done:
-            total = int(e.total[None]) if fused else int(e.k_count(self._store))
-            if total > self._store.capacity:
-                new_cap = int(max(1.5 * total, 12 * self.capacity, 1024))
-                new = e.new_store(new_cap)
-                if old_total > 0 and self._store.capacity > 1:
-                    e.k_copy_old(self._store, new, old_total)
-                self._store = new
-            e.k_fill(self._store)
-            if e.pairbuf:
-                e.k_mate(self._store)
-            if e.half:
-                e.k_span(self._store)
         self.n_rebuilds += 1
         for wi, msh in self._meshes:
             R, t = self._pose_at(wi)
@@ -425,7 +335,7 @@ class Simulation:
     def _set_poses(self, times: np.ndarray):
         e = self.engine
         nwf = max(1, e.nw)
-        K = e.KB + 1
+        K = e.pose_block + 1
         R = np.tile(np.eye(3), (K, nwf, 1, 1))
         t = np.zeros((K, nwf, 3))
         v = np.zeros((K, nwf, 3))
@@ -464,7 +374,7 @@ class Simulation:
 
     def _mesh_motion_steps(self) -> np.ndarray:
         """The bound of :meth:`_mesh_motion` [m] at every pose index of the current block (shape
-        ``(KB + 1,)``; zeros without meshes). The per-step path and the serial multi-step kernel both read
+        ``(pose_block + 1,)``; zeros without meshes). The per-step path and the serial multi-step kernel both read
         it, so their rebuild decisions are the same to the bit.
 
         A body point p moves by (R - R0) p + (t - t0) = (R - R0)(p - c) + [(R - R0) c + t - t0]; with c the
@@ -573,30 +483,31 @@ class Simulation:
     def _chooser(self, kk: int) -> PathChooser:
         return self._paths if kk >= self.SHORT_BLOCK else self._paths_short
 
-    def _pick_path(self, kk: int | None = None) -> bool:
-        """Serial block kernel (True) or the parallel path (False) for the next block of ``kk`` steps
-        (default: a full block), in auto mode (:class:`PathChooser`)."""
-        ch = self._chooser(self.engine.KB if kk is None else kk)
-        return ch.choose(int(self.engine.np_[None]))
+    def _pick_path(self, kk: int | None = None) -> BlockPath:
+        """The path (serial block kernel or parallel) of the next block of ``kk`` steps (default: a full
+        block), in auto mode (:class:`~taichidem.engine.PathChooser`)."""
+        ch = self._chooser(self.engine.pose_block if kk is None else kk)
+        return ch.choose(int(self.engine.n_particles[None]))
 
     def _advance(self, k: int):
         e = self.engine
         half_skin = 0.5 * self.skin
         while k > 0:
-            kk = min(k, e.KB)
+            kk = min(k, e.pose_block)
             times = (self.step + np.arange(kk + 1)) * self.dt
             self._set_poses(times)
             e.k_kick_drift()
             meshes = any(self.scene.walls[wi].motion is not None for wi, _ in self._meshes)
             mm = self._mesh_motion_steps() if meshes else None
-            serial = self.serial_steps
+            path = BlockPath.SERIAL if self.serial_steps else BlockPath.PARALLEL
             if self._auto_path:
-                serial = self._pick_path(kk)
+                path = self._pick_path(kk)
                 t_block, t_reb = _time.perf_counter(), self._rebuild_seconds
-            self.step_paths["serial" if serial else "parallel"] += 1
-            if serial or e.par_blocks:
-                # one launch per stretch between rebuilds: serial, or on all threads (k_multi_par)
-                kern = e.k_multi if serial else e.k_multi_par
+            serial = path is BlockPath.SERIAL
+            self.step_paths[path.value] += 1
+            if serial or e.threaded_blocks:
+                # one launch per stretch between rebuilds: serial, or on all threads (k_block_threaded)
+                kern = e.k_block_serial if serial else e.k_block_threaded
                 if meshes:                          # (the field stays zero without moving meshes)
                     e.mesh_motion.from_numpy(mm)
                 s = 1
@@ -624,7 +535,7 @@ class Simulation:
                 e.maxdisp[None]                     # wait for the block (a launch may return before it ends)
                 t = (_time.perf_counter() - t_block - (self._rebuild_seconds - t_reb)) / kk
                 # (the first block of each path compiled)
-                self._chooser(kk).record(serial, t, counted=self.step_paths["serial" if serial else "parallel"] > 1)
+                self._chooser(kk).record(path, t, counted=self.step_paths[path.value] > 1)
             self.step += kk
             self.time = self.step * self.dt
             k -= kk
@@ -649,7 +560,7 @@ class Simulation:
     # ------------------------------------------------------------------ reading
     @property
     def n_particles(self) -> int:
-        return int(self.engine.np_[None])
+        return int(self.engine.n_particles[None])
 
     def snapshot(self, *, contacts: bool = False) -> dict:
         """Numpy copy of the state, ordered by particle id.
@@ -785,7 +696,7 @@ class Simulation:
         wh = e.whist.to_numpy(); wh[n:n + k] = 0.0; e.whist.from_numpy(wh)
         for _, msh in self._meshes:
             c = msh.cnt.to_numpy(); c[n:n + k] = 0; msh.cnt.from_numpy(c)
-        e.np_[None] = n + k
+        e.n_particles[None] = n + k
         self._next_pid += k
         self.n_inserted = getattr(self, "n_inserted", 0) + k
         self._rebuild()
@@ -808,7 +719,7 @@ class Simulation:
         st["meshes"] = {str(wi): {"cand": m.cand.to_numpy(), "cnt": m.cnt.to_numpy(), "hist": m.hist.to_numpy(),
                                   "R0": self._mesh_ref[wi][0], "t0": self._mesh_ref[wi][1]}
                         for wi, m in self._meshes}
-        st["scalars"] = {"np": int(e.np_[None]), "n_built": int(e.n_built[None]), "maxdisp": float(e.maxdisp[None]),
+        st["scalars"] = {"np": int(e.n_particles[None]), "n_built": int(e.n_built[None]), "maxdisp": float(e.maxdisp[None]),
                          "total": M, "step": self.step, "time": self.time, "next_pid": self._next_pid,
                          "n_removed": self.n_removed, "n_rebuilds": self.n_rebuilds, "dt": self.dt,
                          "half_list": bool(e.half)}
@@ -855,12 +766,12 @@ class Simulation:
             d = st["meshes"][str(wi)]
             m.load_candidates(e, d["cand"], d["cnt"], d["hist"])       # grows to the saved slot count
             self._mesh_ref[wi] = (np.asarray(d["R0"]), np.asarray(d["t0"]))
-        e.np_[None] = int(sc["np"]); e.n_built[None] = int(sc["n_built"])
+        e.n_particles[None] = int(sc["np"]); e.n_built[None] = int(sc["n_built"])
         e.maxdisp[None] = sc["maxdisp"]; e.total[None] = M
         if e.pairbuf:
             e.k_mate(self._store)
         else:
-            e.k_act_all(self._store)
+            e.k_mark_in_contact(self._store)
         if e.half:
             e.k_span(self._store)
         self.step, self.time = int(sc["step"]), float(sc["time"])
@@ -875,7 +786,7 @@ class Simulation:
 
     def _convert_list(self, st, rows_st, to_half):
         """A checkpoint's neighbour list in the other layout: full (both directions) to half (the
-        owner's entry of each pair, ``Engine._owns_half``) or back (each entry mirrored into the
+        owner's entry of each pair, ``Engine._owns_pair``) or back (each entry mirrored into the
         partner's row, the history with the model's parity). Rewrites the engine's row starts and
         counts; returns the new entries and their number."""
         e = self.engine

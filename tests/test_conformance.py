@@ -30,8 +30,8 @@ import numpy as np
 import pytest
 
 import taichidem as td
-from taichidem import engine as engine_mod
 from taichidem import runtime
+from taichidem.engine import EngineOptions
 from taichidem.geometry import WallBox, WallCylinder, WallMesh, WallPlane
 from taichidem.models import (ContactModel, DampingRestitution, NormalDMT, NormalHertz, NormalHooke,
                               RollingConstantTorque, RollingEPSD, TangentialMindlin, TwistingSDS)
@@ -346,21 +346,21 @@ DRIVERS = ([("full", "serial"), ("full", "step"), ("half", "serial"), ("half", "
 @pytest.mark.gpu_path
 @pytest.mark.parametrize("layout,driver", DRIVERS)
 @pytest.mark.parametrize("family", sorted(FAMILIES))
-def test_conformance_matrix(family, layout, driver, monkeypatch):
+def test_conformance_matrix(family, layout, driver):
     half = layout == "half"
     if driver == "threaded" and runtime.cpu_threads() < 2:
         pytest.skip("the threaded block kernel needs taichidem.init(cpu_threads >= 2)")
-    if driver == "step" and half:
-        monkeypatch.setattr(engine_mod, "PAR_BLOCKS", False)     # the coloured per-step kernels
     sc, probes, run_pairs = _build(family, half)
     kw = {} if not CPU else {"serial_below": 10 ** 9 if driver == "serial" else 0}
+    if driver == "step" and half:
+        kw["engine_options"] = EngineOptions(threaded_blocks=False)     # the coloured per-step kernels
     sim = td.Simulation(sc, _model(family, half), dt=DT, half_list=half, **kw)
     e = sim.engine
     assert e.half == half
     if CPU:
         assert sim.serial_steps == (driver == "serial")
         if half and driver != "serial":
-            assert e.par_blocks == (driver == "threaded")
+            assert e.threaded_blocks == (driver == "threaded")
     for a, b, ov in run_pairs:
         sim.set_pair(a, b, **ov)
     sim.run(steps=1)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import taichidem as td
-import taichidem.engine as engine
+from taichidem.engine import EngineOptions
 from taichidem.geometry import MotionLinear, WallMesh, WallPlane
 from taichidem.geometry.builders import blade_mesh
 from taichidem.insertion import fill_box
@@ -51,18 +51,18 @@ def _shrink_store(sim):
     e, s = sim.engine, sim._store
     tot = int(e.total[None])
     new = e.new_store(tot)
-    for name in ("j", "pid", "hist", "act", "pid_old", "hist_old", "act_old"):
+    for name in ("j", "pid", "hist", "in_contact", "pid_old", "hist_old", "in_contact_old"):
         getattr(new, name).from_numpy(getattr(s, name).to_numpy()[:tot])
     sim._store = new
     return tot
 
 
-def _run(tmp_path, monkeypatch, fused, fixed):
-    monkeypatch.setattr(engine, "FUSED_REBUILD", fused)        # read when the engine is built
+def _run(tmp_path, fused, fixed):
     sc, r = _scene(tmp_path, fixed)
     model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
-    sim = td.Simulation(sc, model, dt=2e-8, skin=0.3 * r.min(), serial_below=0)
-    assert sim.engine.par_blocks and sim.engine.fused_rebuild is fused
+    sim = td.Simulation(sc, model, dt=2e-8, skin=0.3 * r.min(), serial_below=0,
+                        engine_options=EngineOptions(threaded_rebuild=fused))
+    assert sim.engine.threaded_blocks and sim.engine.threaded_rebuild is fused
     cap0 = _shrink_store(sim)
     sim.run(steps=600)
     sim.run(steps=401)                        # a second call: a block boundary in another place
@@ -70,8 +70,8 @@ def _run(tmp_path, monkeypatch, fused, fixed):
 
 
 @pytest.mark.parametrize("fixed", [False, True])
-def test_one_launch_rebuild_is_bit_identical(f64, tmp_path, monkeypatch, fixed):
-    (a, cap_a), (b, cap_b) = (_run(tmp_path, monkeypatch, f, fixed) for f in (True, False))
+def test_one_launch_rebuild_is_bit_identical(f64, tmp_path, fixed):
+    (a, cap_a), (b, cap_b) = (_run(tmp_path, f, fixed) for f in (True, False))
     assert cap_a == cap_b
     for sim in (a, b):
         assert sim.n_rebuilds > 5

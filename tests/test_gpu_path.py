@@ -3,8 +3,8 @@
 answers, rigid-body identities and a CPU reference run in a subprocess.
 
 On a GPU backend the engine uses the accelerator layout: half list with atomic reactions
-(``engine.HALF_ATOMICS``) and the parallel rebuild (atomic counting sort, block scans,
-``engine.PARALLEL_REBUILD``). On the CPU these tests force that layout too, so that a CPU run checks the
+(``EngineOptions.half_list_atomics``) and the parallel rebuild (atomic counting sort, block scans,
+``EngineOptions.parallel_rebuild``). On the CPU these tests force that layout too, so that a CPU run checks the
 same code. Each test builds one Simulation (lavapipe runs a step of a small scene in ~20-30 ms and a
 compile in a few seconds), so the whole file stays around two minutes there.
 
@@ -21,7 +21,8 @@ import pytest
 import taichi as ti
 
 import taichidem as td
-from taichidem import engine, runtime
+from taichidem import runtime
+from taichidem.engine import EngineOptions
 from taichidem.geometry import MotionLinear, WallMesh, WallPlane, builders
 from helpers import MASS, RADIUS, effective_modulus, hertz_reference, peak_and_duration, steel
 
@@ -30,18 +31,13 @@ pytestmark = pytest.mark.gpu_path
 ON_CPU = runtime.arch_name() == "cpu"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def accelerator_layout():
-    """The accelerator layout on every backend (on GPU backends it is the default anyway)."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(engine, "HALF_ATOMICS", True)
-        mp.setattr(engine, "PARALLEL_REBUILD", True)
-        yield
+#: the accelerator layout on every backend (on GPU backends it is the default anyway)
+LAYOUT = EngineOptions(half_list_atomics=True, parallel_rebuild=True)
 
 
 def _check_layout(sim):
     e = sim.engine
-    assert e.half and e.half_atomic and e.parallel_rebuild
+    assert e.half and e.atomic_reactions and e.parallel_rebuild
 
 
 def test_runs_on_the_requested_backend():
@@ -143,7 +139,7 @@ def _impacts(cases, wall, v0=0.5, spc=50, extra=1.6):
         else:
             sc.add_particles(positions=[[1e-3 - R - gap / 2, y, 1e-3], [1e-3 + R + gap / 2, y, 1e-3]], radii=R,
                              material=mat, velocities=[[0.5 * vn, 0, 0.5 * vt], [-0.5 * vn, 0, -0.5 * vt]])
-    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=ref[2] / spc)
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=ref[2] / spc, engine_options=LAYOUT)
     _check_layout(sim)
     rec = _Rec()
     sim.add_operation(rec, td.Every(steps=1))
@@ -207,7 +203,7 @@ BED = textwrap.dedent("""
     import math, numpy as np, taichidem as td
     from taichidem.insertion import lattice_fill
 
-    def build():
+    def build(**kw):
         L = 7e-3
         x, r = lattice_fill([0, 0, 0], [L, L, 9e-3], np.random.default_rng(0).uniform(0.8e-3, 1.2e-3, 200),
                             rng=1, periodic=(True, True, False))
@@ -218,7 +214,7 @@ BED = textwrap.dedent("""
         sc = td.Scene(bounds=([0, 0, 0], [L, L, 11e-3]), periodic=(True, True, False), gravity=(0, 0, -9.81))
         sc.add_particles(positions=x, radii=r, material=mat)
         sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=rigid, name="floor")
-        return td.Simulation(sc, td.models.hertz_mindlin(rolling=td.models.RollingEPSD()))
+        return td.Simulation(sc, td.models.hertz_mindlin(rolling=td.models.RollingEPSD()), **kw)
 
     def stats(sim):
         s = sim.snapshot()
@@ -237,9 +233,9 @@ def _bed_module():
 
 
 @pytest.fixture(scope="module")
-def bed(accelerator_layout):
+def bed():
     ns = _bed_module()
-    sim = ns["build"]()
+    sim = ns["build"](engine_options=LAYOUT)
     _check_layout(sim)
     z0 = float(sim.snapshot()["position"][:, 2].mean())
     sim.run(steps=BED_STEPS)
@@ -306,7 +302,7 @@ def test_moving_mesh_plate_pushes_spheres():
     gap = 0.3e-6
     x0 = np.array([[-0.2e-3, 0.1e-3, R + gap], [0.25e-3, -0.2e-3, R + gap]])
     sc.add_particles(positions=x0, radii=R, material=mat)
-    sim = td.Simulation(sc, td.models.hertz_mindlin(), impact_velocity=V)
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), impact_velocity=V, engine_options=LAYOUT)
     _check_layout(sim)
     tc = hertz_reference(MASS, R, effective_modulus(), V)[2]
     imp = np.zeros(3)
@@ -334,7 +330,7 @@ def test_insertion_and_removal_during_a_run():
     sc = td.Scene(bounds=([0, 0, 0], [1e-3, 1e-3, 1e-3]), gravity=(0, 0, 0))
     sc.add_particles(positions=[[0.5e-3, 0.5e-3, 1e-3 - 0.05 * R], [0.2e-3, 0.2e-3, 0.2e-3]], radii=R,
                      material=mat, velocities=[[0, 0, 5.0], [0, 0, 0]])
-    sim = td.Simulation(sc, td.models.hertz_mindlin(), reserve=2, impact_velocity=1.0)
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), reserve=2, impact_velocity=1.0, engine_options=LAYOUT)
     _check_layout(sim)
     tc = hertz_reference(MASS / 2, R / 2, effective_modulus(), 1.0)[2]
     sim.run(until=0.1 * R / 5.0)                              # its centre left the box

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import taichidem as td
+from taichidem.engine import EngineOptions
 from test_pairbuffer import L, _box, _brute_hertz, _mat, _sim
 
 
@@ -125,20 +126,19 @@ def test_dynamic_run_matches_the_full_list_and_carries_history_across_owners(f64
     assert np.abs(a["torque"] - b["torque"]).max() < 1e-6 * ts
 
 
-@pytest.mark.parametrize("par_blocks", [True, False])
-def test_serial_multi_step_path_bit_identical(f64, monkeypatch, par_blocks):
+@pytest.mark.parametrize("threaded_blocks", [True, False])
+def test_serial_multi_step_path_bit_identical(f64, threaded_blocks):
     """The serial block kernel visits the chunks in the order of the coloured pass: the same bits as the
-    parallel path, in both of its forms (one launch per block, k_multi_par, and one k_step per step).
+    parallel path, in both of its forms (one launch per block, k_block_threaded, and one k_step per step).
     300 steps (blocks of 128) with several rebuilds: the rebuild test of every step and the early stops
     of a block must fall on the same steps too."""
-    import taichidem.engine as engine
-    monkeypatch.setattr(engine, "PAR_BLOCKS", par_blocks)      # read when the engine is built
+    opts = EngineOptions(threaded_blocks=threaded_blocks)
     snaps = []
     for serial_below in (10_000, 0):
-        sim, _ = _falling(True, seed=9, serial_below=serial_below)
+        sim, _ = _falling(True, seed=9, serial_below=serial_below, engine_options=opts)
         assert sim.serial_steps is (serial_below > 0)
         if serial_below == 0 and td.runtime.cpu_threads() > 1:
-            assert sim.engine.par_blocks is par_blocks
+            assert sim.engine.threaded_blocks is threaded_blocks
         sim.run(steps=300)
         assert sim.n_rebuilds > 1
         snaps.append(sim.snapshot())
@@ -151,6 +151,7 @@ _THREADS = textwrap.dedent("""
     import numpy as np
     sys.path.insert(0, {tests!r})
     import taichidem as td
+from taichidem.engine import EngineOptions
     td.init(arch="cpu", precision="f64", cpu_threads={threads})
     import test_half_list as T
     sim, _ = T._falling(True, serial_below=0)
@@ -178,15 +179,13 @@ def test_one_and_two_threads_give_the_same_bits():
         assert res[0][k] == res[1][k], k
 
 
-def test_atomics_path_matches_the_chunks(f64, monkeypatch):
+def test_atomics_path_matches_the_chunks(f64):
     """GPU backends add the reactions with atomics (no chunks); forced on the CPU it must agree with the
     coloured chunks to round-off (the order of the atomic sums varies: 1e-9 r_min, as above)."""
-    import taichidem.engine as engine
     out = []
     for atomic in (True, False):
-        monkeypatch.setattr(engine, "HALF_ATOMICS", atomic)     # read when the engine is built
-        sim, r = _falling(True, seed=6, serial_below=0)
-        assert sim.engine.half_atomic is atomic
+        sim, r = _falling(True, seed=6, serial_below=0, engine_options=EngineOptions(half_list_atomics=atomic))
+        assert sim.engine.atomic_reactions is atomic
         sim.run(steps=300)
         out.append(sim.snapshot())
     assert np.abs(out[0]["position"] - out[1]["position"]).max() < 1e-9 * r.min()

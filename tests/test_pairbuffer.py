@@ -201,27 +201,28 @@ def _shell_scene(n_small=32, seed=0):
     return sc
 
 
-def test_active_entry_mask_is_bit_identical_to_the_flag_scan(f64, monkeypatch):
+def test_active_entry_mask_is_bit_identical_to_the_flag_scan(f64):
     """Pass 2 of the pair buffer visits a row's active non-owned entries through a bit mask (rows of up
-    to ``engine.MASK_BITS`` such entries) or by scanning the ``act`` flags (longer rows). Both give the
-    same sums in the same order, so a run must be bit-identical to the flag scan alone (MASK_BITS = -1).
+    to ``EngineOptions.pair_mask_bits`` such entries) or by scanning the ``in_contact`` flags (longer rows).
+    Both give the same sums in the same order, so a run must be bit-identical to the flag scan alone
+    (pair_mask_bits = -1).
     Two scenes: moving, spinning polydisperse spheres between walls with a limit of 1 (rows on both
     sides of it, rebuilds on the way), and the big sphere whose row holds exactly 32 non-owned entries
     (every bit of the mask in use) with contacts beginning and ending."""
-    import taichidem.engine as engine
+    from taichidem.engine import EngineOptions
     model = td.models.ContactModel(normal=td.models.NormalHertz(), damping=td.models.DampingRestitution(),
                                    tangential=td.models.TangentialMindlin(), rolling=td.models.RollingEPSD())
     x, r = _box(seed=5, grow=1.02, n=1400)
     rng = np.random.default_rng(4)
     v, w = rng.normal(0, 0.5, x.shape), rng.normal(0, 2e4, x.shape)
-    cases = (("box", 1, lambda: _sim(x, r, v, w, model=model, walls=True, pair_buffer=True, serial_below=0), 300),
-             ("shell", 32, lambda: td.Simulation(_shell_scene(), model, dt=2e-9, pair_buffer=True,
-                                                 serial_below=0), 150))
+    cases = (("box", 1, lambda o: _sim(x, r, v, w, model=model, walls=True, pair_buffer=True, serial_below=0,
+                                       engine_options=o), 300),
+             ("shell", 32, lambda o: td.Simulation(_shell_scene(), model, dt=2e-9, pair_buffer=True,
+                                                   serial_below=0, engine_options=o), 150))
     for name, mask_bits, make, steps in cases:
         snaps = []
         for bits in (mask_bits, -1):
-            monkeypatch.setattr(engine, "MASK_BITS", bits)   # read when the kernels compile
-            sim = make()
+            sim = make(EngineOptions(pair_mask_bits=bits))
             e, n = sim.engine, sim.n_particles
             start = e.nb_start.to_numpy()
             nn = start[1:n + 1] - start[:n] - e.nb_own.to_numpy()[:n]

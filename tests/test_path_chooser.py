@@ -1,15 +1,15 @@
 """The block-by-block choice between the serial block kernel and the parallel per-step kernels
-(``taichidem.simulation.PathChooser``): pure bookkeeping, checked with made-up block times [s/step].
+(``taichidem.engine.PathChooser``): pure bookkeeping, checked with made-up block times [s/step].
 The two paths are bit-identical (tests/test_serial_meshes.py), so only the run time depends on it."""
-from taichidem.simulation import PathChooser
+from taichidem.engine import BlockPath, PathChooser
 
-SERIAL, PARALLEL = True, False
+SERIAL, PARALLEL = BlockPath.SERIAL, BlockPath.PARALLEL
 
 
 def _drive(ch, cost, n_of=lambda b: 10_000, blocks=200):
     """Run ``blocks`` blocks; ``cost(path, b)`` gives the seconds per step of block ``b``. Returns the
     chosen paths in order."""
-    seen = {True: 0, False: 0}
+    seen = {SERIAL: 0, PARALLEL: 0}
     out = []
     for b in range(blocks):
         p = ch.choose(n_of(b))
@@ -120,7 +120,7 @@ def test_short_blocks_are_timed_apart_from_full_blocks(f64):
     sim.run(steps=sim.SHORT_BLOCK - 1)
     assert [c for c, _ in seen] == ["_paths_short"] * 6
     assert sim._paths.blocks == 0 and sim._paths_short.blocks == 6
-    kb = sim.engine.KB
+    kb = sim.engine.pose_block
     sim.run(steps=3 * kb)                      # three full blocks
     # the full blocks start their own alternation (serial, parallel, serial), whatever the short ones did
     assert seen[6:] == [("_paths", SERIAL), ("_paths", PARALLEL), ("_paths", SERIAL)]

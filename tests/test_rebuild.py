@@ -4,16 +4,15 @@ import numpy as np
 import pytest
 
 import taichidem as td
-from taichidem import engine
+from taichidem.engine import EngineOptions
 from taichidem.insertion import fill_box
 
 L = np.array([0.6e-3, 0.5e-3, 0.55e-3])
 
 
-def _run(parallel, monkeypatch, steps=1500):
-    monkeypatch.setattr(engine, "PARALLEL_REBUILD", parallel)
+def _run(parallel, steps=1500, **options):
     # blocks of 64 entries: the 1,000-odd particles and cells span many blocks of the scan
-    monkeypatch.setattr(engine, "SCAN_BLOCK", 64)
+    opts = EngineOptions(parallel_rebuild=parallel, scan_block=64, **options)
     rng = np.random.default_rng(5)
     d = rng.uniform(20e-6, 60e-6, 1400)               # D90/D10 ~ 2.5: cells hold 0 to ~10 spheres
     x, r = fill_box([0, 0, 0], L, d, rng=5, periodic=(True, True, False))
@@ -24,7 +23,7 @@ def _run(parallel, monkeypatch, steps=1500):
     sc.add_particles(positions=x, radii=r, material=mat, velocities=v)
     sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat)
     sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
-    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=2e-8)
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=2e-8, engine_options=opts)
     assert sim.engine.parallel_rebuild is parallel
     sim.run(steps=steps)
     e = sim.engine
@@ -35,9 +34,9 @@ def _run(parallel, monkeypatch, steps=1500):
             "cell_start": e.cell_start.to_numpy()}
 
 
-def test_parallel_rebuild_matches_serial_bit_for_bit(monkeypatch):
-    a = _run(False, monkeypatch)
-    b = _run(True, monkeypatch)
+def test_parallel_rebuild_matches_serial_bit_for_bit():
+    a = _run(False)
+    b = _run(True)
     assert a["rebuilds"] == b["rebuilds"] >= 10
     for k in ("perm", "nb_start", "j", "cell_start"):
         assert np.array_equal(a[k], b[k]), k
@@ -46,26 +45,23 @@ def test_parallel_rebuild_matches_serial_bit_for_bit(monkeypatch):
 
 
 @pytest.mark.gpu_path          # the parallel rebuild's block scans (the GPU path)
-def test_block_scan_totals(monkeypatch):
+def test_block_scan_totals():
     """nb_start is the exclusive prefix sum of the row lengths and ends at the list size."""
-    b = _run(True, monkeypatch, steps=10)
+    b = _run(True, steps=10)
     st = b["nb_start"]
     assert st[0] == 0 and np.all(np.diff(st) >= 0) and st[-1] == len(b["j"])
     cs = b["cell_start"]
     assert cs[0] == 0 and np.all(np.diff(cs) >= 0) and cs[-1] <= len(b["perm"])
 
 
-def test_rebuild_shortcuts_match_plain_scan_bit_for_bit(monkeypatch):
-    """The partner cache of the counting scan (rows longer than ``NB_CACHE`` are scanned again) and the
+def test_rebuild_shortcuts_match_plain_scan_bit_for_bit():
+    """The partner cache of the counting scan (rows longer than ``EngineOptions.candidate_cache`` are
+    scanned again) and the
     z-column ranges (z not periodic here) must build the same lists in the same order as a plain
     cell-by-cell scan that rescans every row: the same trajectories bit for bit. A cache of 3 sends
     almost every row (about 10-40 partners) down the rescan path."""
-    monkeypatch.setattr(engine, "NB_CACHE", 64)
-    monkeypatch.setattr(engine, "Z_COLUMN", True)
-    a = _run(False, monkeypatch, steps=1200)
-    monkeypatch.setattr(engine, "NB_CACHE", 3)
-    monkeypatch.setattr(engine, "Z_COLUMN", False)
-    b = _run(False, monkeypatch, steps=1200)
+    a = _run(False, steps=1200, candidate_cache=64, z_column=True)
+    b = _run(False, steps=1200, candidate_cache=3, z_column=False)
     lens = np.diff(a["nb_start"])
     assert lens.max() > 3 and (lens <= 64).all()      # a: every row from the cache; b: nearly all rescanned
     assert a["rebuilds"] == b["rebuilds"] >= 8

@@ -47,11 +47,11 @@ def _particles(seed=1):
     return x, r, v
 
 
-def _run(tmp_path, serial_below, body_forces=()):
+def _run(tmp_path, serial_below, body_forces=(), engine_options=None):
     x, r, v = _particles()
     model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
     sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=serial_below,
-                        body_forces=body_forces)
+                        body_forces=body_forces, engine_options=engine_options)
     assert sim.serial_steps is (serial_below > 0)
     sim.run(steps=700)                       # the roller (4 m/s) reaches the heap after ~200 steps
     sim.run(steps=301)                       # a second call: a block boundary in another place
@@ -103,26 +103,26 @@ def test_switching_between_serial_and_parallel_blocks_is_bit_identical(tmp_path,
     _assert_same(*runs)
 
 
-def test_inline_loops_give_the_same_trajectory(tmp_path, monkeypatch):
-    """On the CPU backend with one thread every loop runs inline (``Engine.serial_heavy``); with more,
-    the light loops do below ``SERIAL_LIGHT_BELOW`` particles (``serial_light``). Each particle's force
+def test_inline_loops_give_the_same_trajectory(tmp_path):
+    """On the CPU backend with one thread every loop runs inline (``Engine.serialize_all``); with more,
+    the light loops do below ``EngineOptions.serial_light_below`` particles (``serialize_light``). Each particle's force
     is gathered in its own row (no atomics on the particle state), so the trajectory of the moving-roller
     scene, per-step kernels and rebuilds included, must be the same to the bit whichever loops run inline:
     one thread, two threads, and two threads with every loop parallel."""
     import os
-    import taichidem.engine as engine
     from taichidem import runtime
+    from taichidem.engine import EngineOptions
     import pytest
     arch = os.environ.get("TAICHIDEM_ARCH", "cpu")
     if arch != "cpu":
         pytest.skip("inline loops are a CPU-backend setting")
     snaps, flags = [], []
     try:
-        for threads, light_below in ((1, engine.SERIAL_LIGHT_BELOW), (2, engine.SERIAL_LIGHT_BELOW), (2, 0)):
+        default = EngineOptions().serial_light_below
+        for threads, light_below in ((1, default), (2, default), (2, 0)):
             td.init(arch="cpu", precision="f64", cpu_threads=threads)
-            monkeypatch.setattr(engine, "SERIAL_LIGHT_BELOW", light_below)
-            sim = _run(tmp_path, 0)
-            flags.append((sim.engine.serial_heavy, sim.engine.serial_light))
+            sim = _run(tmp_path, 0, engine_options=EngineOptions(serial_light_below=light_below))
+            flags.append((sim.engine.serialize_all, sim.engine.serialize_light))
             assert sim.n_rebuilds > 5
             snaps.append((sim.snapshot(), sim.n_rebuilds))
     finally:

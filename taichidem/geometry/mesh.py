@@ -368,9 +368,9 @@ class WallMesh(Wall):
         particle with more than ``slots`` candidates keeps the first ones (the host then grows the
         storage and builds again from the previous lists)."""
         self.cmax[None] = 0
-        n = e.np_[None]
+        n = e.n_particles[None]
         K = ti.static(self.slots)
-        ti.loop_config(serialize=e.serial_heavy)
+        ti.loop_config(serialize=e.serialize_all)
         for a in range(n):
             # keep the previous list and history of this particle to carry the history over
             co = self.cnt[a]
@@ -410,16 +410,17 @@ class WallMesh(Wall):
             self.cnt[a] = ti.min(cnt, K)
 
     @ti.func
-    def forces(self, e: ti.template(), a, sidx, wi: ti.template()):
-        """Force and torque on particle a from this mesh (and the reaction on the wall)."""
+    def forces(self, e: ti.template(), a, pose_index, wi: ti.template()):
+        """Force [N] and torque [N m] on particle a from this mesh at pose ``pose_index`` of the block (and the
+        reaction on the wall)."""
         xa, va, ra = e.x[a], e.vp[a], e.r[a]
         wa = ti.Vector([0.0, 0.0, 0.0])
         if ti.static(e.rotation):
             wa = e.wp[a]
         F = ti.Vector([0.0, 0.0, 0.0])
         T = ti.Vector([0.0, 0.0, 0.0])
-        R = e.wR[sidx, wi]
-        tw = e.wt[sidx, wi]
+        R = e.wR[pose_index, wi]
+        tw = e.wt[pose_index, wi]
         xb = R.transpose() @ (xa - tw)
         cnt = self.cnt[a]
         reach = ra + e.reach
@@ -488,7 +489,7 @@ class WallMesh(Wall):
                 d = xb - q
                 dist = d.norm()
                 nb = d / dist if dist > 0 else ti.Vector([0.0, 0.0, 1.0])
-                Fc, Tc, h = e._wall_contact(a, sidx, wi, xa, va, ra, wa, 0.4 * e.m[a] * ra * ra, R @ nb, dist,
+                Fc, Tc, h = e._wall_contact(a, pose_index, wi, xa, va, ra, wa, 0.4 * e.m[a] * ra * ra, R @ nb, dist,
                                             self.hist[a, k])
                 self.hist[a, k] = h
                 F += Fc

@@ -147,17 +147,17 @@ class GasDrag:
 
     @ti.kernel
     def _k_voidage(self, e: ti.template()):
-        ti.loop_config(serialize=e.serial_light)
+        ti.loop_config(serialize=e.serialize_light)
         for I in ti.grouped(self.solid):
             self.solid[I] = 0.0
-        ti.loop_config(serialize=e.serial_light)
-        for a in range(e.np_[None]):
+        ti.loop_config(serialize=e.serialize_light)
+        for a in range(e.n_particles[None]):
             r = e.r[a]
             vol = 4.0 / 3.0 * ti.math.pi * r * r * r / ti.static(len(self._offs))
             for k in ti.static(range(len(self._offs))):
                 off = ti.Vector(ti.static(list(self._offs[k])))
                 ti.atomic_add(self.solid[self._cell(e.x[a] + r * off)], vol)
-        ti.loop_config(serialize=e.serial_light)
+        ti.loop_config(serialize=e.serialize_light)
         for I in ti.grouped(self.solid):
             ef = 1.0 - self.solid[I] / ti.static(self._vcell)
             self.voidage[I] = ti.max(ef, ti.static(self.min_voidage))

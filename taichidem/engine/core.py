@@ -1,0 +1,113 @@
+"""The Engine: one ``@ti.data_oriented`` class composed of the rooms of this package.
+
+One engine instance is compiled for one scene layout (materials, walls, contact-model terms, periodic
+axes, :class:`~taichidem.engine.EngineOptions`): everything a scene does not use is excluded at compile
+time with ``ti.static``. Coefficients (contact tables, wall poses) live in fields and change without
+recompilation. The constructor declares every field of the engine in one field tree (the meshes'
+too); the neighbour entries (:class:`~taichidem.engine.NeighbourList`) are allocated apart, since they
+grow.
+"""
+import taichi as ti
+
+from ..models.base import contact_type
+from .contacts import ContactPass
+from .drivers import BlockDrivers
+from .grid import CellGrid
+from .integrator import Integrator
+from .neighbours import NeighbourBuild
+from .options import EngineOptions
+from .pair_buffer import PairBuffer
+from .particles import ParticleStore
+from .scheduling import Scheduling
+from .wall_contact import WallContact
+
+__all__ = ["Engine"]
+
+
+@ti.data_oriented
+class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, PairBuffer, WallContact, Integrator,
+             BlockDrivers, Scheduling):
+    """Taichi fields and kernels of one simulation.
+
+    Parameters
+    ----------
+    capacity: particle slots [particles]. real: the floating type. model: the compiled
+    :class:`~taichidem.models.ContactModel`. walls: ``(wall, material index)`` pairs. lo, hi: box [m].
+    periodic: three flags. gravity [m/s^2]. cell_size [m]: at least the largest interaction range plus
+    the skin. cut_extra [m]: skin plus reach, added to r_i + r_j for the list. reach [m]: the model's
+    interaction range beyond touch. pose_block: steps per block of wall poses. body_forces: objects
+    with a ``@ti.func force(engine, a)`` [N]. mesh_bin_size [m]: the mesh walls' bin size.
+    pair_buffer, half_list: the list layout. static_walls: per wall, True if it has no motion.
+    options: :class:`~taichidem.engine.EngineOptions` (default: ``EngineOptions()``).
+    """
+
+    def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
+                 cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
+                 mesh_bin_size: float = 1e-4, pair_buffer=None, static_walls=(), half_list=False,
+                 options: EngineOptions | None = None):
+        if options is None:
+            options = EngineOptions()
+        if not isinstance(options, EngineOptions):
+            raise TypeError(f"Engine: options={options!r} must be a taichidem.engine.EngineOptions")
+        self.options = options
+        self.real = real
+        self._spacers = []
+        self.N = int(capacity)
+        self.model = model
+        self._init_wall_layout(walls, static_walls)
+        self.body_forces = tuple(body_forces)   # objects with @ti.func force(engine, a) -> vec3 [N]
+        self.rotation = bool(model.needs_rotation)
+        self.H = max(1, model.history_size)
+        self.has_history = model.history_size > 0
+        # pair buffer: each pair evaluated once (by its owner) and gathered with the opposite sign by
+        # the partner; only for models whose terms are pair-symmetric (no per-side torque)
+        if pair_buffer is None:
+            pair_buffer = False
+        if pair_buffer and not model.pair_symmetric:
+            raise ValueError("Engine: pair_buffer=True needs a model whose terms are all pair-symmetric "
+                             "(e.g. RollingConstantTorque is evaluated from both sides)")
+        self.pairbuf = bool(pair_buffer)
+        # half list: each pair is listed once, in the row of its owner, which evaluates it and adds the
+        # reaction to the partner's accumulator directly; pair-symmetric models only
+        self.half = bool(half_list)
+        if self.half and not model.pair_symmetric:
+            raise ValueError("Engine: half_list=True needs a model whose terms are all pair-symmetric "
+                             "(e.g. RollingConstantTorque is evaluated from both sides)")
+        if self.half and self.pairbuf:
+            raise ValueError("Engine: half_list=True and pair_buffer=True exclude each other")
+        self.pair_torque = (self.pairbuf or self.half) and bool(model.applies_torque)
+        self.parity = tuple(model.history_parity()) if (self.pairbuf or self.half) else ()
+        self._init_box(lo, hi, periodic, cell_size)
+        self.gravity = [float(g) for g in gravity]
+        self.reach = float(reach)
+        self.cut_extra = float(cut_extra)
+        self.C = contact_type(real)
+        #: steps per block of wall poses (the pose fields hold pose_block + 1 rows)
+        self.pose_block = int(pose_block)
+        self.v3 = ti.types.vector(3, real)
+        self._init_scheduling()
+        # the fields, in one tree; the spacers keep the atomically written ones on cache lines of their own
+        self._init_particle_fields()
+        self._init_sort_fields()
+        self._init_row_fields()
+        self._init_pair_buffer_fields()
+        self._init_half_sums()
+        self._init_span_fields()
+        self._init_cell_fields()
+        self._init_count()
+        self._init_build_counters()
+        self._spacer()
+        self._init_displacement()
+        self._spacer()
+        # per pose index of the block: bound [m] on the mesh-wall motion since the mesh candidate lists
+        # were built (0 without moving meshes); the block kernels' rebuild test reads it
+        self.mesh_motion = ti.field(ti.f64, self.pose_block + 1)
+        self._init_block_phase_fields()
+        self._init_total()
+        self._init_rebuild_phase_fields()
+        self._init_permutation_temporaries()
+        self._init_wall_fields()
+        self.dt = ti.field(real, ())
+        self.meshes = [w for w in self.wall_objs if getattr(w, "kind", "") == "mesh"]
+        for msh in self.meshes:
+            msh._allocate(self.N, real, self.H, mesh_bin_size)
