@@ -208,7 +208,9 @@ class Simulation:
                         pass
             v_imp = max(v0, vg, vw, 0.1)
         t_r, t_c = math.inf, math.inf
-        is_hooke = type(self.model.normal).__name__ == "NormalHooke"
+        # the normal term declares its contact-time law (models.NormalHertz.contact_time_law); terms
+        # without one (JKR, DMT) are Hertzian
+        is_hooke = getattr(self.model.normal, "contact_time_law", "hertz") == "linear"
         # fixed particles (a rough substrate) never move: their own Rayleigh time does not limit dt
         mob = np.asarray(P.get("fixed", np.zeros(n)), bool) == 0 if n else np.zeros(0, bool)
         if n and not mob.any():

@@ -19,6 +19,9 @@ class NormalHertz(Term):
     requires = ("effective_modulus",)
     coefficient_names = ("E_star",)
     exponent = 1.5
+    #: the law of the contact duration that ``dt="auto"`` uses: ``"hertz"``, t_c = 2.87 (m*^2 / (R* E*^2 v))^(1/5)
+    #: (Johnson, 1985); ``"linear"``, t_c = pi sqrt(m* / k) of a linear spring
+    contact_time_law = "hertz"
 
     def coefficients(self, pair):
         return (pair["effective_modulus"],)
@@ -43,6 +46,7 @@ class NormalHooke(Term):
     requires = ("stiffness",)
     coefficient_names = ("k",)
     exponent = 1.0
+    contact_time_law = "linear"     # t_c = pi sqrt(m* / k) (see NormalHertz.contact_time_law)
 
     def coefficients(self, pair):
         return (pair["stiffness"],)
