@@ -200,3 +200,24 @@ def test_auto_dt_rules():
     info = s2.dt_info
     assert s2.dt == pytest.approx(min(0.2 * info["rayleigh_time"], info["contact_time"] / 10))
     assert s2.dt <= info["contact_time"] / 10 * (1 + 1e-12)
+
+
+def test_auto_dt_follows_the_normal_terms_contact_time_law():
+    """``dt="auto"`` takes the contact duration from the law the normal term declares: a linear spring
+    (``NormalHooke``, law "linear") lasts t_c = pi sqrt(m*/k) with m* = m/2 for two equal spheres, and
+    dt = t_c / 10 (the linear law sets no Rayleigh-time limit); Hertz (law "hertz") uses the
+    impact-speed formula instead, a different number for the same spheres."""
+    assert td.models.NormalHooke.contact_time_law == "linear"
+    assert td.models.NormalHertz.contact_time_law == "hertz"
+    R, rho, k = 1e-5, 2500.0, 50.0
+    m = td.Material("m", density=rho, youngs_modulus=1e8, poisson_ratio=0.3, restitution=0.5, friction=0.3,
+                    stiffness=k)
+    sc = td.Scene(bounds=([0, 0, 0], [1e-3, 1e-3, 1e-3]), gravity=(0, 0, 0))
+    sc.add_particles(positions=[[5e-4, 5e-4, 5e-4]], radii=R, material=m)
+    hooke = td.Simulation(sc, td.models.ContactModel(normal=td.models.NormalHooke()))
+    mass = 4.0 / 3.0 * math.pi * R ** 3 * rho
+    t_c = math.pi * math.sqrt(0.5 * mass / k)
+    assert hooke.dt_info["contact_time"] == pytest.approx(t_c, rel=1e-12)     # round-off only
+    assert hooke.dt == pytest.approx(t_c / 10, rel=1e-12)
+    hertz = td.Simulation(sc, td.models.ContactModel(normal=td.models.NormalHertz()))
+    assert hertz.dt_info["contact_time"] != pytest.approx(t_c, rel=1e-3)
