@@ -117,10 +117,10 @@ def td_child(args):
     sc.add_particles(positions=x, radii=r, material=mat)
     sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="floor")
     t0 = time.perf_counter()
-    kw = {} if args.pair_buffer == "auto" else {"pair_buffer": args.pair_buffer == "on"}
-    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=bt.DT, skin=bt.SKIN, **kw)      # LIGGGHTS's skin
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=bt.DT, skin=bt.SKIN,      # LIGGGHTS's skin
+                        half_list=not args.full_list)
     # with several threads the default path choice tries both block kernels in its first six blocks
-    # (simulation.PathChooser): warm up through them, so that the timed steps show the settled choice
+    # (engine.PathChooser): warm up through them, so that the timed steps show the settled choice
     warm = args.warmup
     if getattr(sim, "_auto_path", False):
         warm = max(warm, 7 * sim.engine.pose_block)
@@ -135,7 +135,7 @@ def td_child(args):
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     n = sim.n_particles
     s = sim.snapshot(contacts=True)
-    out = {"code": "taichidem", "arch": args.arch, "pair_buffer": bool(sim.engine.pairbuf),
+    out = {"code": "taichidem", "arch": args.arch, "half_list": bool(sim.engine.half),
            "precision": args.precision, "threads": args.threads, "n": n,
            "periodic_xy": per, "steps": args.steps, "wall_s": wall, "cpu_s": cpu, "cpu_over_wall": cpu / wall,
            "particle_steps_per_s": n * args.steps / wall, "particle_steps_per_cpu_s": n * args.steps / cpu,
@@ -230,11 +230,9 @@ def main_all(args):
         for c in configs:
             if c[0] == "td":
                 res = _child(["td", "--n", str(n), "--precision", c[1], "--threads", str(c[2]),
-                              "--steps", str(steps), "--warmup", str(warm), "--arch", args.arch,
-                              "--pair-buffer", args.pair_buffer])
+                              "--steps", str(steps), "--warmup", str(warm), "--arch", args.arch]
+                             + (["--full-list"] if args.full_list else []))
                 label = (f"taichidem {c[1]} {c[2]} thr" if args.arch == "cpu" else f"taichidem {c[1]} {args.arch}")
-                if args.pair_buffer != "on":
-                    label += f" pairbuf-{args.pair_buffer}"
             else:
                 res = run_liggghts(n, c[1], steps, warm)
                 label = f"LIGGGHTS {c[1]} rank{'s' if c[1] > 1 else ''}"
@@ -280,10 +278,8 @@ def main():
     ap.add_argument("--no-liggghts", action="store_true")
     ap.add_argument("--arch", default="cpu", help="cpu (default), cuda, vulkan, metal, gpu")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="CPU thread counts")
-    ap.add_argument("--pair-buffer", choices=["auto", "on", "off"], default="on",
-                    help="the engine's pair buffer: on (default: the faster choice for a static dense bed, "
-                         "and what the recorded results used), off, or auto (the engine's default, off)")
     ap.add_argument("--max-steps", type=int, default=20000)
+    ap.add_argument("--full-list", action="store_true", help="the two-sided full list instead of the half list")
     ap.add_argument("--quick", action="store_true", help="N = 1e3 and 5e4, budget 3e6")
     ap.add_argument("--out", default=RESULTS)
     p = sub.add_parser("prepare")
@@ -293,9 +289,9 @@ def main():
     p.add_argument("--precision", default="f32")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--arch", default="cpu")
-    p.add_argument("--pair-buffer", choices=["auto", "on", "off"], default="on")
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--warmup", type=int, default=200)
+    p.add_argument("--full-list", action="store_true")
     args = ap.parse_args()
     if args.cmd == "td":
         td_child(args)

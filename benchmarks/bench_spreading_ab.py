@@ -6,15 +6,14 @@ variants live in ONE process and their timed chunks alternate (A, B, A, B, ...).
 
 * two versions: ``--base DIR`` (a tree with a ``taichidem/`` package, e.g. ``git archive <rev> taichidem
   | tar -x -C DIR``) is A, the ``taichidem`` on ``sys.path`` is B;
-* one version, two settings: ``--pair-buffer`` makes A = ``pair_buffer=True``, B = ``pair_buffer=False``
-  (and runs both models, Hertz–Mindlin with and without EPSD rolling, on the spreading scene);
-  ``--half`` makes A = the full two-sided list (on the bed: the pair buffer), B = ``half_list=True``;
+* one version, two settings: ``--half`` makes A = the full two-sided list, B = ``half_list=True`` (and
+  runs both models, Hertz–Mindlin with and without EPSD rolling, on the spreading scene);
   ``--skins a,b`` makes A = ``skin=a r_min``, B = ``skin=b r_min`` (the trajectories then differ by
   round-off, which grows: compare the first few thousand steps).
 
     python benchmarks/bench_spreading_ab.py --base /tmp/base --threads 1 --precision f64
-    python benchmarks/bench_spreading_ab.py --pair-buffer --threads 2 --precision f32
-    python benchmarks/bench_spreading_ab.py --pair-buffer --scene bed
+    python benchmarks/bench_spreading_ab.py --half --threads 2 --precision f32
+    python benchmarks/bench_spreading_ab.py --half --scene bed
 
 Prints ms per step of every chunk (CPU time with 1 thread, wall time with more), the median of the
 per-round ratios B/A and the ratio of the sums, and the largest position difference between A and B at
@@ -69,22 +68,20 @@ def _bed_sim(td, model, **kw):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", default="", help="tree of version A (two-version A/B)")
-    ap.add_argument("--pair-buffer", action="store_true", help="A = pair_buffer=True, B = False (one version)")
     ap.add_argument("--half", action="store_true",
-                    help="A = two-sided full list (bed: the pair buffer), B = half_list=True (one version)")
+                    help="A = two-sided full list, B = half_list=True (one version)")
     ap.add_argument("--skins", default="", help="a,b: A = skin a r_min, B = skin b r_min (one version)")
     ap.add_argument("--scene", choices=["blade", "bed"], default="blade")
     ap.add_argument("--serial-below", type=int, default=0,
                     help="Simulation(serial_below=...) of both variants (default 0: the per-step path; -1: the default)")
-    ap.add_argument("--with-pair-buffer", action="store_true", help="two-version A/B: both with pair_buffer=True")
     ap.add_argument("--precision", default="f64")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--steps", type=int, default=60, help="steps per timed chunk")
     ap.add_argument("--rounds", type=int, default=12)
     ap.add_argument("--warmup", type=int, default=300)
     args = ap.parse_args()
-    if bool(args.base) + bool(args.pair_buffer) + bool(args.half) + bool(args.skins) != 1:
-        ap.error("give exactly one of --base DIR, --pair-buffer, --half and --skins")
+    if bool(args.base) + bool(args.half) + bool(args.skins) != 1:
+        ap.error("give exactly one of --base DIR, --half and --skins")
     import warnings
     warnings.filterwarnings("ignore")
     import taichidem as tdB
@@ -99,8 +96,7 @@ def main():
         # the copy has its own runtime module: give it the same state (threads included)
         tdA.runtime._state.update(initialized=True, arch="cpu", precision=args.precision, cpu_threads=args.threads)
         model = (lambda td: bs._model(td, "plain")) if args.scene == "blade" else (lambda td: td.models.hertz_mindlin())
-        kw = {"pair_buffer": True} if args.with_pair_buffer else {}
-        variants = [("A", tdA, model, kw), ("B", tdB, model, kw)]
+        variants = [("A", tdA, model, {}), ("B", tdB, model, {})]
         groups = [("A", "B")]
     elif args.skins:
         r_min = float((bs.load_heap(bs._size("full")) if args.scene == "blade" else bt.load_bed())[1].min())
@@ -109,23 +105,14 @@ def main():
         la, lb = f"A skin {sa:g} r_min", f"B skin {sb:g} r_min"
         variants = [(la, tdB, model, {"skin": sa * r_min}), (lb, tdB, model, {"skin": sb * r_min})]
         groups = [(la, lb)]
-    elif args.half:
-        models = [("epsd", lambda td: bs._model(td, "plain")), ("hm", _hm)] if args.scene == "blade" \
-            else [("hm", lambda td: td.models.hertz_mindlin())]
-        kwA = {"pair_buffer": args.scene == "bed", "half_list": False}
-        groups = []
-        for name, f in models:
-            la, lb = f"{name} A " + ("pair buffer" if kwA["pair_buffer"] else "two-sided"), f"{name} B half list"
-            variants += [(la, tdB, f, kwA), (lb, tdB, f, {"half_list": True})]
-            groups.append((la, lb))
     else:
         models = [("epsd", lambda td: bs._model(td, "plain")), ("hm", _hm)] if args.scene == "blade" \
             else [("hm", lambda td: td.models.hertz_mindlin())]
         groups = []
         for name, f in models:
-            variants += [(f"{name} A pair buffer", tdB, f, {"pair_buffer": True}),
-                         (f"{name} B two-sided", tdB, f, {"pair_buffer": False, "half_list": False})]
-            groups.append((f"{name} A pair buffer", f"{name} B two-sided"))
+            la, lb = f"{name} A two-sided", f"{name} B half list"
+            variants += [(la, tdB, f, {"half_list": False}), (lb, tdB, f, {"half_list": True})]
+            groups.append((la, lb))
     sims = {}
     for label, td, f, kw in variants:
         sb = {} if args.serial_below < 0 else {"serial_below": args.serial_below}

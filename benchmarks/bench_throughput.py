@@ -192,7 +192,7 @@ def bed_stats(x, r):
 
 # ---------------------------------------------------------------------------------- 2. taichidem
 def _list_kw(name):
-    return {"half": {"half_list": True}, "pairbuf": {"pair_buffer": True}, "full": {"half_list": False}}[name]
+    return {"half": {"half_list": True}, "full": {"half_list": False}}[name]
 
 
 def td_child(args):
@@ -201,8 +201,8 @@ def td_child(args):
     td.init(arch="cpu", precision=args.precision, cpu_threads=args.threads)
     x, r = load_bed()
     t0 = time.perf_counter()
-    # --list half: the default since session 8 (each pair once, reactions added directly); --list
-    # pairbuf: the pair buffer of sessions 4-7, for comparison. With several threads the parallel
+    # --list half: the default (each pair once, reactions added directly); --list full: every pair
+    # from both sides. With several threads the parallel
     # per-step kernels (serial_below=0): on this dense bed they are the faster path, and the default's
     # block-by-block choice spends its first blocks trying both
     sim = td.Simulation(_scene(td, x, r), td.models.hertz_mindlin(), dt=DT, skin=SKIN, **_list_kw(args.list),
@@ -658,20 +658,18 @@ def main_all(args):
     import taichidem
     info["taichidem_source"] = os.path.dirname(taichidem.__file__)
     configs = [("td", "f32", 1), ("td", "f32", 2), ("td", "f64", 1), ("td", "f64", 2), ("lig", 1), ("lig", 2)]
-    if args.with_pairbuf:        # the pair buffer of sessions 4-7 beside the half list, same rounds
-        configs[4:4] = [("tdpb", "f32", 2), ("tdpb", "f64", 2)]
     for rnd in range(args.rounds):
         rows = []
         for c in configs:
-            if c[0] in ("td", "tdpb"):
+            if c[0] == "td":
                 pos_out = os.path.join(CACHE, f"td_final_{c[1]}_{c[2]}.npy")
-                lst = "half" if c[0] == "td" else "pairbuf"
+                lst = "half"
                 res = _child(["td", "--precision", c[1], "--threads", str(c[2]), "--steps", str(args.steps),
                               "--warmup", str(args.warmup), "--chunk", str(args.chunk), "--positions-out", pos_out,
                               "--list", lst])
                 res["_final"] = np.load(pos_out)
                 res["list"] = lst
-                label = f"taichidem {c[1]} {c[2]} thr" + (" pair buffer" if lst == "pairbuf" else "")
+                label = f"taichidem {c[1]} {c[2]} thr"
             else:
                 res = run_liggghts(c[1], args.steps, args.warmup, args.chunk, f"np{c[1]}")
                 label = f"LIGGGHTS {c[1]} rank{'s' if c[1] > 1 else ''}"
@@ -745,8 +743,6 @@ def main():
     a.add_argument("--quick", action="store_true", help="one round of 200 steps")
     a.add_argument("--reprepare", action="store_true", help="rebuild the cached bed")
     a.add_argument("--out", default=RESULTS)
-    a.add_argument("--with-pairbuf", action="store_true",
-                   help="also run the pair buffer (f32 and f64, 2 threads) in every round")
     p = sub.add_parser("prepare")
     p.add_argument("--threads", type=int, default=2)
     for name in ("td", "profile"):
@@ -759,8 +755,8 @@ def main():
         p.add_argument("--chunk", type=int, default=100)
         p.add_argument("--variants", action="store_true", help="profile: also model/scene variants")
         p.add_argument("--reps", type=int, default=5, help="profile: interleaved repetitions")
-        p.add_argument("--list", choices=["half", "pairbuf", "full"], default="half",
-                       help="neighbour list: half (default), the pair buffer, or the two-sided full list")
+        p.add_argument("--list", choices=["half", "full"], default="half",
+                       help="neighbour list: half (default) or the two-sided full list")
     args = ap.parse_args()
     if args.cmd == "prepare":
         prepare(args)

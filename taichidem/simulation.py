@@ -65,15 +65,11 @@ class Simulation:
         ``taichidem.init(cpu_threads=1)``; with several threads, below 1500 particles, and from 1500 up the
         faster of the serial kernel and the parallel per-step kernels, measured block by block (the two are
         bit-identical; ``Simulation.step_paths`` counts the blocks each ran).
-    pair_buffer: ``True``: evaluate each particle pair once and apply it to both partners (needs a model
-        whose terms are all pair-symmetric, see ``models.Term.pair_symmetric``; not
-        ``RollingConstantTorque``). ``None``/``False`` (default): no pair buffer. Superseded by the
-        half list for such models; kept for comparison (``benchmarks/results/throughput.md``).
     half_list: ``True``: list each particle pair once, in its owner's row; the owner evaluates it and
         adds the reaction to the partner directly (on the CPU in two colours of chunks of the particle
         order, so no two threads write one particle; on GPUs with atomics). Half the list to build and
-        each pair evaluated once. Needs a pair-symmetric model. ``None`` (default): on for pair-symmetric
-        models without ``pair_buffer=True``, else off (every pair evaluated from both sides). Runs with
+        each pair evaluated once. Needs a pair-symmetric model (``models.Term.pair_symmetric``). ``None``
+        (default): on for pair-symmetric models, else off (every pair evaluated from both sides). Runs with
         one and two CPU threads give the same bits; the sums differ in rounding from the full list.
     engine_options: :class:`~taichidem.engine.EngineOptions`, the engine's code-path choices (default:
         ``EngineOptions()``); none changes the results.
@@ -82,7 +78,7 @@ class Simulation:
     def __init__(self, scene: Scene, model: ContactModel, *, dt="auto", dt_fraction: float = 0.2,
                  impact_velocity: float | None = None, skin: float | None = None, strict: bool = False,
                  capacity: int | None = None, reserve: int = 0, max_radius: float | None = None,
-                 pose_block: int = 128, body_forces=(), serial_below: int | None = None, pair_buffer=None,
+                 pose_block: int = 128, body_forces=(), serial_below: int | None = None,
                  half_list=None, engine_options: EngineOptions | None = None):
         runtime.ensure_init()
         if not isinstance(scene, Scene):
@@ -135,8 +131,8 @@ class Simulation:
                              gravity=scene.gravity, cell_size=2 * self.r_max + self.skin + self.reach,
                              cut_extra=self.skin + self.reach, reach=self.reach, pose_block=pose_block,
                              body_forces=body_forces, mesh_bin_size=2 * (self.r_max + self.skin + self.reach),
-                             pair_buffer=pair_buffer, static_walls=self._static_walls,
-                             half_list=self._want_half(half_list, pair_buffer), options=engine_options)
+                             static_walls=self._static_walls, half_list=self._want_half(half_list),
+                             options=engine_options)
         self._meshes = [(k, w.wall) for k, w in enumerate(scene.walls) if getattr(w.wall, "kind", "") == "mesh"]
         self._mesh_ref = {}
         self.body_forces = tuple(body_forces)
@@ -281,9 +277,9 @@ class Simulation:
         self._next_pid = n
         e.dt[None] = self.dt
 
-    def _want_half(self, half_list, pair_buffer) -> bool:
+    def _want_half(self, half_list) -> bool:
         if half_list is None:
-            return bool(self.model.pair_symmetric) and not pair_buffer
+            return bool(self.model.pair_symmetric)
         if half_list and not self.model.pair_symmetric:
             raise ValueError("Simulation: half_list=True needs a model whose terms are all pair-symmetric "
                              "(models.Term.pair_symmetric); RollingConstantTorque, for one, is not")
@@ -302,7 +298,6 @@ class Simulation:
 
     def _rebuild_lists(self, initial: bool = False):
         e = self.engine
-        self._sync_history()
         self._store, n_before, n_keep = e.rebuild(self._store, initial)
         if n_keep < n_before:
             ids = e.pid.to_numpy()[n_keep:n_before]
@@ -468,13 +463,6 @@ class Simulation:
         self.wall_time += _time.perf_counter() - t0
         return self
 
-    def _sync_history(self):
-        """With the pair buffer, only the owner entry of a pair keeps its history up to date: mirror it
-        into the partner's entry (before a rebuild, a contact report or a checkpoint)."""
-        e = self.engine
-        if e.pairbuf and e.has_history and int(e.total[None]) > 0:
-            e.k_sync_hist(self._store)
-
     #: blocks shorter than this many steps are timed by a chooser of their own: their fixed costs (the
     #: parallel launch wakes the thread pool, about 1 ms on a virtual machine, once per block) are not
     #: those of a full block. A run stepped one step at a time before long blocks (a warm-up, a viewer)
@@ -595,7 +583,7 @@ class Simulation:
     def _raw_contacts(self):
         """Every neighbour entry evaluated for output (no history change): row index, partner index,
         overlap [m], normal (j to i), normal force [N], tangential force [N], flag (bit 0 touching, bit 1
-        bond); the history is synchronised first (pair buffer)."""
+        bond)."""
         e = self.engine
         M = int(e.total[None])
         nr = self._np_real()
@@ -604,7 +592,6 @@ class Simulation:
         on, oft = np.zeros((M, 3), nr), np.zeros((M, 3), nr)
         fl = np.zeros(M, np.int32)
         if M:
-            self._sync_history()
             e.k_contacts(self._store, oi, oj, od, on, ofn, oft, fl)
         return oi, oj, od, on, ofn, oft, fl
 
@@ -715,7 +702,6 @@ class Simulation:
         e = self.engine
         st = {"fields": {k: getattr(e, k).to_numpy() for k in self._ENGINE_FIELDS}}
         M = int(e.total[None])
-        self._sync_history()
         st["store"] = {"j": self._store.j.to_numpy()[:M], "pid": self._store.pid.to_numpy()[:M],
                        "hist": self._store.hist.to_numpy()[:M]}
         st["meshes"] = {str(wi): {"cand": m.cand.to_numpy(), "cnt": m.cnt.to_numpy(), "hist": m.hist.to_numpy(),
@@ -751,15 +737,6 @@ class Simulation:
             rows_st, M = self._convert_list(st, rows_st, to_half=e.half)
             if M > self._store.capacity:
                 self._store = e.new_store(int(max(1.5 * M, 1024)))
-        if e.pairbuf and M:
-            # the pair buffer needs each row partitioned, owned entries first (a no-op for checkpoints
-            # written with the pair buffer; a stable reorder for ones written without it)
-            nbs = e.nb_start.to_numpy()[: int(sc["n_built"]) + 1]      # (converted above if need be)
-            rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
-            jj = rows_st["j"]
-            own = (jj > rows) | (np.asarray(st["fields"]["fixed"])[jj] != 0)
-            order = np.lexsort((~own, rows))
-            rows_st = {k: v[order] for k, v in rows_st.items()}
         for k in ("j", "pid", "hist"):
             full = getattr(self._store, k).to_numpy()
             full[:M] = rows_st[k]
@@ -770,10 +747,7 @@ class Simulation:
             self._mesh_ref[wi] = (np.asarray(d["R0"]), np.asarray(d["t0"]))
         e.n_particles[None] = int(sc["np"]); e.n_built[None] = int(sc["n_built"])
         e.maxdisp[None] = sc["maxdisp"]; e.total[None] = M
-        if e.pairbuf:
-            e.k_mate(self._store)
-        else:
-            e.k_mark_in_contact(self._store)
+        e.k_mark_in_contact(self._store)
         if e.half:
             e.k_span(self._store)
         self.step, self.time = int(sc["step"]), float(sc["time"])

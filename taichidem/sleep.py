@@ -382,7 +382,7 @@ class Sleep:
         if M and go.any():
             nbs = e.nb_start.to_numpy()[: int(e.n_built[None]) + 1]
             rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
-            raw = sim._raw_contacts()                      # syncs the history (pair buffer)
+            raw = sim._raw_contacts()
             oi, oj, od, on, ofn, oft, fl = raw
             # entries of new sleepers' rows whose partner is rowless afterwards vanish from the list
             gone = go[oi] & rowless_after[oj]

@@ -371,7 +371,7 @@ def test_liggghts_conventions_half_list_matches_the_full_list(f64):
     the sums, so they agree to round-off (the bounds of test_half_list.py's run against the full list,
     1e-9 r_min in position and 1e-7 of the largest |ω|; a reaction with the wrong sign or a missing
     one gives differences of order the torque × dt / I, many orders larger)."""
-    from test_pairbuffer import L, _box
+    from test_full_list import L, _box
     x, r = _box(seed=5, grow=1.02, n=400)
     rng = np.random.default_rng(2)
     v = rng.normal(0, 0.5, x.shape)

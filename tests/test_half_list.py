@@ -14,7 +14,7 @@ import pytest
 
 import taichidem as td
 from taichidem.engine import EngineOptions
-from test_pairbuffer import L, _box, _brute_hertz, _mat, _sim
+from test_full_list import L, _box, _brute_hertz, _mat, _sim
 
 
 def _epsd():
@@ -60,7 +60,6 @@ def test_default_is_the_half_list_for_pair_symmetric_models(f64):
     sc.add_particles(positions=x, radii=r, material=mat)
     assert td.Simulation(sc, td.models.hertz_mindlin(), dt=2e-8).engine.half
     assert td.Simulation(sc, _epsd(), dt=2e-8).engine.half
-    assert not td.Simulation(sc, td.models.hertz_mindlin(), dt=2e-8, pair_buffer=True).engine.half
     ct = td.models.ContactModel(normal=td.models.NormalHertz(), damping=td.models.DampingRestitution(),
                                 tangential=td.models.TangentialMindlin(), rolling=td.models.RollingConstantTorque())
     assert not td.Simulation(sc, ct, dt=2e-8).engine.half          # per-side torques: both sides
@@ -78,7 +77,7 @@ def test_static_forces_equal_brute_force(f64):
     assert npairs > 500
     sim = _sim(x, r, half_list=True)
     e = sim.engine
-    assert e.half and not e.pairbuf
+    assert e.half
     # every pair once: half the entries of the full list built from the same state
     assert 2 * int(e.total[None]) == int(_sim(x, r, half_list=False).engine.total[None])
     # the coloured pass ran in at least four chunks (two or more per colour: the parallel path, not the
@@ -92,8 +91,7 @@ def test_static_forces_equal_brute_force(f64):
 
 def test_dynamic_run_matches_the_full_list_and_carries_history_across_owners(f64):
     """600 steps with rebuilds: the half and the full list differ only in the order of the sums, so the
-    runs agree to round-off (1e-9 r_min in position after 600 steps of this mildly chaotic flow, the
-    pair buffer's test bound; a lost history or a wrong reaction gives differences of order the
+    runs agree to round-off (1e-9 r_min in position after 600 steps of this mildly chaotic flow; a lost history or a wrong reaction gives differences of order the
     overlap, ~1e-2 r). On the way, pairs with a live history change owner (the particle order changes
     at re-sorting), and the history must be found in the partner's old row."""
     sims = {}

@@ -71,8 +71,8 @@ def test_rebuild_shortcuts_match_plain_scan_bit_for_bit():
         assert np.array_equal(a["snap"][k], b["snap"][k]), k
 
 
-@pytest.mark.parametrize("pair_buffer", [False, True])
-def test_contact_history_is_carried_over_rebuilds(f64, pair_buffer):
+@pytest.mark.parametrize("half_list", [False, True])
+def test_contact_history_is_carried_over_rebuilds(f64, half_list):
     """Issue #2: per-contact history persists across neighbour rebuilds (carried over by partner id).
     Three spheres in a row, pressed together (overlap 0.5 % of R) and sheared: the middle one moves along
     y against the outer two. The tangential springs grow every step; a run with a forced rebuild every
@@ -91,7 +91,7 @@ def test_contact_history_is_carried_over_rebuilds(f64, pair_buffer):
         sc.add_particles(positions=x, radii=[R] * 3, material=mat, velocities=v)
         model = td.models.ContactModel(normal=td.models.NormalHertz(),
                                        tangential=td.models.TangentialMindlin(damping=False))
-        sim = td.Simulation(sc, model, dt=1e-9, skin=0.5 * R, pair_buffer=pair_buffer)
+        sim = td.Simulation(sc, model, dt=1e-9, skin=0.5 * R, half_list=half_list)
         for _ in range(200 // 7):
             sim.run(steps=7)
             if forced:

@@ -4,7 +4,7 @@
 #   command: bash benchmarks/gpu/run.sh      carry: [".whl", "benchmarks/cache/bed.npz"]   timeout_s: 600
 # after benchmarks/gpu/prepare.sh ran here. Everything it measures lands in $OUT (default ./gpu-out):
 #   nvidia-smi.txt, tests.log (physics tests on CUDA), scaling_cuda_f32.json / _f64.json (throughput vs N
-#   on CUDA), scaling_cuda_pairbuf_off.json (pair buffer off: every pair evaluated from both sides, at
+#   on CUDA), scaling_cuda_full_list.json (the full list: every pair evaluated from both sides, at
 #   N = 1e6), log.txt.
 # Each stage has its own time limit, so a slow stage cannot take the later ones with it.
 set -uo pipefail
@@ -34,8 +34,8 @@ for p in f32 f64; do
     --sizes 10000 100000 1000000 --budget 4e8 --max-steps 5000 --out "$OUT/scaling_${ARCH}_$p.json"
   date
 done
-# 3. the force-accumulation choice per backend: pair buffer (each pair once, then a gather) vs
-#    two-sided evaluation (each pair twice, no buffer) at N = 1e6, f32
-timeout 80 python3 benchmarks/bench_scaling.py --arch "$ARCH" --precisions f32 --no-liggghts --pair-buffer off \
-  --sizes 1000000 --budget 4e8 --max-steps 2000 --out "$OUT/scaling_${ARCH}_pairbuf_off.json"
+# 3. the force-accumulation choice per backend: half list (each pair once, reactions by atomics) vs
+#    two-sided evaluation (each pair twice, no atomics) at N = 1e6, f32
+timeout 80 python3 benchmarks/bench_scaling.py --arch "$ARCH" --precisions f32 --no-liggghts --full-list \
+  --sizes 1000000 --budget 4e8 --max-steps 2000 --out "$OUT/scaling_${ARCH}_full_list.json"
 date

@@ -8,7 +8,6 @@ module of its own:
 * :mod:`.neighbours` (``NeighbourList``, ``NeighbourBuild``): the neighbour entries with contact
   history, their capacity and growth, and the rebuild (count, fill, history carried over).
 * :mod:`.contacts` (``ContactPass``): particle-particle contacts over the rows, full and half list.
-* :mod:`.pair_buffer` (``PairBuffer``): the full list with each pair evaluated once by its owner.
 * :mod:`.wall_contact` (``WallContact``): analytic and mesh wall contacts, wall poses and reactions.
 * :mod:`.integrator` (``Integrator``): forces per particle, half kicks, drift, displacement test.
 * :mod:`.drivers` (``BlockDrivers``): one step or one block of steps per launch.

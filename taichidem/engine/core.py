@@ -16,7 +16,6 @@ from .grid import CellGrid
 from .integrator import Integrator
 from .neighbours import NeighbourBuild
 from .options import EngineOptions
-from .pair_buffer import PairBuffer
 from .particles import ParticleStore
 from .scheduling import Scheduling
 from .wall_contact import WallContact
@@ -25,8 +24,8 @@ __all__ = ["Engine"]
 
 
 @ti.data_oriented
-class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, PairBuffer, WallContact, Integrator,
-             BlockDrivers, Scheduling):
+class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, WallContact, Integrator, BlockDrivers,
+             Scheduling):
     """Taichi fields and kernels of one simulation.
 
     Parameters
@@ -37,13 +36,13 @@ class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, PairBuffer, W
     the skin. cut_extra [m]: skin plus reach, added to r_i + r_j for the list. reach [m]: the model's
     interaction range beyond touch. pose_block: steps per block of wall poses. body_forces: objects
     with a ``@ti.func force(engine, a)`` [N]. mesh_bin_size [m]: the mesh walls' bin size.
-    pair_buffer, half_list: the list layout. static_walls: per wall, True if it has no motion.
+    half_list: the list layout (True: half list). static_walls: per wall, True if it has no motion.
     options: :class:`~taichidem.engine.EngineOptions` (default: ``EngineOptions()``).
     """
 
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
                  cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
-                 mesh_bin_size: float = 1e-4, pair_buffer=None, static_walls=(), half_list=False,
+                 mesh_bin_size: float = 1e-4, static_walls=(), half_list=False,
                  options: EngineOptions | None = None):
         if options is None:
             options = EngineOptions()
@@ -59,24 +58,16 @@ class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, PairBuffer, W
         self.rotation = bool(model.needs_rotation)
         self.H = max(1, model.history_size)
         self.has_history = model.history_size > 0
-        # pair buffer: each pair evaluated once (by its owner) and gathered with the opposite sign by
-        # the partner; only for models whose terms are pair-symmetric (no per-side torque)
-        if pair_buffer is None:
-            pair_buffer = False
-        if pair_buffer and not model.pair_symmetric:
-            raise ValueError("Engine: pair_buffer=True needs a model whose terms are all pair-symmetric "
-                             "(e.g. RollingConstantTorque is evaluated from both sides)")
-        self.pairbuf = bool(pair_buffer)
         # half list: each pair is listed once, in the row of its owner, which evaluates it and adds the
         # reaction to the partner's accumulator directly; pair-symmetric models only
         self.half = bool(half_list)
         if self.half and not model.pair_symmetric:
             raise ValueError("Engine: half_list=True needs a model whose terms are all pair-symmetric "
                              "(e.g. RollingConstantTorque is evaluated from both sides)")
-        if self.half and self.pairbuf:
-            raise ValueError("Engine: half_list=True and pair_buffer=True exclude each other")
-        self.pair_torque = (self.pairbuf or self.half) and bool(model.applies_torque)
-        self.parity = tuple(model.history_parity()) if (self.pairbuf or self.half) else ()
+        # the half list: the terms' own torque on the owner, minus it on the partner; the history seen
+        # from the partner's side (the model's parity, per history component)
+        self.pair_torque = self.half and bool(model.applies_torque)
+        self.parity = tuple(model.history_parity()) if self.half else ()
         self._init_box(lo, hi, periodic, cell_size)
         self.gravity = [float(g) for g in gravity]
         self.reach = float(reach)
@@ -90,7 +81,6 @@ class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, PairBuffer, W
         self._init_particle_fields()
         self._init_sort_fields()
         self._init_row_fields()
-        self._init_pair_buffer_fields()
         self._init_half_sums()
         self._init_span_fields()
         self._init_cell_fields()

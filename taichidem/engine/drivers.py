@@ -28,44 +28,38 @@ class BlockDrivers:
         dt = self.dt[None]
         g = ti.Vector(self.gravity, dt=self.real)
         self._zero_reactions()
-        if ti.static(self.pairbuf or self.half):
-            if ti.static(self.half):
-                if ti.static(self.atomic_reactions):
-                    for a in range(n):
-                        if self.fixed[a] == 0:
-                            self._half_eval(a, s)
-                elif ti.static(self.serialize_all):
-                    self._half_serial(s, n, True)
-                else:
-                    # two colours: the even chunks, then the odd ones. A chunk writes only into itself
-                    # and the next one (k_span), so chunks of one colour never touch the same particle.
-                    # The CPU backend gives each thread one block of at least 512 iterations: the first
-                    # iteration of each block takes one chunk (any schedule is safe, this one is parallel)
-                    for ph in ti.static(range(2)):
-                        for i in range(ti.static(self.cmax // 2 * 512)):
-                            if i % 512 == 0:
-                                c = 2 * (i // 512) + ph
-                                if c < self.nchunk[None]:
-                                    if ti.static(ph == 0):
-                                        self._half_chunk(s, c, n)
-                                    else:
-                                        self._half_chunk_finish(s, c, n, pose_index, g, dt, kick, drift)
-                                        # the even chunk after it (cyclically) is complete now: its
-                                        # owners lie in it or in this chunk. No other thread reads it
-                                        # in this pass (rows read only partners ahead), so it moves
-                                        # here and the step needs no third pass
-                                        self._chunk_finish(s, (c + 1) % self.nchunk[None], n, pose_index, g,
-                                                           dt, kick, drift)
-            else:
-                ti.loop_config(serialize=self.serialize_all)
+        if ti.static(self.half):
+            if ti.static(self.atomic_reactions):
                 for a in range(n):
                     if self.fixed[a] == 0:
-                        self._pair_eval(a, s)
-            # the gather reads only a's own row and state: forces and kick fuse into one loop. Inside a
-            # block (kick and drift) nothing reads f and tq before the next step overwrites them, so they
-            # are stored only at the block's last step (and without a kick). (The coloured half list
+                        self._half_eval(a, s)
+            elif ti.static(self.serialize_all):
+                self._half_serial(s, n, True)
+            else:
+                # two colours: the even chunks, then the odd ones. A chunk writes only into itself
+                # and the next one (k_span), so chunks of one colour never touch the same particle.
+                # The CPU backend gives each thread one block of at least 512 iterations: the first
+                # iteration of each block takes one chunk (any schedule is safe, this one is parallel)
+                for ph in ti.static(range(2)):
+                    for i in range(ti.static(self.cmax // 2 * 512)):
+                        if i % 512 == 0:
+                            c = 2 * (i // 512) + ph
+                            if c < self.nchunk[None]:
+                                if ti.static(ph == 0):
+                                    self._half_chunk(s, c, n)
+                                else:
+                                    self._half_chunk_finish(s, c, n, pose_index, g, dt, kick, drift)
+                                    # the even chunk after it (cyclically) is complete now: its
+                                    # owners lie in it or in this chunk. No other thread reads it
+                                    # in this pass (rows read only partners ahead), so it moves
+                                    # here and the step needs no third pass
+                                    self._chunk_finish(s, (c + 1) % self.nchunk[None], n, pose_index, g,
+                                                       dt, kick, drift)
+            # with atomics or on one thread: the rest of each particle's step in a loop of its own. Inside
+            # a block (kick and drift) nothing reads f and tq before the next step overwrites them, so
+            # they are stored only at the block's last step (and without a kick). (The coloured pass
             # finished every particle in its passes.)
-            if ti.static(not (self.half and not self.atomic_reactions and not self.serialize_all)):
+            if ti.static(self.atomic_reactions or self.serialize_all):
                 ti.loop_config(serialize=self.serialize_all)
                 for a in range(n):
                     if self.fixed[a] == 0:
@@ -102,10 +96,6 @@ class BlockDrivers:
                     stop = pose_index
                 else:
                     self._zero_reactions()
-                    if ti.static(self.pairbuf):
-                        for a in range(n):
-                            if self.fixed[a] == 0:
-                                self._pair_eval(a, s)
                     if ti.static(self.half):
                         self._half_serial(s, n, False)
                     for a in range(n):

@@ -25,9 +25,7 @@ class Integrator:
         stored."""
         F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
-        if ti.static(self.pairbuf):
-            F, T = self._pair_gather(a, s)
-        elif ti.static(self.half):
+        if ti.static(self.half):
             # the sums of this step's pair pass; cleared for the next one
             F, T = self.fs[a], self.ts[a]
             self.fs[a] = ti.Vector([0.0, 0.0, 0.0], dt=self.real)

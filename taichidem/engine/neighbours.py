@@ -29,7 +29,7 @@ class NeighbourList:
     ``capacity`` [entries] is fixed; :meth:`NeighbourBuild.rebuild` replaces the list by a larger one when
     a build needs more (:meth:`overflows`, :meth:`grown_capacity`)."""
 
-    def __init__(self, capacity: int, hsize: int, real, pairbuf: bool = False, torque: bool = False):
+    def __init__(self, capacity: int, hsize: int, real):
         self.capacity = int(capacity)
         self.j = ti.field(ti.i32, self.capacity)
         self.pid = ti.field(ti.i32, self.capacity)
@@ -37,15 +37,7 @@ class NeighbourList:
         self.pid_old = ti.field(ti.i32, self.capacity)
         self.hist_old = ti.Vector.field(hsize, real, self.capacity)
         self.in_contact_old = ti.field(ti.i8, self.capacity)
-        self.pairbuf = bool(pairbuf)
         self.in_contact = ti.field(ti.i8, self.capacity)
-        if self.pairbuf:
-            # pair buffer: what the owner writes into the partner's entry (see pair_buffer.py)
-            self.pf = ti.Vector.field(3, real, self.capacity)
-            self.pm = ti.Vector.field(3, real, self.capacity)
-            self.mate = ti.field(ti.i32, self.capacity)
-            if torque:
-                self.pt = ti.Vector.field(3, real, self.capacity)   # the term torque on the owner
 
     def overflows(self, entries: int) -> bool:
         """Whether ``entries`` rows entries do not fit."""
@@ -64,7 +56,6 @@ class NeighbourBuild:
     def _init_row_fields(self):
         N = self.N
         self.nb_cnt = ti.field(ti.i32, N)
-        self.nb_own = ti.field(ti.i32, N)      # owned entries at the start of each row (pair buffer)
 
     def _init_span_fields(self):
         # half list: the largest forward distance (cyclic, in the particle order) from an owner to its
@@ -93,7 +84,7 @@ class NeighbourBuild:
             # a multiple of 8 entries: the store's i8 and i32 fields then need no layout padding
             # (runtime.gfx_layout_pads would add up to 7 bytes per entry to the i8 ones)
             capacity = -(-int(capacity) // 8) * 8
-        return NeighbourList(capacity, self.H, self.real, self.pairbuf, self.pair_torque)
+        return NeighbourList(capacity, self.H, self.real)
 
     def rebuild(self, store: NeighbourList, initial: bool = False):
         """Rebuild the neighbour list: keep the old rows, sort and permute the particles by cell, drop
@@ -125,8 +116,6 @@ class NeighbourBuild:
                     self.k_copy_old(store, new, old_total)
                 store = new
             self.k_fill(store)
-            if self.pairbuf:
-                self.k_mate(store)
             if self.half:
                 self.k_span(store)
         return store, n_before, n_keep
@@ -175,46 +164,36 @@ class NeighbourBuild:
 
     @ti.func
     def _fill_begin(self, a):
-        """Row start, owned count and the particle's old row (start, length) for filling row ``a``."""
+        """Row start and the particle's old row (start, length) for filling row ``a``."""
         base = self.nb_start[a]
-        nown = 0
-        if ti.static(self.pairbuf):
-            nown = self.nb_own[a]
         pa = self.perm[a]
         olo = self.nb_start_old[pa]
-        return base, nown, olo, self.nb_start_old[pa + 1] - olo
+        return base, olo, self.nb_start_old[pa + 1] - olo
 
     @ti.func
-    def _put(self, s: ti.template(), a, b, base, nown, cnt, cown, olo, no, hint_own, hint_oth):
-        """Write candidate ``b`` as the ``cnt``-th entry (``cown`` owned so far) of row ``a``, with the
-        contact history carried over from the old row. Returns (owned, hint_own, hint_oth)."""
-        own = 1
-        if ti.static(self.pairbuf):
-            own = self._owns(a, b)
+    def _put(self, s: ti.template(), a, b, base, cnt, olo, no, hint):
+        """Write candidate ``b`` as the ``cnt``-th entry of row ``a``, with the contact history carried
+        over from the old row (``olo``, ``no``: its start and length). Returns the search hint for the
+        next entry."""
         k = base + cnt
-        if ti.static(self.pairbuf):
-            k = ti.select(own != 0, base + cown, base + nown + cnt - cown)
         s.j[k] = b
         pb = self.pid[b]
         s.pid[k] = pb
         h = ti.Vector([0.0] * self.H, dt=self.real)
         if ti.static(self.has_history):
-            # the old row holds the same partners mostly in the same order (owned and other entries
-            # apart): search from just after the last match of the same kind, wrapping round
-            hint = ti.select(own != 0, hint_own, hint_oth)
+            # the old row holds the same partners mostly in the same order: search from just after the
+            # last match, wrapping round
             found = 0
+            h0 = hint
             for t in range(no):
-                ko = hint + t
+                ko = h0 + t
                 if ko >= no:
                     ko -= no
                 if s.pid_old[olo + ko] == pb:
                     found = 1
                     if s.in_contact_old[olo + ko] != 0:
                         h = s.hist_old[olo + ko]
-                    if own != 0:
-                        hint_own = ko + 1
-                    else:
-                        hint_oth = ko + 1
+                    hint = ko + 1
                     break
             if ti.static(self.half):
                 # half list: the pair may have been owned by the partner at the last build (the order
@@ -233,7 +212,7 @@ class NeighbourBuild:
                             break
         s.hist[k] = h
         s.in_contact[k] = ti.cast(1, ti.i8)    # may have a history (the first evaluation sets the true state)
-        return own, hint_own, hint_oth
+        return hint
 
     @ti.func
     def _scan_cells(self, a, s: ti.template(), fill: ti.template()):
@@ -249,10 +228,10 @@ class NeighbourBuild:
         if n % 2 == 0 and a + n // 2 < n:
             dmax += 1
         clip = self.n_rowless[None] == 0
-        st = ti.Vector([0, 0, 0, 0])            # cnt, cown, hint_own, hint_oth
-        base, nown, olo, no = 0, 0, 0, 0
+        st = ti.Vector([0, 0])                  # count, history-search hint
+        base, olo, no = 0, 0, 0
         if ti.static(fill):
-            base, nown, olo, no = self._fill_begin(a)
+            base, olo, no = self._fill_begin(a)
         c0 = a * ti.static(self.nb_cache)
         c, out = self.cell_coords(xa)
         # the cells in the cell order, ax0 outer, z inner (the order of the rows). Counting (a light
@@ -266,7 +245,7 @@ class NeighbourBuild:
                 q[A0] += self.offs[A0][0] + k // (l1 * lz)
                 q[A1] += self.offs[A1][0] + (k // lz) % l1
                 q[2] += self.z_offs[0] + k % lz
-                st = self._scan_cell(a, s, fill, q, c, xa, ra, n, dmax, clip, base, nown, olo, no, c0, st)
+                st = self._scan_cell(a, s, fill, q, c, xa, ra, n, dmax, clip, base, olo, no, c0, st)
         else:
             for k0 in range(l0):
                 for o1 in ti.static(self.offs[A1]):
@@ -275,15 +254,15 @@ class NeighbourBuild:
                         q[A0] += self.offs[A0][0] + k0
                         q[A1] += o1
                         q[2] += oz
-                        st = self._scan_cell(a, s, fill, q, c, xa, ra, n, dmax, clip, base, nown, olo, no, c0, st)
-        return st[0], st[1]
+                        st = self._scan_cell(a, s, fill, q, c, xa, ra, n, dmax, clip, base, olo, no, c0, st)
+        return st[0]
 
     @ti.func
-    def _scan_cell(self, a, s: ti.template(), fill: ti.template(), q, c, xa, ra, n, dmax, clip, base, nown, olo,
-                   no, c0, st):
-        """One neighbour cell ``q`` (unwrapped) of :meth:`_scan_cells`; ``st`` = (count, owned count,
-        history-search hints), returned updated."""
-        cnt, cown, hint_own, hint_oth = st[0], st[1], st[2], st[3]
+    def _scan_cell(self, a, s: ti.template(), fill: ti.template(), q, c, xa, ra, n, dmax, clip, base, olo, no,
+                   c0, st):
+        """One neighbour cell ``q`` (unwrapped) of :meth:`_scan_cells`; ``st`` = (count, history-search
+        hint), returned updated."""
+        cnt, hint = st[0], st[1]
         ok = 1
         for ax in ti.static(range(3)):
             if ti.static(self.periodic[ax]):
@@ -329,38 +308,29 @@ class NeighbourBuild:
                         if ti.static(self.half):
                             keep = self._owns_pair(a, b, n)
                         if d.dot(d) < cut * cut and keep != 0:
-                            own = 1
                             if ti.static(fill):
-                                own, hint_own, hint_oth = self._put(s, a, b, base, nown, cnt, cown, olo, no,
-                                                                    hint_own, hint_oth)
+                                hint = self._put(s, a, b, base, cnt, olo, no, hint)
                             else:
-                                if ti.static(self.pairbuf):
-                                    own = self._owns(a, b)
                                 if cnt < ti.static(self.nb_cache):
                                     self.cand[c0 + cnt] = b
                             cnt += 1
-                            cown += own
-        return ti.Vector([cnt, cown, hint_own, hint_oth])
+        return ti.Vector([cnt, hint])
 
     @ti.func
     def _fill_cached(self, a, s: ti.template()):
         """Fill row ``a`` from the partners cached by :meth:`k_count` (same order as a scan)."""
-        base, nown, olo, no = self._fill_begin(a)
-        hint_own, hint_oth = 0, 0
-        cown = 0
+        base, olo, no = self._fill_begin(a)
+        hint = 0
         c0 = a * ti.static(self.nb_cache)
         for cnt in range(self.nb_cnt[a]):
-            own, hint_own, hint_oth = self._put(s, a, self.cand[c0 + cnt], base, nown, cnt, cown, olo, no,
-                                                hint_own, hint_oth)
-            cown += own
+            hint = self._put(s, a, self.cand[c0 + cnt], base, cnt, olo, no, hint)
 
     @ti.func
     def _count_row(self, a, s: ti.template()):
-        cnt, cown = 0, 0
+        cnt = 0
         if self.fixed[a] == 0:
-            cnt, cown = self._scan_cells(a, s, False)
+            cnt = self._scan_cells(a, s, False)
         self.nb_cnt[a] = cnt
-        self.nb_own[a] = cown
 
     @ti.func
     def _rows_serial(self, n):

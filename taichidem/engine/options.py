@@ -60,10 +60,6 @@ class EngineOptions:
     candidate_cache:
         Partners [per particle] kept from the counting scan of a rebuild for the fill (default 24;
         4 bytes each); longer rows are scanned again, with the same result.
-    pair_mask_bits:
-        Pair buffer: rows of up to this many (at most 32) non-owned entries also keep their flags as
-        the bits of one u32, so that the gather visits only the active ones; longer rows are scanned
-        flag by flag. -1: scan every row (default 32).
     z_column:
         ``True`` (default): where z is not periodic, scan the cells z-1, z, z+1 of a column as one
         range of the cell order (same partners, same order); ``False``: cell by cell.
@@ -76,7 +72,6 @@ class EngineOptions:
     scan_block: int = 1024
     serial_light_below: int = 50_000
     candidate_cache: int = 24
-    pair_mask_bits: int = 32
     z_column: bool = True
 
     def __post_init__(self):
@@ -89,6 +84,3 @@ class EngineOptions:
         _int("scan_block", self.scan_block, 1, "entries")
         _int("serial_light_below", self.serial_light_below, 0, "particles")
         _int("candidate_cache", self.candidate_cache, 1, "partners per particle")
-        _int("pair_mask_bits", self.pair_mask_bits, -1, "entries")
-        if self.pair_mask_bits > 32:
-            raise ValueError(f"EngineOptions: pair_mask_bits={self.pair_mask_bits} [entries] must be at most 32")

@@ -52,7 +52,7 @@ class Scheduling:
                                     and not self.atomic_reactions)
         self.serialize_light = bool(cpu and (one or self.N < o.serial_light_below))
         fr = o.threaded_rebuild
-        self.threaded_rebuild = bool(self.threaded_blocks and not self.pairbuf
+        self.threaded_rebuild = bool(self.threaded_blocks
                                      and (self.N >= o.threaded_rebuild_min if fr is None else fr))
 
     def _spacer(self):
