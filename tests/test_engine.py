@@ -221,3 +221,22 @@ def test_auto_dt_follows_the_normal_terms_contact_time_law():
     assert hooke.dt == pytest.approx(t_c / 10, rel=1e-12)
     hertz = td.Simulation(sc, td.models.ContactModel(normal=td.models.NormalHertz()))
     assert hertz.dt_info["contact_time"] != pytest.approx(t_c, rel=1e-3)
+
+
+def test_engine_options_are_checked_before_any_kernel():
+    """EngineOptions validates every field on construction (the message names the field, the value and
+    the unit), and Simulation refuses anything else as engine_options before it compiles a kernel."""
+    from taichidem.engine import EngineOptions
+    assert EngineOptions().threaded_blocks is True
+    for kw, msg in (({"scan_block": 0}, r"scan_block=0 \[entries\] must be an integer >= 1"),
+                    ({"candidate_cache": 2.5}, r"candidate_cache=2.5 \[partners per particle\]"),
+                    ({"serial_light_below": -1}, r"serial_light_below=-1 \[particles\]"),
+                    ({"parallel_rebuild": 1}, r"parallel_rebuild=1 must be True, False or None"),
+                    ({"threaded_blocks": None}, r"threaded_blocks=None must be True or False")):
+        with pytest.raises(ValueError, match=msg):
+            EngineOptions(**kw)
+    m = td.Material("m", density=2500.0, youngs_modulus=1e8, poisson_ratio=0.3, restitution=0.5, friction=0.3)
+    sc = td.Scene(bounds=([0, 0, 0], [1e-3, 1e-3, 1e-3]))
+    sc.add_particles(positions=[[5e-4, 5e-4, 5e-4]], radii=1e-5, material=m)
+    with pytest.raises(TypeError, match="engine_options"):
+        td.Simulation(sc, td.models.hertz_mindlin(), engine_options={"threaded_blocks": False})

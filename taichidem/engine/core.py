@@ -47,7 +47,8 @@ class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, WallContact, 
         if options is None:
             options = EngineOptions()
         if not isinstance(options, EngineOptions):
-            raise TypeError(f"Engine: options={options!r} must be a taichidem.engine.EngineOptions")
+            raise TypeError(f"Engine: options={options!r} (Simulation's engine_options) must be a "
+                            f"taichidem.engine.EngineOptions")
         self.options = options
         self.real = real
         self._spacers = []
