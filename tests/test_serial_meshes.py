@@ -6,6 +6,7 @@ import numpy as np
 import trimesh
 
 import taichidem as td
+from taichidem.engine import BlockPath
 from taichidem.geometry import WallMesh, WallPlane
 from taichidem.geometry.builders import roller_mesh
 from taichidem.insertion import fill_box
@@ -94,7 +95,8 @@ def test_switching_between_serial_and_parallel_blocks_is_bit_identical(tmp_path,
                             pose_block=64)
         if alternate:
             sim._auto_path = True
-            order = iter([True, False, False, True] * 10)
+            S, P = BlockPath.SERIAL, BlockPath.PARALLEL
+            order = iter([S, P, P, S] * 10)
             sim._pick_path = lambda kk=None: next(order)
         sim.run(steps=1000)
         runs.append(sim)
