@@ -149,7 +149,6 @@ _THREADS = textwrap.dedent("""
     import numpy as np
     sys.path.insert(0, {tests!r})
     import taichidem as td
-from taichidem.engine import EngineOptions
     td.init(arch="cpu", precision="f64", cpu_threads={threads})
     import test_half_list as T
     sim, _ = T._falling(True, serial_below=0)
