@@ -8,7 +8,7 @@ what happened and why (LAMMPS and LIGGGHTS stop with "Lost atoms" for the same r
 ``dt`` (at construction): an explicit dt above the critical step min(T_R, t_c / 10) (Rayleigh time, Hertz
 contact time at the impact speed). Default ``"warn"``; ``"error"`` is ``Simulation(strict=True)``.
 
-Running guards (checked every ``Engine.KB`` steps, before every operation fires, and at the end of every
+Running guards (checked every ``Engine.pose_block`` steps, before every operation fires, and at the end of every
 ``Simulation.run``; one kernel launch over the particles and the neighbour list):
 
 ``nonfinite``  a NaN or Inf in a position or a velocity.
@@ -559,7 +559,7 @@ class RunGuards:
         k = self.sim.step - self.last_step
         if force:
             return k > 0
-        return k >= self.sim.engine.KB or (end and k > 0)
+        return k >= self.sim.engine.pose_block or (end and k > 0)
 
     # ---------------------------------------------------------------- the check
     def check(self):

@@ -25,6 +25,9 @@ class NormalHertz(Term):
     cohesive = False
     exponent = 1.5
     coefficient_names = ("E_star",)
+    #: the law of the contact duration that ``dt="auto"`` uses: ``"hertz"``, t_c = 2.87 (m*^2 / (R* E*^2 v))^(1/5)
+    #: (Johnson, 1985); ``"linear"``, t_c = pi sqrt(m* / k) of a linear spring
+    contact_time_law = "hertz"
 
     def coefficients(self, pair):
         return (pair["effective_modulus"],)
@@ -55,6 +58,7 @@ class NormalHooke(Term):
     cohesive = False
     exponent = 1.0
     coefficient_names = ("k",)
+    contact_time_law = "linear"     # t_c = pi sqrt(m* / k) (see NormalHertz.contact_time_law)
 
     def coefficients(self, pair):
         return (pair["stiffness"],)
