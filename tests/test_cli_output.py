@@ -129,7 +129,7 @@ def test_simulation_run_progress_callback_changes_nothing(sim):
     """A callback sees the run at block boundaries up to the target; the state is the same to the bit
     as without progress (reports only split the run at engine-block boundaries; a CPU run is
     deterministic for any split of run calls)."""
-    start, s0, kb = sim.state_dict(), sim.step, sim.engine.KB
+    start, s0, kb = sim.state_dict(), sim.step, sim.engine.pose_block
     n = 40 * kb + 7
     infos = []
     sim.run(steps=n, progress=infos.append)
@@ -147,7 +147,7 @@ def test_simulation_run_progress_callback_changes_nothing(sim):
 
 
 def test_simulation_run_progress_true_writes_lines(sim, capsys):
-    sim.run(steps=3 * sim.engine.KB, progress=True)
+    sim.run(steps=3 * sim.engine.pose_block, progress=True)
     err = capsys.readouterr().err
     assert "Simulation.run:" in err and "100.0 %" in err and "ETA" in err
 

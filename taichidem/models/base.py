@@ -61,11 +61,11 @@ DECLARATIONS = {
                        "for a pair is reported when the model is built",
     "history_size": "int >= 0: history reals per contact (an instance may lower it, e.g. an option)",
     "history_parity": "tuple of +1/-1, one per history real: the sign of that real seen from the other "
-                      "side of the pair (tangential spring: -1); the half list and the pair buffer store "
-                      "one history per pair and flip these entries for j",
+                      "side of the pair (tangential spring: -1); the half list stores one history per "
+                      "pair and flips these entries for j",
     "pair_symmetric": "bool: evaluating from j gives exactly the mirrored result (see Term.pair_symmetric); "
                       "a model whose terms all say True is evaluated once per pair (faster list layout)",
-    "applies_torque": "bool: the term adds to c.torque; the pair buffer then stores the torque for j",
+    "applies_torque": "bool: the term adds to c.torque; the half list then adds -c.torque to j",
     "needs_rotation": "bool: the term produces or reads rotation; the engine then integrates ω",
     "cohesive": "bool: the term can attract; damping then never clips the normal force at 0",
 }
@@ -118,7 +118,7 @@ class Term:
     #: that flip sign with the side (n, vt, ft, wrel, the history of parity -1), does not read ``Ri``,
     #: ``Ii`` or ``wi``, and any ``c.torque`` it adds is exactly the negative seen from j (then set
     #: :attr:`applies_torque`). A model whose terms are all pair-symmetric is evaluated once per pair
-    #: (engine pair buffer); otherwise from both sides. (Declared by every term class.)
+    #: (the half neighbour list); otherwise from both sides. (Declared by every term class.)
     pair_symmetric: ClassVar[bool]
 
     def __init_subclass__(cls, abstract: bool = False, **kw):

@@ -159,7 +159,7 @@ class RollingEPSD(Term):
     LIGGGHTS multiplies its secant stiffness 4/3 E* a, this term the tangent stiffness 2 E* a), as
     used in ``benchmarks/bench_spreading_liggghts.py``.
     Pair-symmetric: every input is symmetric in i, j or flips sign with the side (ω_r, the spring),
-    so the torque on j is exactly −M on i and a pair is evaluated once (engine pair buffer).
+    so the torque on j is exactly −M on i and a pair is evaluated once (the half neighbour list).
     """
     slot = "rolling"
     name = "RollingEPSD"
