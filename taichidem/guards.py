@@ -426,7 +426,7 @@ def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f
     xo, po: positions and ids (for the lost-particle check). The energies only with ``energy`` != 0.
     Maxima are read before the atomic (most values are below the running maximum, and an atomic max
     on the CPU is a compare-and-swap that writes the shared cache line even then)."""
-    n = e.np_[None]
+    n = e.n_particles[None]
     g = ti.Vector([gx, gy, gz])
     for a in range(n):
         xa = ti.cast(e.x[a], ti.f64)

@@ -26,7 +26,7 @@ def tiny_scene(n=50, seed=0):
     wm = mat.replace(name="wall")
     sc = td.Scene(bounds=([0, 0, 0], [1e-3, 0.5e-3, 1e-3]), periodic=(False, True, False))
     g = np.stack(np.meshgrid(np.arange(10), np.arange(5), np.arange(1)), -1).reshape(-1, 3)[:n]
-    pos = (g + 0.5) * 1e-4 + [0, 0, 1e-4] + rng.normal(scale=5e-6, size=(n, 3))
+    pos = (g + 0.5) * 1e-4 + [0, 0, 1e-4] + rng.normal(scale=1e-6, size=(n, 3))   # 10 µm of clearance: no start overlaps
     sc.add_particles(positions=pos, radii=rng.uniform(35e-6, 45e-6, n), material=mat,
                      velocities=rng.normal(scale=0.05, size=(n, 3)))
     sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=wm, name="floor")
