@@ -32,7 +32,11 @@ import _blade_gallery as G  # noqa: E402
 
 NAME = "seed003_blade_adhesion"
 D = 30e-6                 # PSD mean diameter [m]
-LAYER = 75e-6             # blade edge height above the mean substrate level [m] (2.5 D)
+LAYER = 75e-6             # blade edge height above the mean substrate level [m] (2.5 D; gallery and smoke)
+# seed scale: the seed's ~10,000 grains per layer on its 4 mm x 300 um plate at its > 60 % packing
+# hold 10,000 x 1.90e-14 m^3 / (1.2e-6 m^2 x 0.6) = 265 um of powder: the layer the seed implies
+# (its layer thickness is not stated; 1.90e-14 m^3 is the mean grain volume of its 7-70 um PSD)
+LAYER_SEED = 265e-6
 K_SEED = 0.1              # seed 003's contact stiffness [N/m]
 
 
@@ -68,6 +72,10 @@ SCALES = {
     # seed: plate 4 mm x 300 um periodic, ~10000 grains per layer
     "gallery": dict(plate_length=0.5e-3, width=0.15e-3, heap_length=0.5e-3, heap_height=0.24e-3,
                     heap_fraction=0.35, settle_time=0.002, sample_dt=0.4e-3, cells=5),
+    # the seed's plate (4 mm x 300 um, periodic) and layer (LAYER_SEED); the heap holds ~1.4 x the layer's
+    # powder (~13,000 grains)
+    "seed": dict(plate_length=4e-3, width=0.3e-3, heap_length=1.6e-3, heap_height=1.6e-3, heap_fraction=0.35,
+                 settle_time=0.012, sample_dt=2e-3, cells=8, layer=LAYER_SEED, overtravel=0.2e-3 + 2 * 70e-6),
     "smoke": dict(plate_length=0.25e-3, width=0.15e-3, heap_length=0.25e-3, heap_height=0.18e-3,
                   heap_fraction=0.33, settle_time=0.001, sample_dt=0.4e-3, cells=3),
 }
@@ -84,11 +92,11 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     ds = p["rough"]
     sub = rough_substrate(length=L, width=W, sphere_diameter=ds, pattern="regular") if ds > 0 else None
     base = 0.5 * ds            # mean level of the rough plate (sphere equators) [m]
-    gap = LAYER + base
+    gap = scale.get("layer", LAYER) + base
     st = blade_scene(material=mat, psd=P, gap=gap, blade_speed=p["speed"], plate_length=L, width=W,
                      heap_length=scale["heap_length"], heap_height=scale["heap_height"],
                      heap_fraction=scale["heap_fraction"], blade_height=1.0e-3, step_height=gap - 0.25 * P.support()[0],
-                     substrate=sub, seed=seed)
+                     substrate=sub, seed=seed, overtravel=scale.get("overtravel"))
     dt = hooke_dt(P, mat.density, stiffness)
     G.fast_wall_motions(st.scene)      # workaround: pure-Python wall poses dominate small runs
     t0 = time.perf_counter()
@@ -112,7 +120,11 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     m = {"packing_fraction": box["phi_avail"], "packing_fraction_raw": box["phi_box"],
          "substrate_fraction": box["substrate_fraction"], "coordination": nan_mean(cm["Z"][inner]),
          "mean_diameter": nan_mean(cm["d_mean"][inner]), "phi_cell_std": nan_std(cm["phi"][inner]),
-         "bed_Rq": lm.get("Rq", float("nan"))}
+         "bed_Rq": lm.get("Rq", float("nan")),
+         # the study's bed metrics (free grains, x 0.1-0.9 L, floor z = 0 under the substrate spheres):
+         # gap-based phi, mean surface height above z = 0 and the solid fraction below that surface
+         "phi_mean_gap": lm.get("phi_mean", float("nan")), "layer_height": lm.get("layer_height", float("nan")),
+         "phi_below_surface": lm.get("phi_below_surface", float("nan"))}
     s = sampler.summary()
     m.update({"repose_deg": s["repose_deg"], "max_overlap_rel": s["max_overlap_rel"],
               "p99_overlap_rel": s["p99_overlap_rel"], "mfr_abs": s["mfr_abs"]})
@@ -131,12 +143,15 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     return out
 
 
-def sweep_points(smoke: bool) -> list:
+def sweep_points(scale: str) -> list:
+    """Sweep points of a scale (``smoke``, ``gallery`` or ``seed``)."""
     # seed reference: mu 0.3, gamma 0, 100 mm/s, 30 um roughness; here 50 mm/s (see the doc: at this
     # plate length 100 mm/s bulldozes the heap and leaves almost no layer)
     ref = dict(speed=0.05, mu=0.3, gamma=0.0, rough=30e-6)
-    if smoke:
+    if scale == "smoke":
         return [dict(ref, group="reference")]
+    if scale == "seed":          # the seed's two reported speeds: > 60 % at 50 mm/s, 40-50 % at 250 mm/s
+        return [dict(ref, group="reference"), dict(ref, speed=0.25, group="speed")]
     return [dict(ref, group="reference"),
             dict(ref, speed=0.10, group="speed"), dict(ref, speed=0.25, group="speed"),
             dict(ref, gamma=1e-3, group="adhesion"), dict(ref, gamma=10e-3, group="adhesion"),
@@ -237,11 +252,17 @@ def _provenance() -> dict:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--smoke", action="store_true", help="tiny CI run (< 90 s): one point")
+    ap.add_argument("--scale", choices=tuple(SCALES), default="gallery",
+                    help="smoke: tiny CI run (< 90 s), one point; gallery: the gallery's reduced sweep; seed: the "
+                    "seed's plate (4 mm x 300 um) and layer at 50 and 250 mm/s (~15,000 grains; k and the PSD's "
+                    "lower cut reduced as below; about 5 + 15 min per realisation on one core)")
+    ap.add_argument("--smoke", action="store_const", const="smoke", dest="scale", help="alias of --scale smoke")
+    ap.add_argument("--first-seed", type=int, default=1, help="random seed of the first powder realisation")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "out", NAME))
     ap.add_argument("--seeds", type=int, default=1, help="random seeds per sweep point")
-    ap.add_argument("--stiffness", type=float, default=10.0,
-                    help="contact stiffness k [N/m] (seed: 0.1 N/m, which overlaps far beyond 1 %% of R here)")
+    ap.add_argument("--stiffness", type=float, default=None,
+                    help="contact stiffness k [N/m] (default 10, seed scale 1; seed: 0.1 N/m, which overlaps far "
+                    "beyond 1 %% of R here)")
     ap.add_argument("--psd-lo", type=float, default=15e-6, help="lower PSD cut [m] (seed: 7e-6)")
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
     ap.add_argument("--only", default="", help="comma-separated groups to run (reference, speed, adhesion, "
@@ -252,14 +273,18 @@ def main(argv=None) -> dict:
     if not runtime.is_initialized():
         td.init(arch="cpu", precision=a.precision)
     os.makedirs(a.out, exist_ok=True)
-    scale = SCALES["smoke" if a.smoke else "gallery"]
+    scale = SCALES[a.scale]
+    if a.stiffness is None:
+        # seed scale: k = 1 N/m (10 x the seed's 0.1 N/m, 10 x softer than the gallery's 10 N/m: the
+        # 15,000-grain runs at 10 N/m would take about 3 x longer, ~45 min per 50 mm/s pass on one core)
+        a.stiffness = 1.0 if a.scale == "seed" else 10.0
     t0 = time.perf_counter()
     merged = []
     groups = {g for g in a.only.split(",") if g}
-    for p in sweep_points(a.smoke):
+    for p in sweep_points(a.scale):
         if groups and p["group"] not in groups:
             continue
-        rows = [run_point(p, scale, seed=1 + k, stiffness=a.stiffness, lo_cut=a.psd_lo) for k in range(a.seeds)]
+        rows = [run_point(p, scale, seed=a.first_seed + k, stiffness=a.stiffness, lo_cut=a.psd_lo) for k in range(a.seeds)]
         keys = sorted(set().union(*[r["metrics"] for r in rows]))
         m = {k: float(np.mean([r["metrics"][k] for r in rows if k in r["metrics"]])) for k in keys}
         sd = {k: (float(np.std([r["metrics"][k] for r in rows if k in r["metrics"]], ddof=1)) if len(rows) > 1 else None)
@@ -274,10 +299,10 @@ def main(argv=None) -> dict:
     trends = check_trends(merged)
     figs = figures(merged, a.out)
     wall = time.perf_counter() - t0
-    result = {"example": NAME, "seed_file": "003_edbaee6be5415005.txt", "mode": "smoke" if a.smoke else "gallery",
+    result = {"example": NAME, "seed_file": "003_edbaee6be5415005.txt", "mode": a.scale,
               "groups": sorted(groups) or "all",
               "seeds_per_point": a.seeds, "stiffness_N_per_m": a.stiffness, "seed_stiffness_N_per_m": K_SEED,
-              "psd": {"mean": 30e-6, "std": 10e-6, "lo": a.psd_lo, "hi": 70e-6}, "layer_above_substrate_m": LAYER,
+              "psd": {"mean": 30e-6, "std": 10e-6, "lo": a.psd_lo, "hi": 70e-6}, "layer_above_substrate_m": scale.get("layer", LAYER),
               "precision": a.precision, "arch": "cpu", "scale": scale, "points": merged, "trends": trends,
               "figures": [os.path.basename(f) for f in figs], "wall_time_s": wall, "provenance": _provenance(),
               "units": {"packing_fraction": "-", "coordination": "-", "mean_diameter": "m", "speed": "m/s",
