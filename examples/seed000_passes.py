@@ -278,7 +278,9 @@ def figures(beds, passes, cfg, out_dir, img_dir=None):
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--smoke", action="store_true", help="tiny run for CI (≤ 90 s)")
+    ap.add_argument("--scale", choices=("smoke", "gallery", "seed"), default="gallery",
+                    help="smoke: tiny CI run (<= 90 s); gallery: the gallery's reduced size; seed: not available (the seed's slides state no domain size or particle count)")
+    ap.add_argument("--smoke", action="store_const", const="smoke", dest="scale", help="alias of --scale smoke")
     ap.add_argument("--out", default=os.path.join("examples", "out", NAME))
     ap.add_argument("--seeds", type=int, default=1, help="random seeds per sweep point")
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
@@ -287,12 +289,16 @@ def main(argv=None) -> dict:
                     help="take the packed beds (i) from a stored results(_partial).json instead of running them")
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
     a = ap.parse_args(argv)
+    if a.scale == "seed":
+        ap.error("--scale seed: seed 000 (slides) states no domain size and no particle count, so there is no "
+                 "seed geometry to run; use --scale gallery")
+    a.smoke = a.scale == "smoke"
     from taichidem import runtime
     if not (runtime.is_initialized() and runtime.precision() == a.precision):
         runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
     cfg = SMOKE if a.smoke else GALLERY
     os.makedirs(a.out, exist_ok=True)
-    setup = {"seed_file": SEED_FILE, "mode": "smoke" if a.smoke else "gallery", "precision": a.precision, "arch": "cpu",
+    setup = {"seed_file": SEED_FILE, "mode": a.scale, "precision": a.precision, "arch": "cpu",
              "psd": "TruncatedNormal(80 um, 8 um, 60-100 um)", "E_Pa": cfg["E"], "density": 7980.0,
              "restitution": 0.5, "rolling_friction": 0.05, "dt_fraction_of_rayleigh": cfg["dt_fraction"],
              "model": "NormalJKR + DampingRestitution + TangentialMindlin + RollingConstantTorque",

@@ -64,6 +64,10 @@ SCALES = {
     # plate 15 D x periodic width 4 D (seed: 600 D x 10 D); a long, low accumulation bed ahead of the blade
     "gallery": dict(plate_length=15 * D, width=4 * D, heap_length=1.4e-3, heap_height=0.65e-3,
                     heap_fraction=0.35, settle_time=0.004, sample_dt=1e-3),
+    # the seed's bed, 600 D x 10 D periodic (54 mm x 0.9 mm); the heap (8 mm x 5 mm at 0.35, ~29,000
+    # grains) holds ~1.3 x the powder of a 4 D layer at 0.55. Reduced: E (powder(): 0.05 GPa, seed 2.1 GPa)
+    "seed": dict(plate_length=600 * D, width=10 * D, heap_length=8e-3, heap_height=5e-3,
+                 heap_fraction=0.35, settle_time=0.04, sample_dt=5e-3),
     "smoke": dict(plate_length=6 * D, width=4 * D, heap_length=0.45e-3, heap_height=0.4e-3,
                   heap_fraction=0.33, settle_time=0.003, sample_dt=0.5e-3),
 }
@@ -256,7 +260,9 @@ def _provenance() -> dict:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--smoke", action="store_true", help="tiny CI run (< 90 s): two points")
+    ap.add_argument("--scale", choices=("smoke", "gallery", "seed"), default="gallery",
+                    help="smoke: tiny CI run (<= 90 s); gallery: the gallery's reduced size; seed: the seed's 600 D x 10 D bed (~29,000 grains, E reduced to 0.05 GPa; hours per point on one core)")
+    ap.add_argument("--smoke", action="store_const", const="smoke", dest="scale", help="alias of --scale smoke")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "out", NAME))
     ap.add_argument("--seeds", type=int, default=1, help="random seeds per sweep point")
     ap.add_argument("--first-seed", type=int, default=1, help="first random seed (seeds first..first+seeds-1)")
@@ -269,6 +275,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--from-results", action="store_true",
                     help="no simulation: re-evaluate the trends and figures of OUT/results.json")
     a = ap.parse_args(argv)
+    a.smoke = a.scale == "smoke"
     if a.from_results:
         import json
         path = os.path.join(a.out, "results.json")
@@ -283,7 +290,7 @@ def main(argv=None) -> dict:
     if not runtime.is_initialized():
         td.init(arch="cpu", precision=a.precision)
     os.makedirs(a.out, exist_ok=True)
-    scale = SCALES["smoke" if a.smoke else "gallery"]
+    scale = SCALES[a.scale]
     mu = FRICTION_PRESETS[a.friction_preset]
     t0 = time.perf_counter()
     groups = {g for g in a.only.split(",") if g}
@@ -311,7 +318,7 @@ def main(argv=None) -> dict:
     trends = check_trends(merged)
     figs = figures(merged, a.out)
     wall = time.perf_counter() - t0
-    result = {"example": NAME, "seed_file": "001_56a4aa710273bd22.txt", "mode": "smoke" if a.smoke else "gallery",
+    result = {"example": NAME, "seed_file": "001_56a4aa710273bd22.txt", "mode": a.scale,
               "seeds_per_point": a.seeds, "groups": sorted(groups) or "all", "friction_preset": a.friction_preset, "mu_s": mu,
               "precision": a.precision, "arch": "cpu", "dt_fraction_rayleigh": a.dt_fraction,
               "scale": {k: v for k, v in scale.items()}, "D_nominal_m": D,

@@ -60,6 +60,12 @@ GALLERY = {
     "sweeps": {"V_s": [0.12, 0.16, 0.08], "omega_rpm": [80.0, 200.0], "H_seed": [50e-6, 100e-6, 150e-6],
                },
 }
+#: the seed's platform, 10 mm long x 2 mm wide, fed with ~10,000 grains (heap 3 mm x 1.5 mm at 0.35).
+#: Reduced as in the gallery: E (0.05 GPa) and the particle size (x SCALE, so ~3,000 of the larger grains
+#: carry the powder volume of the seed's 10,000)
+SEED = dict(GALLERY, plate_length=10e-3, width=2e-3, heap_length=3e-3, heap_height=1.5e-3, settle_time=15e-3,
+            grid_x=(1e-3, 9e-3), cell=0.5e-3, base=BASE,
+            sweeps={"V_s": [0.04, 0.08, 0.16]})
 SMOKE = {
     "E": 0.05e9, "dt_fraction": 0.3, "plate_length": 0.4e-3, "width": 0.4e-3, "heap_length": 0.5e-3,
     "heap_height": 0.5e-3, "heap_fraction": 0.3, "settle_time": 1.5e-3, "cell": 0.2e-3, "grid_x": (0.0, 0.4e-3),
@@ -423,7 +429,9 @@ def reanalyse(path: str, out_dir: str, img_dir=None) -> dict:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--smoke", action="store_true", help="tiny run for CI (≤ 90 s)")
+    ap.add_argument("--scale", choices=("smoke", "gallery", "seed"), default="gallery",
+                    help="smoke: tiny CI run (<= 90 s); gallery: the gallery's reduced size; seed: the seed's 10 mm x 2 mm platform, V_s 40 / 80 / 160 mm/s (E and grain size reduced as in the gallery)")
+    ap.add_argument("--smoke", action="store_const", const="smoke", dest="scale", help="alias of --scale smoke")
     ap.add_argument("--out", default=os.path.join("examples", "out", NAME))
     ap.add_argument("--seeds", type=int, default=1, help="random seeds per sweep point")
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
@@ -436,18 +444,19 @@ def main(argv=None) -> dict:
     ap.add_argument("--reanalyse", default=None, metavar="RESULTS_JSON",
                     help="no simulation: recompute validity flags, trends and figures of a stored results.json")
     a = ap.parse_args(argv)
+    a.smoke = a.scale == "smoke"
     if a.reanalyse:
         return reanalyse(a.reanalyse, a.out, a.img_dir)
     from taichidem import runtime
     if not (runtime.is_initialized() and runtime.precision() == a.precision):
         runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
-    cfg = dict(SMOKE if a.smoke else GALLERY)
+    cfg = dict({"smoke": SMOKE, "gallery": GALLERY, "seed": SEED}[a.scale])
     if a.feed:
         cfg["feed"] = a.feed
     if a.only:
         cfg["sweeps"] = {k: v for k, v in cfg["sweeps"].items() if k in a.only.split(",")}
     os.makedirs(a.out, exist_ok=True)
-    setup = {"seed_file": SEED_FILE, "mode": "smoke" if a.smoke else "gallery", "precision": a.precision,
+    setup = {"seed_file": SEED_FILE, "mode": a.scale, "precision": a.precision,
              "arch": "cpu", "size_scale": SCALE, "psd_um": [24 * SCALE, 48 * SCALE, 72 * SCALE],
              "psd_bounds_um": [27, 150], "E_powder_Pa": cfg["E"], "dt_fraction_of_rayleigh": cfg["dt_fraction"],
              "plate_length_mm": cfg["plate_length"] * 1e3, "width_mm": cfg["width"] * 1e3,

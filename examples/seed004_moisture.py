@@ -42,6 +42,8 @@ D_P = 2 * R_P
 GALLERY = {"plate_length": 1.5e-3, "width": 0.6e-3, "heap_length": 1.2e-3, "heap_height": 1.0e-3,
            "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 5e-3, "dt_fraction": 0.3,
            "rh": {False: [0.0, 0.1, 0.5, 0.9], True: [0.0, 0.9]}}
+# the seed's domain: 350 D long x 20 D wide (42 mm x 2.4 mm), ~31,600 grains (heap 6 mm x 4 mm at 0.3)
+SEED = dict(GALLERY, plate_length=350 * D_P, width=20 * D_P, heap_length=6e-3, heap_height=4e-3, settle_time=0.02)
 SMOKE = {"plate_length": 0.6e-3, "width": 0.5e-3, "heap_length": 0.5e-3, "heap_height": 0.5e-3,
          "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 2e-3, "dt_fraction": 0.3,
          "rh": {False: [0.0, 0.9]}}
@@ -343,7 +345,9 @@ def reanalyse(path: str, out_dir: str, img_dir=None) -> dict:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--smoke", action="store_true", help="tiny run for CI (≤ 90 s)")
+    ap.add_argument("--scale", choices=("smoke", "gallery", "seed"), default="gallery",
+                    help="smoke: tiny CI run (<= 90 s); gallery: the gallery's reduced size; seed: the seed's 350 D x 20 D domain (~31,600 grains; hours per point on one core)")
+    ap.add_argument("--smoke", action="store_const", const="smoke", dest="scale", help="alias of --scale smoke")
     ap.add_argument("--out", default=os.path.join("examples", "out", NAME))
     ap.add_argument("--seeds", type=int, default=1, help="random seeds (heap packings) per sweep point")
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
@@ -351,14 +355,15 @@ def main(argv=None) -> dict:
     ap.add_argument("--reanalyse", default=None, metavar="RESULTS_JSON",
                     help="no simulation: recompute the trends and figures of a stored results.json")
     a = ap.parse_args(argv)
+    a.smoke = a.scale == "smoke"
     if a.reanalyse:
         return reanalyse(a.reanalyse, a.out, a.img_dir)
     from taichidem import runtime
     if not (runtime.is_initialized() and runtime.precision() == a.precision):
         runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
-    cfg = SMOKE if a.smoke else GALLERY
+    cfg = {"smoke": SMOKE, "gallery": GALLERY, "seed": SEED}[a.scale]
     os.makedirs(a.out, exist_ok=True)
-    setup = {"seed_file": SEED_FILE, "mode": "smoke" if a.smoke else "gallery", "precision": a.precision, "arch": "cpu",
+    setup = {"seed_file": SEED_FILE, "mode": a.scale, "precision": a.precision, "arch": "cpu",
              "radius_um": R_P * 1e6, "E_Pa": 2.1e9, "density": 7980.0, "friction": 0.5, "rolling_friction": 0.01,
              "restitution_assumed": 0.5, "surface_tension_N_per_m": SURFACE_TENSION,
              "contact_angle_deg": math.degrees(CONTACT_ANGLE), "porosity_eq_2_36": 0.48, "temperature_K": 298.15,
