@@ -174,6 +174,57 @@ def _free_only(snap: dict) -> dict:
     return out
 
 
+def _fresh_position() -> dict:
+    """Where a study's schedule stands: ``phase`` (settle, piston, spread, return, done) of layer
+    ``layer``, whether its motion was already scheduled (``started``), the settling's start time ``t0``
+    [s], kinetic-energy threshold ``ke`` [J], minimum time ``tmin`` [s] and next check step ``s_next``
+    (-1: none yet), and the metrics of the layers spread so far."""
+    return {"phase": "settle", "layer": 0, "started": False, "t0": 0.0, "ke": 0.0, "tmin": 0.0, "s_next": -1,
+            "layers": []}
+
+
+def _plain(d: dict) -> dict:
+    """A flat metrics dict with Python numbers only (storable in a checkpoint, JSON-serialisable)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (bool, np.bool_)):
+            out[str(k)] = bool(v)
+        elif isinstance(v, (int, np.integer)):
+            out[str(k)] = int(v)
+        elif isinstance(v, (float, np.floating)):
+            out[str(k)] = float(v)
+        else:
+            out[str(k)] = v
+    return out
+
+
+class _Never:
+    """Trigger that never fires (an operation that only carries state in checkpoints)."""
+
+    def next_step(self, step: int, dt: float) -> int:
+        return 2 ** 62
+
+
+class _ScheduleState:
+    """Operation attached by :meth:`SpreadingStudy.build`: it never fires, and its ``state_dict`` is the
+    study's schedule state, so every checkpoint of the Simulation (``io.save_checkpoint``, a
+    ``Checkpointer``, ``taichidem run``) also holds where the schedule stands and
+    ``load_checkpoint`` puts the study back there."""
+
+    def __init__(self, study):
+        self.study = study
+        self.trigger = _Never()
+
+    def __call__(self, sim):
+        pass
+
+    def state_dict(self) -> dict:
+        return self.study._schedule_state()
+
+    def load_state_dict(self, state: dict) -> None:
+        self.study._load_schedule_state(state)
+
+
 class SpreadingStudy:
     """A prepared spreading study (scene + recoater motion + schedule). Build with :func:`blade_scene`
     or :func:`roller_scene`; run with :meth:`run`."""
@@ -201,6 +252,7 @@ class SpreadingStudy:
         self.sim: Simulation | None = None
         self.sleep = None                  # the Sleep operation, if attached (attach_sleep)
         self.n_inserted = scene.n_particles
+        self._pos = _fresh_position()
 
     def build(self, model, *, sleep=None, **sim_kw) -> Simulation:
         """Build the Simulation (``sim_kw`` go to :class:`Simulation`: dt, skin, ...). ``sleep``:
@@ -212,6 +264,7 @@ class SpreadingStudy:
             sim_kw.setdefault("max_radius", 0.5 * _d_max(self.psd))
         sim_kw.setdefault("impact_velocity", max(self.speed + abs(self.spin) * 1e-3, 0.1))
         self.sim = Simulation(self.scene, model, **sim_kw)
+        self.sim.add_operation(_ScheduleState(self))
         if sleep:
             self.attach_sleep(sleep)
         return self.sim
@@ -243,7 +296,7 @@ class SpreadingStudy:
         return self.sleep
 
     def settle(self, *, max_time: float = 0.02, ke_per_particle: float | None = None, check_every: int = 500,
-               min_time: float | None = None) -> float:
+               min_time: float | None = None, _state: dict | None = None) -> float:
         """Run with the recoater parked until the kinetic energy per particle falls below
         ``ke_per_particle`` [J] (default: that of the median particle moving at 1 mm/s) or ``max_time``
         [s] of simulated time has passed. The criterion is only checked after ``min_time`` [s]
@@ -251,21 +304,32 @@ class SpreadingStudy:
         √(2 Δh / g) with Δh = (1 − heap_fraction/0.6) × heap height): powder released at rest has a
         small kinetic energy at first without being settled. Returns the settling time [s]."""
         sim = self.sim
-        if ke_per_particle is None:
-            rm = float(np.median(sim.snapshot()["radius"]))
-            ke_per_particle = 0.5 * 4 / 3 * math.pi * rm ** 3 * self.material.density * 1e-3 ** 2
-        if min_time is None:
-            g = float(np.linalg.norm(self.scene.gravity)) or 9.81
-            dh = max(0.0, 1.0 - self.heap_fraction / 0.6) * float(self.heap_hi[2] - self.heap_lo[2])
-            min_time = math.sqrt(2.0 * dh / g)
-        min_time = min(float(min_time), float(max_time))
-        t0 = sim.time
-        if min_time > 0:
-            sim.run(until=t0 + min_time)
-        while sim.time - t0 < max_time:
-            if sim.kinetic_energy() < ke_per_particle * max(sim.n_particles, 1):
+        # _state: the schedule's position (resumable settling: start time, threshold and next check
+        # step are kept there, so a run continued from a checkpoint checks at the same steps)
+        st = _state if _state is not None else {"started": False, "s_next": -1}
+        if not st["started"]:
+            if ke_per_particle is None:
+                rm = float(np.median(sim.snapshot()["radius"]))
+                ke_per_particle = 0.5 * 4 / 3 * math.pi * rm ** 3 * self.material.density * 1e-3 ** 2
+            if min_time is None:
+                g = float(np.linalg.norm(self.scene.gravity)) or 9.81
+                dh = max(0.0, 1.0 - self.heap_fraction / 0.6) * float(self.heap_hi[2] - self.heap_lo[2])
+                min_time = math.sqrt(2.0 * dh / g)
+            st.update(started=True, t0=float(sim.time), ke=float(ke_per_particle),
+                      tmin=min(float(min_time), float(max_time)), s_next=-1)
+        t0 = st["t0"]
+        if st["tmin"] > 0:
+            sim.run(until=t0 + st["tmin"])
+        if st["s_next"] < 0:
+            st["s_next"] = int(sim.step)
+        while True:
+            if sim.step < st["s_next"]:
+                sim.run(steps=st["s_next"] - sim.step)
+            if not sim.time - t0 < max_time:
                 break
-            sim.run(steps=check_every)
+            if sim.kinetic_energy() < st["ke"] * max(sim.n_particles, 1):
+                break
+            st["s_next"] = int(sim.step) + int(check_every)
         return sim.time - t0
 
     def state_dict(self) -> dict:
@@ -273,30 +337,44 @@ class SpreadingStudy:
         platform, gate, piston), the gate and piston bookkeeping, the dose counts — plus the
         Simulation's ``state_dict()`` once built. :meth:`load_state_dict` goes back to it (e.g. to run
         several strokes from one settled heap)."""
+        return dict(self._schedule_state(), sim=self.sim.state_dict() if self.sim is not None else None)
+
+    def _schedule_state(self) -> dict:
+        """:meth:`state_dict` without the Simulation: motions, gate and piston bookkeeping (without their
+        live motion objects), dose counts and the schedule's position (phase, layer, settling state,
+        metrics of the layers spread so far)."""
         motions = [(list(w.motion.strokes), list(w.motion.jumps)) if isinstance(w.motion, RecoaterMotion)
                    else None for w in self.scene.walls]
-        return {"motions": motions, "gate": dict(self.gate) if self.gate is not None else None,
-                "gate_open": self._gate_open, "piston": dict(self.piston) if self.piston is not None else None,
-                "n_inserted": self.n_inserted, "doses": list(getattr(self, "_doses", [])),
-                "sim": self.sim.state_dict() if self.sim is not None else None}
+        bare = lambda d: None if d is None else {k: v for k, v in d.items() if k != "motion"}  # noqa: E731
+        pos = dict(self._pos, layers=[_plain(m) for m in self._pos["layers"]])
+        return {"motions": motions, "gate": bare(self.gate), "gate_open": self._gate_open,
+                "piston": bare(self.piston), "n_inserted": int(self.n_inserted),
+                "doses": [int(n) for n in getattr(self, "_doses", [])], "position": pos}
 
-    def load_state_dict(self, state: dict) -> None:
-        """Restore what :meth:`state_dict` returned (the Simulation's state too, if it was saved)."""
+    def _load_schedule_state(self, state: dict) -> None:
         for w, m in zip(self.scene.walls, state["motions"]):
             if m is not None:
-                w.motion.strokes[:] = m[0]
-                w.motion.jumps[:] = m[1]
+                w.motion.strokes[:] = [(float(a), float(b), np.asarray(v, float), float(om)) for a, b, v, om in m[0]]
+                w.motion.jumps[:] = [(float(t), np.asarray(d, float)) for t, d in m[1]]
         # the gate and piston dicts hold their wall's live motion object: keep it (a state that went
-        # through pickle holds a copy, and strokes added to a copy would never move the wall)
+        # through pickle or a checkpoint holds a copy, and strokes added to a copy would never move the wall)
         for live, saved in ((self.gate, state["gate"]), (self.piston, state["piston"])):
             if saved is not None:
                 motion = live["motion"]
                 live.clear()
                 live.update(saved)
                 live["motion"] = motion
-        self._gate_open = state["gate_open"]
-        self.n_inserted = state["n_inserted"]
-        self._doses = list(state["doses"])
+        self._gate_open = bool(state["gate_open"])
+        self.n_inserted = int(state["n_inserted"])
+        self._doses = [int(n) for n in state["doses"]]
+        if "position" in state:
+            pos = dict(state["position"])
+            pos["layers"] = [dict(m) for m in pos["layers"]]
+            self._pos = pos
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore what :meth:`state_dict` returned (the Simulation's state too, if it was saved)."""
+        self._load_schedule_state(state)
         if state["sim"] is not None:
             if self.sim is None:
                 raise RuntimeError("SpreadingStudy.load_state_dict: build() the Simulation first")
@@ -328,11 +406,14 @@ class SpreadingStudy:
         g["offset"] = want
         self._gate_open = False
 
-    def raise_piston(self, k: int):
+    def raise_piston(self, k: int, _state: dict | None = None):
         """Raise the feed piston by the dose of layer ``k`` (seed 002's feed box)."""
         if self.piston is None:
             return
         pz = self.piston
+        if _state is not None and _state["started"]:       # resumed while rising: the stroke is scheduled
+            self.sim.run(until=pz["motion"].end_time())
+            return
         rise = pz["rises"][k]
         if k == 0:
             # first bring the settled powder's surface up to the plate level
@@ -344,6 +425,8 @@ class SpreadingStudy:
         dur = rise / pz["speed"]
         pz["motion"].add_stroke(start=self.sim.time, duration=dur, velocity=[0.0, 0.0, pz["speed"]])
         pz["raised"] = pz.get("raised", 0.0) + rise
+        if _state is not None:
+            _state["started"] = True
         self.sim.run(until=pz["motion"].end_time())
 
     def _overtravel(self) -> float:
@@ -351,18 +434,26 @@ class SpreadingStudy:
         ``overtravel`` if set, else 4 gaps + 0.1 mm."""
         return 4 * self.gap + 1e-4 if self.overtravel is None else float(self.overtravel)
 
-    def spread_layer(self):
+    def spread_layer(self, _state: dict | None = None):
         """One pass: the recoater travels from its start to beyond the end of the plate."""
         sim = self.sim
+        if _state is not None and _state["started"]:       # resumed mid-stroke: the stroke is scheduled
+            sim.run(until=self.motion.end_time())
+            return self.motion.strokes[-1][1] - self.motion.strokes[-1][0]
         self.open_gate()
         dist = self.plate_length - self.recoater_start + self._overtravel()
         dur = dist / self.speed
         self.motion.add_stroke(start=sim.time, duration=dur, velocity=[self.speed, 0, 0], spin=self.spin)
+        if _state is not None:
+            _state["started"] = True
         sim.run(until=self.motion.end_time())
         return dur
 
-    def _return_and_lower(self):
+    def _return_and_lower(self, _state: dict | None = None):
         sim = self.sim
+        if _state is not None and _state["started"]:       # resumed on the way back: strokes scheduled
+            sim.run(until=self.motion.end_time())
+            return
         # lift, return and lower the recoater quickly (no powder contact), lower the platform
         back = self.plate_length - self.recoater_start + self._overtravel()
         vret = 10 * self.speed
@@ -374,6 +465,8 @@ class SpreadingStudy:
         self.motion.add_stroke(start=t, duration=self.lift / vret, velocity=[0, 0, -vret])
         vp = self.layer_thickness / (back / vret)
         self.platform_motion.add_stroke(start=sim.time, duration=back / vret, velocity=[0, 0, -vp])
+        if _state is not None:
+            _state["started"] = True
         sim.run(until=self.motion.end_time())
 
     def dose(self):
@@ -438,6 +531,8 @@ class SpreadingStudy:
             self.build(model or hertz_mindlin(), sleep=sleep, **sim_kw)
         elif sleep and self.sleep is None:
             self.attach_sleep(sleep)
+        if self._pos["phase"] == "done":      # a finished schedule runs again from its start
+            self._pos = _fresh_position()
         from .progress import resolve
         plan = self.sim.time + self._planned_time(settle_time)
         prog, owned = resolve(progress, total_time=plan, start_time=self.sim.time, desc="spreading")
@@ -469,33 +564,52 @@ class SpreadingStudy:
         return self.layers * (settle_time + stroke) + (self.layers - 1) * back + rises
 
     def _schedule(self, settle_time, callback, prog):
+        """Run the schedule from where ``self._pos`` stands (the start, or a checkpoint's phase): settle,
+        piston, spread and measure each layer, return and dose between layers. Each phase that moves a
+        wall schedules its strokes once (``started``), so a resumed phase only runs to their end."""
+        pos = self._pos
+
         def phase(text):
             if prog is not None:
                 prog.set_phase(text)
 
-        def settle(k):
-            phase(f"layer {k + 1}/{self.layers} settle")
-            took = self.settle(max_time=settle_time)
-            if prog is not None:                 # it ended before its cap: the schedule is shorter
-                prog.total_time -= max(settle_time - took, 0.0)
+        def advance(name, layer=None):
+            pos.update(phase=name, started=False, s_next=-1)
+            if layer is not None:
+                pos["layer"] = layer
 
-        settle(0)
-        layers = []
-        for k in range(self.layers):
-            if k > 0:
+        while pos["phase"] != "done":
+            k = pos["layer"]
+            if pos["phase"] == "return":
                 phase(f"layer {k + 1}/{self.layers} return")
-                self._return_and_lower()
+                self._return_and_lower(pos)
                 self.dose()
-                settle(k)
-            if self.piston is not None:
-                phase(f"layer {k + 1}/{self.layers} piston")
-            self.raise_piston(k)
-            phase(f"layer {k + 1}/{self.layers} spread")
-            self.spread_layer()
-            layers.append(_metrics.Metrics(self.layer_metrics(k)))
-            if callback is not None:
-                callback(self, k, layers[-1])
-        return layers
+                advance("settle")
+            elif pos["phase"] == "settle":
+                phase(f"layer {k + 1}/{self.layers} settle")
+                took = self.settle(max_time=settle_time, _state=pos)
+                if prog is not None:             # it ended before its cap: the schedule is shorter
+                    prog.total_time -= max(settle_time - took, 0.0)
+                advance("piston")
+            elif pos["phase"] == "piston":
+                if self.piston is not None:
+                    phase(f"layer {k + 1}/{self.layers} piston")
+                self.raise_piston(k, pos)
+                advance("spread")
+            elif pos["phase"] == "spread":
+                phase(f"layer {k + 1}/{self.layers} spread")
+                self.spread_layer(pos)
+                m = _plain(self.layer_metrics(k))
+                pos["layers"].append(m)
+                if k + 1 < self.layers:
+                    advance("return", k + 1)
+                else:
+                    advance("done")
+                if callback is not None:
+                    callback(self, k, _metrics.Metrics(m))
+            else:
+                raise ValueError(f"SpreadingStudy: unknown schedule phase {pos['phase']!r}")
+        return [_metrics.Metrics(m) for m in pos["layers"]]
 
 
 def _check_pos(name, v, unit="m", allow_zero=False):

@@ -204,12 +204,14 @@ def _disk_error(e, study=None, args=None) -> int:
 
 def _run_spreading(args, study, sim, spread) -> int:
     """A blade/roller study runs its whole schedule (settle behind the gate, strokes, layers); the
-    config's run length caps the settling time of each layer."""
+    config's run length caps the settling time of each layer. With ``--resume`` the checkpoint holds
+    the schedule's position too (phase, layer, settling state, layers measured so far: the study's
+    ``_ScheduleState`` operation), so the study continues where the checkpoint was written."""
     import json
     if args.resume:
-        print("taichidem run: error: --resume is not supported for blade/roller spreading schedules "
-              "(restart the study, or drive SpreadingStudy from Python with checkpoints)", file=sys.stderr)
-        return 2
+        pos = spread._pos
+        print(f"taichidem run: resuming the spreading schedule at layer {pos['layer'] + 1}/{spread.layers}, "
+              f"phase {pos['phase']}", flush=True)
     settle = study.steps * sim.dt
     print(f"taichidem run: spreading study, {sim.n_particles} particles, dt = {sim.dt:.3e} s, "
           f"{spread.layers} layer(s), settle ≤ {settle:.3g} s each", flush=True)
