@@ -12,9 +12,15 @@ the time step, set by the smallest grain, stays affordable). Reduced sweep aroun
 plate smooth / 7 / 30 / 50 um. Metrics by cell along the plate (seed section 2.4): packing fraction,
 coordination number, mean grain size.
 
-Run ``python examples/seed003_blade_adhesion.py`` (gallery scale) or ``--smoke`` (CI, < 90 s). Writes
-``results.json`` and PNG figures into ``--out`` (default examples/out/seed003_blade_adhesion).
-SI units inside.
+Run ``python examples/seed003_blade_adhesion.py`` (``--scale gallery``, the default), ``--scale smoke``
+(``--smoke``; CI, < 90 s) or ``--scale seed``: the seed's plate (4 mm x 300 um, periodic), its PSD (lower
+cut 15 um as above) on the 30 um rough plate, a blade edge 265 um above the substrate's mean level (the
+layer the seed's ~10,000 grains per layer imply at its > 60 % packing), a heap of ~14,000 grains, at the
+seed's two reported speeds 50 and 250 mm/s (``--only reference`` / ``--only speed``). Reduced at seed
+scale: the PSD's lower cut (15 um instead of 7 um) and, by default, k = 1 N/m (``--stiffness``; the
+seed's own 0.1 N/m runs 3.2 x faster with larger overlaps). Writes ``results.json`` and PNG figures into
+``--out`` (default examples/out/seed003_blade_adhesion); ``seed003_seed_scale_summary.py`` collects seed-scale
+runs. SI units inside.
 """
 from __future__ import annotations
 

@@ -1,0 +1,104 @@
+"""Collect seed-scale runs of examples/seed003_blade_adhesion.py (``--scale seed``, one speed and one
+powder realisation per output directory) into one summary JSON, a markdown table and one figure
+(packing fraction and coordination number by cell along the plate).
+
+    python examples/seed003_seed_scale_summary.py OUT_DIR [OUT_DIR ...] --json summary.json --png fig.png
+
+SI units inside; the table prints mm/s, um and seconds.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _blade_gallery as G  # noqa: E402
+
+SEED_PHI = {0.05: "> 0.60", 0.25: "0.40-0.50"}     # seed 003's reported packing fractions
+
+
+def rows_of(dirs) -> list:
+    rows = []
+    for d in dirs:
+        with open(os.path.join(d, "results.json")) as fh:
+            res = json.load(fh)
+        if res["mode"] != "seed":
+            raise ValueError(f"{d}/results.json: mode {res['mode']!r}, expected 'seed'")
+        for p in res["points"]:
+            for r in p["runs"]:
+                m, a = r["metrics"], r["accounting"]
+                rows.append({"speed": r["params"]["speed"], "seed": r["params"]["seed"],
+                             "stiffness": r["params"]["stiffness"], "gap": r["params"]["gap"],
+                             "phi_free_volume": m.get("packing_fraction"), "phi_mean_gap": m.get("phi_mean_gap"),
+                             "layer_height": m.get("layer_height"), "phi_below_surface": m.get("phi_below_surface"),
+                             "coordination": m.get("coordination"), "max_overlap_rel": m.get("max_overlap_rel"),
+                             "bed_max_overlap_rel": m.get("bed_max_overlap_rel"),
+                             "n_particles": r["n_particles"], "n_substrate": r["n_substrate"],
+                             "on_plate": a["on_plate"], "removed": a["removed"], "balanced": a["balanced"],
+                             "steps": r["steps"], "dt_s": r["dt_s"], "wall_time_s": r["wall_time_s"],
+                             "sim_time_s": r["sim_time_s"], "cells": r["cells"],
+                             "git_revision": res["provenance"]["git_revision"]})
+    return sorted(rows, key=lambda r: (r["stiffness"], r["speed"], r["seed"]))
+
+
+def groups_of(rows) -> list:
+    """Mean and sample SD over the realisations of each (stiffness, speed)."""
+    out = []
+    for key in sorted({(r["stiffness"], r["speed"]) for r in rows}):
+        sel = [r for r in rows if (r["stiffness"], r["speed"]) == key]
+        g = {"stiffness": key[0], "speed": key[1], "n_realisations": len(sel)}
+        for k in ("phi_free_volume", "phi_mean_gap", "layer_height", "phi_below_surface", "coordination"):
+            v = np.array([r[k] for r in sel if r[k] is not None], float)
+            g[k] = float(v.mean()) if v.size else None
+            g[k + "_sd"] = float(v.std(ddof=1)) if v.size > 1 else None
+        out.append(g)
+    return out
+
+
+def table(rows) -> str:
+    cols = [("k [N/m]", lambda r: f"{r['stiffness']:g}"), ("v [mm/s]", lambda r: f"{r['speed'] * 1e3:.0f}"),
+            ("seed's φ̄", lambda r: SEED_PHI.get(r["speed"], "–")), ("powder seed", lambda r: str(r["seed"])),
+            ("φ̄ (gap) [-]", lambda r: f"{r['phi_mean_gap']:.3f}"),
+            ("φ (free volume) [-]", lambda r: f"{r['phi_free_volume']:.3f}"),
+            ("layer height [µm]", lambda r: f"{r['layer_height'] * 1e6:.0f}"),
+            ("φ below surface [-]", lambda r: f"{r['phi_below_surface']:.3f}"),
+            ("Z [-]", lambda r: f"{r['coordination']:.2f}"),
+            ("max δ/R (run / bed)", lambda r: f"{r['max_overlap_rel']:.3f} / {r['bed_max_overlap_rel']:.3f}"),
+            ("N + fixed", lambda r: f"{r['n_particles']} + {r['n_substrate']}"),
+            ("on plate / removed", lambda r: f"{r['on_plate']} / {r['removed']}"),
+            ("steps", lambda r: str(r["steps"])), ("wall [s]", lambda r: f"{r['wall_time_s']:.0f}")]
+    return G.markdown_table(rows, cols)
+
+
+def figure(rows, path) -> str:
+    lab = lambda r: f"{r['speed'] * 1e3:.0f} mm/s, k {r['stiffness']:g}, seed {r['seed']}"  # noqa: E731
+    panels = [{"xlabel": "x along the plate [mm]", "ylabel": yl,
+               "series": [(lab(r), np.asarray(r["cells"]["x_center"]) * 1e3,
+                           np.asarray([np.nan if v is None else v for v in r["cells"][k]], float)) for r in rows]}
+              for k, yl in (("phi", "packing fraction (free volume) [-]"), ("Z", "coordination number [-]"))]
+    return G.line_figure(path, panels, title="seed 003 at seed scale: 4 mm x 0.3 mm plate, by cell")
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("dirs", nargs="+", help="output directories of --scale seed runs")
+    ap.add_argument("--json", required=True, help="summary JSON to write")
+    ap.add_argument("--png", required=True, help="figure to write")
+    a = ap.parse_args(argv)
+    rows = rows_of(a.dirs)
+    summary = {"example": "seed003_blade_adhesion", "mode": "seed", "runs": rows, "groups": groups_of(rows),
+               "seed_reported": {"0.05 m/s": "> 0.60", "0.25 m/s": "0.40-0.50"},
+               "units": {"speed": "m/s", "stiffness": "N/m", "gap": "m", "layer_height": "m", "dt_s": "s",
+                         "wall_time_s": "s", "sim_time_s": "s", "phi_*": "-", "coordination": "-"}}
+    G.write_json(a.json, summary)
+    figure(rows, a.png)
+    print(table(rows))
+    return summary
+
+
+if __name__ == "__main__":
+    main()
