@@ -122,3 +122,28 @@ def faceted_roller(Rc, L, n, m, phase=0.0):
     for i in range(n):
         F += [[k0, i, (i + 1) % n], [k0 + 1, m * n + (i + 1) % n, m * n + i]]
     return trimesh.Trimesh(V, np.array(F), process=False)
+
+
+#: the head of a small TOML study: 50 µm steel spheres (E = 0.1 GPa) filling a 0.4 × 0.4 mm box to
+#: 0.3 mm at a volume fraction of 0.25; a test appends its own [scene] keys and [run]/[output] tables
+BOX_STUDY_HEAD = """[study]
+seed = 2
+[materials.steel]
+density = 7800
+youngs_modulus = "0.1 GPa"
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+[psd]
+type = "Monodisperse"
+diameter = "50 um"
+[model]
+normal = "NormalHertz"
+damping = "DampingRestitution"
+[scene]
+builder = "box"
+size = ["0.4 mm", "0.4 mm", "0.8 mm"]
+fill_height = "0.3 mm"
+volume_fraction = 0.25
+material = "steel"
+"""

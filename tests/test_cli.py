@@ -16,29 +16,9 @@ import pytest
 
 from taichidem.app import cli
 from taichidem.io import open_run
+from helpers import BOX_STUDY_HEAD
 
-CONFIG = """
-[study]
-seed = 2
-[materials.steel]
-density = 7800
-youngs_modulus = "0.1 GPa"
-poisson_ratio = 0.3
-restitution = 0.5
-friction = 0.5
-[psd]
-type = "Monodisperse"
-diameter = "50 um"
-[model]
-normal = "NormalHertz"
-damping = "DampingRestitution"
-[scene]
-builder = "box"
-size = ["0.4 mm", "0.4 mm", "0.8 mm"]
-fill_height = "0.3 mm"
-volume_fraction = 0.25
-material = "steel"
-gravity = [0.0, 0.0, -5e4]
+CONFIG = BOX_STUDY_HEAD + """gravity = [0.0, 0.0, -5e4]
 [run]
 steps = 10000000
 [output.hdf5]

@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers import RADIUS as R, steel
+from helpers import BOX_STUDY_HEAD, RADIUS as R, steel
 
 import taichidem as td
 from taichidem.geometry import WallBox, WallPlane
@@ -190,28 +190,7 @@ def test_bad_guard_settings_name_the_key_and_the_value():
 
 
 # ------------------------------------------------------------------ the command line
-STUDY = """
-[study]
-seed = 2
-[materials.steel]
-density = 7800
-youngs_modulus = "0.1 GPa"
-poisson_ratio = 0.3
-restitution = 0.5
-friction = 0.5
-[psd]
-type = "Monodisperse"
-diameter = "50 um"
-[model]
-normal = "NormalHertz"
-damping = "DampingRestitution"
-[scene]
-builder = "box"
-size = ["0.4 mm", "0.4 mm", "0.8 mm"]
-fill_height = "0.3 mm"
-volume_fraction = 0.25
-material = "steel"
-[simulation]
+STUDY = BOX_STUDY_HEAD + """[simulation]
 dt = "DT"
 [run]
 steps = 3000
