@@ -40,6 +40,8 @@ import warnings
 import numpy as np
 import taichi as ti
 
+from .geometry.walls import WallCylinder
+
 __all__ = ["RunGuardError", "RunGuardWarning", "StartStateError", "DEFAULT_GUARDS", "parse_guards",
            "check_start", "relax_start"]
 
@@ -502,7 +504,7 @@ class RunGuards:
             if w.motion is None or not hasattr(w.motion, "pose"):
                 continue
             ext = float(np.linalg.norm(sc.hi - sc.lo))
-            if type(w.wall).__name__ == "WallCylinder":
+            if isinstance(w.wall, WallCylinder):
                 ext = w.wall.radius
             try:
                 for tt in np.linspace(0.0, 1.0, 11):

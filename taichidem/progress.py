@@ -47,7 +47,8 @@ def in_notebook() -> bool:
         shell = ip.get_ipython()
     except Exception:  # noqa: BLE001 -- any failure means: not a notebook
         return False
-    return shell is not None and type(shell).__name__ == "ZMQInteractiveShell"
+    # a Jupyter kernel's shell holds its kernel; a terminal IPython shell has none
+    return shell is not None and getattr(shell, "kernel", None) is not None
 
 
 @dataclass

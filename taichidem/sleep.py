@@ -61,6 +61,9 @@ import math
 
 import numpy as np
 
+from .geometry.mesh import WallMesh
+from .geometry.walls import WallBox, WallCylinder, WallPlane
+
 __all__ = ["Sleep", "wall_distance"]
 
 _SHIFT = np.int64(31)          # pair key = pid_row << 31 | pid_partner
@@ -82,11 +85,10 @@ def wall_distance(wall, R, t, x) -> np.ndarray:
     (0 inside a solid wall). Exact for ``WallPlane``, ``WallBox`` and ``WallCylinder``; the body-frame
     bounding box of the vertices for a ``WallMesh``."""
     xb = (np.asarray(x, float) - np.asarray(t, float)) @ np.asarray(R, float)      # R^T (x - t) per row
-    kind = type(wall).__name__
-    if kind == "WallPlane":
+    if isinstance(wall, WallPlane):
         return np.abs((xb - wall.origin) @ wall.normal)
-    if kind == "WallBox" or getattr(wall, "kind", "") == "mesh":
-        if kind == "WallBox":
+    if isinstance(wall, (WallBox, WallMesh)):
+        if isinstance(wall, WallBox):
             lo, hi, inside = np.asarray(wall.lo, float), np.asarray(wall.hi, float), wall.inside
         else:
             v = np.asarray(wall.vertices, float)
@@ -98,7 +100,7 @@ def wall_distance(wall, R, t, x) -> np.ndarray:
             out = np.maximum(np.maximum(lo - xb, xb - hi), 0.0)
             out = np.where(np.isfinite(out), out, 0.0)
         return np.sqrt((out ** 2).sum(axis=1))
-    if kind == "WallCylinder":
+    if isinstance(wall, WallCylinder):
         u = xb - wall.center
         s = u @ wall.axis
         rho = np.linalg.norm(u - s[:, None] * wall.axis, axis=1)
@@ -108,7 +110,7 @@ def wall_distance(wall, R, t, x) -> np.ndarray:
         dr = np.maximum(rho - wall.radius, 0.0)
         ds = np.maximum(np.abs(s) - h, 0.0) if math.isfinite(h) else 0.0 * s
         return np.sqrt(dr ** 2 + ds ** 2)
-    raise TypeError(f"Sleep: no distance for a wall of type {kind}")
+    raise TypeError(f"Sleep: no distance for a wall of type {type(wall).__name__}")
 
 
 class Sleep:
