@@ -21,7 +21,7 @@ if _ROOT not in sys.path:
 
 _MARK = re.compile(r"<!--\s*toml-(keys:\s*([\w.]+)|builders|terms)\s*-->")
 
-_SECTIONS = {"study": "_STUDY", "runtime": "_RUNTIME", "materials.NAME": "_MATERIAL", "simulation": "_SIM",
+_SECTIONS = {"study": "_STUDY", "runtime": "_RUNTIME", "materials.NAME": "_material_spec", "simulation": "_SIM",
              "run": "_RUN", "output.hdf5": "_HDF5", "output.checkpoint": "_CKPT", "output.view": "_VIEW", "metrics": "_METRICS"}
 
 
@@ -40,6 +40,8 @@ def _keys_table(section: str) -> str:
     if section not in _SECTIONS or not hasattr(cfg, _SECTIONS[section]):
         raise KeyError(f"toml_keys hook: no schema for section [{section}] in taichidem.app.config")
     spec = getattr(cfg, _SECTIONS[section])
+    if callable(spec):            # a schema built from declarations (materials: MATERIAL_PROPERTIES)
+        spec = spec()
     rows = ["| key | type | unit (bare number) | default | allowed |", "|---|---|---|---|---|"]
     for key, f in spec.items():
         unit = cfg._SI.get(f.dim, "") if f.dim != "dimensionless" else "-"
@@ -69,11 +71,11 @@ def _builders() -> str:
     out = []
     for name in cfg.BUILDERS:
         fn = cfg._builder(name)
-        units = cfg._doc_units(fn)
+        units = cfg.builder_units(name)          # the declared dimension of every argument
         out.append(f"**`builder = \"{name}\"`**: `{fn.__module__}.{fn.__name__}`\n")
         out.append("| argument | unit | default |\n|---|---|---|")
         for p in inspect.signature(fn).parameters.values():
-            dim = units.get(p.name) or cfg._name_dim(p.name)
+            dim = units.get(p.name)
             unit = cfg._SI.get(dim, "") if dim and dim != "dimensionless" else "-"
             d = "**required**" if p.default is inspect.Parameter.empty else _fmt(p.default)
             out.append(f"| `{p.name}` | {unit} | {d} |")
@@ -82,18 +84,15 @@ def _builders() -> str:
 
 
 def _terms() -> str:
-    from taichidem import models
-    from taichidem.models.base import SLOTS, Term
+    from taichidem.models.base import SLOTS, registered_terms
     rows = ["| slot | term | options (keyword = default) |", "|---|---|---|"]
     for slot in SLOTS:
-        for n in models.__all__:
-            c = getattr(models, n)
-            if isinstance(c, type) and issubclass(c, Term) and getattr(c, "slot", None) == slot:
-                ps = [p for p in inspect.signature(c.__init__).parameters.values() if p.name != "self"
-                      and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
-                opts = ", ".join(f"`{p.name}` = {'required' if p.default is inspect.Parameter.empty else _fmt(p.default)}"
-                                 for p in ps) or "none"
-                rows.append(f"| `{slot}` | `{n}` | {opts} |")
+        for n, c in registered_terms(slot).items():        # the registry: TOML name -> class
+            ps = [p for p in inspect.signature(c.__init__).parameters.values() if p.name != "self"
+                  and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+            opts = ", ".join(f"`{p.name}` = {'required' if p.default is inspect.Parameter.empty else _fmt(p.default)}"
+                             for p in ps) or "none"
+            rows.append(f"| `{slot}` | `{n}` | {opts} |")
     return "\n".join(rows)
 
 
