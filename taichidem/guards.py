@@ -40,7 +40,7 @@ import warnings
 import numpy as np
 import taichi as ti
 
-from .geometry.walls import WallCylinder
+from .geometry.walls import WallBox, WallCylinder, WallPlane
 
 __all__ = ["RunGuardError", "RunGuardWarning", "StartStateError", "DEFAULT_GUARDS", "parse_guards",
            "check_start", "relax_start"]
@@ -211,10 +211,9 @@ def wall_gaps(wall, xb):
     """Signed gap [m] of points ``xb`` (body frame, (N,3)) from an analytic wall, per point: the
     distance from the powder side of the nearest active feature (negative: behind the plane, inside a
     solid, outside a confining box or tube). ``None`` for walls without an analytic form (meshes)."""
-    kind = type(wall).__name__
-    if kind == "WallPlane":
+    if isinstance(wall, WallPlane):
         return (xb - wall.origin) @ wall.normal
-    if kind == "WallBox":
+    if isinstance(wall, WallBox):
         lo, hi = wall.lo, wall.hi
         if wall.inside:
             g = np.full(len(xb), np.inf)
@@ -229,7 +228,7 @@ def wall_gaps(wall, xb):
         inside = np.all((xb > lo) & (xb < hi), axis=1)
         depth = np.min(np.minimum(xb - lo, hi - xb), axis=1)
         return np.where(inside, -depth, out)
-    if kind == "WallCylinder":
+    if isinstance(wall, WallCylinder):
         u = xb - wall.center
         s = u @ wall.axis
         rho = np.linalg.norm(u - s[:, None] * wall.axis, axis=1)
@@ -242,6 +241,17 @@ def wall_gaps(wall, xb):
         outside = np.sqrt(np.maximum(radial, 0) ** 2 + np.maximum(axial, 0) ** 2)
         return np.where(inside, np.maximum(radial, axial), outside)
     return None
+
+
+def _start_contacts(P, scene) -> bool:
+    """True if the start state holds elastic energy the energy budget cannot see: any overlap of two
+    particles or of a particle and an analytic wall, or any mesh wall."""
+    if any(wall_gaps(e.wall, np.zeros((1, 3))) is None for e in scene.walls):
+        return True
+    if len(P["radius"]) == 0:
+        return False
+    found = check_start(P, scene, {"start_overlap": 0.0}, where="energy budget")
+    return any(f[0] in ("overlap", "wall") for f in found)
 
 
 def _ids_text(ids, count):
@@ -519,6 +529,10 @@ class RunGuards:
         self.closed = (not any(w.motion is not None for w in sc.walls) and not sim.body_forces
                        and float(sim.reach) == 0.0
                        and not any(sc.periodic[ax] and self.g[ax] != 0 for ax in range(3)))
+        # the budget holds kinetic and gravitational energy only: a start state with contacts (elastic
+        # energy stored in overlaps, released in the first steps) or with mesh walls (whose overlaps are
+        # not measured here) is not checked
+        self.closed = self.closed and not _start_contacts(P, sc)
         self._energy_start(P)
         self.floor = None
         nr = sim._np_real()
@@ -662,14 +676,13 @@ class RunGuards:
             if g1 is None:
                 continue
             g0 = wall_gaps(entry.wall, (x0 - t) @ R)
-            kind = type(entry.wall).__name__
-            if kind == "WallBox" and not entry.wall.inside:
+            if isinstance(entry.wall, WallBox) and not entry.wall.inside:
                 # a solid block: the path entered it (a sample of the segment lies inside)
                 hit = g1 < 0
                 for f in np.linspace(0.0, 1.0, 17)[1:-1]:
                     hit |= wall_gaps(entry.wall, ((x0 + f * (xs - x0)) - t) @ R) < 0
                 c = hit & (g0 > 0)
-            elif kind == "WallCylinder" and not entry.wall.inside:
+            elif isinstance(entry.wall, WallCylinder) and not entry.wall.inside:
                 c = g1 < 0
             else:
                 # a plane, a confining box or tube: the centre went from the powder side to beyond the

@@ -387,7 +387,9 @@ def test_liggghts_conventions_half_list_matches_the_full_list(f64):
         model = M.ContactModel(normal=M.NormalHertz(), damping=M.DampingRestitution(),
                                tangential=M.TangentialMindlin(sliding="liggghts"),
                                rolling=M.RollingConstantTorque(convention="liggghts"))
-        sim = td.Simulation(sc, model, dt=2e-8, half_list=half)
+        # the packing's radii are grown (overlaps above the start check's 5 % of R; the spheres are shot
+        # apart): the guards are off, this compares two list layouts on the same violent start
+        sim = td.Simulation(sc, model, dt=2e-8, half_list=half, guards="off")
         assert sim.engine.half is half
         sim.run(steps=300)
         snaps[half] = sim.snapshot()

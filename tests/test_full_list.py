@@ -36,8 +36,8 @@ def _sim(x, r, v=None, w=None, model=None, walls=False, **kw):
         sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
     kw.setdefault("half_list", False)       # the two-sided full list
     # the packings overlap on purpose (radii grown by 8 %, up to 0.24 of the smaller radius): the start
-    # check, which refuses overlaps above 0.05 R, is off here
-    kw.setdefault("guards", {"start": "off"})
+    # check (which refuses overlaps above 0.05 R) and the running guards are off here
+    kw.setdefault("guards", "off")
     return td.Simulation(sc, model or td.models.hertz_mindlin(), dt=2e-8, **kw)
 
 

@@ -60,7 +60,9 @@ def _shrink_store(sim):
 def _run(tmp_path, fused, fixed):
     sc, r = _scene(tmp_path, fixed)
     model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
-    sim = td.Simulation(sc, model, dt=2e-8, skin=0.3 * r.min(), serial_below=0,
+    # the packing overlaps on purpose (guards off: the spheres are shot apart): the lists are full from
+    # the first step
+    sim = td.Simulation(sc, model, dt=2e-8, skin=0.3 * r.min(), serial_below=0, guards="off",
                         engine_options=EngineOptions(threaded_rebuild=fused))
     assert sim.engine.threaded_blocks and sim.engine.threaded_rebuild is fused
     cap0 = _shrink_store(sim)

@@ -35,6 +35,9 @@ def _falling(half, seed=5, **kw):
     sc.add_particles(positions=x, radii=r, material=mat, velocities=v, angular_velocities=w)
     sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat)
     sc.add_wall(td.geometry.WallPlane(origin=[0, 0, L[2]], normal=[0, 0, -1]), material=mat)
+    # radii grown by 2 %: overlaps up to ~6 % of the smaller radius, above the start check's 5 %, and
+    # random speeds of 0.5 m/s and spins of 2e4 rad/s: a violent start on purpose, so the guards are off
+    kw.setdefault("guards", "off")
     return td.Simulation(sc, _epsd(), dt=2e-8, half_list=half, **kw), r
 
 

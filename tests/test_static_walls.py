@@ -48,7 +48,9 @@ def _scene(moving: bool):
 def test_walls_at_rest_match_the_general_path_to_the_bit(f64):
     out = {}
     for moving in (False, True):
-        sim = td.Simulation(_scene(moving), td.models.hertz_mindlin())
+        # spheres are placed without regard to the post and the ramp (some start inside them): the
+        # comparison is of two code paths on the same violent start, so the guards are off
+        sim = td.Simulation(_scene(moving), td.models.hertz_mindlin(), guards="off")
         assert sim.engine.wstatic == ((not moving),) * 3
         hits = 0
         for _ in range(250):
