@@ -20,7 +20,8 @@ Running guards (checked every ``Engine.pose_block`` steps, before every operatio
                confining box, a solid box) instead of an open face of the domain. Removals through open
                faces are allowed and counted (``Simulation.guard_report()``).
 ``energy``     in a closed scene (no moving wall, no insertion, no body force, no cohesion, no gravity
-               along a periodic axis, nothing removed) the kinetic plus gravitational energy grew by
+               along a periodic axis, nothing removed, and no contact or mesh wall at the start, whose
+               elastic energy the budget does not hold) the kinetic plus gravitational energy grew by
                more than ``energy_tolerance`` (0.1) of the reference energy (the initial kinetic energy
                plus the potential energy above the lowest corner of the domain) since the start.
 
