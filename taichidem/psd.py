@@ -530,8 +530,25 @@ class Normal(_TruncNormalMixin):
 # ----------------------------------------------------------------------------------------------
 # Log-normal
 # ----------------------------------------------------------------------------------------------
+class _BothBases(ParticleSizeDistribution):
+    """A distribution whose CDF and quantile function are known in both bases (``_cdf_b(d, basis)``,
+    ``_ppf_b(q, basis)``): the stated basis and the other one read from them."""
+
+    def _stated_cdf(self, d):
+        return self._cdf_b(d, self.basis)
+
+    def _stated_ppf(self, q):
+        return self._ppf_b(q, self.basis)
+
+    def _other_cdf(self, d):
+        return self._cdf_b(d, "mass" if self.basis == "number" else "number")
+
+    def _other_ppf(self, q):
+        return self._ppf_b(q, "mass" if self.basis == "number" else "number")
+
+
 @dataclass(frozen=True)
-class LogNormal(ParticleSizeDistribution):
+class LogNormal(_BothBases):
     """Log-normal distribution of diameter: ln(d / 1 m) ~ N(ln median, ln(sigma_g)²).
 
     ``median`` [m] is the median of the stated basis (e.g. the mass median d50,3 for
@@ -590,18 +607,6 @@ class LogNormal(ParticleSizeDistribution):
 
     def _ppf_b(self, q, basis):
         return np.exp(self._mu(basis) + self.sigma * np.asarray(standard_normal_ppf(q), float))
-
-    def _stated_cdf(self, d):
-        return self._cdf_b(d, self.basis)
-
-    def _stated_ppf(self, q):
-        return self._ppf_b(q, self.basis)
-
-    def _other_cdf(self, d):
-        return self._cdf_b(d, "mass" if self.basis == "number" else "number")
-
-    def _other_ppf(self, q):
-        return self._ppf_b(q, "mass" if self.basis == "number" else "number")
 
     def _number_moment(self, k):
         return math.exp(k * self._mu("number") + 0.5 * (k * self.sigma) ** 2)
@@ -849,7 +854,7 @@ class Tabulated(ParticleSizeDistribution):
 # Discrete
 # ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Discrete(ParticleSizeDistribution):
+class Discrete(_BothBases):
     """A powder of a few sizes: ``diameters`` [m] (distinct, > 0, any order) with ``fractions``
     (dimensionless, > 0, summing to 1) on ``basis``, which must be given: ``"mass"`` when the
     fractions are mass (= solid volume) fractions, as LIGGGHTS's ``particledistribution/discrete``
@@ -936,18 +941,6 @@ class Discrete(ParticleSizeDistribution):
         c[-1] = 1.0
         i = np.clip(np.searchsorted(c, np.asarray(q, float), side="left"), 0, len(x) - 1)
         return x[i]
-
-    def _stated_cdf(self, d):
-        return self._cdf_b(d, self.basis)
-
-    def _stated_ppf(self, q):
-        return self._ppf_b(q, self.basis)
-
-    def _other_cdf(self, d):
-        return self._cdf_b(d, "mass" if self.basis == "number" else "number")
-
-    def _other_ppf(self, q):
-        return self._ppf_b(q, "mass" if self.basis == "number" else "number")
 
     def _number_moment(self, k):
         x, P, _ = self._probs
