@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import os
 import re
+import glob
 import subprocess
+import threading
 import time
 
 import pytest
@@ -28,6 +30,21 @@ def cluster(tmp_path_factory):
     cl.start()
     yield cl
     cl.stop()
+
+
+def _diagnose(cluster, jid, case_dir, log) -> str:
+    """What a failed requeue left behind: the case log, the job's submitit log and the controller's lines
+    about the job."""
+    out = ["--- case log.txt (end)", log[-2500:]]
+    base = jid.split("_")[0]
+    for f in sorted(glob.glob(os.path.join(case_dir, "..", ".submitit", f"{base}*", "*_log.*"))):
+        out += [f"--- {f} (end)", open(f, errors="replace").read()[-2500:]]
+    try:
+        lines = open(os.path.join(cluster.root, "slurmctld.log"), errors="replace").read().splitlines()
+        out += ["--- slurmctld.log lines of the job"] + [x for x in lines if f"JobId={base}" in x][-30:]
+    except OSError:
+        pass
+    return "\n".join(out)
 
 
 def _wait_for(pred, timeout, what):
@@ -122,17 +139,25 @@ def test_six_case_sweep_on_slurm_skips_finished_and_resumes_a_cancelled_case(clu
     jid = jobs5[0][1].job_id
     jobs5[0][1]._interrupt(timeout=True)
 
+    # Slurm makes a requeued job eligible again only after a delay (about two minutes, and it may set the
+    # begin time again once the old run's step has finished): while the job is queued, release it whenever
+    # it waits for its begin time (what an administrator would do with the same command)
+    stop = threading.Event()
+
     def release():
-        # Slurm makes a requeued job eligible again only after a fixed delay (about two minutes): release
-        # it at once (what an administrator would do with the same command)
-        r = subprocess.run(["squeue", "-h", "-j", jid, "-o", "%r"], capture_output=True, text=True)
-        if "BeginTime" in r.stdout:
-            subprocess.run(["scontrol", "update", f"JobId={jid}", "StartTime=now"], check=True, capture_output=True)
-            return True
-        return os.path.exists(os.path.join(c5.dir, "summary.json"))
-    _wait_for(release, 120, "the requeued job to wait for its begin time")
-    rep5 = wait_slurm(jobs5, timeout=400, echo=msgs.append)
+        while not stop.is_set():
+            r = subprocess.run(["squeue", "-h", "-j", jid, "-o", "%r"], capture_output=True, text=True)
+            if "BeginTime" in r.stdout:
+                subprocess.run(["scontrol", "update", f"JobId={jid}", "StartTime=now"], capture_output=True)
+            stop.wait(0.5)
+    th = threading.Thread(target=release, daemon=True)
+    th.start()
+    try:
+        rep5 = wait_slurm(jobs5, timeout=400, echo=msgs.append)
+    finally:
+        stop.set()
+        th.join()
     log = open(os.path.join(c5.dir, "log.txt")).read()
-    assert rep5.done == [c5.id], log[-3000:]
+    assert rep5.done == [c5.id], _diagnose(cluster, jid, c5.dir, log)
     assert "SIGTERM received" in log and re.search(r"resumed from \S+ at step [1-9]\d*", log), log[-3000:]
     assert json.load(open(os.path.join(c5.dir, "summary.json")))["metrics"]["step"] == 15000

@@ -265,7 +265,12 @@ def wait_slurm(submitted, *, poll: float = 2.0, timeout: float | None = None, ec
     while True:
         alive = squeue_ids(ids)
         if not alive:
-            break
+            # confirmed by a second look: a task being requeued (time limit, pre-emption) can be missing
+            # from the queue for a moment between its old run and the new one
+            time.sleep(poll)
+            alive = squeue_ids(ids)
+            if not alive:
+                break
         if timeout is not None and time.time() - t0 > timeout:
             raise TimeoutError(f"{len(alive)} Slurm job(s) still queued after {timeout:.0f} s: {sorted(alive)}")
         time.sleep(poll)
