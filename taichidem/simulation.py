@@ -599,9 +599,14 @@ class Simulation:
                 fin(self)
 
     def restore(self, path) -> "Simulation":
-        """Continue from a checkpoint file written by ``io.save_checkpoint`` / ``io.Checkpointer``."""
-        from .io.checkpoint import restore
-        return restore(self, path)
+        """Load the checkpoint file at ``path`` (written by ``io.save_checkpoint`` / ``io.Checkpointer``,
+        ``.h5`` or ``.npz``) into this simulation, built from the same scene layout and model, and return
+        it: the run continues bit-for-bit. The one public way to restore a checkpoint
+        (``io.read_checkpoint(path)`` gives the state dict and the file's meta without loading)."""
+        from .io.checkpoint import read_checkpoint
+        st, _ = read_checkpoint(path)
+        self.load_state_dict(st)
+        return self
 
     def _check_alive(self):
         if runtime.generation() != self._generation:

@@ -8,8 +8,8 @@ import pytest
 import taichidem as td
 from taichidem.app.config import box_scene
 from taichidem.geometry import WallPlane  # noqa: F401  (box_scene uses it)
-from taichidem.io import (Checkpointer, WriterHDF5, load_checkpoint, open_run, read_checkpoint, restore,
-                          save_checkpoint)
+from taichidem import io as tdio
+from taichidem.io import Checkpointer, WriterHDF5, open_run, read_checkpoint, save_checkpoint
 from taichidem.psd import Normal
 from taichidem.triggers import Every
 
@@ -62,7 +62,7 @@ def test_bitwise_restart_and_real_writer(tmp_path, f64):
     w.finalize(a)
 
     b = td.Simulation(_scene(), model)
-    restore(b, ck_h5)
+    assert b.restore(ck_h5) is b
     assert b.step == N
     b.run(N)
     out = b.snapshot(contacts=True)
@@ -82,6 +82,27 @@ def test_bitwise_restart_and_real_writer(tmp_path, f64):
         assert r.observables["walls/floor/force"][-1][2] != 0.0
         assert np.isclose(r.observables["kinetic_energy"][0], 0.0)
         assert r.parameters["dt"] == a.dt
+
+
+def test_restore_aliases_warn_and_still_work(tmp_path):
+    # Simulation.restore is the one way; io.restore and io.load_checkpoint are deprecated aliases that warn,
+    # name the replacement and load the same state
+    sim = td.Simulation(_scene(), td.models.hertz_mindlin())
+    sim.run(20)
+    path = save_checkpoint(sim, tmp_path / "ck.npz")
+    saved = sim.state_dict()
+    sim.run(20)
+    assert sim.restore(path) is sim and sim.step == 20
+    _same_tree(sim.state_dict(), saved)
+    sim.run(20)
+    with pytest.warns(DeprecationWarning, match=r"taichidem\.io\.restore\(sim, path\) is deprecated; use sim\.restore"):
+        assert tdio.restore(sim, path) is sim
+    _same_tree(sim.state_dict(), saved)
+    sim.run(20)
+    with pytest.warns(DeprecationWarning, match=r"load_checkpoint\(sim, path\) is deprecated; use sim\.restore"):
+        meta = tdio.load_checkpoint(sim, path)
+    assert meta["step"] == 20 and sim.step == 20
+    _same_tree(sim.state_dict(), saved)
 
 
 class _Counter:
@@ -111,7 +132,7 @@ def test_checkpointer_keeps_last_k(tmp_path, ext):
     st, meta = read_checkpoint(ck.latest)
     _same_tree(sim.state_dict(), st)
     fresh = _Counter()
-    load_checkpoint(fresh, ck.latest)
+    fresh.load_state_dict(read_checkpoint(ck.latest)[0])
     assert fresh.step == 30 and meta["step"] == 30
     d = Checkpointer(tmp_path / "dir", every=5)
     d(sim)

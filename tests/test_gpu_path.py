@@ -267,13 +267,13 @@ def test_settling_bed_comes_to_rest_like_the_cpu(bed):
 
 
 def test_checkpoint_round_trip_continues_identically(bed, tmp_path):
-    from taichidem.io import restore, save_checkpoint
+    from taichidem.io import save_checkpoint
     sim = bed[0]
     path = save_checkpoint(sim, tmp_path / "ck.npz")
     step0 = sim.step
     sim.run(steps=40)
     a = sim.snapshot(contacts=True)
-    restore(sim, path)
+    sim.restore(path)
     assert sim.step == step0
     sim.run(steps=40)
     b = sim.snapshot(contacts=True)

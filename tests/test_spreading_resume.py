@@ -9,7 +9,7 @@ import pytest
 
 from taichidem.app import cli
 from taichidem.app.config import load_config
-from taichidem.io import Checkpointer, load_checkpoint, read_checkpoint
+from taichidem.io import Checkpointer, read_checkpoint
 
 BLADE = """
 [materials.powder]
@@ -89,7 +89,8 @@ def test_study_resumed_mid_stroke_is_bit_identical(reference):
     path = _last(reference, "spread")
     spread, sim, settle = _study(reference["cfg"])
     sim.add_operation(Checkpointer(str(reference["dir"] / "ck2" / "c_{step:09d}.h5"), every=EVERY))
-    meta = load_checkpoint(sim, path)
+    sim.restore(path)
+    _, meta = read_checkpoint(path)
     assert spread._pos["phase"] == "spread" and spread._pos["started"] and sim.step == meta["step"] > 0
     assert spread._gate_open and len(spread.motion.strokes) == 1      # the stroke was scheduled once
     res = spread.run(settle_time=settle)

@@ -106,7 +106,7 @@ def _close_outputs(study, *, last_frame: bool, sim):
 
 def _cmd_run(args) -> int:
     from ..guards import RunGuardError
-    from ..io import OutputError, load_checkpoint, save_checkpoint
+    from ..io import OutputError, save_checkpoint
     from .config import ConfigError, load_config, parse_override
     try:
         overrides = dict(parse_override(s) for s in args.set)
@@ -120,8 +120,8 @@ def _cmd_run(args) -> int:
         return _disk_error(e)
     try:
         if args.resume:
-            meta = load_checkpoint(sim, args.resume)
-            print(f"resumed from {args.resume} at step {meta['step']}", flush=True)
+            sim.restore(args.resume)
+            print(f"resumed from {args.resume} at step {sim.step}", flush=True)
     except (ValueError, KeyError, OSError) as e:
         # a checkpoint of another study (dt, capacity, layout), not a checkpoint, or no file at all
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e

@@ -8,12 +8,16 @@ with ``__none__``; Python scalars become attributes (``__value__``) of a group, 
 In ``.npz`` files the same tree is flattened to ``a/b/0/c`` keys, with the structure stored as JSON
 under ``__tree__``. Files are written to a temporary name and renamed, so a kill never leaves a half
 written checkpoint under the final name.
+
+Restore a run with :meth:`Simulation.restore(path) <taichidem.Simulation.restore>`; ``load_checkpoint``
+and ``restore`` here are deprecated aliases of it (they warn).
 """
 from __future__ import annotations
 
 import glob
 import json
 import os
+import warnings
 
 import h5py
 import numpy as np
@@ -167,16 +171,24 @@ def read_checkpoint(path) -> tuple[dict, dict]:
 
 
 def load_checkpoint(sim, path) -> dict:
-    """Load a checkpoint into ``sim`` (built from the same scene and model). Returns its meta dict."""
+    """Deprecated: use :meth:`Simulation.restore(path) <taichidem.Simulation.restore>` (warns).
+
+    Loads the checkpoint at ``path`` into ``sim`` and returns its meta dict (step, time, dt, capacity,
+    versions), which :func:`read_checkpoint` also gives."""
+    warnings.warn("taichidem.io.load_checkpoint(sim, path) is deprecated; use sim.restore(path) "
+                  "(Simulation.restore; read_checkpoint(path) gives the meta dict)",
+                  DeprecationWarning, stacklevel=2)
     st, meta = read_checkpoint(path)
     sim.load_state_dict(st)
     return meta
 
 
-def restore(sim, path) -> "object":
-    """Restore ``sim`` from a checkpoint file and return ``sim`` (a ``Simulation.restore`` equivalent)."""
-    load_checkpoint(sim, path)
-    return sim
+def restore(sim, path):
+    """Deprecated: use :meth:`Simulation.restore(path) <taichidem.Simulation.restore>` (warns); returns
+    ``sim``."""
+    warnings.warn("taichidem.io.restore(sim, path) is deprecated; use sim.restore(path) (Simulation.restore)",
+                  DeprecationWarning, stacklevel=2)
+    return sim.restore(path)
 
 
 class Checkpointer:
