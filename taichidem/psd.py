@@ -37,6 +37,8 @@ from functools import cached_property
 
 import numpy as np
 
+from . import checks
+
 __all__ = [
     "ParticleSizeDistribution",
     "Monodisperse",
@@ -144,36 +146,12 @@ def standard_normal_ppf(q):
     return float(out) if out.ndim == 0 else out
 
 
-def _fmt(value) -> str:
-    return f"{value!r}"
-
-
-def _err(owner: str, name: str, value, unit: str, requirement: str) -> ValueError:
-    u = f" {unit}" if unit else ""
-    return ValueError(f"{owner}: {name} = {_fmt(value)}{u} is invalid: {requirement}")
-
-
-def _finite(owner: str, name: str, value, unit: str) -> float:
+def _numbers(owner: str, field: str, value, unit: str) -> np.ndarray:
+    """``value`` flattened to a float64 array (a table column); not finite values are left to the caller."""
     try:
-        v = float(value)
+        return np.asarray(value, dtype=float).ravel()
     except (TypeError, ValueError):
-        raise _err(owner, name, value, unit, "must be a real number") from None
-    if not math.isfinite(v):
-        raise _err(owner, name, value, unit, "must be finite")
-    return v
-
-
-def _positive(owner: str, name: str, value, unit: str = "m") -> float:
-    v = _finite(owner, name, value, unit)
-    if v <= 0.0:
-        raise _err(owner, name, value, unit, "must be > 0")
-    return v
-
-
-def _check_basis(owner: str, basis, name: str = "basis") -> str:
-    if basis not in _BASES:
-        raise _err(owner, name, basis, "", 'must be "number" or "mass"')
-    return basis
+        checks.fail(owner, field, value, unit, "must be a sequence of numbers")
 
 
 def _ret(arr: np.ndarray, like):
@@ -276,7 +254,7 @@ class ParticleSizeDistribution:
     # -- public API ---------------------------------------------------------------------------
     def cdf(self, d, *, basis: str = "number"):
         """Cumulative fraction (by number or by mass, dimensionless) of diameters ≤ ``d`` [m]."""
-        b = _check_basis(type(self).__name__ + ".cdf", basis)
+        b = checks.choice(type(self).__name__ + ".cdf", "basis", basis, _BASES)
         da = np.asarray(d, dtype=float)
         out = self._stated_cdf(da) if b == self.basis else self._other_cdf(da)
         return _ret(np.asarray(out, float), d)
@@ -285,11 +263,11 @@ class ParticleSizeDistribution:
         """Inverse CDF: diameter [m] below which a fraction ``q`` (in [0, 1], by number or by
         mass) of the powder lies. Exact inverse of :meth:`cdf` on the same basis."""
         owner = type(self).__name__ + ".ppf"
-        b = _check_basis(owner, basis)
+        b = checks.choice(owner, "basis", basis, _BASES)
         qa = np.asarray(q, dtype=float)
         if np.any(~((qa >= 0.0) & (qa <= 1.0))):
             bad = qa[~((qa >= 0.0) & (qa <= 1.0))].ravel()[0]
-            raise _err(owner, "q", float(bad), "(probability)", "must lie in [0, 1]")
+            checks.fail(owner, "q", float(bad), "-", "must lie in [0, 1]")
         out = self._stated_ppf(qa) if b == self.basis else self._other_ppf(qa)
         return _ret(np.asarray(out, float), q)
 
@@ -297,7 +275,7 @@ class ParticleSizeDistribution:
         """Diameter [m] at percentile ``p`` (in percent, 0–100) by number or by mass."""
         pa = np.asarray(p, dtype=float)
         if np.any(~((pa >= 0.0) & (pa <= 100.0))):
-            raise _err(type(self).__name__ + ".percentile", "p", p, "%", "must lie in [0, 100]")
+            checks.fail(type(self).__name__ + ".percentile", "p", p, "%", "must lie in [0, 100]")
         return self.ppf(pa / 100.0 if pa.ndim else float(pa) / 100.0, basis=basis)
 
     def percentiles(self, *, basis: str = "number") -> tuple[float, float, float]:
@@ -315,7 +293,7 @@ class ParticleSizeDistribution:
 
     def moment(self, k: float, *, basis: str = "number") -> float:
         """Raw moment E[d**k] [m**k] of the diameter, by number (default) or by mass."""
-        b = _check_basis(type(self).__name__ + ".moment", basis)
+        b = checks.choice(type(self).__name__ + ".moment", "basis", basis, _BASES)
         k = float(k)
         if b == "number":
             return self._number_moment(k)
@@ -348,8 +326,7 @@ class ParticleSizeDistribution:
         gives the same diameters and no diameter is ever 0 or infinite.
         """
         owner = type(self).__name__ + ".sample"
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-            raise _err(owner, "n", n, "(particles)", "must be an integer >= 0")
+        n = checks.integer(owner, "n", n, lo=0)
         gen = as_generator(rng)
         u = (gen.integers(0, 1 << 53, size=int(n), dtype=np.int64) + 0.5) / float(1 << 53)
         return np.asarray(self.ppf(u, basis="number"), dtype=float).reshape(int(n))
@@ -367,8 +344,9 @@ class Monodisperse(ParticleSizeDistribution):
     basis: str = "number"
 
     def __post_init__(self):
-        object.__setattr__(self, "diameter", _positive("Monodisperse", "diameter", self.diameter))
-        _check_basis("Monodisperse", self.basis)
+        object.__setattr__(self, "diameter", checks.number("Monodisperse", "diameter", self.diameter, "m",
+                                                           lo=0.0, lo_open=True))
+        checks.choice("Monodisperse", "basis", self.basis, _BASES)
 
     def support(self):
         """(diameter, diameter) [m]."""
@@ -444,22 +422,22 @@ class _TruncNormalMixin(ParticleSizeDistribution):
 
 
 def _check_normal(owner, mean, std, lo, hi):
-    mean = _positive(owner, "mean", mean)
-    std = _finite(owner, "std", std, "m")
+    mean = checks.number(owner, "mean", mean, "m", lo=0.0, lo_open=True)
+    std = checks.number(owner, "std", std, "m")
     if std <= 0.0:
-        raise _err(owner, "std", std, "m", "must be > 0 (use Monodisperse for a single size)")
-    lo = _positive(owner, "lo", lo)
+        checks.fail(owner, "std", std, "m", "must be > 0 (use Monodisperse for a single size)")
+    lo = checks.number(owner, "lo", lo, "m", lo=0.0, lo_open=True)
     if not (isinstance(hi, (int, float, np.floating)) and hi == math.inf):
-        hi = _finite(owner, "hi", hi, "m")
+        hi = checks.number(owner, "hi", hi, "m")
     if hi <= lo:
-        raise _err(owner, "hi", hi, "m", f"must be > lo = {lo!r} m")
+        checks.fail(owner, "hi", hi, "m", f"must be > lo = {lo!r} m")
     a, b = (lo - mean) / std, (hi - mean) / std
     if a > 0:
         z = 0.5 * math.erfc(a / _SQRT2) - 0.5 * math.erfc(b / _SQRT2)
     else:
         z = 0.5 * math.erfc(-b / _SQRT2) - 0.5 * math.erfc(-a / _SQRT2)
     if not z > 1e-300:
-        raise _err(owner, "lo, hi", (lo, hi), "m",
+        checks.fail(owner, "lo, hi", (lo, hi), "m",
                    f"the interval holds no probability of N(mean={mean!r} m, std={std!r} m)")
     return mean, std, lo, float(hi)
 
@@ -486,7 +464,7 @@ class TruncatedNormal(_TruncNormalMixin):
         m, s, lo, hi = _check_normal("TruncatedNormal", self.mean, self.std, self.lo, self.hi)
         for k, v in (("mean", m), ("std", s), ("lo", lo), ("hi", hi)):
             object.__setattr__(self, k, v)
-        _check_basis("TruncatedNormal", self.basis)
+        checks.choice("TruncatedNormal", "basis", self.basis, _BASES)
 
     def _bounds(self):
         return (self.lo, self.hi)
@@ -511,12 +489,12 @@ class Normal(_TruncNormalMixin):
     basis: str = "number"
 
     def __post_init__(self):
-        mean = _positive("Normal", "mean", self.mean)
+        mean = checks.number("Normal", "mean", self.mean, "m", lo=0.0, lo_open=True)
         lo = mean / 10.0 if self.lo is None else self.lo
         m, s, lo, _hi = _check_normal("Normal", mean, self.std, lo, math.inf)
         for k, v in (("mean", m), ("std", s), ("lo", lo)):
             object.__setattr__(self, k, v)
-        _check_basis("Normal", self.basis)
+        checks.choice("Normal", "basis", self.basis, _BASES)
 
     @property
     def hi(self) -> float:
@@ -565,22 +543,23 @@ class LogNormal(_BothBases):
     basis: str = "number"
 
     def __post_init__(self):
-        object.__setattr__(self, "median", _positive("LogNormal", "median", self.median))
-        g = _finite("LogNormal", "sigma_g", self.sigma_g, "(dimensionless)")
+        object.__setattr__(self, "median", checks.number("LogNormal", "median", self.median, "m",
+                                                         lo=0.0, lo_open=True))
+        g = checks.number("LogNormal", "sigma_g", self.sigma_g, "-")
         if g <= 1.0:
-            raise _err("LogNormal", "sigma_g", self.sigma_g, "(dimensionless)",
+            checks.fail("LogNormal", "sigma_g", self.sigma_g, "-",
                        "must be > 1 (geometric standard deviation; use Monodisperse for 1)")
         object.__setattr__(self, "sigma_g", g)
-        _check_basis("LogNormal", self.basis)
+        checks.choice("LogNormal", "basis", self.basis, _BASES)
 
     @classmethod
     def from_log_params(cls, mu: float, sigma: float, *, basis: str = "number") -> "LogNormal":
         """Build from mu = mean of ln(d / 1 m) (dimensionless, e.g. ln(45e-6) = -10.01) and
         sigma = standard deviation of ln d (dimensionless, > 0)."""
-        mu = _finite("LogNormal.from_log_params", "mu", mu, "(ln of diameter in m)")
-        s = _finite("LogNormal.from_log_params", "sigma", sigma, "(dimensionless)")
+        mu = checks.number("LogNormal.from_log_params", "mu", mu, "-")
+        s = checks.number("LogNormal.from_log_params", "sigma", sigma, "-")
         if s <= 0.0:
-            raise _err("LogNormal.from_log_params", "sigma", sigma, "(dimensionless)", "must be > 0")
+            checks.fail("LogNormal.from_log_params", "sigma", sigma, "-", "must be > 0")
         return cls(math.exp(mu), math.exp(s), basis=basis)
 
     @property
@@ -645,28 +624,28 @@ class FromPercentiles(ParticleSizeDistribution):
 
     def __post_init__(self):
         o = "FromPercentiles"
-        d10 = _positive(o, "d10", self.d10)
-        d50 = _positive(o, "d50", self.d50)
-        d90 = _positive(o, "d90", self.d90)
+        d10 = checks.number(o, "d10", self.d10, "m", lo=0.0, lo_open=True)
+        d50 = checks.number(o, "d50", self.d50, "m", lo=0.0, lo_open=True)
+        d90 = checks.number(o, "d90", self.d90, "m", lo=0.0, lo_open=True)
         if not d50 > d10:
-            raise _err(o, "d50", d50, "m", f"must be > d10 = {d10!r} m")
+            checks.fail(o, "d50", d50, "m", f"must be > d10 = {d10!r} m")
         if not d90 > d50:
-            raise _err(o, "d90", d90, "m", f"must be > d50 = {d50!r} m")
-        _check_basis(o, self.basis)
+            checks.fail(o, "d90", d90, "m", f"must be > d50 = {d50!r} m")
+        checks.choice(o, "basis", self.basis, _BASES)
         if self.method not in ("split_lognormal", "lognormal"):
-            raise _err(o, "method", self.method, "", 'must be "split_lognormal" or "lognormal"')
+            checks.fail(o, "method", self.method, None, 'must be "split_lognormal" or "lognormal"')
         if self.lo is not None:
-            lo = _positive(o, "lo", self.lo)
+            lo = checks.number(o, "lo", self.lo, "m", lo=0.0, lo_open=True)
             if not lo < d10:
-                raise _err(o, "lo", lo, "m", f"must be < d10 = {d10!r} m")
+                checks.fail(o, "lo", lo, "m", f"must be < d10 = {d10!r} m")
             object.__setattr__(self, "lo", lo)
         if self.hi is not None:
-            hi = _positive(o, "hi", self.hi)
+            hi = checks.number(o, "hi", self.hi, "m", lo=0.0, lo_open=True)
             if not hi > d90:
-                raise _err(o, "hi", hi, "m", f"must be > d90 = {d90!r} m")
+                checks.fail(o, "hi", hi, "m", f"must be > d90 = {d90!r} m")
             object.__setattr__(self, "hi", hi)
         if self.method == "lognormal" and (self.lo is not None or self.hi is not None):
-            raise _err(o, "lo/hi", (self.lo, self.hi), "m",
+            checks.fail(o, "lo/hi", (self.lo, self.hi), "m",
                        'bounds are only supported with method="split_lognormal"')
         for k, v in (("d10", d10), ("d50", d50), ("d90", d90)):
             object.__setattr__(self, k, v)
@@ -789,40 +768,36 @@ class Tabulated(ParticleSizeDistribution):
 
     def __post_init__(self):
         o = "Tabulated"
-        try:
-            d = np.asarray(self.diameters, dtype=float).ravel()
-            c = np.asarray(self.cumulative_fraction, dtype=float).ravel()
-        except (TypeError, ValueError):
-            raise ValueError(f"{o}: diameters and cumulative_fraction must be numeric "
-                             "sequences (m and dimensionless)") from None
+        d = _numbers(o, "diameters", self.diameters, "m")
+        c = _numbers(o, "cumulative_fraction", self.cumulative_fraction, "-")
         if d.size < 2:
-            raise _err(o, "diameters", tuple(d), "m", "needs at least 2 table points")
+            checks.fail(o, "diameters", tuple(d), "m", "needs at least 2 table points")
         if c.size != d.size:
-            raise _err(o, "cumulative_fraction", tuple(c), "",
+            checks.fail(o, "cumulative_fraction", tuple(c), "-",
                        f"must have as many entries as diameters ({d.size})")
         if not np.all(np.isfinite(d)) or np.any(d <= 0):
             bad = d[~(np.isfinite(d) & (d > 0))][0]
-            raise _err(o, "diameters", float(bad), "m", "every diameter must be finite and > 0")
+            checks.fail(o, "diameters", float(bad), "m", "every diameter must be finite and > 0")
         if np.any(np.diff(d) <= 0):
             i = int(np.nonzero(np.diff(d) <= 0)[0][0])
-            raise _err(o, f"diameters[{i + 1}]", float(d[i + 1]), "m",
+            checks.fail(o, f"diameters[{i + 1}]", float(d[i + 1]), "m",
                        f"must be > diameters[{i}] = {float(d[i])!r} m (strictly increasing)")
         if not np.all(np.isfinite(c)):
-            raise _err(o, "cumulative_fraction", tuple(c), "", "must be finite")
+            checks.fail(o, "cumulative_fraction", tuple(c), "-", "must be finite")
         if np.any(np.diff(c) < 0):
             i = int(np.nonzero(np.diff(c) < 0)[0][0])
-            raise _err(o, f"cumulative_fraction[{i + 1}]", float(c[i + 1]), "",
+            checks.fail(o, f"cumulative_fraction[{i + 1}]", float(c[i + 1]), "-",
                        f"must be >= cumulative_fraction[{i}] = {float(c[i])!r} (non-decreasing)")
         if abs(c[0]) > 1e-12:
-            raise _err(o, "cumulative_fraction[0]", float(c[0]), "",
+            checks.fail(o, "cumulative_fraction[0]", float(c[0]), "-",
                        "must be 0 (prepend the smallest diameter with fraction 0)")
         if abs(c[-1] - 1.0) > 1e-9:
-            raise _err(o, "cumulative_fraction[-1]", float(c[-1]), "",
+            checks.fail(o, "cumulative_fraction[-1]", float(c[-1]), "-",
                        "must be 1 (fractions, not percent)")
         c[0], c[-1] = 0.0, 1.0
         object.__setattr__(self, "diameters", tuple(float(v) for v in d))
         object.__setattr__(self, "cumulative_fraction", tuple(float(v) for v in c))
-        _check_basis(o, self.basis)
+        checks.choice(o, "basis", self.basis, _BASES)
 
     @cached_property
     def _arrays(self):
@@ -874,30 +849,26 @@ class Discrete(_BothBases):
 
     def __post_init__(self):
         o = "Discrete"
-        _check_basis(o, self.basis)
-        try:
-            d = np.asarray(self.diameters, dtype=float).ravel()
-            w = np.asarray(self.fractions, dtype=float).ravel()
-        except (TypeError, ValueError):
-            raise ValueError(f"{o}: diameters [m] and fractions (dimensionless) must be numeric "
-                             "sequences") from None
+        checks.choice(o, "basis", self.basis, _BASES)
+        d = _numbers(o, "diameters", self.diameters, "m")
+        w = _numbers(o, "fractions", self.fractions, "-")
         if d.size < 1:
-            raise _err(o, "diameters", tuple(d), "m", "needs at least one diameter")
+            checks.fail(o, "diameters", tuple(d), "m", "needs at least one diameter")
         if w.size != d.size:
-            raise _err(o, "fractions", tuple(w), "", f"must have as many entries as diameters ({d.size})")
+            checks.fail(o, "fractions", tuple(w), "-", f"must have as many entries as diameters ({d.size})")
         if not np.all(np.isfinite(d)) or np.any(d <= 0):
             bad = d[~(np.isfinite(d) & (d > 0))][0]
-            raise _err(o, "diameters", float(bad), "m", "every diameter must be finite and > 0")
+            checks.fail(o, "diameters", float(bad), "m", "every diameter must be finite and > 0")
         if np.unique(d).size != d.size:
             dup = d[np.nonzero(np.diff(np.sort(d)) == 0)[0][0]]
-            raise _err(o, "diameters", float(dup), "m", "is listed twice (merge its fractions)")
+            checks.fail(o, "diameters", float(dup), "m", "is listed twice (merge its fractions)")
         if not np.all(np.isfinite(w)) or np.any(w <= 0):
             bad = w[~(np.isfinite(w) & (w > 0))][0]
-            raise _err(o, "fractions", float(bad), "", "every fraction must be finite and > 0 "
+            checks.fail(o, "fractions", float(bad), "-", "every fraction must be finite and > 0 "
                        "(leave out a size with no powder)")
         if abs(w.sum() - 1.0) > 1e-6:
             hint = " (fractions, not percent: divide by 100)" if abs(w.sum() - 100.0) < 1e-4 else ""
-            raise _err(o, "fractions", tuple(float(v) for v in w), "",
+            checks.fail(o, "fractions", tuple(float(v) for v in w), "-",
                        f"must sum to 1, they sum to {float(w.sum())!r}{hint}")
         order = np.argsort(d)
         d, w = d[order], w[order] / w.sum()

@@ -319,14 +319,19 @@ def test_invalid_parameters_raise_with_clear_message(make, words):
 
 def test_invalid_call_arguments():
     psd = Normal(30e-6, 5e-6)
-    with pytest.raises(ValueError, match="Normal.ppf"):
+    # the messages of taichidem.checks: "<object>: <field>=<value> [<unit>] <what is allowed>"
+    with pytest.raises(ValueError, match=r"^Normal\.ppf: q=1\.2 \[-\] must lie in \[0, 1\]$"):
         psd.ppf(1.2)
-    with pytest.raises(ValueError, match="basis"):
+    with pytest.raises(ValueError, match=r"^Normal\.cdf: basis='volume' must be one of \['number', 'mass'\]$"):
         psd.cdf(1e-5, basis="volume")
-    with pytest.raises(ValueError, match="Normal.sample: n = -1"):
+    with pytest.raises(ValueError, match=r"^Normal\.sample: n=-1 \[count\] must be >= 0$"):
         psd.sample(-1)
-    with pytest.raises(ValueError, match="percentile"):
+    with pytest.raises(ValueError, match=r"^Normal\.percentile: p=150 \[%\] must lie in \[0, 100\]$"):
         psd.percentile(150)
+    with pytest.raises(ValueError, match=r"^Normal: std=-1e-06 \[m\] must be > 0 \(use Monodisperse"):
+        Normal(30e-6, -1e-6)
+    with pytest.raises(ValueError, match=r"^Tabulated: diameters='ab' \[m\] must be a sequence of numbers$"):
+        Tabulated("ab", [0, 1])
     with pytest.raises(TypeError):
         psd.sample(3, rng="seed")
 
