@@ -30,6 +30,7 @@ from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
+from . import checks
 from .psd import Discrete, Monodisperse, ParticleSizeDistribution, as_generator
 
 __all__ = [
@@ -103,97 +104,47 @@ def rsa_fraction_bound(d_min: float, d_max: float) -> float:
 # ----------------------------------------------------------------------------------------------
 # argument checking
 # ----------------------------------------------------------------------------------------------
-def _err(owner, name, value, unit, requirement) -> ValueError:
-    u = f" {unit}" if unit else ""
-    return ValueError(f"{owner}: {name} = {value!r}{u} is invalid: {requirement}")
-
-
-def _vec3(owner, name, value, unit="m") -> np.ndarray:
-    try:
-        v = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise _err(owner, name, value, unit, "must be 3 real numbers") from None
-    if v.shape != (3,):
-        raise _err(owner, name, value, unit, "must have exactly 3 components (x, y, z)")
-    if not np.all(np.isfinite(v)):
-        raise _err(owner, name, tuple(v), unit, "must be finite")
-    return v
-
-
 def _box(owner, lo, hi, domain=None, names=("lo", "hi")):
-    lo = _vec3(owner, names[0], lo)
-    hi = _vec3(owner, names[1], hi)
+    """``(lo, hi)`` [m] as float arrays with ``hi > lo`` on every axis, inside ``domain`` if given."""
+    lo = checks.vector(owner, names[0], lo, "m")
+    hi = checks.vector(owner, names[1], hi, "m")
     for a in range(3):
         if not hi[a] > lo[a]:
-            raise _err(owner, f"{names[1]}[{a}]", float(hi[a]), "m",
-                       f"must be > {names[0]}[{a}] = {float(lo[a])!r} m")
+            checks.fail(owner, f"{names[1]}[{a}]", float(hi[a]), "m",
+                        f"must be > {names[0]}[{a}] = {float(lo[a])!r} m")
     if domain is not None:
         try:
             dlo, dhi = domain
         except (TypeError, ValueError):
-            raise _err(owner, "domain", domain, "m", "must be a pair (lo, hi)") from None
-        dlo = _vec3(owner, "domain lo", dlo)
-        dhi = _vec3(owner, "domain hi", dhi)
+            checks.fail(owner, "domain", domain, "m", "must be a pair (lo, hi)")
+        dlo = checks.vector(owner, "domain lo", dlo, "m")
+        dhi = checks.vector(owner, "domain hi", dhi, "m")
         tol = 1e-12 * float(np.max(dhi - dlo))
         for a in range(3):
             if lo[a] < dlo[a] - tol or hi[a] > dhi[a] + tol:
-                raise _err(owner, f"region [{names[0]}[{a}], {names[1]}[{a}]]",
-                           (float(lo[a]), float(hi[a])), "m",
-                           f"must lie inside the domain [{float(dlo[a])!r}, {float(dhi[a])!r}] m")
+                checks.fail(owner, f"region [{names[0]}[{a}], {names[1]}[{a}]]",
+                            (float(lo[a]), float(hi[a])), "m",
+                            f"must lie inside the domain [{float(dlo[a])!r}, {float(dhi[a])!r}] m")
     return lo, hi
 
 
-def _periodic(owner, periodic):
-    try:
-        p = tuple(bool(x) for x in periodic)
-    except TypeError:
-        raise _err(owner, "periodic", periodic, "", "must be 3 booleans") from None
-    if len(p) != 3:
-        raise _err(owner, "periodic", periodic, "", "must be 3 booleans (x, y, z)")
-    return np.array(p, dtype=bool)
-
-
-def _fraction(owner, name, value):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise _err(owner, name, value, "(dimensionless)", "must be a real number") from None
-    if not (0.0 < v < MAX_VOLUME_FRACTION):
-        raise _err(owner, name, value, "(dimensionless)",
-                   f"must satisfy 0 < {name} < {MAX_VOLUME_FRACTION} (sphere packings cannot "
-                   "exceed FCC, 0.7405)")
-    return v
-
-
-def _count(owner, name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise _err(owner, name, value, "(particles)", "must be an integer > 0")
-    return int(value)
-
-
-def _nonneg(owner, name, value, unit="m"):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise _err(owner, name, value, unit, "must be a real number") from None
-    if not (math.isfinite(v) and v >= 0.0):
-        raise _err(owner, name, value, unit, "must be finite and >= 0")
-    return v
+def _volume_fraction(owner, value) -> float:
+    return checks.number(owner, "volume_fraction", value, "-", lo=0.0, hi=MAX_VOLUME_FRACTION,
+                         lo_open=True, hi_open=True)
 
 
 def _avoid(owner, positions, radii):
     if positions is None and radii is None:
         return np.zeros((0, 3)), np.zeros(0)
     if positions is None or radii is None:
-        raise ValueError(f"{owner}: avoid_positions and avoid_radii must be given together "
-                         "(m, shapes (M, 3) and (M,))")
-    p = np.asarray(positions, dtype=float)
-    r = np.asarray(radii, dtype=float).reshape(-1)
-    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] != r.shape[0]:
-        raise _err(owner, "avoid_positions/avoid_radii shapes", (p.shape, r.shape), "",
-                   "must be (M, 3) and (M,)")
-    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(r)) and np.all(r >= 0)):
-        raise ValueError(f"{owner}: avoid_positions and avoid_radii must be finite, radii >= 0 m")
+        missing, given = ("avoid_radii", "avoid_positions") if radii is None else ("avoid_positions", "avoid_radii")
+        checks.fail(owner, missing, None, "m", f"is required with {given} (shapes (M, 3) and (M,))")
+    p = checks.array(owner, "avoid_positions", positions, "m", shape=(None, 3))
+    r = checks.array(owner, "avoid_radii", np.asarray(radii, dtype=float).reshape(-1), "m", shape=(p.shape[0],),
+                     why="one per avoid position")
+    if np.any(r < 0):
+        k = int(np.argmax(r < 0))
+        checks.fail(owner, f"avoid_radii[{k}]", float(r[k]), "m", "must be >= 0")
     return p, r
 
 
@@ -205,15 +156,15 @@ def _diameters_spec(owner, spec):
     if np.ndim(spec) == 0:
         try:
             return "psd", Monodisperse(float(spec))
-        except (TypeError, ValueError) as exc:
-            raise _err(owner, "diameters_or_psd", spec, "m",
-                       "must be a positive diameter, an array of diameters or a PSD") from exc
+        except (TypeError, ValueError):
+            checks.fail(owner, "diameters_or_psd", spec, "m",
+                        "must be a positive diameter, an array of diameters or a PSD")
     d = np.asarray(spec, dtype=float).reshape(-1)
     if d.size == 0:
-        raise _err(owner, "diameters_or_psd", "[]", "m", "the diameter list is empty")
+        checks.fail(owner, "diameters_or_psd", "[]", "m", "the diameter list is empty")
     if not np.all(np.isfinite(d)) or np.any(d <= 0):
         bad = d[~(np.isfinite(d) & (d > 0))][0]
-        raise _err(owner, "diameters_or_psd", float(bad), "m", "every diameter must be > 0")
+        checks.fail(owner, "diameters_or_psd", float(bad), "m", "every diameter must be > 0")
     return "list", d
 
 
@@ -229,11 +180,11 @@ def _draw_diameters(owner, spec, volume_fraction, count, region_volume, gen):
         vals, counts = np.unique(obj, return_counts=True)
         obj = Discrete(tuple(vals), tuple(counts / counts.sum()), basis="number")
     if (volume_fraction is None) == (count is None):
-        raise ValueError(f"{owner}: give exactly one of volume_fraction (dimensionless) or count "
-                         f"(particles); got volume_fraction={volume_fraction!r}, count={count!r}")
+        checks.fail(owner, "volume_fraction, count", (volume_fraction, count), None,
+                    "must give exactly one of them (volume_fraction [-] or count [count])")
     if count is not None:
-        return np.asarray(obj.sample(_count(owner, "count", count), rng=gen), float)
-    phi = _fraction(owner, "volume_fraction", volume_fraction)
+        return np.asarray(obj.sample(checks.integer(owner, "count", count, lo=1), rng=gen), float)
+    phi = _volume_fraction(owner, volume_fraction)
     target = phi * region_volume
     v_mean = float(obj.mean_volume())
     chunks, total = [], 0.0
@@ -249,8 +200,8 @@ def _draw_diameters(owner, spec, volume_fraction, count, region_volume, gen):
     below = cum[n1 - 1] if n1 > 0 else 0.0
     n = n1 + 1 if (cum[n1] - target) <= (target - below) else n1
     if n == 0:
-        raise _err(owner, "volume_fraction", volume_fraction, "(dimensionless)",
-                   "is smaller than half a particle's volume in this region; use count=")
+        checks.fail(owner, "volume_fraction", volume_fraction, "-",
+                    "is smaller than half a particle's volume in this region; use count=")
     return d[:n]
 
 
@@ -584,9 +535,9 @@ def _check_fit(owner, lo, hi, periodic, d_max, gap):
         need = d_max + gap if periodic[a] else d_max
         if L[a] < need:
             kind = "periodic" if periodic[a] else "walled"
-            raise _err(owner, f"region size along axis {a}", float(L[a]), "m",
-                       f"must be >= {need!r} m (largest diameter{' + min_gap' if periodic[a] else ''}"
-                       f") for a {kind} axis")
+            checks.fail(owner, f"region size along axis {a}", float(L[a]), "m",
+                        f"must be >= {need!r} m (largest diameter{' + min_gap' if periodic[a] else ''}"
+                        f") for a {kind} axis")
 
 
 def _check_reachable(owner, d, region_volume, volume_fraction, count):
@@ -596,15 +547,17 @@ def _check_reachable(owner, d, region_volume, volume_fraction, count):
     if target <= bound:
         return
     if volume_fraction is not None:
-        what, value, unit = "volume_fraction", volume_fraction, "(dimensionless)"
+        what, value, unit = "volume_fraction", volume_fraction, "-"
     elif count is not None:
-        what, value, unit = "count", count, f"particles (solid fraction {target:.4f})"
+        what, value, unit = "count", count, "count"
     else:
-        what, value, unit = "diameters_or_psd", f"{d.size} diameters", f"(solid fraction {target:.4f})"
+        what, value, unit = "diameters_or_psd", f"{d.size} diameters", "m"
     raise InsertionTooDenseError(
-        f"{owner}: {what} = {value!r} {unit} is invalid: the solid fraction {target:.4f} of the region "
-        f"({region_volume:.4g} m^3) is above {bound:.3f}, the most random sequential addition reaches "
-        f"for diameters {float(d.min()):.4g}-{float(d.max()):.4g} m (rsa_fraction_bound). {_SUGGEST}",
+        checks.message(owner, what, value, unit,
+                       f"must give a solid fraction of the region ({region_volume:.4g} m^3) of at most "
+                       f"{bound:.3f}, the most random sequential addition reaches for diameters "
+                       f"{float(d.min()):.4g}-{float(d.max()):.4g} m (rsa_fraction_bound); it gives "
+                       f"{target:.4f}. {_SUGGEST}"),
         requested=value, reached_fraction=0.0, placed=0, total=int(d.size))
 
 
@@ -660,9 +613,9 @@ def fill_box(lo, hi, diameters_or_psd, *, volume_fraction=None, count=None, rng=
     """
     owner = "fill_box"
     lo, hi = _box(owner, lo, hi, domain)
-    per = _periodic(owner, periodic)
-    gap = _nonneg(owner, "min_gap", min_gap)
-    max_attempts = _count(owner, "max_attempts", max_attempts)
+    per = np.array(checks.booleans(owner, "periodic", periodic), dtype=bool)
+    gap = checks.number(owner, "min_gap", min_gap, "m", lo=0.0)
+    max_attempts = checks.integer(owner, "max_attempts", max_attempts, lo=1)
     avp, avr = _avoid(owner, avoid_positions, avoid_radii)
     gen = as_generator(rng)
     vol = float(np.prod(hi - lo))
@@ -702,11 +655,9 @@ def lattice_fill(lo, hi, diameters_or_psd, *, volume_fraction=None, count=None, 
     """
     owner = "lattice_fill"
     lo, hi = _box(owner, lo, hi, domain)
-    per = _periodic(owner, periodic)
-    gap = _nonneg(owner, "min_gap", min_gap)
-    j = _nonneg(owner, "jitter", jitter, "(dimensionless)")
-    if j > 1.0:
-        raise _err(owner, "jitter", jitter, "(dimensionless)", "must be in [0, 1]")
+    per = np.array(checks.booleans(owner, "periodic", periodic), dtype=bool)
+    gap = checks.number(owner, "min_gap", min_gap, "m", lo=0.0)
+    j = checks.number(owner, "jitter", jitter, "-", lo=0.0, hi=1.0)
     gen = as_generator(rng)
     vol = float(np.prod(hi - lo))
     d = _draw_diameters(owner, diameters_or_psd, volume_fraction, count, vol, gen)
@@ -846,25 +797,23 @@ class PourSource:
         lo, hi = _box(o, self.lo, self.hi, self.domain)
         object.__setattr__(self, "lo", tuple(float(v) for v in lo))
         object.__setattr__(self, "hi", tuple(float(v) for v in hi))
-        object.__setattr__(self, "velocity", tuple(float(v) for v in _vec3(o, "velocity",
-                                                                             self.velocity, "m/s")))
-        object.__setattr__(self, "periodic", tuple(bool(v) for v in _periodic(o, self.periodic)))
-        object.__setattr__(self, "min_gap", _nonneg(o, "min_gap", self.min_gap))
-        _count(o, "max_attempts", self.max_attempts)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
-                or self.seed < 0:
-            raise _err(o, "seed", self.seed, "", "must be an integer >= 0")
+        object.__setattr__(self, "velocity", tuple(float(v) for v in checks.vector(o, "velocity", self.velocity,
+                                                                                    "m/s")))
+        object.__setattr__(self, "periodic", checks.booleans(o, "periodic", self.periodic))
+        object.__setattr__(self, "min_gap", checks.number(o, "min_gap", self.min_gap, "m", lo=0.0))
+        checks.integer(o, "max_attempts", self.max_attempts, lo=1)
+        checks.integer(o, "seed", self.seed, lo=0, unit=None)
         kind, obj = _diameters_spec(o, self.psd)
         if kind != "psd":
-            raise _err(o, "psd", self.psd, "m", "must be a PSD or a single diameter")
+            checks.fail(o, "psd", self.psd, "m", "must be a PSD or a single diameter")
         object.__setattr__(self, "psd", obj)
         if self.count is not None:
-            _count(o, "count", self.count)
+            checks.integer(o, "count", self.count, lo=1)
             object.__setattr__(self, "volume_fraction", None)
         else:
             if self.volume_fraction is None:
-                raise ValueError(f"{o}: give volume_fraction (dimensionless) or count (particles)")
-            _fraction(o, "volume_fraction", self.volume_fraction)
+                checks.fail(o, "volume_fraction", None, "-", "is required when count is not given")
+            _volume_fraction(o, self.volume_fraction)
         d_hi = obj.support()[1]
         if math.isfinite(d_hi):
             _check_fit(o, lo, hi, np.array(self.periodic), d_hi, self.min_gap)
@@ -885,14 +834,13 @@ class PourSource:
         ``unplaced_diameters`` instead of raising.
         """
         o = "PourSource.batch"
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
-            raise _err(o, "index", index, "", "must be an integer >= 0")
+        checks.integer(o, "index", index, lo=0)
         gen = np.random.default_rng([int(self.seed), int(index)])
         lo, hi = np.asarray(self.lo), np.asarray(self.hi)
         avp, avr = _avoid(o, existing_positions, existing_radii)
         carry = np.zeros(0) if carry_over is None else np.asarray(carry_over, float).reshape(-1)
         if carry.size and (not np.all(np.isfinite(carry)) or np.any(carry <= 0)):
-            raise _err(o, "carry_over", carry.tolist(), "m", "diameters must be > 0")
+            checks.fail(o, "carry_over", carry.tolist(), "m", "diameters must be > 0")
         if self.count is not None:
             n_new = max(self.count - carry.size, 0)
             fresh = np.asarray(self.psd.sample(n_new, rng=gen), float)
@@ -928,9 +876,9 @@ class Pour:
 
     def __init__(self, source: PourSource, *, material, trigger=None, total: int | None = None):
         if not isinstance(source, PourSource):
-            raise TypeError(f"Pour: source={source!r} must be a PourSource")
+            checks.fail("Pour", "source", source, None, "must be a PourSource", exc=TypeError)
         if total is not None:
-            _count("Pour", "total", total)
+            checks.integer("Pour", "total", total, lo=1)
         if trigger is None:
             from .triggers import Every
             trigger = Every(time=1e-3)
@@ -975,12 +923,8 @@ def rain_source(domain_lo, domain_hi, psd, *, z_bottom, thickness, x_range=None,
     """
     o = "rain_source"
     dlo, dhi = _box(o, domain_lo, domain_hi, names=("domain_lo", "domain_hi"))
-    zb = float(z_bottom)
-    th = float(thickness)
-    if not (math.isfinite(th) and th > 0):
-        raise _err(o, "thickness", thickness, "m", "must be > 0")
-    if not math.isfinite(zb):
-        raise _err(o, "z_bottom", z_bottom, "m", "must be finite")
+    th = checks.number(o, "thickness", thickness, "m", lo=0.0, lo_open=True)
+    zb = checks.number(o, "z_bottom", z_bottom, "m")
     lo = dlo.copy()
     hi = dhi.copy()
     for ax, rng_ in ((0, x_range), (1, y_range)):
@@ -988,9 +932,9 @@ def rain_source(domain_lo, domain_hi, psd, *, z_bottom, thickness, x_range=None,
             try:
                 a, b = (float(v) for v in rng_)
             except (TypeError, ValueError):
-                raise _err(o, "xy"[ax] + "_range", rng_, "m", "must be (min, max)") from None
+                checks.fail(o, "xy"[ax] + "_range", rng_, "m", "must be (min, max)")
             if not b > a:
-                raise _err(o, "xy"[ax] + "_range", rng_, "m", "needs max > min")
+                checks.fail(o, "xy"[ax] + "_range", rng_, "m", "needs max > min")
             lo[ax], hi[ax] = a, b
     lo[2], hi[2] = zb, zb + th
     _box(o, lo, hi, (dlo, dhi))
@@ -1017,16 +961,14 @@ def heap_box(psd, *, blade_x, z_bottom, length, height, y_range, direction=1, cl
     """
     o = "heap_box"
     if direction not in (1, -1):
-        raise _err(o, "direction", direction, "", "must be +1 (spreading toward +x) or -1")
-    for name, v in (("length", length), ("height", height)):
-        fv = float(v)
-        if not (math.isfinite(fv) and fv > 0):
-            raise _err(o, name, v, "m", "must be > 0")
-    c = _nonneg(o, "clearance", clearance)
+        checks.fail(o, "direction", direction, None, "must be +1 (spreading toward +x) or -1")
+    length = checks.number(o, "length", length, "m", lo=0.0, lo_open=True)
+    height = checks.number(o, "height", height, "m", lo=0.0, lo_open=True)
+    c = checks.number(o, "clearance", clearance, "m", lo=0.0)
     try:
         y0, y1 = (float(v) for v in y_range)
     except (TypeError, ValueError):
-        raise _err(o, "y_range", y_range, "m", "must be (min, max)") from None
+        checks.fail(o, "y_range", y_range, "m", "must be (min, max)")
     bx = float(blade_x)
     if direction == 1:
         x0, x1 = bx + c, bx + c + float(length)
@@ -1041,8 +983,8 @@ def heap_box(psd, *, blade_x, z_bottom, length, height, y_range, direction=1, cl
                         avoid_positions=avoid_positions, avoid_radii=avoid_radii, domain=domain)
     if method == "lattice":
         if avoid_positions is not None:
-            raise ValueError(f"{o}: avoid_positions is not supported with method='lattice'")
+            checks.fail(o, "method", method, None, "must be 'rsa' with avoid_positions ('lattice' cannot avoid)")
         return lattice_fill(lo, hi, psd, volume_fraction=None if count is not None
                             else volume_fraction, count=count, rng=rng, periodic=periodic,
                             min_gap=min_gap, jitter=jitter, domain=domain)
-    raise _err(o, "method", method, "", 'must be "rsa" or "lattice"')
+    checks.choice(o, "method", method, ("rsa", "lattice"))

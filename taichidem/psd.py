@@ -438,7 +438,7 @@ def _check_normal(owner, mean, std, lo, hi):
         z = 0.5 * math.erfc(-b / _SQRT2) - 0.5 * math.erfc(-a / _SQRT2)
     if not z > 1e-300:
         checks.fail(owner, "lo, hi", (lo, hi), "m",
-                   f"the interval holds no probability of N(mean={mean!r} m, std={std!r} m)")
+                    f"the interval holds no probability of N(mean={mean!r} m, std={std!r} m)")
     return mean, std, lo, float(hi)
 
 
@@ -548,7 +548,7 @@ class LogNormal(_BothBases):
         g = checks.number("LogNormal", "sigma_g", self.sigma_g, "-")
         if g <= 1.0:
             checks.fail("LogNormal", "sigma_g", self.sigma_g, "-",
-                       "must be > 1 (geometric standard deviation; use Monodisperse for 1)")
+                        "must be > 1 (geometric standard deviation; use Monodisperse for 1)")
         object.__setattr__(self, "sigma_g", g)
         checks.choice("LogNormal", "basis", self.basis, _BASES)
 
@@ -646,7 +646,7 @@ class FromPercentiles(ParticleSizeDistribution):
             object.__setattr__(self, "hi", hi)
         if self.method == "lognormal" and (self.lo is not None or self.hi is not None):
             checks.fail(o, "lo/hi", (self.lo, self.hi), "m",
-                       'bounds are only supported with method="split_lognormal"')
+                        'bounds are only supported with method="split_lognormal"')
         for k, v in (("d10", d10), ("d50", d50), ("d90", d90)):
             object.__setattr__(self, k, v)
 
@@ -774,26 +774,26 @@ class Tabulated(ParticleSizeDistribution):
             checks.fail(o, "diameters", tuple(d), "m", "needs at least 2 table points")
         if c.size != d.size:
             checks.fail(o, "cumulative_fraction", tuple(c), "-",
-                       f"must have as many entries as diameters ({d.size})")
+                        f"must have as many entries as diameters ({d.size})")
         if not np.all(np.isfinite(d)) or np.any(d <= 0):
             bad = d[~(np.isfinite(d) & (d > 0))][0]
             checks.fail(o, "diameters", float(bad), "m", "every diameter must be finite and > 0")
         if np.any(np.diff(d) <= 0):
             i = int(np.nonzero(np.diff(d) <= 0)[0][0])
             checks.fail(o, f"diameters[{i + 1}]", float(d[i + 1]), "m",
-                       f"must be > diameters[{i}] = {float(d[i])!r} m (strictly increasing)")
+                        f"must be > diameters[{i}] = {float(d[i])!r} m (strictly increasing)")
         if not np.all(np.isfinite(c)):
             checks.fail(o, "cumulative_fraction", tuple(c), "-", "must be finite")
         if np.any(np.diff(c) < 0):
             i = int(np.nonzero(np.diff(c) < 0)[0][0])
             checks.fail(o, f"cumulative_fraction[{i + 1}]", float(c[i + 1]), "-",
-                       f"must be >= cumulative_fraction[{i}] = {float(c[i])!r} (non-decreasing)")
+                        f"must be >= cumulative_fraction[{i}] = {float(c[i])!r} (non-decreasing)")
         if abs(c[0]) > 1e-12:
             checks.fail(o, "cumulative_fraction[0]", float(c[0]), "-",
-                       "must be 0 (prepend the smallest diameter with fraction 0)")
+                        "must be 0 (prepend the smallest diameter with fraction 0)")
         if abs(c[-1] - 1.0) > 1e-9:
             checks.fail(o, "cumulative_fraction[-1]", float(c[-1]), "-",
-                       "must be 1 (fractions, not percent)")
+                        "must be 1 (fractions, not percent)")
         c[0], c[-1] = 0.0, 1.0
         object.__setattr__(self, "diameters", tuple(float(v) for v in d))
         object.__setattr__(self, "cumulative_fraction", tuple(float(v) for v in c))
@@ -865,11 +865,11 @@ class Discrete(_BothBases):
         if not np.all(np.isfinite(w)) or np.any(w <= 0):
             bad = w[~(np.isfinite(w) & (w > 0))][0]
             checks.fail(o, "fractions", float(bad), "-", "every fraction must be finite and > 0 "
-                       "(leave out a size with no powder)")
+                        "(leave out a size with no powder)")
         if abs(w.sum() - 1.0) > 1e-6:
             hint = " (fractions, not percent: divide by 100)" if abs(w.sum() - 100.0) < 1e-4 else ""
             checks.fail(o, "fractions", tuple(float(v) for v in w), "-",
-                       f"must sum to 1, they sum to {float(w.sum())!r}{hint}")
+                        f"must sum to 1, they sum to {float(w.sum())!r}{hint}")
         order = np.argsort(d)
         d, w = d[order], w[order] / w.sum()
         object.__setattr__(self, "diameters", tuple(float(v) for v in d))

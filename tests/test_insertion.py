@@ -162,7 +162,7 @@ def test_impossible_fraction_raises_with_maximum_reached():
     (dict(volume_fraction=0.0), ["fill_box", "volume_fraction", "0.0"]),
     (dict(volume_fraction=-0.1), ["fill_box", "volume_fraction", "-0.1"]),
     (dict(volume_fraction=0.74), ["fill_box", "volume_fraction", "0.74"]),
-    (dict(volume_fraction=None, count=0), ["fill_box", "count", "0", "particles"]),
+    (dict(volume_fraction=None, count=0), ["fill_box: count=0 [count] must be >= 1"]),
     (dict(volume_fraction=None, count=-3), ["fill_box", "count", "-3"]),
     (dict(count=10), ["fill_box", "exactly one"]),
     (dict(volume_fraction=None), ["fill_box", "exactly one"]),
@@ -331,12 +331,12 @@ def test_too_dense_count_is_refused_before_any_attempt():
     assert isinstance(e, ValueError) and isinstance(e, InsertionJammedError)
     assert e.placed == 0 and e.total == n
     msg = str(e)
-    for w in ("fill_box", "count", str(n), "particles", "0.8200", "0.450"):
+    for w in (f"fill_box: count={n} [count]", "0.8200", "0.450"):
         assert w in msg
     # a volume fraction above the bound, and an explicit list, are refused the same way
-    with pytest.raises(InsertionTooDenseError, match="volume_fraction = 0.5"):
+    with pytest.raises(InsertionTooDenseError, match=r"^fill_box: volume_fraction=0\.5 \[-\] must give a solid fraction"):
         fill_box((0, 0, 0), (side,) * 3, d, volume_fraction=0.5, rng=1)
-    with pytest.raises(InsertionTooDenseError, match="diameters_or_psd"):
+    with pytest.raises(InsertionTooDenseError, match=r"^fill_box: diameters_or_psd='\d+ diameters' \[m\] must give a solid fraction"):
         fill_box((0, 0, 0), (side,) * 3, np.full(n, d), rng=1)
 
 

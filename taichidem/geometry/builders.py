@@ -39,21 +39,6 @@ STL_UNITS = {"m": 1.0, "mm": 1e3, "um": 1e6}
 
 
 # ----------------------------------------------------------------------------
-# validation
-# ----------------------------------------------------------------------------
-def _num(owner: str, field: str, value, unit: str) -> float:
-    return checks.number(owner, field, value, unit)
-
-
-def _pos(owner: str, field: str, value, unit: str = "m") -> float:
-    return checks.number(owner, field, value, unit, lo=0.0, lo_open=True)
-
-
-def _count(owner: str, field: str, value, minimum: int) -> int:
-    return checks.integer(owner, field, value, lo=minimum)
-
-
-# ----------------------------------------------------------------------------
 # polygon helpers (profiles in the x-z plane)
 # ----------------------------------------------------------------------------
 def _signed_area(poly: np.ndarray) -> float:
@@ -214,18 +199,18 @@ def blade_mesh(*, thickness: float, height: float, width: float, edge_angle: flo
     is on the lower leading edge, so the gap is the z of the origin above the bed.
     """
     owner = "blade_mesh"
-    th = _pos(owner, "thickness", thickness)
-    h = _pos(owner, "height", height)
-    w = _pos(owner, "width", width)
-    ang = _num(owner, "edge_angle", edge_angle, "rad")
+    th = checks.number(owner, "thickness", thickness, "m", lo=0.0, lo_open=True)
+    h = checks.number(owner, "height", height, "m", lo=0.0, lo_open=True)
+    w = checks.number(owner, "width", width, "m", lo=0.0, lo_open=True)
+    ang = checks.number(owner, "edge_angle", edge_angle, "rad")
     if not (0.0 < ang <= math.pi / 2 + 1e-12):
         checks.fail(owner, 'edge_angle', ang, 'rad', 'must lie in (0, pi/2]')
     if bevel not in ("trailing", "leading"):
         checks.fail(owner, 'bevel', bevel, None, "must be 'trailing' or 'leading'")
-    r = _num(owner, "edge_radius", edge_radius, "m")
+    r = checks.number(owner, "edge_radius", edge_radius, "m")
     if r < 0.0:
         checks.fail(owner, 'edge_radius', r, 'm', 'must be >= 0')
-    nseg = _count(owner, "edge_segments", edge_segments, 1)
+    nseg = checks.integer(owner, "edge_segments", edge_segments, lo=1)
     rise = 0.0 if abs(ang - math.pi / 2) <= 1e-12 else th / math.tan(ang)
     if rise >= h:
         checks.fail(owner, "edge_angle", ang, "rad", f"gives a bevel rise {rise!r} m >= height {h!r} m; must be smaller")
@@ -257,9 +242,9 @@ def roller_mesh(*, diameter: float, length: float, segments: int = 64) -> trimes
     the faceted surface lies up to ``R (1 - cos(pi / segments))`` [m] inside the circle.
     """
     owner = "roller_mesh"
-    d = _pos(owner, "diameter", diameter)
-    ln = _pos(owner, "length", length)
-    n = _count(owner, "segments", segments, 3)
+    d = checks.number(owner, "diameter", diameter, "m", lo=0.0, lo_open=True)
+    ln = checks.number(owner, "length", length, "m", lo=0.0, lo_open=True)
+    n = checks.integer(owner, "segments", segments, lo=3)
     a = 2.0 * math.pi * np.arange(n) / n
     prof = 0.5 * d * np.column_stack([np.cos(a), np.sin(a)])
     return _extrude_xz(prof, ln)
@@ -276,9 +261,9 @@ def plate_mesh(*, length: float, width: float, thickness: float) -> trimesh.Trim
     the top face (the surface powder is spread on) is z = 0.
     """
     owner = "plate_mesh"
-    ln = _pos(owner, "length", length)
-    w = _pos(owner, "width", width)
-    th = _pos(owner, "thickness", thickness)
+    ln = checks.number(owner, "length", length, "m", lo=0.0, lo_open=True)
+    w = checks.number(owner, "width", width, "m", lo=0.0, lo_open=True)
+    th = checks.number(owner, "thickness", thickness, "m", lo=0.0, lo_open=True)
     prof = np.array([[0.0, -th], [ln, -th], [ln, 0.0], [0.0, 0.0]])
     return _extrude_xz(prof, w)
 
@@ -302,11 +287,12 @@ def feed_box_mesh(*, length: float, width: float, depth: float, wall_thickness: 
     Volume ``(L+2w)(W+2w)(D+f) - L W D`` [m^3].
     """
     owner = "feed_box_mesh"
-    ln = _pos(owner, "length", length)
-    w = _pos(owner, "width", width)
-    d = _pos(owner, "depth", depth)
-    wt = _pos(owner, "wall_thickness", wall_thickness)
-    ft = wt if floor_thickness is None else _pos(owner, "floor_thickness", floor_thickness)
+    ln = checks.number(owner, "length", length, "m", lo=0.0, lo_open=True)
+    w = checks.number(owner, "width", width, "m", lo=0.0, lo_open=True)
+    d = checks.number(owner, "depth", depth, "m", lo=0.0, lo_open=True)
+    wt = checks.number(owner, "wall_thickness", wall_thickness, "m", lo=0.0, lo_open=True)
+    ft = wt if floor_thickness is None else checks.number(owner, "floor_thickness", floor_thickness, "m",
+                                                            lo=0.0, lo_open=True)
     xi, yi = ln / 2, w / 2
     xo, yo = xi + wt, yi + wt
     zb = -d - ft
@@ -353,11 +339,12 @@ def stepped_bed_mesh(*, plate_length: float, width: float, step_height: float, h
       (usually inside a periodic boundary) and the bottom z = -base_thickness.
     """
     owner = "stepped_bed_mesh"
-    pl = _pos(owner, "plate_length", plate_length)
-    w = _pos(owner, "width", width)
-    sh = _pos(owner, "step_height", step_height)
-    hl = _pos(owner, "heap_length", heap_length)
-    bt = sh if base_thickness is None else _pos(owner, "base_thickness", base_thickness)
+    pl = checks.number(owner, "plate_length", plate_length, "m", lo=0.0, lo_open=True)
+    w = checks.number(owner, "width", width, "m", lo=0.0, lo_open=True)
+    sh = checks.number(owner, "step_height", step_height, "m", lo=0.0, lo_open=True)
+    hl = checks.number(owner, "heap_length", heap_length, "m", lo=0.0, lo_open=True)
+    bt = sh if base_thickness is None else checks.number(owner, "base_thickness", base_thickness, "m",
+                                                            lo=0.0, lo_open=True)
     prof = np.array([[-hl, -bt], [pl, -bt], [pl, 0.0], [0.0, 0.0], [0.0, sh], [-hl, sh]])
     return _extrude_xz(prof, w)
 
@@ -390,10 +377,10 @@ def rough_substrate(*, length: float, width: float, sphere_diameter: float, patt
     (centre distances >= diameter, periodic in y if requested).
     """
     owner = "rough_substrate"
-    ln = _pos(owner, "length", length)
-    w = _pos(owner, "width", width)
-    d = _pos(owner, "sphere_diameter", sphere_diameter)
-    z0 = _num(owner, "z", z, "m")
+    ln = checks.number(owner, "length", length, "m", lo=0.0, lo_open=True)
+    w = checks.number(owner, "width", width, "m", lo=0.0, lo_open=True)
+    d = checks.number(owner, "sphere_diameter", sphere_diameter, "m", lo=0.0, lo_open=True)
+    z0 = checks.number(owner, "z", z, "m")
     r = 0.5 * d
     if ln < d:
         checks.fail(owner, 'length', ln, 'm', f"must be >= sphere_diameter ({d!r} m)")
@@ -402,7 +389,7 @@ def rough_substrate(*, length: float, width: float, sphere_diameter: float, patt
     if pattern == "regular":
         xy = _hex_lattice(ln, w, d, periodic_y)
     elif pattern == "random":
-        gs = d / 8.0 if grid_step is None else _pos(owner, "grid_step", grid_step)
+        gs = d / 8.0 if grid_step is None else checks.number(owner, "grid_step", grid_step, "m", lo=0.0, lo_open=True)
         xy = _rsa(ln, w, d, periodic_y, np.random.default_rng(seed), gs)
     else:
         checks.fail(owner, 'pattern', pattern, None, "must be 'regular' or 'random'")
