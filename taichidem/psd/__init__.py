@@ -37,7 +37,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import checks
+from .. import checks
 
 __all__ = [
     "ParticleSizeDistribution",
