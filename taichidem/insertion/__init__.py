@@ -30,8 +30,8 @@ from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
-from . import checks
-from .psd import Discrete, Monodisperse, ParticleSizeDistribution, as_generator
+from .. import checks
+from ..psd import Discrete, Monodisperse, ParticleSizeDistribution, as_generator
 
 __all__ = [
     "fill_box",
@@ -880,7 +880,7 @@ class Pour:
         if total is not None:
             checks.integer("Pour", "total", total, lo=1)
         if trigger is None:
-            from .triggers import Every
+            from ..triggers import Every
             trigger = Every(time=1e-3)
         self.source, self.material, self.trigger = source, material, trigger
         self.total = None if total is None else int(total)
