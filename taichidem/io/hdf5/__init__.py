@@ -160,7 +160,7 @@ class WriterHDF5:
                  compression: bool = True, observables: dict | None = None, fields=_DEFAULT_FIELDS,
                  initial: bool = True, seed=None, config=None, xdmf: bool = True, mode: str = "w"):
         if trigger is None:
-            from ..triggers import Every
+            from ...triggers import Every
             trigger = Every(steps=1000)
         if precision not in ("f32", "f64"):
             raise ValueError(f"WriterHDF5: precision={precision!r} must be 'f32' or 'f64'")
@@ -596,7 +596,7 @@ class WriterHDF5:
         self.file = None
         self._release_reserve()
         if self.xdmf:
-            from .xdmf import write_xdmf
+            from ..xdmf import write_xdmf
             try:
                 write_xdmf(self.path)
             except OSError as e:
@@ -1022,7 +1022,7 @@ def repair(path, out=None, *, backup: bool = True, report: dict | None = None) -
     if out is None and backup:
         os.replace(path, path + ".bak")
     os.replace(tmp, target)
-    from .xdmf import write_xdmf
+    from ..xdmf import write_xdmf
     write_xdmf(target)
     if report is not None:
         report.update(frames=nf, frames_in_file=counter, salvaged=padded is not None)
