@@ -102,7 +102,7 @@ def _unflatten(tree, arrays):
 
 # ---------------------------------------------------------------------------------------------- API
 def _meta(sim) -> dict:
-    from .hdf5 import versions
+    from .hdf5.base import versions
     return {"format": _FORMAT, "step": int(sim.step), "time": float(sim.time), "dt": float(sim.dt),
             "capacity": int(getattr(sim, "capacity", 0)), "versions": versions()}
 
@@ -116,7 +116,7 @@ def save_checkpoint(sim, path) -> str:
     removes the temporary file and raises :class:`~taichidem.io.hdf5.OutputError` (one line; ``errno``
     ENOSPC when the disk is full)."""
     import io
-    from .hdf5 import OutputError, _is_enospc
+    from .hdf5.base import OutputError, _is_enospc
     path = os.fspath(path)
     st = sim.state_dict()
     meta = _meta(sim)
