@@ -226,7 +226,7 @@ def _dim_of(unit: str) -> str:
 def _material_spec() -> dict:
     """Schema of ``[materials.<name>]`` from the declared material properties (units, bounds, defaults)."""
     import dataclasses
-    from ..materials import MATERIAL_PROPERTIES, Material
+    from ...materials import MATERIAL_PROPERTIES, Material
     defaults = {f.name: f.default for f in dataclasses.fields(Material)}
     out = {}
     for k, d in MATERIAL_PROPERTIES.items():
@@ -237,7 +237,7 @@ def _material_spec() -> dict:
 
 def _pair_spec() -> dict:
     """Schema of the pair overrides of ``[[pairs]]`` from the declared pair properties."""
-    from ..materials import PAIR_PROPERTIES
+    from ...materials import PAIR_PROPERTIES
     return {k: F("float", _dim_of(p.unit), default=None, lo=p.lo, lo_open=p.lo_open, hi=p.hi)
             for k, p in PAIR_PROPERTIES.items()}
 
@@ -285,7 +285,7 @@ def _obs_com(sim):
 
 
 def _obs_coord(sim):
-    from ..metrics import mean_coordination_number
+    from ...metrics import mean_coordination_number
     s = sim.snapshot(contacts=True)
     return float(mean_coordination_number(s["contact_pairs"], len(s["id"])))
 
@@ -314,9 +314,9 @@ def box_scene(*, size, fill_height, material, psd, volume_fraction: float = 0.3,
 
     Returns the :class:`~taichidem.Scene` with a ``WallPlane`` named ``floor`` at z = 0.
     """
-    from .. import Scene
-    from ..geometry import WallPlane
-    from ..insertion import fill_box
+    from ... import Scene
+    from ...geometry import WallPlane
+    from ...insertion import fill_box
     size = np.asarray(size, float)
     per = tuple(bool(p) for p in periodic)
     sc = Scene(bounds=([0.0, 0.0, 0.0], size.tolist()), periodic=per, gravity=tuple(gravity))
@@ -411,7 +411,7 @@ class Study:
         cfg = {"study": _check_table(raw.get("study", {}), _STUDY, "study"),
                "runtime": _check_table(raw.get("runtime", {}), _RUNTIME, "runtime")}
         self.seed = cfg["study"]["seed"]
-        from ..materials import Material
+        from ...materials import Material
         mats = raw.get("materials")
         if not isinstance(mats, dict) or not mats:
             raise ConfigError("materials: at least one [materials.<name>] table is required")
@@ -437,7 +437,7 @@ class Study:
         cfg["model"] = self._model(raw.get("model", {}))
         cfg["simulation"] = _check_table(raw.get("simulation", {}), _SIM, "simulation")
         if cfg["simulation"]["guards"] is not None:
-            from ..guards import parse_guards
+            from ...guards import parse_guards
             try:
                 parse_guards(cfg["simulation"]["guards"], "simulation.guards")
             except ValueError as e:
@@ -491,7 +491,7 @@ class Study:
         if tab is None:
             self.psd = None
             return None
-        from .. import psd as psdmod
+        from ... import psd as psdmod
         classes = {k: getattr(psdmod, k) for k in ("Monodisperse", "Normal", "TruncatedNormal", "LogNormal",
                                                    "FromPercentiles", "Tabulated")}
         if not isinstance(tab, dict) or "type" not in tab:
@@ -526,7 +526,7 @@ class Study:
         return vals
 
     def _term(self, slot, value, where):
-        from ..models import registered_terms
+        from ...models import registered_terms
         if isinstance(value, str):
             value = {"type": value}
         if not isinstance(value, dict) or "type" not in value:
@@ -559,7 +559,7 @@ class Study:
             raise ConfigError(f"{where}: {e}") from None
 
     def _model(self, tab):
-        from ..models import SLOTS, ContactModel
+        from ...models import SLOTS, ContactModel
         if not isinstance(tab, dict):
             raise ConfigError("model: expected a table")
         slots = tuple(s for s in SLOTS if s != "cohesion") + ("cohesion",)
@@ -670,7 +670,7 @@ class Study:
         return sc
 
     def _init_runtime(self):
-        from .. import runtime
+        from ... import runtime
         rt = self.config["runtime"]
         want_arch, want_prec = rt["arch"], rt["precision"]
         if not runtime.is_initialized():
@@ -682,7 +682,7 @@ class Study:
 
     def build(self, *, outputs: bool = True, resume: bool = False):
         """The Simulation of this study, with the configured outputs attached when ``outputs``."""
-        from .. import Simulation
+        from ... import Simulation
         self._init_runtime()
         s = self.config["simulation"]
         scene = self.scene()
@@ -710,8 +710,8 @@ class Study:
 
     def add_outputs(self, sim, *, resume: bool = False, out_dir=None) -> list:
         """Attach the configured writer and checkpointer to ``sim`` (``resume``: append to the run file)."""
-        from ..io import Checkpointer, WriterHDF5
-        from ..triggers import Every
+        from ...io import Checkpointer, WriterHDF5
+        from ...triggers import Every
         base = out_dir or None
         rp = (lambda p: os.path.join(base, p) if base and not os.path.isabs(p) else self.resolve_path(p))
         o = self.config["output"]
