@@ -1,7 +1,7 @@
 """mkdocs hook: the key tables of the TOML study format, generated from the loader's own schema.
 
 A page containing the marker ``<!-- toml-keys: SECTION -->`` gets a table of that section's keys
-(name, kind, unit, default, bounds or choices) read from ``taichidem.app.config``, so the page lists
+(name, kind, unit, default, bounds or choices) read from ``taichidem.app.config.schema``, so the page lists
 exactly the keys the loader accepts. ``<!-- toml-builders -->`` lists the scene builders' arguments and
 ``<!-- toml-terms -->`` the contact terms per model slot with their options. A section the loader no
 longer has fails the build (``mkdocs build --strict``) instead of leaving a stale table.
@@ -37,9 +37,10 @@ def _fmt(v):
 
 def _keys_table(section: str) -> str:
     from taichidem.app import config as cfg
-    if section not in _SECTIONS or not hasattr(cfg, _SECTIONS[section]):
-        raise KeyError(f"toml_keys hook: no schema for section [{section}] in taichidem.app.config")
-    spec = getattr(cfg, _SECTIONS[section])
+    from taichidem.app.config import schema
+    if section not in _SECTIONS or not hasattr(schema, _SECTIONS[section]):
+        raise KeyError(f"toml_keys hook: no schema for section [{section}] in taichidem.app.config.schema")
+    spec = getattr(schema, _SECTIONS[section])
     if callable(spec):            # a schema built from declarations (materials: MATERIAL_PROPERTIES)
         spec = spec()
     rows = ["| key | type | unit (bare number) | default | allowed |", "|---|---|---|---|---|"]

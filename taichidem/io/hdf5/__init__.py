@@ -43,7 +43,7 @@ complete frames (see ``docs/reliability.md``).
 
 The package's modules: :mod:`~taichidem.io.hdf5.writer` (:class:`WriterHDF5`),
 :mod:`~taichidem.io.hdf5.reader` (:func:`open_run`, :class:`Run`, :class:`WallTrack`,
-:class:`RunFileError`), :mod:`~taichidem.io.hdf5.repair` (:func:`repair`) and
+:class:`RunFileError`), :mod:`~taichidem.io.hdf5.recovery` (:func:`repair`) and
 :mod:`~taichidem.io.hdf5.base` (what they share: :class:`OutputError`, :func:`versions`, :func:`to_json`);
 every name is imported from ``taichidem.io.hdf5`` (or ``taichidem.io``).
 """
@@ -51,7 +51,7 @@ from __future__ import annotations
 
 from .base import OutputError, git_revision, to_json, versions
 from .reader import SWMR_READ_ATTEMPTS, SWMR_WAIT, Run, RunFileError, WallTrack, open_run
-from .repair import repair
+from .recovery import repair
 from .writer import WriterHDF5
 
 __all__ = ["WriterHDF5", "open_run", "Run", "WallTrack", "repair", "RunFileError", "OutputError", "versions", "git_revision", "to_json"]

@@ -12,7 +12,7 @@ import numpy as np
 from .base import (OutputError, _BROKEN, _DEFAULT_FIELDS, _LIBVER, _VEC_FIELDS, _identity_pose, _is_enospc,
                    _remove, git_revision, to_json, versions)
 from .reader import RunFileError, _reason
-from .repair import repair
+from .recovery import repair
 
 
 class WriterHDF5:
