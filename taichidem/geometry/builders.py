@@ -362,7 +362,7 @@ def rough_substrate(*, length: float, width: float, sphere_diameter: float, patt
     pattern : ``"regular"``: a hexagonal (triangular) lattice with nearest-neighbour
         spacing >= diameter, stretched to fit the plate (rows stretched in y so
         that an even row count tiles a periodic width); ``"random"``: random
-        sequential addition until saturation (about 55 % of the area covered by
+        sequential addition (the core of :mod:`taichidem.insertion`) until saturation (about 55 % of the area covered by
         the sphere footprints), then a deterministic gap-filling pass on a grid of
         step ``grid_step``.
     seed : random seed for ``"random"`` (numpy Generator).
@@ -390,7 +390,7 @@ def rough_substrate(*, length: float, width: float, sphere_diameter: float, patt
         xy = _hex_lattice(ln, w, d, periodic_y)
     elif pattern == "random":
         gs = d / 8.0 if grid_step is None else checks.number(owner, "grid_step", grid_step, "m", lo=0.0, lo_open=True)
-        xy = _rsa(ln, w, d, periodic_y, np.random.default_rng(seed), gs)
+        xy = _random_discs(ln, w, d, periodic_y, np.random.default_rng(seed), gs)
     else:
         checks.fail(owner, 'pattern', pattern, None, "must be 'regular' or 'random'")
     pos = np.column_stack([xy, np.full(len(xy), z0 + r)])
@@ -516,18 +516,22 @@ class _CellTable:
         return len(kept)
 
 
-def _rsa(ln, w, d, periodic, rng, grid_step) -> np.ndarray:
+def _random_discs(ln, w, d, periodic, rng, grid_step) -> np.ndarray:
+    from ..insertion.rsa import _rsa as rsa_core
     r = d / 2
     ylo, yhi = (-w / 2, w / 2) if periodic else (-w / 2 + r, w / 2 - r)
     table = _CellTable(ln, w, d, periodic)
-    area = (ln - d) * (yhi - ylo) if (yhi > ylo and ln > d) else d * d
-    batch = max(64, int(area / (d * d)))
-    # random sequential addition (in batches) until a batch adds (almost) nothing
-    while True:
-        cand = np.column_stack([rng.uniform(r, ln - r, batch), rng.uniform(ylo, yhi, batch)])
-        added = table.add_batch(cand)
-        if added < max(1, batch // 200):
-            break
+    # random sequential addition of the discs with the insertion's core (taichidem.insertion.rsa): spheres
+    # in a slab one diameter thick (centres on its mid-plane, a hair of 1e-9 d of play in z so that the
+    # walled z range of the centres is not empty in round-off), as many as a hexagonal packing of the plate
+    # holds, each given up after 64 rejected candidates (a partial fill: RSA saturates near 55 % covered)
+    n_hex = int(ln * w / (0.5 * math.sqrt(3.0) * d * d)) + int(2 * (ln + w) / d) + 4
+    lo = np.array([0.0, -w / 2, 0.0])
+    hi = np.array([ln, w / 2, d * (1 + 1e-9)])
+    pos, placed = rsa_core(lo, hi, np.full(n_hex, r), np.array([False, bool(periodic), False]), 0.0, rng, 64,
+                           np.zeros((0, 3)), np.zeros(0), True)
+    table.pts = pos[placed][:, :2]
+    table._rebuild()
     # gap filling on a grid of nodes covering the allowed centre region (edges included)
     nxg = max(2, int(math.ceil((ln - d) / grid_step)) + 1)
     gx = np.linspace(r, ln - r, nxg) if ln > d else np.array([r])

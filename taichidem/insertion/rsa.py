@@ -184,8 +184,15 @@ class _Voxels:
         if centres.shape[0] == 0:
             return
         rel = centres - self.lo
-        i0 = np.ceil((rel - R[:, None]) / self.c - 1e-9).astype(np.int64)
-        i1 = np.floor((rel + R[:, None]) / self.c + 1e-9).astype(np.int64) - 1
+        # (clipped to +-2**62 before the cast: a degenerate walled axis, one voxel 1e-300 m thin, gives huge
+        # ratios there)
+        big = float(2 ** 62)
+        i0 = np.ceil(np.clip((rel - R[:, None]) / self.c - 1e-9, -big, big)).astype(np.int64)
+        i1 = np.floor(np.clip((rel + R[:, None]) / self.c + 1e-9, -big, big)).astype(np.int64) - 1
+        # walled axes: only the voxels inside the grid (the rest would be dropped below); a degenerate axis
+        # (one voxel thin, as a slab of centres one diameter thick) then spans one voxel, not R / c
+        i0 = np.where(self.periodic, i0, np.maximum(i0, 0))
+        i1 = np.where(self.periodic, i1, np.minimum(i1, self.n - 1))
         span = np.maximum(i1 - i0 + 1, 0)
         span = np.where(self.periodic, np.minimum(span, self.n), span)
         keep = span.prod(axis=1) > 0
