@@ -1,380 +1,24 @@
-"""Study files: TOML configs validated strictly, turned into a Simulation with its outputs.
-
-``load_config(path, overrides={"run.steps": 100})`` returns a :class:`Study`; ``study.build()`` returns
-the :class:`~taichidem.Simulation` with the configured outputs attached (``study.operations``).
-
-Rules
------
-* Unknown keys are errors (with a "did you mean" suggestion); wrong types are errors naming the key.
-* Units: every value is SI. A number may be given bare in the unit of the table below, or as a string
-  with an explicit unit, ``"50 um"``, ``"7.8 g/cm3"``, ``"200 GPa"``, ``"1 ms"``. **Lengths and times
-  need an explicit unit** (``diameter = 50`` is an error: 50 m or 50 µm?), as do builder keyword
-  arguments declared as lengths or times in :data:`BUILDER_UNITS` (the declared dimension of every
-  builder argument; docstrings play no part in what a file means).
-
-==================  ============  =================================================
-quantity            bare number   accepted unit strings
-==================  ============  =================================================
-length              (unit req.)   m, cm, mm, um, µm, nm
-time                (unit req.)   s, ms, us, µs, ns
-density             kg/m3         kg/m3, kg/m^3, g/cm3
-pressure / modulus  Pa            Pa, kPa, MPa, GPa
-velocity            m/s           m/s, mm/s, um/s
-acceleration        m/s2          m/s2, m/s^2
-angular velocity    rad/s         rad/s, rpm, deg/s
-angle               rad           rad, deg
-surface energy      J/m2          J/m2, J/m^2, mJ/m2
-stiffness, tension  N/m           N/m, mN/m
-volume              m3            m3, m^3, mm3, um3, pl, nl
-==================  ============  =================================================
-
-Sections
---------
-``[study]`` name, seed (int).  ``[runtime]`` arch, precision ("f32"/"f64"), cpu_threads.
-``[materials.<name>]`` the fields of :class:`~taichidem.Material`.  ``[[pairs]]`` a, b and pair
-overrides (``Scene.set_pair``).  ``[psd]`` ``type`` = Monodisperse | Normal | TruncatedNormal |
-LogNormal | FromPercentiles | Tabulated and that class's arguments (diameters with units).
-``[model]`` slots normal, damping, tangential, rolling, twisting, cohesion: the ``name`` of a registered
-term of that slot (``taichidem.models.registered_terms(slot)``) or ``{type = "...", <keyword options>}``
-(cohesion: also a list).
-``[scene]`` ``builder`` = "box" | "blade" | "roller" and the builder's keyword arguments (checked
-against its signature: :func:`box_scene`, ``taichidem.spreading.blade_scene`` / ``roller_scene``); a
-string naming a material becomes that :class:`Material`; ``psd`` defaults to the ``[psd]`` table.
-``[simulation]`` dt ("auto" or a time), dt_fraction, skin, capacity, reserve, max_radius, impact_velocity,
-guards (a mode "error"/"warn"/"off" for every run guard, or a table such as ``{ speed = "warn", start =
-"relax" }``: ``taichidem.guards``).
-``[run]`` steps or duration.  ``[output.hdf5]`` path, every_steps | every_time, precision, contacts,
-compression, initial.  ``[output.checkpoint]`` directory, every_steps, keep, format ("h5"/"npz").
-``[output] view = true`` or ``[output.view]`` enabled, host, port, every_steps, max_fps, allow_remote: the
-live browser viewer of ``taichidem run`` (as ``--view``).
-``[metrics]`` observables: names from :data:`OBSERVABLES` recorded in the HDF5 file.
+"""A validated study: :class:`Study` (materials, PSD, model, scene, simulation, outputs, built into a
+:class:`~taichidem.Simulation`), :func:`load_config` for a TOML file or dict and :func:`parse_override` for
+``--set key=value``.
 """
 from __future__ import annotations
 
 import copy
-import decimal
 import difflib
 import inspect
 import math
 import os
-import re
 
 try:
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-import numpy as np
-
-__all__ = ["load_config", "Study", "ConfigError", "box_scene", "parse_quantity", "OBSERVABLES", "BUILDERS"]
-
-
-class ConfigError(ValueError):
-    """A study file is invalid; the message names the offending key (``section.key``)."""
-
-
-# ---------------------------------------------------------------------------------------------- units
-_UNITS = {
-    "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "nm": 1e-9},
-    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "μs": 1e-6, "ns": 1e-9},
-    "density": {"kg/m3": 1.0, "kg/m^3": 1.0, "g/cm3": 1e3, "g/cm^3": 1e3},
-    "pressure": {"Pa": 1.0, "kPa": 1e3, "MPa": 1e6, "GPa": 1e9},
-    "velocity": {"m/s": 1.0, "mm/s": 1e-3, "um/s": 1e-6},
-    "acceleration": {"m/s2": 1.0, "m/s^2": 1.0},
-    "angular_velocity": {"rad/s": 1.0, "rpm": 2 * math.pi / 60, "deg/s": math.pi / 180},
-    "angle": {"rad": 1.0, "deg": math.pi / 180},
-    "surface_energy": {"J/m2": 1.0, "J/m^2": 1.0, "mJ/m2": 1e-3},
-    "stiffness": {"N/m": 1.0, "mN/m": 1e-3},
-    "volume": {"m3": 1.0, "m^3": 1.0, "mm3": 1e-9, "um3": 1e-18, "pl": 1e-15, "nl": 1e-12},
-    "force": {"N": 1.0, "mN": 1e-3, "uN": 1e-6},
-    "dimensionless": {"": 1.0, "-": 1.0},
-}
-_NEEDS_UNIT = {"length", "time"}
-_SI = {"length": "m", "time": "s", "density": "kg/m3", "pressure": "Pa", "velocity": "m/s", "acceleration": "m/s2",
-       "angular_velocity": "rad/s", "angle": "rad", "surface_energy": "J/m2", "stiffness": "N/m", "volume": "m3",
-       "force": "N", "dimensionless": "-"}
-_UNIT_TO_DIM = {u: d for d, tab in _UNITS.items() for u in tab if u}
-_QRE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?inf)\s*([^\d\s].*?)?\s*$")
-
-
-def parse_quantity(value, dim: str, key: str = "value") -> float:
-    """SI value of ``value`` (a number or a ``"<number> <unit>"`` string) of dimension ``dim``."""
-    if isinstance(value, bool):
-        raise ConfigError(f"{key}: expected a {dim} [{_SI[dim]}], got the boolean {value!r}")
-    if isinstance(value, (int, float)):
-        if dim in _NEEDS_UNIT:
-            raise ConfigError(f"{key}: a {dim} needs an explicit unit, e.g. \"{value} {'um' if dim == 'length' else 'ms'}\""
-                              f" (units: {', '.join(_UNITS[dim])})")
-        return float(value)
-    if not isinstance(value, str):
-        raise ConfigError(f"{key}: expected a {dim} [{_SI[dim]}] (number or \"<number> <unit>\"), got {value!r}")
-    m = _QRE.match(value)
-    if not m:
-        raise ConfigError(f"{key}: cannot read {value!r} as a {dim} (e.g. \"1.5 {_SI[dim]}\")")
-    num, unit = float(m.group(1)), (m.group(2) or "").strip()
-    tab = _UNITS[dim]
-    if unit not in tab:
-        if not unit and dim in _NEEDS_UNIT:
-            raise ConfigError(f"{key}: a {dim} needs an explicit unit, e.g. \"{value} {'um' if dim == 'length' else 'ms'}\"")
-        near = difflib.get_close_matches(unit, list(tab), n=1)
-        other = _UNIT_TO_DIM.get(unit)
-        why = f" ({unit!r} is a {other})" if other else (f" (did you mean {near[0]!r}?)" if near else "")
-        raise ConfigError(f"{key}: unit {unit!r} is not a {dim} unit{why}; use one of {[u for u in tab if u]}")
-    fac = tab[unit]
-    e = round(math.log10(fac))
-    if 10.0 ** e == fac and m.group(1).lstrip("+-") != "inf":
-        # decimal scaling, so that "40 um" is exactly the float 40e-6 (not 40 * 1e-6)
-        return float(decimal.Decimal(m.group(1)).scaleb(e))
-    return num * fac
-
-
-# ---------------------------------------------------------------------------------------------- schema
-_MISSING = object()
-
-
-class F:
-    """One config key: kind (float/int/bool/str/vec3/floats/any), dimension, default, bounds, choices."""
-
-    def __init__(self, kind, dim="dimensionless", *, default=_MISSING, lo=None, lo_open=False, hi=None,
-                 choices=None, allow_inf=False, doc=""):
-        self.kind, self.dim, self.default, self.lo, self.lo_open, self.hi = kind, dim, default, lo, lo_open, hi
-        self.choices, self.allow_inf, self.doc = choices, allow_inf, doc
-
-    @property
-    def required(self):
-        return self.default is _MISSING
-
-    def convert(self, value, key):
-        k = self.kind
-        if k == "any":
-            return value
-        if k == "bool":
-            if not isinstance(value, bool):
-                raise ConfigError(f"{key}: expected true or false, got {value!r}")
-            return value
-        if k == "int":
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"{key}: expected an integer, got {value!r}")
-            self._bounds(value, key)
-            return int(value)
-        if k == "str":
-            if not isinstance(value, str):
-                raise ConfigError(f"{key}: expected a string, got {value!r}")
-            if self.choices and value not in self.choices:
-                near = difflib.get_close_matches(value, self.choices, n=1)
-                hint = f" (did you mean {near[0]!r}?)" if near else ""
-                raise ConfigError(f"{key}: {value!r} is not one of {list(self.choices)}{hint}")
-            return value
-        if k == "float":
-            v = parse_quantity(value, self.dim, key)
-            if math.isnan(v) or (math.isinf(v) and not self.allow_inf):
-                raise ConfigError(f"{key}: {value!r} must be finite")
-            self._bounds(v, key)
-            return v
-        if k in ("vec3", "floats"):
-            if not isinstance(value, list) or (k == "vec3" and len(value) != 3):
-                raise ConfigError(f"{key}: expected a list of {'3 ' if k == 'vec3' else ''}values [{_SI[self.dim]}],"
-                                  f" got {value!r}")
-            return [F("float", self.dim, lo=self.lo, lo_open=self.lo_open, hi=self.hi,
-                      allow_inf=self.allow_inf).convert(v, f"{key}[{i}]") for i, v in enumerate(value)]
-        if k == "bools3":
-            if not (isinstance(value, list) and len(value) == 3 and all(isinstance(b, bool) for b in value)):
-                raise ConfigError(f"{key}: expected three booleans, got {value!r}")
-            return list(value)
-        raise AssertionError(k)
-
-    def _bounds(self, v, key):
-        u = f" [{_SI[self.dim]}]" if self.dim != "dimensionless" else ""
-        if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
-            raise ConfigError(f"{key}: {v}{u} must be {'>' if self.lo_open else '>='} {self.lo}")
-        if self.hi is not None and v > self.hi:
-            raise ConfigError(f"{key}: {v}{u} must be <= {self.hi}")
-
-
-def _check_table(table, spec: dict, where: str, *, extra_ok=False) -> dict:
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table, got {table!r}")
-    out = {}
-    for key in table:
-        if key not in spec and not extra_ok:
-            near = difflib.get_close_matches(key, list(spec), n=1)
-            hint = f" (did you mean {near[0]!r}?)" if near else ""
-            raise ConfigError(f"{where}.{key}: unknown key{hint}; known keys: {sorted(spec)}")
-    for key, f in spec.items():
-        if key in table:
-            out[key] = f.convert(table[key], f"{where}.{key}")
-        elif f.required:
-            raise ConfigError(f"{where}.{key}: required key is missing")
-        elif f.default is not None:
-            out[key] = copy.deepcopy(f.default)
-        else:
-            out[key] = None
-    return out
-
-
-def _dim_of(unit: str) -> str:
-    """Config dimension of a declared SI unit string (``"Pa"`` -> pressure, ``"-"`` -> dimensionless)."""
-    if unit in ("-", ""):
-        return "dimensionless"
-    u = unit.replace("^", "")
-    dim = _UNIT_TO_DIM.get(unit) or _UNIT_TO_DIM.get(u)
-    if dim is None:
-        raise KeyError(f"app.config: declared unit {unit!r} has no dimension in the unit table")
-    return dim
-
-
-def _material_spec() -> dict:
-    """Schema of ``[materials.<name>]`` from the declared material properties (units, bounds, defaults)."""
-    import dataclasses
-    from ..materials import MATERIAL_PROPERTIES, Material
-    defaults = {f.name: f.default for f in dataclasses.fields(Material)}
-    out = {}
-    for k, d in MATERIAL_PROPERTIES.items():
-        dflt = defaults[k] if defaults[k] is not dataclasses.MISSING else _MISSING
-        out[k] = F("float", _dim_of(d.unit), lo=d.lo, lo_open=d.lo_open, hi=d.hi, allow_inf=d.allow_inf, default=dflt)
-    return out
-
-
-def _pair_spec() -> dict:
-    """Schema of the pair overrides of ``[[pairs]]`` from the declared pair properties."""
-    from ..materials import PAIR_PROPERTIES
-    return {k: F("float", _dim_of(p.unit), default=None, lo=p.lo, lo_open=p.lo_open, hi=p.hi)
-            for k, p in PAIR_PROPERTIES.items()}
-
-_PSD_LENGTHS = {"diameter", "mean", "std", "lo", "hi", "median", "d10", "d50", "d90"}
-_SECTIONS = {"study", "runtime", "materials", "pairs", "psd", "model", "scene", "simulation", "run", "output", "metrics"}
-_STUDY = {"name": F("str", default="study"), "seed": F("int", default=0, lo=0), "description": F("str", default="")}
-_RUNTIME = {"arch": F("str", default=None, choices=("cpu", "gpu", "cuda", "vulkan", "metal")),
-            "precision": F("str", default=None, choices=("f32", "f64")), "cpu_threads": F("int", default=None, lo=1)}
-_SIM = {"dt": F("any", default="auto"), "dt_fraction": F("float", default=0.2, lo=0, lo_open=True, hi=1.0),
-        "skin": F("float", "length", default=None, lo=0, lo_open=True), "capacity": F("int", default=None, lo=1),
-        "reserve": F("int", default=0, lo=0), "max_radius": F("float", "length", default=None, lo=0, lo_open=True),
-        "impact_velocity": F("float", "velocity", default=None, lo=0, lo_open=True), "strict": F("bool", default=False),
-        "guards": F("any", default=None)}
-_RUN = {"steps": F("int", default=None, lo=0), "duration": F("float", "time", default=None, lo=0)}
-_HDF5 = {"path": F("str", default="run.h5"), "every_steps": F("int", default=None, lo=1),
-         "every_time": F("float", "time", default=None, lo=0, lo_open=True),
-         "precision": F("str", default="f32", choices=("f32", "f64")), "contacts": F("bool", default=False),
-         "compression": F("bool", default=True), "initial": F("bool", default=True)}
-_CKPT = {"directory": F("str", default="checkpoints"), "every_steps": F("int", default=None, lo=1),
-         "keep": F("int", default=2, lo=1), "format": F("str", default="h5", choices=("h5", "npz"))}
-_METRICS = {"observables": F("any", default=[])}
-_VIEW = {"enabled": F("bool", default=True), "host": F("str", default="127.0.0.1"),
-         "port": F("int", default=8080, lo=0, hi=65535), "every_steps": F("int", default=200, lo=1),
-         "max_fps": F("float", default=10.0, lo=0, lo_open=True), "allow_remote": F("bool", default=False)}
-
-
-def _obs_max_speed(sim):
-    v = sim.snapshot()["velocity"]
-    return float(np.linalg.norm(v, axis=1).max()) if len(v) else 0.0
-
-
-def _obs_mean_speed(sim):
-    v = sim.snapshot()["velocity"]
-    return float(np.linalg.norm(v, axis=1).mean()) if len(v) else 0.0
-
-
-def _obs_top(sim):
-    s = sim.snapshot()
-    return float((s["position"][:, 2] + s["radius"]).max()) if len(s["radius"]) else float("nan")
-
-
-def _obs_com(sim):
-    s = sim.snapshot()
-    return (s["position"] * s["mass"][:, None]).sum(0) / s["mass"].sum() if len(s["mass"]) else np.full(3, np.nan)
-
-
-def _obs_coord(sim):
-    from ..metrics import mean_coordination_number
-    s = sim.snapshot(contacts=True)
-    return float(mean_coordination_number(s["contact_pairs"], len(s["id"])))
-
-
-#: Named observables for ``[metrics] observables = [...]``: name -> f(sim).
-OBSERVABLES = {"max_speed": _obs_max_speed, "mean_speed": _obs_mean_speed, "top_height": _obs_top,
-               "center_of_mass": _obs_com, "mean_coordination_number": _obs_coord}
-
-
-# ---------------------------------------------------------------------------------------------- builders
-def box_scene(*, size, fill_height, material, psd, volume_fraction: float = 0.3, wall_material=None,
-              periodic=(True, True, False), gravity=(0.0, 0.0, -9.81), seed: int = 0):
-    """A box of powder settling on a floor: the test and tutorial scene.
-
-    Parameters
-    ----------
-    size: (3,) box size [m]; the domain is [0, size].
-    fill_height: height [m] of the region filled with particles (random sequential addition).
-    material: particle :class:`~taichidem.Material`.
-    psd: a :class:`~taichidem.psd.ParticleSizeDistribution`.
-    volume_fraction: solid fraction of the filled region [-].
-    wall_material: floor material (default: the particle material).
-    periodic: three booleans.
-    gravity: (3,) gravitational acceleration [m/s2].
-    seed: random seed of the insertion.
-
-    Returns the :class:`~taichidem.Scene` with a ``WallPlane`` named ``floor`` at z = 0.
-    """
-    from .. import Scene
-    from ..geometry import WallPlane
-    from ..insertion import fill_box
-    size = np.asarray(size, float)
-    per = tuple(bool(p) for p in periodic)
-    sc = Scene(bounds=([0.0, 0.0, 0.0], size.tolist()), periodic=per, gravity=tuple(gravity))
-    x, r = fill_box([0.0, 0.0, 0.0], [size[0], size[1], float(fill_height)], psd, volume_fraction=volume_fraction,
-                    rng=seed, periodic=per)
-    sc.add_particles(positions=x, radii=r, material=material)
-    sc.add_wall(WallPlane(origin=[0.0, 0.0, 0.0], normal=[0.0, 0.0, 1.0]), material=wall_material or material,
-                name="floor")
-    return sc
-
-
-#: Declared dimension of every argument of every scene builder (``[scene] builder = ...``): a unit
-#: dimension of the table above (``"length"``: needs an explicit unit), ``"dimensionless"``, ``"count"``
-#: or None (not a quantity: materials, the PSD, flags, option strings, seeds). This table, not the
-#: builders' docstrings, says what a number in ``[scene]`` means; ``tests/test_config.py`` checks that it
-#: covers every argument. A builder may carry its own table as ``fn.__arg_units__`` (then that is read).
-BUILDER_UNITS = {
-    "box": {"size": "length", "fill_height": "length", "material": None, "psd": None,
-            "volume_fraction": "dimensionless", "wall_material": None, "periodic": None, "gravity": "acceleration",
-            "seed": None},
-    "blade": {"material": None, "psd": None, "gap": "length", "blade_speed": "velocity", "plate_length": "length",
-              "width": "length", "heap_length": "length", "heap_height": "length", "heap_fraction": "dimensionless",
-              "blade_thickness": "length", "blade_height": "length", "step_height": "length", "layers": "count",
-              "layer_thickness": "length", "wall_material": None, "periodic": None, "substrate": None, "seed": None,
-              "gravity": "acceleration", "gate": None, "overtravel": "length"},
-    "roller": {"material": None, "psd": None, "gap": "length", "roller_speed": "velocity",
-               "roller_diameter": "length", "angular_velocity": "angular_velocity", "plate_length": "length",
-               "width": "length", "heap_length": "length", "heap_height": "length", "heap_fraction": "dimensionless",
-               "layers": "count", "layer_thickness": "length", "wall_material": None, "periodic": None, "seed": None,
-               "gravity": "acceleration", "gate": None, "feed": None, "dose_factor": "dimensionless",
-               "piston_speed": "velocity"},
-}
-#: Where each builder lives: module and function names, the first that exists is used (the spreading
-#: builders return a ``SpreadingStudy``; ``*_study`` is the name that says so, ``*_scene`` the older one).
-_BUILDER_FUNCS = {"box": ("taichidem.app.config", ("box_scene",)),
-                  "blade": ("taichidem.spreading", ("blade_study", "blade_scene")),
-                  "roller": ("taichidem.spreading", ("roller_study", "roller_scene"))}
-
-
-def _builder(name):
-    import importlib
-    mod, names = _BUILDER_FUNCS[name]
-    m = importlib.import_module(mod)
-    for fn in names:
-        if hasattr(m, fn):
-            return getattr(m, fn)
-    raise AttributeError(f"{mod} has none of {names}")
-
-
-def builder_units(name: str) -> dict:
-    """Declared dimension of each argument of builder ``name`` (see :data:`BUILDER_UNITS`)."""
-    fn = _builder(name)
-    own = getattr(fn, "__arg_units__", None)
-    return dict(own) if own is not None else dict(BUILDER_UNITS[name])
-
-
-#: Scene builders for ``[scene] builder = ...``.
-BUILDERS = tuple(BUILDER_UNITS)
+from .builders import BUILDERS, _builder, builder_units
+from .quantities import ConfigError, _QRE, _UNIT_TO_DIM, parse_quantity
+from .schema import (F, OBSERVABLES, _CKPT, _HDF5, _METRICS, _MISSING, _PSD_LENGTHS, _RUN, _RUNTIME, _SECTIONS,
+                     _SIM, _STUDY, _VIEW, _check_table, _material_spec, _pair_spec)
 
 
 # ---------------------------------------------------------------------------------------------- Study
@@ -411,7 +55,7 @@ class Study:
         cfg = {"study": _check_table(raw.get("study", {}), _STUDY, "study"),
                "runtime": _check_table(raw.get("runtime", {}), _RUNTIME, "runtime")}
         self.seed = cfg["study"]["seed"]
-        from ..materials import Material
+        from ...materials import Material
         mats = raw.get("materials")
         if not isinstance(mats, dict) or not mats:
             raise ConfigError("materials: at least one [materials.<name>] table is required")
@@ -437,7 +81,7 @@ class Study:
         cfg["model"] = self._model(raw.get("model", {}))
         cfg["simulation"] = _check_table(raw.get("simulation", {}), _SIM, "simulation")
         if cfg["simulation"]["guards"] is not None:
-            from ..guards import parse_guards
+            from ...guards import parse_guards
             try:
                 parse_guards(cfg["simulation"]["guards"], "simulation.guards")
             except ValueError as e:
@@ -491,7 +135,7 @@ class Study:
         if tab is None:
             self.psd = None
             return None
-        from .. import psd as psdmod
+        from ... import psd as psdmod
         classes = {k: getattr(psdmod, k) for k in ("Monodisperse", "Normal", "TruncatedNormal", "LogNormal",
                                                    "FromPercentiles", "Tabulated")}
         if not isinstance(tab, dict) or "type" not in tab:
@@ -526,7 +170,7 @@ class Study:
         return vals
 
     def _term(self, slot, value, where):
-        from ..models import registered_terms
+        from ...models import registered_terms
         if isinstance(value, str):
             value = {"type": value}
         if not isinstance(value, dict) or "type" not in value:
@@ -559,7 +203,7 @@ class Study:
             raise ConfigError(f"{where}: {e}") from None
 
     def _model(self, tab):
-        from ..models import SLOTS, ContactModel
+        from ...models import SLOTS, ContactModel
         if not isinstance(tab, dict):
             raise ConfigError("model: expected a table")
         slots = tuple(s for s in SLOTS if s != "cohesion") + ("cohesion",)
@@ -670,7 +314,7 @@ class Study:
         return sc
 
     def _init_runtime(self):
-        from .. import runtime
+        from ... import runtime
         rt = self.config["runtime"]
         want_arch, want_prec = rt["arch"], rt["precision"]
         if not runtime.is_initialized():
@@ -682,7 +326,7 @@ class Study:
 
     def build(self, *, outputs: bool = True, resume: bool = False):
         """The Simulation of this study, with the configured outputs attached when ``outputs``."""
-        from .. import Simulation
+        from ... import Simulation
         self._init_runtime()
         s = self.config["simulation"]
         scene = self.scene()
@@ -710,8 +354,8 @@ class Study:
 
     def add_outputs(self, sim, *, resume: bool = False, out_dir=None) -> list:
         """Attach the configured writer and checkpointer to ``sim`` (``resume``: append to the run file)."""
-        from ..io import Checkpointer, WriterHDF5
-        from ..triggers import Every
+        from ...io import Checkpointer, WriterHDF5
+        from ...triggers import Every
         base = out_dir or None
         rp = (lambda p: os.path.join(base, p) if base and not os.path.isabs(p) else self.resolve_path(p))
         o = self.config["output"]
