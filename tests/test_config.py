@@ -121,3 +121,22 @@ def test_api_and_toml_give_identical_snapshots(tmp_path, f64):
     assert sim_api.dt == sim_toml.dt
     for k in ("id", "position", "velocity", "angular_velocity", "force", "radius", "contact_pairs", "contact_overlap"):
         assert np.array_equal(a[k], b[k]), k
+
+
+def test_discrete_psd_in_toml(tmp_path):
+    """A `[psd]` table of type Discrete: diameters with units, mass fractions, the basis required."""
+    disc = SMALL.replace('type = "Normal"\nmean = "40 um"\nstd = "5 um"',
+                         'type = "Discrete"\ndiameters = ["20 um", "40 um"]\nfractions = [0.3, 0.7]\nbasis = "mass"')
+    path = tmp_path / "disc.toml"
+    path.write_text(disc)
+    st = load_config(path)
+    assert type(st.psd).__name__ == "Discrete"
+    np.testing.assert_allclose(st.psd.diameters, [20e-6, 40e-6], rtol=1e-15)
+    # number fractions n_i ∝ w_i / d_i³: 0.3/8 : 0.7/64 = 2.4 : 0.7, i.e. exactly 24/31 and 7/31
+    np.testing.assert_allclose(st.psd.number_fractions, [24 / 31, 7 / 31], rtol=1e-12)
+    path.write_text(disc.replace('basis = "mass"\n', ""))
+    with pytest.raises(ConfigError, match="psd.basis"):
+        load_config(path)
+    path.write_text(disc.replace("[0.3, 0.7]", "[0.3, 1.7]"))
+    with pytest.raises(ConfigError, match="psd.fractions"):
+        load_config(path)

@@ -33,7 +33,7 @@ Sections
 ``[study]`` name, seed (int).  ``[runtime]`` arch, precision ("f32"/"f64"), cpu_threads.
 ``[materials.<name>]`` the fields of :class:`~taichidem.Material`.  ``[[pairs]]`` a, b and pair
 overrides (``Scene.set_pair``).  ``[psd]`` ``type`` = Monodisperse | Normal | TruncatedNormal |
-LogNormal | FromPercentiles | Tabulated and that class's arguments (diameters with units).
+LogNormal | FromPercentiles | Tabulated | Discrete and that class's arguments (diameters with units).
 ``[model]`` slots normal, damping, tangential, rolling, twisting, cohesion: the ``name`` of a registered
 term of that slot (``taichidem.models.registered_terms(slot)``) or ``{type = "...", <keyword options>}``
 (cohesion: also a list).

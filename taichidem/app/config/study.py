@@ -137,7 +137,7 @@ class Study:
             return None
         from ... import psd as psdmod
         classes = {k: getattr(psdmod, k) for k in ("Monodisperse", "Normal", "TruncatedNormal", "LogNormal",
-                                                   "FromPercentiles", "Tabulated")}
+                                                   "FromPercentiles", "Tabulated", "Discrete")}
         if not isinstance(tab, dict) or "type" not in tab:
             raise ConfigError(f"psd.type: required key is missing; one of {sorted(classes)}")
         t = tab["type"]
@@ -154,13 +154,15 @@ class Study:
                 spec[p.name] = F("floats", "length", default=d, lo=0, lo_open=True)
             elif p.name == "cumulative_fraction":
                 spec[p.name] = F("floats", default=d, lo=0, hi=1)
+            elif p.name == "fractions":
+                spec[p.name] = F("floats", default=d, lo=0, lo_open=True, hi=1)
             elif p.name in ("basis", "method"):
                 spec[p.name] = F("str", default=d)
             else:
                 spec[p.name] = F("float", default=d)
         vals = _check_table(tab, spec, "psd")
         kw = {k: v for k, v in vals.items() if k != "type" and not (v is None and spec[k].default is None)}
-        for k in ("diameters", "cumulative_fraction"):
+        for k in ("diameters", "cumulative_fraction", "fractions"):
             if k in kw:
                 kw[k] = tuple(kw[k])
         try:
