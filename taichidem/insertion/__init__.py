@@ -11,8 +11,8 @@ the region's faces); along a periodic axis its centre lies in ``[lo, hi)``.
   vectorised over a cell grid, with coverage voxels that steer candidates away from excluded
   space late in the fill (1e5 particles at φ = 0.30 in about 8 s on one core, see
   ``benchmarks/bench_insertion.py``). RSA of spheres saturates near a volume fraction of 0.38
-  (monodisperse; with the default ``max_attempts`` it stops at ≈ 0.36, ≈ 0.38 for seed 001's
-  capped normal and ≈ 0.40 for seed 003's wide PSD; less in small walled boxes): above that it
+  (monodisperse; with the default ``max_attempts`` it stops at ≈ 0.36, ≈ 0.38 for Amrapurkar's
+  capped normal N(90, 18) µm and ≈ 0.40 for the wide N(30, 10) µm PSD of the GranOO IN718 paper; less in small walled boxes): above that it
   raises :class:`InsertionJammedError` with the fraction reached. For denser beds pour the particles (:class:`PourSource`) and let them settle under
   gravity, or start from :func:`lattice_fill`.
 * :func:`lattice_fill` — jittered face-centred-cubic lattice, deterministic fractions up to

@@ -20,7 +20,7 @@ from .base import (ParticleSizeDistribution, _BASES, _BothBases, _Z90, _numbers,
 # ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class FromPercentiles(ParticleSizeDistribution):
-    """PSD through three stated percentiles ``d10 < d50 < d90`` [m] (seed 002: 24/48/72 µm).
+    """PSD through three stated percentiles ``d10 < d50 < d90`` [m] (the Al2O3 roller-spreading paper's 24/48/72 µm).
 
     ``method="split_lognormal"`` (default, the more faithful): a monotone piecewise
     interpolation of the CDF in probit–log space, z(d) = Φ⁻¹(F(d)) linear in ln d on each side of
@@ -28,8 +28,8 @@ class FromPercentiles(ParticleSizeDistribution):
     above), so d10, d50 and d90 are reproduced exactly for any input; the tails continue the two
     halves. ``method="lognormal"``: a single log-normal fitted by least squares in log space
     (ln d_p = μ + σ z_p), which cannot pass through all three points unless they are
-    log-symmetric; its residual is reported by :attr:`lognormal_fit_residual` — for seed 002's
-    24/48/72 µm it misplaces d50 by ≈ 9 %, hence the default.
+    log-symmetric; its residual is reported by :attr:`lognormal_fit_residual` — for the Al2O3 roller-spreading
+    paper's 24/48/72 µm it misplaces d50 by ≈ 9 %, hence the default.
 
     Optional ``lo``/``hi`` [m] (split_lognormal only; lo < d10, hi > d90) bound the support: the
     tail below d10 (above d90) is renormalised inside [lo, d10] ([d90, hi]) so that the three

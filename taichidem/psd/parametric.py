@@ -128,8 +128,8 @@ def _check_normal(owner, mean, std, lo, hi):
 class TruncatedNormal(_TruncNormalMixin):
     """Normal distribution N(mean, std²) of diameter truncated to [lo, hi] and renormalised [m].
 
-    Seed 001's capped PSD is ``TruncatedNormal(90e-6, 18e-6, 60e-6, 120e-6)``; seed 003's is
-    ``TruncatedNormal(30e-6, 10e-6, 7e-6, 70e-6)``. ``mean`` and ``std`` are the parameters of the
+    The capped PSD of Amrapurkar's thesis is ``TruncatedNormal(90e-6, 18e-6, 60e-6, 120e-6)``; that of
+    the GranOO IN718 paper is ``TruncatedNormal(30e-6, 10e-6, 7e-6, 70e-6)``. ``mean`` and ``std`` are the parameters of the
     parent normal (the truncated distribution's own mean and spread differ; see
     :meth:`mean_diameter`). Requires 0 < lo < hi (hi may be ``math.inf``), std > 0.
     ``basis`` says whether the stated distribution is by number (default) or by mass.
@@ -158,8 +158,8 @@ class Normal(_TruncNormalMixin):
     positive lower bound ``lo`` [m] (renormalised; no upper bound).
 
     Default ``lo = mean / 10``: it removes a fraction Φ((mean/10 - mean)/std) of the parent
-    normal, negligible for seed 001's N(90 µm, 18 µm) (3e-6) and 0.35 % for seed 003's
-    N(30 µm, 10 µm). Pass ``lo`` explicitly (or use :class:`TruncatedNormal`) to control it; a
+    normal, negligible for Amrapurkar's N(90 µm, 18 µm) (3e-6) and 0.35 % for the GranOO IN718
+    paper's N(30 µm, 10 µm). Pass ``lo`` explicitly (or use :class:`TruncatedNormal`) to control it; a
     mass-basis normal is very sensitive to ``lo`` because number density ∝ mass density / d³.
     ``mean`` and ``std`` are the parent normal's parameters.
     """
