@@ -4,6 +4,20 @@ Run:  python benchmarks/bench_spreading_liggghts.py            # everything (see
                                                               # for how long it took)
       python benchmarks/bench_spreading_liggghts.py --quick    # tiny version (smoke test, < 3 min)
       python benchmarks/bench_spreading_liggghts.py --only blade --configs td2,lig2   # a subset
+      python benchmarks/bench_spreading_liggghts.py --size seed --out benchmarks/results/spreading_seed.json
+                                       # the seed-scale blade stroke (4 mm plate, 5,000 spheres), below
+
+The seed-scale blade stroke (``--size seed``): a 4 mm plate (the plate length of the GranOO IN718
+blade-spreading study, docs/references.md) behind a heap of 5,000 spheres 1.5 mm long, periodic width
+0.6 mm (10 d; that study's 0.3 mm holds only 5 of these 60 um spheres), blade only, plain variant,
+skin = the smallest radius (taichidem's default skin, passed to LIGGGHTS too). Configurations
+(``CONFIGS_SEED``, interleaved): taichidem 1 and 2 threads with the settings a user gets from
+``blade_scene`` (no Sleep: ``SpreadingStudy.build``/``run`` attach none unless asked), the same with
+the Sleep operation ``SpreadingStudy.attach_sleep`` attaches by default (``td1s``, ``td2s``; speed 1 %
+of the blade's, 3 checks 100 steps apart, window 4 d_max, lookahead heap length + 2 d_max, the blade
+mesh as the recoater), LIGGGHTS 1 rank with its default atom sorting and without (``lig1u``: forces
+summed in another order, so the two differ by round-off only: LIGGGHTS's run-to-run scatter) and 2 ranks.
+The Sleep runs record the time spent in the operation and the awake/asleep counts over the stroke.
 
 What it does
   1. ``prepare`` (once per size; cached in benchmarks/cache/, not committed): N spheres (narrow PSD,
@@ -96,7 +110,14 @@ SIZES = {
     # N, width W, heap length L_h, plate length L
     "full": dict(n=20000, width=2.4e-3, heap_length=1.0e-3, plate_length=1.2e-3),
     "quick": dict(n=2000, width=0.6e-3, heap_length=0.6e-3, plate_length=0.6e-3),
+    # a 4 mm plate (the plate of the GranOO IN718 blade-spreading study, docs/references.md) behind a heap of 5,000 spheres,
+    # 10 diameters wide (periodic): the heap holds ~4x the powder of one 120 um layer on the plate, so
+    # a layer is laid over the whole plate and comes to rest behind the blade (``--size seed``)
+    "seed": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3),
 }
+# [m] the skin of a size when --skin is not given: the seed size runs at taichidem's default skin (r_min),
+# passed to LIGGGHTS too; the others at 9 um (SKIN)
+SIZE_SKIN = {"seed": D_LO / 2}
 
 
 def _size(name):
@@ -321,6 +342,35 @@ def build_td(td, scene, size, variant="plain", steps=None, skin=SKIN, **sim_kw):
     return td.Simulation(sc, _model(td, variant), dt=DT, skin=skin, **sim_kw), mesh
 
 
+def SLEEP_SETTINGS(size):
+    """The Sleep settings ``SpreadingStudy.attach_sleep`` gives a blade scene by default [m, m/s]: speed
+    1 % of the blade's, 3 checks 100 steps apart, window 4 d_max, lookahead heap length + 2 d_max."""
+    return dict(speed=0.01 * SPEED, checks=3, window=4 * D_HI, lookahead=size["heap_length"] + 2 * D_HI,
+                every=100)
+
+
+def attach_sleep(td, sim, scene, size):
+    """Attach ``td.Sleep`` with the blade study's default settings (``SLEEP_SETTINGS``)."""
+    kw = SLEEP_SETTINGS(size)
+    every = kw.pop("every")
+    return sim.add_operation(td.Sleep(recoater=scene, **kw), td.Every(steps=every))
+
+
+def _wrap_operation(sim, op, timed):
+    """Replace ``op`` by ``timed`` in the simulation's operation list (to time its calls)."""
+    for lst_name in ("_operations", "operations", "_ops"):
+        lst = getattr(sim, lst_name, None)
+        if isinstance(lst, list):
+            for k, item in enumerate(lst):
+                if item is op:
+                    lst[k] = timed
+                    return
+                if isinstance(item, (tuple, list)) and any(x is op for x in item):
+                    lst[k] = type(item)(timed if x is op else x for x in item)
+                    return
+    print("  (Sleep operation not timed: operation list not found)", flush=True)
+
+
 def td_child(args):
     import taichidem as td
     _quiet()
@@ -331,6 +381,20 @@ def td_child(args):
     steps = args.steps or geometry(args.scene, size)["steps"]
     sim, mesh = build_td(td, args.scene, size, args.variant, steps=steps)
     reb = time_rebuilds(sim)
+    sleep = attach_sleep(td, sim, args.scene, size) if args.sleep else None
+    op_t = {"s": 0.0}
+    if sleep is not None:
+        call = sleep.__call__
+
+        class _Timed:                      # the Sleep operation with its own time counted
+            def __getattr__(self, k):
+                return getattr(sleep, k)
+
+            def __call__(self, sim_):
+                t = time.perf_counter()
+                call(sim_)
+                op_t["s"] += time.perf_counter() - t
+        _wrap_operation(sim, sleep, _Timed())
     # compile the step kernels: with several threads the first blocks alternate between the serial
     # and the parallel block kernels (simulation.PathChooser), so two one-step runs compile both; and
     # run on step by step through the first neighbour rebuild, which compiles the rebuild kernel of
@@ -357,12 +421,19 @@ def td_child(args):
            "loadavg_start": la0, "loadavg_end": la1, "final_file": fin,
            "kinetic_energy_J": float(sim.kinetic_energy()),
            "mesh_triangles": int(len(mesh.faces)), "sim_time_s": float(sim.time),
-           "step_paths": dict(getattr(sim, "step_paths", {}))}
+           "step_paths": dict(getattr(sim, "step_paths", {})), "skin_m": float(sim.skin), "sleep": bool(sleep)}
+    if sleep is not None:
+        h = np.array(sleep.history, float).reshape(-1, 5)       # (step, awake, asleep, slept, woken)
+        n_now = h[:, 1] + h[:, 2]
+        res.update(sleep_s=op_t["s"], sleep_checks=int(len(h)), sleep_settings=SLEEP_SETTINGS(size),
+                   asleep_mean_fraction=float((h[:, 2] / np.maximum(n_now, 1)).mean()) if len(h) else 0.0,
+                   awake_particle_steps=float((h[:, 1] * 100).sum()),
+                   sleep_history=h[::max(len(h) // 40, 1)].tolist())
     print("RESULT " + json.dumps(res), flush=True)
 
 
 # ---------------------------------------------------------------------------------- 3. LIGGGHTS
-def run_liggghts(scene, variant, ranks, size, steps, tag):
+def run_liggghts(scene, variant, ranks, size, steps, tag, sortfreq=None):
     geo = geometry(scene, size)
     x, r = load_heap(size)
     data = os.path.join(CACHE, f"spread_{scene}_{size['name']}.data")
@@ -373,6 +444,8 @@ def run_liggghts(scene, variant, ranks, size, steps, tag):
            "krc": ROLL_STIFF_LIG, "coh": "sjkr" if variant == "sjkr" else "off", "kcoh": K_COH,
            "dt": DT, "skin": SKIN, "g": G, "V": SPEED, "steps": steps, "px": 1, "py": ranks,
            "thermo": max(steps // 10, 1), "dump": dump}
+    if sortfreq is not None:
+        var["sortfreq"] = int(sortfreq)
     if scene == "roller":
         var.update(cx=geo["center"][0], cy=geo["center"][1], cz=geo["center"][2],
                    ay=1.0 if ROLLER_OMEGA > 0 else -1.0, period=2 * math.pi / abs(ROLLER_OMEGA))
@@ -405,7 +478,7 @@ def run_liggghts(scene, variant, ranks, size, steps, tag):
             "n_final": int(len(fin)), "n_removed": int(len(r) - len(fin)), "steps": steps, "timed_steps": steps,
             "dt": DT, "wall_s": wall, "cpu_s_mpirun_total": (ru1.ru_utime + ru1.ru_stime) - (ru0.ru_utime + ru0.ru_stime),
             "wall_s_mpirun_total": total_wall, "rebuilds": int(nb.group(1)) if nb else -1,
-            "time_breakdown_s": parts, "loadavg_start": la0, "loadavg_end": la1, "warnings": warn,
+            "time_breakdown_s": parts, "atom_sort_every": sortfreq, "loadavg_start": la0, "loadavg_end": la1, "warnings": warn,
             "_pos": fin[:, 2:5], "_rad": fin[:, 1]}
 
 
@@ -437,6 +510,13 @@ CONFIGS_DEFAULT = [("blade", "plain", "td1"), ("blade", "plain", "lig1"), ("blad
                    ("blade", "sjkr", "td1"), ("blade", "sjkr", "lig1")]
 
 
+# the seed-size blade stroke: both codes on one and two cores, taichidem with its defaults (no Sleep)
+# and with the blade study's Sleep ("s"); LIGGGHTS 1 rank also without atom sorting ("u": forces
+# summed in another order, its run-to-run scatter at the cost of one rank); 2 ranks last (MPI ranks
+# busy-wait: on a loaded 2-core machine they are the slowest runs)
+CONFIGS_SEED = [("blade", "plain", c) for c in ("lig1", "td1", "td1s", "td2s", "lig1u", "td2", "lig2")]
+
+
 def main_all(args):
     t_start = time.perf_counter()
     size = _size(args.size)
@@ -448,6 +528,11 @@ def main_all(args):
                         "--prep-steps", str(args.prep_steps)], check=True)
         print(f"  prepared in {time.perf_counter() - t:.0f} s", flush=True)
     x, r = load_heap(size)
+    global SKIN
+    if size["name"] in SIZE_SKIN and not args.skin:
+        # taichidem's default skin (Simulation: the smallest radius), the same in LIGGGHTS
+        SKIN = float(r.min())
+        os.environ["TD_BENCH_SKIN"] = repr(SKIN)
     for scene in ("blade", "roller"):
         write_stl(scene, size, os.path.join(CACHE, f"spread_{scene}_{size['name']}.stl"))
     hb = np.load(heap_path(size))
@@ -464,11 +549,11 @@ def main_all(args):
                            "blade_height_m": BLADE_H, "roller_diameter_m": ROLLER_D, "roller_segments": ROLLER_SEG,
                            "roller_omega_rad_s": ROLLER_OMEGA},
             "geometry": {s: geometry(s, size) for s in ("blade", "roller")}, "runs": []}
-    configs = CONFIGS_DEFAULT
+    configs = CONFIGS_SEED if size["name"] == "seed" else CONFIGS_DEFAULT
     if args.only:
         configs = [c for c in configs if c[0] in args.only.split(",") or f"{c[0]}-{c[1]}" in args.only.split(",")]
     if args.configs:
-        configs = [c for c in configs if c[2] in args.configs.split(",")]
+        configs = [c for c in configs if c[2].split("#")[0] in args.configs.split(",")]
     if args.variants:
         configs = [c for c in configs if c[1] in args.variants.split(",")]
     if os.path.exists(args.out) and args.append:
@@ -478,18 +563,22 @@ def main_all(args):
     for scene, variant, cfg in configs:
         geo = geometry(scene, size)
         steps = args.steps or geo["steps"]
-        tag = f"{size['name']}_{scene}_{variant}_{cfg}"
+        tag = f"{size['name']}_{scene}_{variant}_{cfg.replace('#', '_')}"
         la = os.getloadavg()
-        if cfg.startswith("td"):
-            res = _child(["td", "--size", size["name"], "--scene", scene, "--variant", variant, "--threads", cfg[2:],
-                          "--steps", str(steps), "--tag", tag])
+        code, n_par, flag, rep = re.fullmatch(r"(td|lig)(\d+)([su]?)(?:#(\d+))?", cfg).groups()
+        with_sleep = code == "td" and flag == "s"
+        if code == "td":
+            res = _child(["td", "--size", size["name"], "--scene", scene, "--variant", variant, "--threads", n_par,
+                          "--steps", str(steps), "--tag", tag] + (["--sleep"] if with_sleep else []))
             f = np.load(res["final_file"])
             pos, rad = f["position"], f["radius"]
-            label = f"taichidem {cfg[2:]} thr"
+            label = f"taichidem {n_par} thr" + (" + Sleep" if with_sleep else "")
         else:
-            res = run_liggghts(scene, variant, int(cfg[3:]), size, steps, tag)
+            res = run_liggghts(scene, variant, int(n_par), size, steps, tag, sortfreq=0 if flag == "u" else None)
             pos, rad = res.pop("_pos"), res.pop("_rad")
-            label = f"LIGGGHTS {cfg[3:]} rank{'s' if cfg[3:] != '1' else ''}"
+            label = f"LIGGGHTS {n_par} rank{'s' if n_par != '1' else ''}" + (", no atom sort" if flag == "u" else "")
+        if rep:
+            label += f" (run {rep})"
         res["label"], res["config"], res["loadavg_before_run"] = label, cfg, la
         res["loadavg_after_run"] = os.getloadavg()
         res["metrics"] = metrics_of(pos, rad, size)
@@ -520,10 +609,11 @@ def report(info):
         print(f"{scene} / {variant}")
         for cfg, rw in d.items():
             m = rw["metrics"]
-            ref = d.get("lig2") or d.get("lig1")
+            ligs = [v for k, v in d.items() if k.startswith("lig")]
+            ref = min(ligs, key=lambda v: v["wall_s"]) if ligs else None      # LIGGGHTS's best run
             ratio = rw["wall_s"] / ref["wall_s"] if ref else float("nan")
-            print(f"  {rw['label']:20s} wall {rw['wall_s']:7.1f} s (x{ratio:.2f} of {ref['label'] if ref else '-'})"
-                  f"  phi {m['phi_mean']:.4f} std {m['phi_std']:.4f}  Rq {m['Rq']:.3e}  on plate {m['n_on_plate']}"
+            print(f"  {rw['label']:28s} wall {rw['wall_s']:7.1f} s (x{ratio:.2f} of {ref['label'] if ref else '-'})"
+                  f"  phi {m['phi_mean']:.4f} S {m['phi_std']:.4f}  Rq {m['Rq']:.3e}  on plate {m['n_on_plate']}"
                   f"  N_final {rw['n_final']}")
 
 
@@ -534,7 +624,7 @@ def main():
     ap.add_argument("--size", default="full", choices=sorted(SIZES))
     ap.add_argument("--steps", type=int, default=0, help="override the number of steps (0: run to completion)")
     ap.add_argument("--only", default="", help="scenes (blade,roller) or scene-variant (blade-sjkr) to run")
-    ap.add_argument("--configs", default="", help="subset of td1,td2,lig1,lig2")
+    ap.add_argument("--configs", default="", help="subset of td1,td2,lig1,lig2 (seed size also td1s,td2s: with Sleep; lig1u: no atom sort)")
     ap.add_argument("--variants", default="", help="subset of plain,sjkr,jkr")
     ap.add_argument("--append", action="store_true", help="append to the runs of an existing results file")
     ap.add_argument("--prep-steps", type=int, default=4500)
@@ -552,6 +642,7 @@ def main():
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--steps", type=int, default=0)
     p.add_argument("--tag", default="x")
+    p.add_argument("--sleep", action="store_true", help="attach Sleep with the blade study's default settings")
     args = ap.parse_args()
     if getattr(args, "skin", 0.0):
         global SKIN
