@@ -18,6 +18,13 @@ of the blade's, 3 checks 100 steps apart, window 4 d_max, lookahead heap length 
 mesh as the recoater), LIGGGHTS 1 rank with its default atom sorting and without (``lig1u``: forces
 summed in another order, so the two differ by round-off only: LIGGGHTS's run-to-run scatter) and 2 ranks.
 The Sleep runs record the time spent in the operation and the awake/asleep counts over the stroke.
+``--size seedrough``: the same heap and stroke over a rough plate, as that study's: 655 fixed spheres
+of 60 um (``geometry.builders.rough_substrate``, regular hexagonal lattice over x in [0, L]) with their
+centres on the plate plane (tops 30 um above it); taichidem ``fixed=True`` particles, LIGGGHTS atom
+type 2 never integrated (``liggghts/in.spread_blade_rough``: no gravity or wall contacts on them, their
+mutual pairs excluded). On the smooth plate the spheres the blade releases roll on (EPSD rolling
+resistance decelerates a rolling sphere by ~(5/7) mu_r g) and most of the heap leaves the plate; the
+rough plate holds a layer. The bed metrics count the powder only.
 
 What it does
   1. ``prepare`` (once per size; cached in benchmarks/cache/, not committed): N spheres (narrow PSD,
@@ -82,6 +89,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 CACHE = os.path.join(HERE, "cache")
 LIGG = {"blade": os.path.join(HERE, "liggghts", "in.spread_blade"),
         "roller": os.path.join(HERE, "liggghts", "in.spread_roller")}
+LIGG_ROUGH = {"blade": os.path.join(HERE, "liggghts", "in.spread_blade_rough")}
 RESULTS = os.path.join(HERE, "results", "spreading_liggghts.json")
 
 # ---------------------------------------------------------------------------------- parameters (SI)
@@ -114,10 +122,14 @@ SIZES = {
     # 10 diameters wide (periodic): the heap holds ~4x the powder of one 120 um layer on the plate, so
     # a layer is laid over the whole plate and comes to rest behind the blade (``--size seed``)
     "seed": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3),
+    # the same on a rough plate: fixed 60 um spheres on a hexagonal lattice over x in [0, L], centres on
+    # the plate plane (half buried, tops 30 um up), as that study's rough plates (``--size seedrough``)
+    "seedrough": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3, heap="seed",
+                      substrate_d=60e-6),
 }
 # [m] the skin of a size when --skin is not given: the seed size runs at taichidem's default skin (r_min),
 # passed to LIGGGHTS too; the others at 9 um (SKIN)
-SIZE_SKIN = {"seed": D_LO / 2}
+SIZE_SKIN = {"seed": D_LO / 2, "seedrough": D_LO / 2}
 
 
 def _size(name):
@@ -189,7 +201,18 @@ def _quiet():
 
 
 def heap_path(size):
-    return os.path.join(CACHE, f"spread_heap_{size['name']}.npz")
+    return os.path.join(CACHE, f"spread_heap_{size.get('heap', size['name'])}.npz")
+
+
+def substrate(size):
+    """The fixed spheres of a rough plate (positions (M,3) [m], radii (M,) [m]); empty if the size has
+    none. ``geometry.builders.rough_substrate``, regular hexagonal lattice, centres at z = 0."""
+    d = size.get("substrate_d")
+    if not d:
+        return np.zeros((0, 3)), np.zeros(0)
+    from taichidem.geometry.builders import rough_substrate
+    return rough_substrate(length=size["plate_length"], width=size["width"], sphere_diameter=d,
+                           pattern="regular", z=-0.5 * d, periodic_y=True)
 
 
 # ---------------------------------------------------------------------------------- 1. the heap
@@ -260,16 +283,25 @@ def load_heap(size):
     return b["position"], b["radius"]
 
 
-def write_liggghts_data(path, x, r, lo, hi, W):
+def write_liggghts_data(path, x, r, lo, hi, W, sub=None):
+    """``sub``: optional (positions, radii) of the fixed spheres, written as atom type 2."""
+    ntype = 1
+    types = np.ones(len(r), int)
+    if sub is not None and len(sub[1]):
+        x = np.concatenate([x, sub[0]])
+        r = np.concatenate([r, sub[1]])
+        types = np.concatenate([types, np.full(len(sub[1]), 2)])
+        ntype = 2
     n = len(r)
     xs = x.copy()
     xs[:, 1] = (xs[:, 1] + 0.5 * W) % W - 0.5 * W
     with open(path, "w") as f:
         f.write("LIGGGHTS data file: settled heap from benchmarks/bench_spreading_liggghts.py\n\n")
-        f.write(f"{n} atoms\n1 atom types\n\n")
+        f.write(f"{n} atoms\n{ntype} atom types\n\n")
         f.write(f"{lo[0]!r} {hi[0]!r} xlo xhi\n{lo[1]!r} {hi[1]!r} ylo yhi\n{lo[2]!r} {hi[2]!r} zlo zhi\n\nAtoms\n\n")
         for i in range(n):
-            f.write("%d 1 %.17g %.17g %.17g %.17g %.17g\n" % (i + 1, 2 * r[i], DENSITY, xs[i, 0], xs[i, 1], xs[i, 2]))
+            f.write("%d %d %.17g %.17g %.17g %.17g %.17g\n" % (i + 1, types[i], 2 * r[i], DENSITY, xs[i, 0], xs[i, 1],
+                                                               xs[i, 2]))
 
 
 # ---------------------------------------------------------------------------------- metrics
@@ -330,6 +362,9 @@ def build_td(td, scene, size, variant="plain", steps=None, skin=SKIN, **sim_kw):
     mat = _material(td, surface_energy=GAMMA_JKR if variant == "jkr" else 0.0)
     sc = td.Scene(bounds=(geo["lo"], geo["hi"]), periodic=(False, True, False), gravity=(0, 0, -G))
     sc.add_particles(positions=x, radii=r, material=mat)
+    sp, sr = substrate(size)
+    if len(sr):
+        sc.add_particles(positions=sp, radii=sr, material=mat, fixed=True)
     sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="plate")
     stl = os.path.join(CACHE, f"spread_{scene}_{size['name']}.stl")
     mesh = WallMesh.from_stl(stl, units="m", slots=32, name=scene)
@@ -411,11 +446,13 @@ def td_child(args):
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     la1 = os.getloadavg()
     s = sim.snapshot()
+    mob = ~s["fixed"]                               # the powder (the rough plate's spheres are fixed)
     fin = os.path.join(CACHE, f"td_final_{args.tag}.npz")
-    np.savez(fin, position=s["position"], radius=s["radius"], id=s["id"])
+    np.savez(fin, position=s["position"][mob], radius=s["radius"][mob], id=s["id"][mob])
     res = {"code": "taichidem", "scene": args.scene, "variant": args.variant, "threads": args.threads,
            "half_list": bool(sim.engine.half),
-           "n0": int(len(r)), "n_final": int(sim.n_particles), "n_removed": int(sim.n_removed),
+           "n0": int(len(r)), "n_final": int(mob.sum()), "n_removed": int(sim.n_removed),
+           "n_fixed": int((~mob).sum()),
            "steps": steps, "timed_steps": steps - n_warm, "dt": sim.dt, "wall_s": wall, "cpu_s": cpu,
            "build_and_compile_s": build_s, "rebuilds": reb["n"] - reb0["n"], "rebuild_s": reb["s"] - reb0["s"],
            "loadavg_start": la0, "loadavg_end": la1, "final_file": fin,
@@ -437,7 +474,8 @@ def run_liggghts(scene, variant, ranks, size, steps, tag, sortfreq=None):
     geo = geometry(scene, size)
     x, r = load_heap(size)
     data = os.path.join(CACHE, f"spread_{scene}_{size['name']}.data")
-    write_liggghts_data(data, x, r, geo["lo"], geo["hi"], size["width"])
+    sub = substrate(size)
+    write_liggghts_data(data, x, r, geo["lo"], geo["hi"], size["width"], sub=sub)
     dump = os.path.join(CACHE, f"liggghts_final_{tag}.txt")
     var = {"data": data, "stl": os.path.join(CACHE, f"spread_{scene}_{size['name']}.stl"),
            "E": YOUNG, "nu": POISSON, "e": RESTITUTION, "mu": FRICTION, "mur": ROLLING, "etar": ROLL_DAMP,
@@ -450,7 +488,8 @@ def run_liggghts(scene, variant, ranks, size, steps, tag, sortfreq=None):
         var.update(cx=geo["center"][0], cy=geo["center"][1], cz=geo["center"][2],
                    ay=1.0 if ROLLER_OMEGA > 0 else -1.0, period=2 * math.pi / abs(ROLLER_OMEGA))
     log = os.path.join(CACHE, f"log.liggghts_{tag}")
-    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", str(ranks), "liggghts", "-in", LIGG[scene],
+    inp = LIGG_ROUGH[scene] if len(sub[1]) else LIGG[scene]
+    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", str(ranks), "liggghts", "-in", inp,
            "-log", log, "-echo", "none"]
     for k, v in var.items():
         cmd += ["-var", k, repr(v) if isinstance(v, float) else str(v)]
@@ -549,7 +588,7 @@ def main_all(args):
                            "blade_height_m": BLADE_H, "roller_diameter_m": ROLLER_D, "roller_segments": ROLLER_SEG,
                            "roller_omega_rad_s": ROLLER_OMEGA},
             "geometry": {s: geometry(s, size) for s in ("blade", "roller")}, "runs": []}
-    configs = CONFIGS_SEED if size["name"] == "seed" else CONFIGS_DEFAULT
+    configs = CONFIGS_SEED if size["name"].startswith("seed") else CONFIGS_DEFAULT
     if args.only:
         configs = [c for c in configs if c[0] in args.only.split(",") or f"{c[0]}-{c[1]}" in args.only.split(",")]
     if args.configs:
