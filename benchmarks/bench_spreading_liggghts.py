@@ -6,6 +6,7 @@ Run:  python benchmarks/bench_spreading_liggghts.py            # everything (see
       python benchmarks/bench_spreading_liggghts.py --only blade --configs td2,lig2   # a subset
       python benchmarks/bench_spreading_liggghts.py --size seed --out benchmarks/results/spreading_seed.json
                                        # the seed-scale blade stroke (4 mm plate, 5,000 spheres), below
+      python benchmarks/bench_spreading_liggghts.py probe --size seedrough   # speeds behind the blade
 
 The seed-scale blade stroke (``--size seed``): a 4 mm plate (the plate length of the GranOO IN718
 blade-spreading study, docs/references.md) behind a heap of 5,000 spheres 1.5 mm long, periodic width
@@ -406,6 +407,35 @@ def _wrap_operation(sim, op, timed):
     print("  (Sleep operation not timed: operation list not found)", flush=True)
 
 
+def probe(args):
+    """Speeds of the spheres behind the blade during a taichidem stroke with Sleep (why they do or do not
+    fall asleep): every ``--every`` steps, those more than 0.5 mm behind the blade's face [m/s, m]."""
+    import taichidem as td
+    _quiet()
+    size = _size(args.size)
+    if size["name"] in SIZE_SKIN and not os.environ.get("TD_BENCH_SKIN"):
+        global SKIN
+        SKIN = float(load_heap(size)[1].min())
+    td.init(arch="cpu", precision="f64", cpu_threads=1)
+    sim, _ = build_td(td, "blade", size, "plain")
+    attach_sleep(td, sim, "blade", size)
+    steps = args.steps or geometry("blade", size)["steps"]
+    while sim.step + args.every <= steps:
+        sim.run(steps=args.every)
+        s = sim.snapshot()
+        mob = ~s["fixed"]
+        x, r = s["position"][mob], s["radius"][mob]
+        sp = np.linalg.norm(s["velocity"][mob], axis=1)
+        rim = np.linalg.norm(s["angular_velocity"][mob], axis=1) * r
+        face = -size["heap_length"] + SPEED * sim.time
+        b = x[:, 0] < face - 0.5e-3
+        q = (lambda a: np.quantile(a[b], [0.1, 0.5, 0.9]) if b.any() else np.zeros(3))
+        print(f"step {sim.step}: blade face x {face * 1e3:.2f} mm, {int(b.sum())} spheres > 0.5 mm behind it, "
+              f"asleep {int(s['sleeping'].sum())}; speed 10/50/90 % {np.round(q(sp), 4).tolist()} m/s, "
+              f"rim speed {np.round(q(rim), 4).tolist()} m/s, top z {float(x[b, 2].max()) if b.any() else 0:.2e} m",
+              flush=True)
+
+
 def td_child(args):
     import taichidem as td
     _quiet()
@@ -674,6 +704,10 @@ def main():
     p.add_argument("--size", default="full")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--prep-steps", type=int, default=4500)
+    p = sub.add_parser("probe", help="speeds of the spheres behind the blade during a stroke with Sleep")
+    p.add_argument("--size", default="seedrough")
+    p.add_argument("--every", type=int, default=6000)
+    p.add_argument("--steps", type=int, default=24000)
     p = sub.add_parser("td")
     p.add_argument("--size", default="full")
     p.add_argument("--scene", default="blade")
@@ -689,6 +723,8 @@ def main():
         os.environ["TD_BENCH_SKIN"] = repr(SKIN)
     if args.cmd == "prepare":
         prepare(args)
+    elif args.cmd == "probe":
+        probe(args)
     elif args.cmd == "td":
         td_child(args)
     else:
