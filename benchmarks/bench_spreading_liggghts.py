@@ -4,6 +4,28 @@ Run:  python benchmarks/bench_spreading_liggghts.py            # everything (see
                                                               # for how long it took)
       python benchmarks/bench_spreading_liggghts.py --quick    # tiny version (smoke test, < 3 min)
       python benchmarks/bench_spreading_liggghts.py --only blade --configs td2,lig2   # a subset
+      python benchmarks/bench_spreading_liggghts.py --size seed --out benchmarks/results/spreading_seed.json
+                                       # the seed-scale blade stroke (4 mm plate, 5,000 spheres), below
+      python benchmarks/bench_spreading_liggghts.py probe --size seedrough   # speeds behind the blade
+
+The seed-scale blade stroke (``--size seed``): a 4 mm plate (the plate length of the GranOO IN718
+blade-spreading study, docs/references.md) behind a heap of 5,000 spheres 1.5 mm long, periodic width
+0.6 mm (10 d; that study's 0.3 mm holds only 5 of these 60 um spheres), blade only, plain variant,
+skin = the smallest radius (taichidem's default skin, passed to LIGGGHTS too). Configurations
+(``CONFIGS_SEED``, interleaved): taichidem 1 and 2 threads with the settings a user gets from
+``blade_scene`` (no Sleep: ``SpreadingStudy.build``/``run`` attach none unless asked), the same with
+the Sleep operation ``SpreadingStudy.attach_sleep`` attaches by default (``td1s``, ``td2s``; speed 1 %
+of the blade's, 3 checks 100 steps apart, window 4 d_max, lookahead heap length + 2 d_max, the blade
+mesh as the recoater), LIGGGHTS 1 rank with its default atom sorting and without (``lig1u``: forces
+summed in another order, so the two differ by round-off only: LIGGGHTS's run-to-run scatter) and 2 ranks.
+The Sleep runs record the time spent in the operation and the awake/asleep counts over the stroke.
+``--size seedrough``: the same heap and stroke over a rough plate, as that study's: 655 fixed spheres
+of 60 um (``geometry.builders.rough_substrate``, regular hexagonal lattice over x in [0, L]) with their
+centres on the plate plane (tops 30 um above it); taichidem ``fixed=True`` particles, LIGGGHTS atom
+type 2 never integrated (``liggghts/in.spread_blade_rough``: no gravity or wall contacts on them, their
+mutual pairs excluded). On the smooth plate the spheres the blade releases roll on (EPSD rolling
+resistance decelerates a rolling sphere by ~(5/7) mu_r g) and most of the heap leaves the plate; the
+rough plate holds a layer. The bed metrics count the powder only.
 
 What it does
   1. ``prepare`` (once per size; cached in benchmarks/cache/, not committed): N spheres (narrow PSD,
@@ -68,6 +90,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 CACHE = os.path.join(HERE, "cache")
 LIGG = {"blade": os.path.join(HERE, "liggghts", "in.spread_blade"),
         "roller": os.path.join(HERE, "liggghts", "in.spread_roller")}
+LIGG_ROUGH = {"blade": os.path.join(HERE, "liggghts", "in.spread_blade_rough")}
 RESULTS = os.path.join(HERE, "results", "spreading_liggghts.json")
 
 # ---------------------------------------------------------------------------------- parameters (SI)
@@ -96,7 +119,18 @@ SIZES = {
     # N, width W, heap length L_h, plate length L
     "full": dict(n=20000, width=2.4e-3, heap_length=1.0e-3, plate_length=1.2e-3),
     "quick": dict(n=2000, width=0.6e-3, heap_length=0.6e-3, plate_length=0.6e-3),
+    # a 4 mm plate (the plate of the GranOO IN718 blade-spreading study, docs/references.md) behind a heap of 5,000 spheres,
+    # 10 diameters wide (periodic): the heap holds ~4x the powder of one 120 um layer on the plate, so
+    # a layer is laid over the whole plate and comes to rest behind the blade (``--size seed``)
+    "seed": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3),
+    # the same on a rough plate: fixed 60 um spheres on a hexagonal lattice over x in [0, L], centres on
+    # the plate plane (half buried, tops 30 um up), as that study's rough plates (``--size seedrough``)
+    "seedrough": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3, heap="seed",
+                      substrate_d=60e-6),
 }
+# [m] the skin of a size when --skin is not given: the seed size runs at taichidem's default skin (r_min),
+# passed to LIGGGHTS too; the others at 9 um (SKIN)
+SIZE_SKIN = {"seed": D_LO / 2, "seedrough": D_LO / 2}
 
 
 def _size(name):
@@ -168,7 +202,18 @@ def _quiet():
 
 
 def heap_path(size):
-    return os.path.join(CACHE, f"spread_heap_{size['name']}.npz")
+    return os.path.join(CACHE, f"spread_heap_{size.get('heap', size['name'])}.npz")
+
+
+def substrate(size):
+    """The fixed spheres of a rough plate (positions (M,3) [m], radii (M,) [m]); empty if the size has
+    none. ``geometry.builders.rough_substrate``, regular hexagonal lattice, centres at z = 0."""
+    d = size.get("substrate_d")
+    if not d:
+        return np.zeros((0, 3)), np.zeros(0)
+    from taichidem.geometry.builders import rough_substrate
+    return rough_substrate(length=size["plate_length"], width=size["width"], sphere_diameter=d,
+                           pattern="regular", z=-0.5 * d, periodic_y=True)
 
 
 # ---------------------------------------------------------------------------------- 1. the heap
@@ -239,16 +284,25 @@ def load_heap(size):
     return b["position"], b["radius"]
 
 
-def write_liggghts_data(path, x, r, lo, hi, W):
+def write_liggghts_data(path, x, r, lo, hi, W, sub=None):
+    """``sub``: optional (positions, radii) of the fixed spheres, written as atom type 2."""
+    ntype = 1
+    types = np.ones(len(r), int)
+    if sub is not None and len(sub[1]):
+        x = np.concatenate([x, sub[0]])
+        r = np.concatenate([r, sub[1]])
+        types = np.concatenate([types, np.full(len(sub[1]), 2)])
+        ntype = 2
     n = len(r)
     xs = x.copy()
     xs[:, 1] = (xs[:, 1] + 0.5 * W) % W - 0.5 * W
     with open(path, "w") as f:
         f.write("LIGGGHTS data file: settled heap from benchmarks/bench_spreading_liggghts.py\n\n")
-        f.write(f"{n} atoms\n1 atom types\n\n")
+        f.write(f"{n} atoms\n{ntype} atom types\n\n")
         f.write(f"{lo[0]!r} {hi[0]!r} xlo xhi\n{lo[1]!r} {hi[1]!r} ylo yhi\n{lo[2]!r} {hi[2]!r} zlo zhi\n\nAtoms\n\n")
         for i in range(n):
-            f.write("%d 1 %.17g %.17g %.17g %.17g %.17g\n" % (i + 1, 2 * r[i], DENSITY, xs[i, 0], xs[i, 1], xs[i, 2]))
+            f.write("%d %d %.17g %.17g %.17g %.17g %.17g\n" % (i + 1, types[i], 2 * r[i], DENSITY, xs[i, 0], xs[i, 1],
+                                                               xs[i, 2]))
 
 
 # ---------------------------------------------------------------------------------- metrics
@@ -309,6 +363,9 @@ def build_td(td, scene, size, variant="plain", steps=None, skin=SKIN, **sim_kw):
     mat = _material(td, surface_energy=GAMMA_JKR if variant == "jkr" else 0.0)
     sc = td.Scene(bounds=(geo["lo"], geo["hi"]), periodic=(False, True, False), gravity=(0, 0, -G))
     sc.add_particles(positions=x, radii=r, material=mat)
+    sp, sr = substrate(size)
+    if len(sr):
+        sc.add_particles(positions=sp, radii=sr, material=mat, fixed=True)
     sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="plate")
     stl = os.path.join(CACHE, f"spread_{scene}_{size['name']}.stl")
     mesh = WallMesh.from_stl(stl, units="m", slots=32, name=scene)
@@ -321,6 +378,64 @@ def build_td(td, scene, size, variant="plain", steps=None, skin=SKIN, **sim_kw):
     return td.Simulation(sc, _model(td, variant), dt=DT, skin=skin, **sim_kw), mesh
 
 
+def SLEEP_SETTINGS(size):
+    """The Sleep settings ``SpreadingStudy.attach_sleep`` gives a blade scene by default [m, m/s]: speed
+    1 % of the blade's, 3 checks 100 steps apart, window 4 d_max, lookahead heap length + 2 d_max."""
+    return dict(speed=0.01 * SPEED, checks=3, window=4 * D_HI, lookahead=size["heap_length"] + 2 * D_HI,
+                every=100)
+
+
+def attach_sleep(td, sim, scene, size):
+    """Attach ``td.Sleep`` with the blade study's default settings (``SLEEP_SETTINGS``)."""
+    kw = SLEEP_SETTINGS(size)
+    every = kw.pop("every")
+    return sim.add_operation(td.Sleep(recoater=scene, **kw), td.Every(steps=every))
+
+
+def _wrap_operation(sim, op, timed):
+    """Replace ``op`` by ``timed`` in the simulation's operation list (to time its calls)."""
+    for lst_name in ("_operations", "operations", "_ops"):
+        lst = getattr(sim, lst_name, None)
+        if isinstance(lst, list):
+            for k, item in enumerate(lst):
+                if item is op:
+                    lst[k] = timed
+                    return
+                if isinstance(item, (tuple, list)) and any(x is op for x in item):
+                    lst[k] = type(item)(timed if x is op else x for x in item)
+                    return
+    print("  (Sleep operation not timed: operation list not found)", flush=True)
+
+
+def probe(args):
+    """Speeds of the spheres behind the blade during a taichidem stroke with Sleep (why they do or do not
+    fall asleep): every ``--every`` steps, those more than 0.5 mm behind the blade's face [m/s, m]."""
+    import taichidem as td
+    _quiet()
+    size = _size(args.size)
+    if size["name"] in SIZE_SKIN and not os.environ.get("TD_BENCH_SKIN"):
+        global SKIN
+        SKIN = float(load_heap(size)[1].min())
+    td.init(arch="cpu", precision="f64", cpu_threads=1)
+    sim, _ = build_td(td, "blade", size, "plain")
+    attach_sleep(td, sim, "blade", size)
+    steps = args.steps or geometry("blade", size)["steps"]
+    while sim.step + args.every <= steps:
+        sim.run(steps=args.every)
+        s = sim.snapshot()
+        mob = ~s["fixed"]
+        x, r = s["position"][mob], s["radius"][mob]
+        sp = np.linalg.norm(s["velocity"][mob], axis=1)
+        rim = np.linalg.norm(s["angular_velocity"][mob], axis=1) * r
+        face = -size["heap_length"] + SPEED * sim.time
+        b = x[:, 0] < face - 0.5e-3
+        q = (lambda a: np.quantile(a[b], [0.1, 0.5, 0.9]) if b.any() else np.zeros(3))
+        print(f"step {sim.step}: blade face x {face * 1e3:.2f} mm, {int(b.sum())} spheres > 0.5 mm behind it, "
+              f"asleep {int(s['sleeping'].sum())}; speed 10/50/90 % {np.round(q(sp), 4).tolist()} m/s, "
+              f"rim speed {np.round(q(rim), 4).tolist()} m/s, top z {float(x[b, 2].max()) if b.any() else 0:.2e} m",
+              flush=True)
+
+
 def td_child(args):
     import taichidem as td
     _quiet()
@@ -331,6 +446,20 @@ def td_child(args):
     steps = args.steps or geometry(args.scene, size)["steps"]
     sim, mesh = build_td(td, args.scene, size, args.variant, steps=steps)
     reb = time_rebuilds(sim)
+    sleep = attach_sleep(td, sim, args.scene, size) if args.sleep else None
+    op_t = {"s": 0.0}
+    if sleep is not None:
+        call = sleep.__call__
+
+        class _Timed:                      # the Sleep operation with its own time counted
+            def __getattr__(self, k):
+                return getattr(sleep, k)
+
+            def __call__(self, sim_):
+                t = time.perf_counter()
+                call(sim_)
+                op_t["s"] += time.perf_counter() - t
+        _wrap_operation(sim, sleep, _Timed())
     # compile the step kernels: with several threads the first blocks alternate between the serial
     # and the parallel block kernels (simulation.PathChooser), so two one-step runs compile both; and
     # run on step by step through the first neighbour rebuild, which compiles the rebuild kernel of
@@ -347,37 +476,50 @@ def td_child(args):
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     la1 = os.getloadavg()
     s = sim.snapshot()
+    mob = ~s["fixed"]                               # the powder (the rough plate's spheres are fixed)
     fin = os.path.join(CACHE, f"td_final_{args.tag}.npz")
-    np.savez(fin, position=s["position"], radius=s["radius"], id=s["id"])
+    np.savez(fin, position=s["position"][mob], radius=s["radius"][mob], id=s["id"][mob])
     res = {"code": "taichidem", "scene": args.scene, "variant": args.variant, "threads": args.threads,
            "half_list": bool(sim.engine.half),
-           "n0": int(len(r)), "n_final": int(sim.n_particles), "n_removed": int(sim.n_removed),
+           "n0": int(len(r)), "n_final": int(mob.sum()), "n_removed": int(sim.n_removed),
+           "n_fixed": int((~mob).sum()),
            "steps": steps, "timed_steps": steps - n_warm, "dt": sim.dt, "wall_s": wall, "cpu_s": cpu,
            "build_and_compile_s": build_s, "rebuilds": reb["n"] - reb0["n"], "rebuild_s": reb["s"] - reb0["s"],
            "loadavg_start": la0, "loadavg_end": la1, "final_file": fin,
            "kinetic_energy_J": float(sim.kinetic_energy()),
            "mesh_triangles": int(len(mesh.faces)), "sim_time_s": float(sim.time),
-           "step_paths": dict(getattr(sim, "step_paths", {}))}
+           "step_paths": dict(getattr(sim, "step_paths", {})), "skin_m": float(sim.skin), "sleep": bool(sleep)}
+    if sleep is not None:
+        h = np.array(sleep.history, float).reshape(-1, 5)       # (step, awake, asleep, slept, woken)
+        n_now = h[:, 1] + h[:, 2]
+        res.update(sleep_s=op_t["s"], sleep_checks=int(len(h)), sleep_settings=SLEEP_SETTINGS(size),
+                   asleep_mean_fraction=float((h[:, 2] / np.maximum(n_now, 1)).mean()) if len(h) else 0.0,
+                   awake_particle_steps=float((h[:, 1] * 100).sum()),
+                   sleep_history=h[::max(len(h) // 40, 1)].tolist())
     print("RESULT " + json.dumps(res), flush=True)
 
 
 # ---------------------------------------------------------------------------------- 3. LIGGGHTS
-def run_liggghts(scene, variant, ranks, size, steps, tag):
+def run_liggghts(scene, variant, ranks, size, steps, tag, sortfreq=None):
     geo = geometry(scene, size)
     x, r = load_heap(size)
     data = os.path.join(CACHE, f"spread_{scene}_{size['name']}.data")
-    write_liggghts_data(data, x, r, geo["lo"], geo["hi"], size["width"])
+    sub = substrate(size)
+    write_liggghts_data(data, x, r, geo["lo"], geo["hi"], size["width"], sub=sub)
     dump = os.path.join(CACHE, f"liggghts_final_{tag}.txt")
     var = {"data": data, "stl": os.path.join(CACHE, f"spread_{scene}_{size['name']}.stl"),
            "E": YOUNG, "nu": POISSON, "e": RESTITUTION, "mu": FRICTION, "mur": ROLLING, "etar": ROLL_DAMP,
            "krc": ROLL_STIFF_LIG, "coh": "sjkr" if variant == "sjkr" else "off", "kcoh": K_COH,
            "dt": DT, "skin": SKIN, "g": G, "V": SPEED, "steps": steps, "px": 1, "py": ranks,
            "thermo": max(steps // 10, 1), "dump": dump}
+    if sortfreq is not None:
+        var["sortfreq"] = int(sortfreq)
     if scene == "roller":
         var.update(cx=geo["center"][0], cy=geo["center"][1], cz=geo["center"][2],
                    ay=1.0 if ROLLER_OMEGA > 0 else -1.0, period=2 * math.pi / abs(ROLLER_OMEGA))
     log = os.path.join(CACHE, f"log.liggghts_{tag}")
-    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", str(ranks), "liggghts", "-in", LIGG[scene],
+    inp = LIGG_ROUGH[scene] if len(sub[1]) else LIGG[scene]
+    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", str(ranks), "liggghts", "-in", inp,
            "-log", log, "-echo", "none"]
     for k, v in var.items():
         cmd += ["-var", k, repr(v) if isinstance(v, float) else str(v)]
@@ -405,7 +547,7 @@ def run_liggghts(scene, variant, ranks, size, steps, tag):
             "n_final": int(len(fin)), "n_removed": int(len(r) - len(fin)), "steps": steps, "timed_steps": steps,
             "dt": DT, "wall_s": wall, "cpu_s_mpirun_total": (ru1.ru_utime + ru1.ru_stime) - (ru0.ru_utime + ru0.ru_stime),
             "wall_s_mpirun_total": total_wall, "rebuilds": int(nb.group(1)) if nb else -1,
-            "time_breakdown_s": parts, "loadavg_start": la0, "loadavg_end": la1, "warnings": warn,
+            "time_breakdown_s": parts, "atom_sort_every": sortfreq, "loadavg_start": la0, "loadavg_end": la1, "warnings": warn,
             "_pos": fin[:, 2:5], "_rad": fin[:, 1]}
 
 
@@ -437,6 +579,13 @@ CONFIGS_DEFAULT = [("blade", "plain", "td1"), ("blade", "plain", "lig1"), ("blad
                    ("blade", "sjkr", "td1"), ("blade", "sjkr", "lig1")]
 
 
+# the seed-size blade stroke: both codes on one and two cores, taichidem with its defaults (no Sleep)
+# and with the blade study's Sleep ("s"); LIGGGHTS 1 rank also without atom sorting ("u": forces
+# summed in another order, its run-to-run scatter at the cost of one rank); 2 ranks last (MPI ranks
+# busy-wait: on a loaded 2-core machine they are the slowest runs)
+CONFIGS_SEED = [("blade", "plain", c) for c in ("lig1", "td1", "td1s", "td2s", "lig1u", "td2", "lig2")]
+
+
 def main_all(args):
     t_start = time.perf_counter()
     size = _size(args.size)
@@ -448,6 +597,11 @@ def main_all(args):
                         "--prep-steps", str(args.prep_steps)], check=True)
         print(f"  prepared in {time.perf_counter() - t:.0f} s", flush=True)
     x, r = load_heap(size)
+    global SKIN
+    if size["name"] in SIZE_SKIN and not args.skin:
+        # taichidem's default skin (Simulation: the smallest radius), the same in LIGGGHTS
+        SKIN = float(r.min())
+        os.environ["TD_BENCH_SKIN"] = repr(SKIN)
     for scene in ("blade", "roller"):
         write_stl(scene, size, os.path.join(CACHE, f"spread_{scene}_{size['name']}.stl"))
     hb = np.load(heap_path(size))
@@ -464,11 +618,11 @@ def main_all(args):
                            "blade_height_m": BLADE_H, "roller_diameter_m": ROLLER_D, "roller_segments": ROLLER_SEG,
                            "roller_omega_rad_s": ROLLER_OMEGA},
             "geometry": {s: geometry(s, size) for s in ("blade", "roller")}, "runs": []}
-    configs = CONFIGS_DEFAULT
+    configs = CONFIGS_SEED if size["name"].startswith("seed") else CONFIGS_DEFAULT
     if args.only:
         configs = [c for c in configs if c[0] in args.only.split(",") or f"{c[0]}-{c[1]}" in args.only.split(",")]
     if args.configs:
-        configs = [c for c in configs if c[2] in args.configs.split(",")]
+        configs = [c for c in configs if c[2].split("#")[0] in args.configs.split(",")]
     if args.variants:
         configs = [c for c in configs if c[1] in args.variants.split(",")]
     if os.path.exists(args.out) and args.append:
@@ -478,18 +632,22 @@ def main_all(args):
     for scene, variant, cfg in configs:
         geo = geometry(scene, size)
         steps = args.steps or geo["steps"]
-        tag = f"{size['name']}_{scene}_{variant}_{cfg}"
+        tag = f"{size['name']}_{scene}_{variant}_{cfg.replace('#', '_')}"
         la = os.getloadavg()
-        if cfg.startswith("td"):
-            res = _child(["td", "--size", size["name"], "--scene", scene, "--variant", variant, "--threads", cfg[2:],
-                          "--steps", str(steps), "--tag", tag])
+        code, n_par, flag, rep = re.fullmatch(r"(td|lig)(\d+)([su]?)(?:#(\d+))?", cfg).groups()
+        with_sleep = code == "td" and flag == "s"
+        if code == "td":
+            res = _child(["td", "--size", size["name"], "--scene", scene, "--variant", variant, "--threads", n_par,
+                          "--steps", str(steps), "--tag", tag] + (["--sleep"] if with_sleep else []))
             f = np.load(res["final_file"])
             pos, rad = f["position"], f["radius"]
-            label = f"taichidem {cfg[2:]} thr"
+            label = f"taichidem {n_par} thr" + (" + Sleep" if with_sleep else "")
         else:
-            res = run_liggghts(scene, variant, int(cfg[3:]), size, steps, tag)
+            res = run_liggghts(scene, variant, int(n_par), size, steps, tag, sortfreq=0 if flag == "u" else None)
             pos, rad = res.pop("_pos"), res.pop("_rad")
-            label = f"LIGGGHTS {cfg[3:]} rank{'s' if cfg[3:] != '1' else ''}"
+            label = f"LIGGGHTS {n_par} rank{'s' if n_par != '1' else ''}" + (", no atom sort" if flag == "u" else "")
+        if rep:
+            label += f" (run {rep})"
         res["label"], res["config"], res["loadavg_before_run"] = label, cfg, la
         res["loadavg_after_run"] = os.getloadavg()
         res["metrics"] = metrics_of(pos, rad, size)
@@ -520,10 +678,11 @@ def report(info):
         print(f"{scene} / {variant}")
         for cfg, rw in d.items():
             m = rw["metrics"]
-            ref = d.get("lig2") or d.get("lig1")
+            ligs = [v for k, v in d.items() if k.startswith("lig")]
+            ref = min(ligs, key=lambda v: v["wall_s"]) if ligs else None      # LIGGGHTS's best run
             ratio = rw["wall_s"] / ref["wall_s"] if ref else float("nan")
-            print(f"  {rw['label']:20s} wall {rw['wall_s']:7.1f} s (x{ratio:.2f} of {ref['label'] if ref else '-'})"
-                  f"  phi {m['phi_mean']:.4f} std {m['phi_std']:.4f}  Rq {m['Rq']:.3e}  on plate {m['n_on_plate']}"
+            print(f"  {rw['label']:28s} wall {rw['wall_s']:7.1f} s (x{ratio:.2f} of {ref['label'] if ref else '-'})"
+                  f"  phi {m['phi_mean']:.4f} S {m['phi_std']:.4f}  Rq {m['Rq']:.3e}  on plate {m['n_on_plate']}"
                   f"  N_final {rw['n_final']}")
 
 
@@ -534,7 +693,7 @@ def main():
     ap.add_argument("--size", default="full", choices=sorted(SIZES))
     ap.add_argument("--steps", type=int, default=0, help="override the number of steps (0: run to completion)")
     ap.add_argument("--only", default="", help="scenes (blade,roller) or scene-variant (blade-sjkr) to run")
-    ap.add_argument("--configs", default="", help="subset of td1,td2,lig1,lig2")
+    ap.add_argument("--configs", default="", help="subset of td1,td2,lig1,lig2 (seed size also td1s,td2s: with Sleep; lig1u: no atom sort)")
     ap.add_argument("--variants", default="", help="subset of plain,sjkr,jkr")
     ap.add_argument("--append", action="store_true", help="append to the runs of an existing results file")
     ap.add_argument("--prep-steps", type=int, default=4500)
@@ -545,6 +704,10 @@ def main():
     p.add_argument("--size", default="full")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--prep-steps", type=int, default=4500)
+    p = sub.add_parser("probe", help="speeds of the spheres behind the blade during a stroke with Sleep")
+    p.add_argument("--size", default="seedrough")
+    p.add_argument("--every", type=int, default=6000)
+    p.add_argument("--steps", type=int, default=24000)
     p = sub.add_parser("td")
     p.add_argument("--size", default="full")
     p.add_argument("--scene", default="blade")
@@ -552,6 +715,7 @@ def main():
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--steps", type=int, default=0)
     p.add_argument("--tag", default="x")
+    p.add_argument("--sleep", action="store_true", help="attach Sleep with the blade study's default settings")
     args = ap.parse_args()
     if getattr(args, "skin", 0.0):
         global SKIN
@@ -559,6 +723,8 @@ def main():
         os.environ["TD_BENCH_SKIN"] = repr(SKIN)
     if args.cmd == "prepare":
         prepare(args)
+    elif args.cmd == "probe":
+        probe(args)
     elif args.cmd == "td":
         td_child(args)
     else:
