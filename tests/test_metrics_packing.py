@@ -248,3 +248,57 @@ def test_input_validation_names_the_argument():
         packing_fraction_grid(p, 1e-5, x_edges=[0, 1], y_edges=[1, 0], z_edges=[0, 1])
     with pytest.raises(ValueError, match="hi"):
         packing_fraction_box(p, 1e-5, lo=[0, 0, 0], hi=[1, 0, 1])
+
+
+@pytest.mark.parametrize("kind,phi", [("sc", np.pi / 6), ("bcc", np.pi * np.sqrt(3) / 8),
+                                      ("fcc", np.pi / (3 * np.sqrt(2)))])
+def test_centre_count_of_lattices_in_whole_periods(kind, phi):
+    # a box of n^3 whole periods at a random offset holds exactly n^3 x (atoms per cell) centres
+    # (no centre on a face: the offset is generic), so count="centre" gives the lattice fraction
+    # exactly, as count="exact" does by translation invariance; only round-off separates them
+    a = 50e-6
+    pts, r = _lattice(kind, a, 8)
+    off = np.random.default_rng(11).uniform(0, a, 3)
+    lo, hi = off, off + 5 * a
+    for count in ("centre", "exact"):
+        assert packing_fraction_box(pts, r, lo=lo, hi=hi, count=count) == pytest.approx(phi, abs=1e-12)
+    g = packing_fraction_grid(pts, r, x_edges=off[0] + a * np.arange(0, 7, 2), y_edges=off[1] + a * np.arange(0, 7, 3),
+                              z_edges=off[2] + a * np.array([0, 1, 5]), count="centre")
+    np.testing.assert_allclose(g.phi, phi, atol=1e-12)
+
+
+def test_centre_and_exact_counts_differ_by_the_cut_top_layer():
+    # m layers of a simple-cubic packing (spacing a = 2r) resting on a plate at z = 0, centres at
+    # z = (k + 1/2) a; a box from the plate to just above the top layer's centres, z1 = (m - 1/2) a.
+    # count="exact" holds half of the top layer: phi = (pi/6) (m - 1/2) a^3 / ((m - 1/2) a^3) = pi/6.
+    # count="centre" holds the whole top layer: phi = (pi/6) m / (m - 1/2).
+    a, m = 40e-6, 4
+    g = np.stack(np.meshgrid(np.arange(-1, 9), np.arange(-1, 9), np.arange(m), indexing="ij"), -1).reshape(-1, 3)
+    p = (g + 0.5) * a
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([6 * a, 6 * a, (m - 0.5) * a + 1e-15])  # 1e-15 m above the centres: phi moves by ~1e-11
+    assert packing_fraction_box(p, a / 2, lo=lo, hi=hi) == pytest.approx(np.pi / 6, rel=1e-9)
+    assert packing_fraction_box(p, a / 2, lo=lo, hi=hi, count="centre") == pytest.approx(
+        np.pi / 6 * m / (m - 0.5), rel=1e-9)
+
+
+def test_centre_count_puts_a_straddling_sphere_in_one_cell():
+    # a sphere centred on the face x = 0 between two cells: the exact count splits it 1/2 : 1/2, the
+    # centre count puts all of it in [0, 1) (cells are half-open); a centre outside the grid counts nowhere
+    edges = dict(x_edges=[-1.0, 0.0, 1.0], y_edges=[-2.0, 2.0], z_edges=[-2.0, 2.0])
+    ex = packing_fraction_grid([[0.0, 0.0, 0.0]], 1.0, **edges).solid_volume.ravel()
+    ce = packing_fraction_grid([[0.0, 0.0, 0.0]], 1.0, **edges, count="centre").solid_volume.ravel()
+    np.testing.assert_allclose(ex, [SPHERE / 2, SPHERE / 2], rtol=1e-12)
+    np.testing.assert_allclose(ce, [0.0, SPHERE], rtol=1e-15)
+    out = packing_fraction_grid([[1.5, 0.0, 0.0]], 1.0, **edges, count="centre").solid_volume
+    assert out.sum() == 0.0
+    # periodic y: a centre stored one period away is wrapped into its cell
+    per = packing_fraction_grid([[0.5, 3.0 + 4.0, 0.0]], 1.0, x_edges=[0.0, 1.0], y_edges=[-2.0, 0.0, 2.0],
+                                z_edges=[-2.0, 2.0], periodic_y=4.0, count="centre").solid_volume.ravel()
+    np.testing.assert_allclose(per, [SPHERE, 0.0], rtol=1e-15)   # y = 7 -> -1
+
+
+def test_count_option_is_validated():
+    with pytest.raises(ValueError, match="count='whole'"):
+        packing_fraction_grid(np.zeros((1, 3)), 1e-5, x_edges=[0, 1], y_edges=[0, 1], z_edges=[0, 1], count="whole")
+    with pytest.raises(ValueError, match="packing_fraction_box: count"):
+        packing_fraction_box(np.zeros((1, 3)), 1e-5, lo=[0, 0, 0], hi=[1, 1, 1], count=None)

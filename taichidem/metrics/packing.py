@@ -214,12 +214,49 @@ def _grid_solid_volume(c: np.ndarray, r: np.ndarray, edges: tuple[np.ndarray, np
     return solid.reshape(shape)
 
 
-def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, periodic_y=None) -> GridPacking:
+_COUNTS = ("exact", "centre")
+
+
+def _check_count(where: str, count) -> str:
+    if count not in _COUNTS:
+        raise ValueError(f"{where}: count={count!r} must be one of {', '.join(map(repr, _COUNTS))} "
+                         "(how a sphere's volume is attributed to the cells)")
+    return count
+
+
+def _centre_solid_volume(c: np.ndarray, r: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray]
+                         ) -> np.ndarray:
+    """Whole volume 4/3 pi r^3 of each sphere in the half-open cell [e_k, e_k+1) holding its centre."""
+    shape = tuple(e.size - 1 for e in edges)
+    idx, ok = [], np.ones(c.shape[0], dtype=bool)
+    for ax in range(3):
+        k = np.searchsorted(edges[ax], c[:, ax], side="right") - 1
+        ok &= (k >= 0) & (k < shape[ax])
+        idx.append(k)
+    flat = np.ravel_multi_index(tuple(k[ok] for k in idx), shape)
+    solid = np.bincount(flat, weights=4.0 / 3.0 * np.pi * r[ok] ** 3, minlength=int(np.prod(shape)))
+    return solid.reshape(shape)
+
+
+def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, periodic_y=None,
+                          count: str = "exact") -> GridPacking:
     """Solid fraction in every cell of a rectilinear grid, with the exact sphere part per cell.
 
     The Al2O3 roller-spreading paper uses 4 x 20 cells of 500 um x 500 um x layer height on the build
     platform: ``x_edges = x0 + 500e-6 * np.arange(21)``, ``y_edges = y0 + 500e-6 * np.arange(5)``,
     ``z_edges = [z_plate, z_plate + layer]``.
+
+    Two ways of attributing a sphere's volume to the cells (``count``):
+
+    * ``"exact"`` (default): the part of every sphere that lies inside the cell,
+      phi_j = sum_i V(sphere_i ∩ cell_j) / V_cell_j. Unbiased for cells of any size.
+    * ``"centre"``: the whole volume of the spheres whose centre lies in the cell,
+      phi_j = sum_{i: x_i in cell_j} (4/3) pi R_i^3 / V_cell_j, cells half-open [lo, hi) on every
+      axis. This is the definition of the GranOO IN718 blade-spreading paper (section 2.4: "the
+      ratio between the volume of each grain belonging to a cell and the volume of the cell"). It
+      agrees with ``"exact"`` where the grains cut by the cell faces balance (cells many diameters
+      wide inside a uniform packing); next to a face that grains cannot cross (a plate) or a free
+      surface it differs, and a single cell can exceed 1.
 
     Parameters
     ----------
@@ -232,19 +269,30 @@ def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, period
     periodic_y : float or None [m]
         Period of the y axis. When given, y is wrapped into ``[y_edges[0], y_edges[0] + periodic_y)``
         and the part of a sphere that crosses the periodic boundary counts in the cells on the
-        other side. The grid must then span at most one period in y.
+        other side. The grid must then span at most one period in y. With ``count="centre"`` only
+        the wrapped centre counts (no images).
+    count : {"exact", "centre"}
+        How a sphere's volume is attributed to the cells (see above); default ``"exact"``.
 
     Returns
     -------
     GridPacking
         Per-cell fractions phi (nx, ny, nz), their mean phi-bar and N-1 standard deviation S.
     """
+    count = _check_count("packing_fraction_grid", count)
     c = as_points("positions", positions)
     r = as_per_item("radii", radii, c.shape[0], unit="m", positive=True)
     ex, ey, ez = as_edges("x_edges", x_edges), as_edges("y_edges", y_edges), as_edges("z_edges", z_edges)
     if periodic_y is not None:
-        c, r, _ = periodic_images(c, r, ey, positive_scalar("periodic_y", periodic_y, unit="m"))
-    solid = _grid_solid_volume(c, r, (ex, ey, ez))
+        per = positive_scalar("periodic_y", periodic_y, unit="m")
+        if count == "centre":
+            # the same span check as the exact count, then the centre wrapped into the period
+            periodic_images(c[:0], r[:0], ey, per)
+            c = c.copy()
+            c[:, 1] = ey[0] + np.mod(c[:, 1] - ey[0], per)
+        else:
+            c, r, _ = periodic_images(c, r, ey, per)
+    solid = (_centre_solid_volume if count == "centre" else _grid_solid_volume)(c, r, (ex, ey, ez))
     cell = np.diff(ex)[:, None, None] * np.diff(ey)[None, :, None] * np.diff(ez)[None, None, :]
     phi = solid / cell
     std = float(np.std(phi, ddof=1)) if phi.size > 1 else float("nan")
@@ -252,7 +300,7 @@ def packing_fraction_grid(positions, radii, *, x_edges, y_edges, z_edges, period
                        x_edges=ex, y_edges=ey, z_edges=ez)
 
 
-def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
+def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None, count: str = "exact") -> float:
     """Packing density of one box bin: exact sphere volume inside the box / box volume (Amrapurkar eq 5.3).
 
     Parameters
@@ -265,15 +313,20 @@ def packing_fraction_box(positions, radii, *, lo, hi, periodic_y=None) -> float:
         Opposite corners of the bin.
     periodic_y : float or None [m]
         Period of y (see :func:`packing_fraction_grid`); the bin must span at most one period in y.
+    count : {"exact", "centre"}
+        ``"exact"`` (default): the part of each sphere inside the box; ``"centre"``: the whole volume
+        of the spheres whose centre lies in the box (the GranOO IN718 paper's definition, see
+        :func:`packing_fraction_grid`).
 
     Returns
     -------
     float [-]
-        Solid fraction in [0, 1] (multiply by 100 for Amrapurkar's percentage).
+        Solid fraction, in [0, 1] with ``count="exact"`` (multiply by 100 for Amrapurkar's percentage).
     """
+    count = _check_count("packing_fraction_box", count)
     lo_a, hi_a = as_box(lo, hi)
     g = packing_fraction_grid(positions, radii, x_edges=[lo_a[0], hi_a[0]], y_edges=[lo_a[1], hi_a[1]],
-                              z_edges=[lo_a[2], hi_a[2]], periodic_y=periodic_y)
+                              z_edges=[lo_a[2], hi_a[2]], periodic_y=periodic_y, count=count)
     return float(g.phi[0, 0, 0])
 
 
