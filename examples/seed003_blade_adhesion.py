@@ -87,6 +87,45 @@ SCALES = {
 }
 
 
+def paper_packing(snap, *, x_edges, inner, width, gap, d_sub) -> dict:
+    """The layer's packing fraction as the paper defines it and in the layer's interior [-].
+
+    ``phi_paper``: the paper's section 2.4, the volume of the free grains whose centre lies in a cell
+    over the cell volume (``packing_fraction_grid(count="centre")``), cells ``x_edges`` [m] x full
+    ``width`` [m] x from the plate's base to the blade edge ``gap`` [m], mean over the ``inner`` cells;
+    ``phi_paper_substrate``: the same with the fixed substrate spheres counted as grains of the cell;
+    ``phi_core``: exact solid fraction of the free grains in the layer's interior, from one mean
+    diameter above the substrate spheres' tops (``d_sub`` [m] above the base) to one mean diameter
+    below the layer's mean surface, over the inner cells (NaN when the layer is thinner than that);
+    ``core_z``: that zone [m]; ``cells_phi_paper``: per-cell ``phi_paper``."""
+    from taichidem import metrics
+    x, r, fx = snap["position"], snap["radius"], snap["fixed"]
+    free = ~fx
+    xe = np.asarray(x_edges, float)
+    ye, ze = [-0.5 * width, 0.5 * width], [0.0, gap]
+    out = {}
+    if not free.any():
+        return {"phi_paper": 0.0, "phi_paper_substrate": float("nan"), "phi_core": float("nan"),
+                "core_z": [float("nan")] * 2, "cells_phi_paper": np.zeros(len(xe) - 1)}
+    g = metrics.packing_fraction_grid(x[free], r[free], x_edges=xe, y_edges=ye, z_edges=ze, periodic_y=width,
+                                      count="centre")
+    out["phi_paper"] = float(g.phi[inner, 0, 0].mean())
+    out["cells_phi_paper"] = g.phi[:, 0, 0]
+    g = metrics.packing_fraction_grid(x, r, x_edges=xe, y_edges=ye, z_edges=ze, periodic_y=width, count="centre")
+    out["phi_paper_substrate"] = float(g.phi[inner, 0, 0].mean()) if fx.any() else out["phi_paper"]
+    x_lo, x_hi = xe[inner][0], xe[1:][inner][-1]
+    hx = np.linspace(x_lo, x_hi, 4 * (len(xe) - 1) + 1)
+    low = free & (x[:, 2] - r < gap + 2 * r[free].max())     # as bed_metrics: nothing above the layer
+    surf = float(np.mean(metrics.surface_profile(x[low], r[low], x_edges=hx, y_edges=ye, floor=0.0,
+                                                 periodic_y=width)))
+    dm = float(np.mean(2 * r[free]))
+    zlo, zhi = d_sub + dm, surf - dm
+    out["core_z"] = [zlo, zhi]
+    out["phi_core"] = (float(metrics.packing_fraction_box(x[free], r[free], lo=[x_lo, ye[0], zlo], hi=[x_hi, ye[1], zhi],
+                                                          periodic_y=width)) if zhi > zlo else float("nan"))
+    return out
+
+
 def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: float) -> dict:
     """One pass for ``p`` (speed [m/s], mu, gamma [J/m^2], rough: substrate sphere diameter [m] or 0)."""
     from taichidem.geometry.builders import rough_substrate
@@ -120,6 +159,8 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     inner = slice(1, scale["cells"] - 1) if scale["cells"] > 2 else slice(None)
     box = G.layer_box_packing(snap, x_range=(edges[1], edges[-2]) if scale["cells"] > 2 else (0, L), width=W,
                               z_range=(0.0, gap))
+    pp = paper_packing(snap, x_edges=edges, inner=inner, width=W, gap=gap, d_sub=ds)
+    cm["phi_paper"] = pp["cells_phi_paper"]
     acc = G.accounting(st, sim)
     nan_mean = lambda a: float(np.nanmean(a)) if np.isfinite(a).any() else float("nan")  # noqa: E731
     nan_std = lambda a: float(np.nanstd(a, ddof=1)) if np.isfinite(a).sum() > 1 else float("nan")  # noqa: E731
@@ -130,7 +171,9 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
          # the study's bed metrics (free grains, x 0.1-0.9 L, floor z = 0 under the substrate spheres):
          # gap-based phi, mean surface height above z = 0 and the solid fraction below that surface
          "phi_mean_gap": lm.get("phi_mean", float("nan")), "layer_height": lm.get("layer_height", float("nan")),
-         "phi_below_surface": lm.get("phi_below_surface", float("nan"))}
+         "phi_below_surface": lm.get("phi_below_surface", float("nan")),
+         # the paper's definition (whole grains by centre over the cell, base to blade edge) and the interior
+         "phi_paper": pp["phi_paper"], "phi_paper_substrate": pp["phi_paper_substrate"], "phi_core": pp["phi_core"]}
     s = sampler.summary()
     m.update({"repose_deg": s["repose_deg"], "max_overlap_rel": s["max_overlap_rel"],
               "p99_overlap_rel": s["p99_overlap_rel"], "mfr_abs": s["mfr_abs"]})

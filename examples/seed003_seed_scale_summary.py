@@ -35,6 +35,10 @@ def rows_of(dirs) -> list:
                              "stiffness": r["params"]["stiffness"], "gap": r["params"]["gap"],
                              "phi_free_volume": m.get("packing_fraction"), "phi_mean_gap": m.get("phi_mean_gap"),
                              "layer_height": m.get("layer_height"), "phi_below_surface": m.get("phi_below_surface"),
+                             # the paper's definition and the layer's interior (runs from before they were
+                             # measured have None)
+                             "phi_paper": m.get("phi_paper"), "phi_paper_substrate": m.get("phi_paper_substrate"),
+                             "phi_core": m.get("phi_core"),
                              "coordination": m.get("coordination"), "max_overlap_rel": m.get("max_overlap_rel"),
                              "bed_max_overlap_rel": m.get("bed_max_overlap_rel"),
                              "n_particles": r["n_particles"], "n_substrate": r["n_substrate"],
@@ -51,7 +55,8 @@ def groups_of(rows) -> list:
     for key in sorted({(r["stiffness"], r["speed"]) for r in rows}):
         sel = [r for r in rows if (r["stiffness"], r["speed"]) == key]
         g = {"stiffness": key[0], "speed": key[1], "n_realisations": len(sel)}
-        for k in ("phi_free_volume", "phi_mean_gap", "layer_height", "phi_below_surface", "coordination"):
+        for k in ("phi_free_volume", "phi_mean_gap", "layer_height", "phi_below_surface", "phi_paper",
+                  "phi_paper_substrate", "phi_core", "coordination"):
             v = np.array([r[k] for r in sel if r[k] is not None], float)
             g[k] = float(v.mean()) if v.size else None
             g[k + "_sd"] = float(v.std(ddof=1)) if v.size > 1 else None
