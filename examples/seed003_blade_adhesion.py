@@ -148,7 +148,10 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     with warnings.catch_warnings():
         # the automatic critical-dt check also counts the fixed substrate spheres (tiny, but they never move)
         warnings.filterwarnings("ignore", message=".*exceeds the critical value.*")
-        sim = st.build(model(), dt=dt, impact_velocity=max(p["speed"], 0.1))
+        # below 1 N/m (the paper's 0.1 N/m) fast small grains overlap by 0.3-1 R in transients, above the
+        # run guard's 0.25 R: the guard is off there and the sampler reports the overlaps (max_overlap_rel)
+        guards = {"overlap": "off", "lost": "warn"} if stiffness < 1.0 else None
+        sim = st.build(model(), dt=dt, impact_velocity=max(p["speed"], 0.1), guards=guards)
     sampler = G.StrokeSampler(st, x_lo=0.15 * L, x_hi=0.85 * L + 0.2e-3, floor=0.0, toe_height=base, repose=True)
     sim.add_operation(sampler, Every(time=scale["sample_dt"]))
     lm, steps = G.run_study(st, settle_time=scale["settle_time"])
