@@ -10,7 +10,9 @@ seed. Normal PSD mean 30 um, SD 10 um, cut at 15-70 um (seed: 7-70 um; the lower
 the time step, set by the smallest grain, stays affordable). Reduced sweep around the seed's reference
 (mu = 0.3, gamma = 0, 30 um plate; 50 mm/s here instead of the seed's 100 mm/s): speed 50 / 100 / 250 mm/s, gamma 0 / 1 / 10 mJ/m^2, mu 0 / 0.3 / 0.9,
 plate smooth / 7 / 30 / 50 um. Metrics by cell along the plate (seed section 2.4): packing fraction,
-coordination number, mean grain size.
+coordination number, mean grain size; the packing fraction also as the paper counts it (whole grains by
+centre, ``phi_paper``; with the substrate spheres, ``phi_paper_substrate``) and in the layer's interior
+(``phi_core``; see ``paper_packing``).
 
 Run ``python examples/seed003_blade_adhesion.py`` (``--scale gallery``, the default), ``--scale smoke``
 (``--smoke``; CI, < 90 s) or ``--scale seed``: the seed's plate (4 mm x 300 um, periodic), its PSD (lower

@@ -1,7 +1,10 @@
 """Packing fraction from the exact volume of each sphere inside axis-aligned boxes.
 
 The solid volume in a cell counts the part of every sphere that lies inside the cell (not whole
-spheres by centre), so cells smaller than a few diameters still give unbiased fractions.
+spheres by centre), so cells smaller than a few diameters still give unbiased fractions; the whole-sphere
+count by centre of the GranOO IN718 blade-spreading paper (*A 3D DEM simulation to study the influence of
+material and process parameters on spreading of metallic powder in additive manufacturing*, section 2.4)
+is the option ``count="centre"`` of :func:`packing_fraction_grid` and :func:`packing_fraction_box`.
 The definitions are those of the Al2O3 roller-spreading paper (*Discrete Element
 Simulation of the Effect of Roller-Spreading Parameters on Powder-Bed Density in Additive
 Manufacturing*, eqs 12-14), of Amrapurkar (thesis, *Discrete Element Simulations of Powder Spreading in
