@@ -90,8 +90,8 @@ COLUMNS = (("phi_gap", "φ̄ (gap)"), ("phi_paper", "φ paper (by centre)"),
 
 def summarize(folders, out_json: str | None = None) -> str:
     """A markdown table (one row per run, the 1.5 mm reference first; runs on another plate length are
-    labelled with it) of every run JSON in ``folders``, with each value's difference from the reference;
-    the rows are also written to ``out_json``."""
+    labelled with it) of every run JSON in ``folders``, with each value's difference from the reference
+    on the same plate length; the rows are also written to ``out_json``."""
     rows = {}
     for folder in folders:
         for name in sorted(os.listdir(folder)):
@@ -106,12 +106,14 @@ def summarize(folders, out_json: str | None = None) -> str:
             else:
                 rows[r["factor"] + tag] = r
     order = [k for k in ("ref", "relax 50 ms") if k in rows] + [k for k in rows if k not in ("ref", "relax 50 ms")]
-    ref = rows.get("ref", {}).get("after_pass", {})
+    refs = {k[3:]: r["after_pass"] for k, r in rows.items() if k.startswith("ref")}   # per plate tag
     lines = ["| factor | " + " | ".join(c[1] for c in COLUMNS) + " | on plate / removed | wall [s] |",
              "|---" * (len(COLUMNS) + 3) + "|"]
     table = []
     for k in order:
         a = rows[k]["after_pass"]
+        tag = k[k.index(" ("):] if " (" in k else ""
+        ref = refs.get(tag, {})
         cells = []
         for key, _ in COLUMNS:
             v = a.get(key, float("nan"))
@@ -120,7 +122,7 @@ def summarize(folders, out_json: str | None = None) -> str:
             elif key == "coordination":
                 cells.append(f"{v:.2f}")
             else:
-                d = v - ref.get(key, float("nan")) if k != "ref" else float("nan")
+                d = v - ref.get(key, float("nan")) if not k.startswith("ref") else float("nan")
                 cells.append(f"{v:.3f}" + (f" ({d:+.3f})" if math.isfinite(d) else ""))
         acc = rows[k]["accounting"]
         lines.append(f"| {k} | " + " | ".join(cells) + f" | {acc['on_plate']} / {acc['removed']} | "
