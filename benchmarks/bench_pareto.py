@@ -393,11 +393,11 @@ def spreading_worker(args):
 def _tiny_study():
     """--quick: a much smaller blade scene (about 100 spheres, 0.5 mm plate) so that the mode runs fast."""
     from taichidem.psd import TruncatedNormal
-    from taichidem.spreading import blade_scene
+    from taichidem.spreading import blade_study
     import taichidem as td
     steel = td.Material("316L", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.5,
                         friction=0.5, rolling_friction=0.05)
-    return blade_scene(material=steel, psd=TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6), gap=150e-6,
+    return blade_study(material=steel, psd=TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6), gap=150e-6,
                        blade_speed=0.4, plate_length=0.5e-3, width=0.3e-3, heap_length=0.3e-3, heap_height=0.3e-3,
                        step_height=60e-6)
 

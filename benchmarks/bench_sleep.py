@@ -8,7 +8,7 @@ Run:  python benchmarks/bench_sleep.py                 # both cases (~10 min CPU
 Every timing is CPU time (``time.process_time()``) of one Taichi thread (``td.init(arch="cpu",
 precision="f64", cpu_threads=1)``): the machine is shared and wall time is noise.
 
-1. ``spread``: a blade (``spreading.blade_scene``) spreads a heap over a 3 mm plate (demo powder:
+1. ``spread``: a blade (``spreading.blade_study``) spreads a heap over a 3 mm plate (demo powder:
    316L-like, E = 0.21 GPa, PSD 60 ± 8 µm truncated to 45–80 µm, friction 0.5, Hertz–Mindlin with EPSD
    rolling friction 0.1 so that the deposited powder comes to rest), blade speed 0.25 m/s, gap 200 µm
    (3.3 D), a 2.5 mm plate, a periodic strip 0.3 mm wide, heap 0.8 x 0.8 mm (514 particles; settled
@@ -57,7 +57,7 @@ def _study(td, quick):
                         friction=0.5, rolling_friction=0.1)
     psd = TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6)
     plate, width = (1.5e-3, 0.3e-3) if quick else (2.5e-3, 0.3e-3)
-    return spreading.blade_scene(material=steel, psd=psd, gap=200e-6, blade_speed=0.25, plate_length=plate,
+    return spreading.blade_study(material=steel, psd=psd, gap=200e-6, blade_speed=0.25, plate_length=plate,
                                  width=width, heap_length=0.8e-3, heap_height=0.8e-3, step_height=60e-6)
 
 

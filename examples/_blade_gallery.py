@@ -1,6 +1,6 @@
 """Shared helpers of the blade-spreading gallery examples (seed001_blade, seed003_blade_adhesion).
 
-Pure helpers around ``taichidem.spreading.blade_scene`` studies: a sampler that measures under and
+Pure helpers around ``taichidem.spreading.blade_study`` studies: a sampler that measures under and
 ahead of the moving blade during the stroke (mass flow rate, heap repose angle, overlaps), per-cell bed
 metrics along the plate, trend bookkeeping, JSON output and figures (matplotlib if installed, else a
 minimal numpy PNG writer). SI units inside; every function states its units.

@@ -21,7 +21,7 @@ import time
 import taichidem as td
 from taichidem import metrics, psd
 from taichidem.models import RollingEPSD, hertz_mindlin
-from taichidem.spreading import blade_scene
+from taichidem.spreading import blade_study
 
 
 def main(argv):
@@ -36,7 +36,7 @@ def main(argv):
                       friction=a["mu"], rolling_friction=a["mur"])
     wall = None if a["plate_mu"] < 0 else mat.replace(name="wall", friction=a["plate_mu"])
     P = psd.TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6)
-    st = blade_scene(material=mat, psd=P, gap=a["gap"], blade_speed=a["speed"], plate_length=a["L"], width=a["W"],
+    st = blade_study(material=mat, psd=P, gap=a["gap"], blade_speed=a["speed"], plate_length=a["L"], width=a["W"],
                      heap_length=a["hl"], heap_height=a["hh"], step_height=a["step"], heap_fraction=a["hf"],
                      wall_material=wall, seed=int(a["seed"]))
     t0 = time.perf_counter()

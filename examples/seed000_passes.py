@@ -142,7 +142,7 @@ class BedStudy:
 def run_passes(cfg, recoater, seed):
     """Four passes of ``recoater`` ('blade' or 'roller'); H(x), ACF and R_q after each pass."""
     from taichidem import metrics
-    from taichidem.spreading import blade_scene, roller_scene
+    from taichidem.spreading import blade_study, roller_study
     t0 = time.perf_counter()
     pc = cfg["passes"]
     p, w = powder(cfg["E"]), wall_material(cfg["E"])
@@ -150,9 +150,9 @@ def run_passes(cfg, recoater, seed):
                   heap_length=pc["heap_length"], heap_height=pc["heap_height"], heap_fraction=pc["heap_fraction"],
                   layers=pc["layers"], wall_material=w, seed=seed)
     if recoater == "blade":
-        st = blade_scene(blade_speed=pc["speed"], **common)
+        st = blade_study(blade_speed=pc["speed"], **common)
     else:
-        st = roller_scene(roller_speed=pc["speed"], roller_diameter=pc["roller_diameter"],
+        st = roller_study(roller_speed=pc["speed"], roller_diameter=pc["roller_diameter"],
                           angular_velocity=-2 * math.pi * pc["omega_rpm"] / 60, **common)
     L, W = st.plate_length, st.width
     y0 = -0.5 * W

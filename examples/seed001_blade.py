@@ -75,13 +75,13 @@ SCALES = {
 
 def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: float) -> dict:
     """One spreading pass for the parameters ``p`` (gap_D, speed [m/s], cor, gamma [J/m^2], psd)."""
-    from taichidem.spreading import blade_scene
+    from taichidem.spreading import blade_study
     from taichidem.triggers import Every
     gap = p["gap_D"] * D
     mat = powder(restitution=p["cor"], surface_energy=p["gamma"], friction=friction)
     P = make_psd(p["psd"])
     dmin = P.support()[0]
-    st = blade_scene(material=mat, psd=P, gap=gap, blade_speed=p["speed"], plate_length=scale["plate_length"],
+    st = blade_study(material=mat, psd=P, gap=gap, blade_speed=p["speed"], plate_length=scale["plate_length"],
                      width=scale["width"], heap_length=scale["heap_length"], heap_height=scale["heap_height"],
                      heap_fraction=scale["heap_fraction"], blade_height=1.5e-3,
                      step_height=gap - 0.25 * dmin, seed=seed)

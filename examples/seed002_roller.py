@@ -105,21 +105,21 @@ def _supports(fn, name):
 
 
 def build_study(p: dict, cfg: dict, seed: int):
-    from taichidem.spreading import roller_scene
+    from taichidem.spreading import roller_study
     al, steel = materials(cfg["E"])
     H = p["H_seed"] * SCALE
     kw = dict(material=al, psd=powder_psd(), gap=H, roller_speed=p["V_s"], roller_diameter=p["D_roller"],
-              angular_velocity=-p["omega_rpm"] * RPM,            # counter-rotation (see roller_scene)
+              angular_velocity=-p["omega_rpm"] * RPM,            # counter-rotation (see roller_study)
               plate_length=cfg["plate_length"], width=cfg["width"], heap_length=cfg["heap_length"],
               heap_height=cfg["heap_height"], heap_fraction=cfg["heap_fraction"], wall_material=steel, seed=seed)
     feed = cfg.get("feed", "heap")
-    if _supports(roller_scene, "feed"):
+    if _supports(roller_study, "feed"):
         kw["feed"] = feed
         if feed == "piston":
             kw.update(dose_factor=cfg.get("dose_factor", 2.0), piston_speed=cfg.get("piston_speed", 0.05))
     else:
-        feed = "heap (no gate: roller_scene without feed=)"
-    st = roller_scene(**kw)
+        feed = "heap (no gate: roller_study without feed=)"
+    st = roller_study(**kw)
     # particle–wall properties of Table 2 (not the mixing rules)
     st.scene.set_pair(al, steel, friction=0.20, restitution=0.52, rolling_friction=0.05, surface_energy=0.17e-3)
     return st, feed
@@ -437,7 +437,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
     ap.add_argument("--feed", default=None, choices=["heap", "piston"],
-                    help="roller_scene feed: a heap behind a gate (default) or seed 002's feed box with a rising "
+                    help="roller_study feed: a heap behind a gate (default) or seed 002's feed box with a rising "
                          "piston (at this plate size the mound above the roller gap is limited by the angle of "
                          "repose: see docs/gallery/seed002_roller.md)")
     ap.add_argument("--only", default=None, help="comma-separated sweep keys to run (e.g. V_s,omega_rpm)")

@@ -90,7 +90,7 @@ SCALES = {
 def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: float) -> dict:
     """One pass for ``p`` (speed [m/s], mu, gamma [J/m^2], rough: substrate sphere diameter [m] or 0)."""
     from taichidem.geometry.builders import rough_substrate
-    from taichidem.spreading import blade_scene
+    from taichidem.spreading import blade_study
     from taichidem.triggers import Every
     mat = powder(stiffness=stiffness, friction=p["mu"], surface_energy=p["gamma"])
     P = make_psd(lo_cut)
@@ -99,7 +99,7 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     sub = rough_substrate(length=L, width=W, sphere_diameter=ds, pattern="regular") if ds > 0 else None
     base = 0.5 * ds            # mean level of the rough plate (sphere equators) [m]
     gap = scale.get("layer", LAYER) + base
-    st = blade_scene(material=mat, psd=P, gap=gap, blade_speed=p["speed"], plate_length=L, width=W,
+    st = blade_study(material=mat, psd=P, gap=gap, blade_speed=p["speed"], plate_length=L, width=W,
                      heap_length=scale["heap_length"], heap_height=scale["heap_height"],
                      heap_fraction=scale["heap_fraction"], blade_height=1.0e-3, step_height=gap - 0.25 * P.support()[0],
                      substrate=sub, seed=seed, overtravel=scale.get("overtravel"))

@@ -164,13 +164,13 @@ class GasGroup:
     simulation is built with the largest RH so that the neighbour reach covers every bridge."""
 
     def __init__(self, cfg, gas: bool, rh_max: float, seed: int):
-        from taichidem.spreading import blade_scene
+        from taichidem.spreading import blade_study
         import taichidem as td
         self.t0 = time.perf_counter()
         self.cfg, self.gas = cfg, gas
         self.ss, self.wall, vpw = materials(rh_max)
         from taichidem import psd
-        self.st = blade_scene(material=self.ss, psd=psd.Monodisperse(D_P), gap=cfg["gap"], blade_speed=cfg["speed"],
+        self.st = blade_study(material=self.ss, psd=psd.Monodisperse(D_P), gap=cfg["gap"], blade_speed=cfg["speed"],
                               plate_length=cfg["plate_length"], width=cfg["width"], heap_length=cfg["heap_length"],
                               heap_height=cfg["heap_height"], heap_fraction=cfg["heap_fraction"],
                               wall_material=self.wall, seed=seed)

@@ -155,9 +155,9 @@ def test_simulation_run_progress_true_writes_lines(sim, capsys):
 def test_schedule_plan_counts_the_feed_piston():
     """The planned simulated time of a piston-fed roller study: settling cap + stroke + the piston's
     planned rise at its speed (one layer, no return)."""
-    from taichidem.spreading import roller_scene
+    from taichidem.spreading import roller_study
     from test_spreading import POWDER, PSD
-    st = roller_scene(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
+    st = roller_study(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
                       feed="piston", plate_length=0.4e-3, width=0.2e-3, heap_length=0.4e-3, dose_factor=1.5)
     stroke = (0.4e-3 - st.recoater_start + 4 * 110e-6 + 1e-4) / 0.15
     rise = 1.5 * 110e-6 / st.piston["speed"]      # the dose: dose_factor × gap × plate / pocket length

@@ -251,17 +251,17 @@ def test_the_project_builders_start_states_pass_the_start_checks():
     from taichidem.app.config import box_scene
     from taichidem.geometry.builders import rough_substrate
     from taichidem.psd import TruncatedNormal
-    from taichidem.spreading import blade_scene, roller_scene
+    from taichidem.spreading import blade_study, roller_study
     psd = TruncatedNormal(30e-6, 10e-6, 7e-6, 70e-6)
     mat = steel(0.5, 0.5, name="powder")
     scenes = [box_scene(size=[4e-4, 4e-4, 8e-4], fill_height=3e-4, volume_fraction=0.25, material=mat,
                         psd=psd, seed=1),
-              blade_scene(material=mat, psd=psd, gap=1e-4, blade_speed=0.1, plate_length=1e-3, heap_length=3e-4,
+              blade_study(material=mat, psd=psd, gap=1e-4, blade_speed=0.1, plate_length=1e-3, heap_length=3e-4,
                           heap_height=2e-4, substrate=rough_substrate(length=1e-3, width=0.3e-3,
                                                                       sphere_diameter=30e-6), seed=3).scene,
-              blade_scene(material=mat, psd=psd, gap=1e-4, blade_speed=0.1, plate_length=1e-3, heap_length=3e-4,
+              blade_study(material=mat, psd=psd, gap=1e-4, blade_speed=0.1, plate_length=1e-3, heap_length=3e-4,
                           heap_height=2e-4, step_height=5e-5, seed=4).scene,
-              roller_scene(material=mat, psd=psd, gap=1e-4, roller_speed=0.1, plate_length=1e-3, heap_length=3e-4,
+              roller_study(material=mat, psd=psd, gap=1e-4, roller_speed=0.1, plate_length=1e-3, heap_length=3e-4,
                            heap_height=2e-4, seed=2).scene]
     for sc in scenes:
         assert sc.n_particles > 50

@@ -275,7 +275,7 @@ def _small_blade_study():
     from taichidem.psd import TruncatedNormal
     steel = td.Material("316L", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.5,
                         friction=0.5)
-    return spreading.blade_scene(material=steel, psd=TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6), gap=150e-6,
+    return spreading.blade_study(material=steel, psd=TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6), gap=150e-6,
                                  blade_speed=0.5, plate_length=0.6e-3, width=0.3e-3, heap_length=0.3e-3,
                                  heap_height=0.3e-3)
 

@@ -6,7 +6,7 @@ import pytest
 
 import taichidem as td
 from taichidem import psd
-from taichidem.spreading import blade_scene, roller_scene
+from taichidem.spreading import blade_study, roller_study
 
 # softened powder (E = 0.21 GPa) keeps these smoke runs to seconds; the physics tests use real moduli
 POWDER = td.Material("powder", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.4,
@@ -16,7 +16,7 @@ SMALL = dict(plate_length=0.6e-3, width=0.2e-3, heap_length=0.5e-3, heap_height=
 
 
 def test_blade_run_forms_layer_and_conserves_particles():
-    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, **SMALL)
+    st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, **SMALL)
     res = st.run(settle_time=4e-3)
     m = res.metrics
     sim = st.sim
@@ -33,7 +33,7 @@ def test_blade_run_forms_layer_and_conserves_particles():
 
 def test_roller_moves_as_prescribed_and_drags_powder_forward():
     omega = -2 * math.pi * 200 / 60
-    st = roller_scene(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
+    st = roller_study(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
                       angular_velocity=omega, **SMALL)
     sim = st.build(td.models.hertz_mindlin())
     # the roller parks clear of the heap: settling loses no powder (a roller parked inside the heap's
@@ -62,7 +62,7 @@ def test_roller_moves_as_prescribed_and_drags_powder_forward():
 
 
 def test_two_layers_platform_moves_by_layer_thickness():
-    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, layers=2, layer_thickness=60e-6,
+    st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, layers=2, layer_thickness=60e-6,
                      **SMALL)
     res = st.run(settle_time=3e-3)
     sim = st.sim
@@ -92,11 +92,11 @@ def test_bad_inputs(kw, match):
     args = dict(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
     args.update(kw)
     with pytest.raises(ValueError, match=match):
-        blade_scene(**args)
+        blade_study(**args)
 
 
 def test_insert_outside_capacity_or_material_errors():
-    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
+    st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
     sim = st.build(td.models.hertz_mindlin(), reserve=2)
     other = POWDER.replace(name="other")
     with pytest.raises(ValueError, match="material"):
@@ -106,7 +106,7 @@ def test_insert_outside_capacity_or_material_errors():
 
 
 def test_gate_holds_the_heap_until_the_stroke():
-    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, **SMALL)
+    st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, **SMALL)
     sim = st.build(td.models.hertz_mindlin())
     st.settle(max_time=3e-3)
     s = sim.snapshot()
@@ -123,7 +123,7 @@ def test_gate_holds_the_heap_until_the_stroke():
 
 
 def test_roller_feed_piston_rises_by_the_dose_and_feeds_the_plate():
-    st = roller_scene(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
+    st = roller_study(material=POWDER, psd=PSD, gap=110e-6, roller_speed=0.15, roller_diameter=1e-3,
                       feed="piston", plate_length=0.4e-3, width=0.2e-3, heap_length=0.4e-3, dose_factor=1.5)
     # dose = dose_factor × gap × plate length / pocket length; the pocket holds 2.2 doses + 4 d_max
     assert st.piston["rises"][0] == pytest.approx(1.5 * 110e-6 * 0.4e-3 / 0.4e-3, rel=1e-12)
@@ -144,12 +144,12 @@ def test_roller_feed_piston_rises_by_the_dose_and_feeds_the_plate():
 def test_gap_below_the_largest_particle_warns_of_jamming():
     # PSD 40–65 µm: a 60 µm gap passes the smallest particles but can jam the largest
     with pytest.warns(UserWarning, match="jam"):
-        blade_scene(material=POWDER, psd=PSD, gap=60e-6, blade_speed=0.1, **SMALL)
+        blade_study(material=POWDER, psd=PSD, gap=60e-6, blade_speed=0.1, **SMALL)
 
 
 def test_unbounded_psd_gives_a_finite_domain():
     # psd.Normal has no upper bound: the domain ends at its 1 − 1e-6 quantile beyond the plate
-    st = blade_scene(material=POWDER, psd=psd.Normal(50e-6, 5e-6), gap=110e-6, blade_speed=0.1, **SMALL)
+    st = blade_study(material=POWDER, psd=psd.Normal(50e-6, 5e-6), gap=110e-6, blade_speed=0.1, **SMALL)
     hi = st.scene.hi
     assert np.all(np.isfinite(hi))
     assert hi[0] == pytest.approx(SMALL["plate_length"] + 2 * psd.Normal(50e-6, 5e-6).ppf(1 - 1e-6), rel=1e-12)
@@ -173,7 +173,7 @@ def test_bed_metrics_empty_bed_and_fixed_spheres_excluded():
 
 
 def test_study_state_dict_restores_the_schedule():
-    st = blade_scene(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
+    st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.1, **SMALL)
     st.motion.add_stroke(start=0.0, duration=1e-3, velocity=[0.1, 0, 0])
     state = st.state_dict()                      # not built yet: schedule only
     assert state["sim"] is None
@@ -224,3 +224,17 @@ def test_demo_smoke_size_leaves_a_layer(tmp_path):
     assert "phi_mean" in text and "metrics.json" in text
     # lengths are printed with their unit
     assert any(ln.split("=")[0].strip() == "layer_height" and ln.rstrip().endswith(" m") for ln in lines), text
+
+
+def test_scene_names_are_deprecated_aliases_of_the_study_builders():
+    """blade_scene / roller_scene return a SpreadingStudy, as blade_study / roller_study do, and warn."""
+    from taichidem import spreading
+    for old, new, kw in (("blade_scene", "blade_study", {"blade_speed": 0.1}),
+                         ("roller_scene", "roller_study", {"roller_speed": 0.1, "roller_diameter": 1e-3})):
+        with pytest.warns(DeprecationWarning, match=f"{old} is deprecated.*{new}"):
+            st = getattr(spreading, old)(material=POWDER, psd=PSD, gap=110e-6, **kw, **SMALL)
+        assert isinstance(st, spreading.SpreadingStudy)
+        ref = getattr(spreading, new)(material=POWDER, psd=PSD, gap=110e-6, **kw, **SMALL)
+        # the same builder: the same heap, bit for bit
+        np.testing.assert_array_equal(st.scene.particle_arrays()["position"], ref.scene.particle_arrays()["position"])
+        assert [w.name for w in st.scene.walls] == [w.name for w in ref.scene.walls]
