@@ -122,7 +122,7 @@ class StrokeSampler:
     the blade moves forward with its front inside ``[x_lo, x_hi]`` [m]:
 
     * mass flow rate [kg/s] through the sensor box under the blade (x between its back and front
-      faces, z from ``floor`` [m] to the blade edge ``gap``, the whole periodic width), seed 001 eq 5.2,
+      faces, z from ``floor`` [m] to the blade edge ``gap``, the whole periodic width), Amrapurkar's thesis eq 5.2,
       with absolute velocities (EDEM's sensor, ``mfr_abs``) and relative to the blade (``mfr_rel``,
       sign flipped so that powder left behind counts positive);
     * repose angle [deg] of the heap ahead of the blade (``metrics.recoater_heap_repose_angle`` on the
@@ -209,7 +209,7 @@ class StrokeSampler:
 
 
 def layer_box_packing(snap, *, x_range, width, z_range, periodic=True) -> dict:
-    """Packing of the layer in one box bin (seed 001 eq 5.3) [-]: free-particle solid volume over the box
+    """Packing of the layer in one box bin (Amrapurkar's thesis eq 5.3) [-]: free-particle solid volume over the box
     volume (``phi_box``) and over the box volume left free by fixed substrate spheres (``phi_avail``)."""
     x, r, fx = snap["position"], snap["radius"], snap["fixed"]
     per = width if periodic else None
@@ -225,7 +225,7 @@ def layer_box_packing(snap, *, x_range, width, z_range, periodic=True) -> dict:
 
 
 def cell_metrics(snap, *, x_edges, width, z_range, periodic=True) -> dict:
-    """Seed 003 §2.4 metrics by cell along the plate (cells ``x_edges`` [m] × full width × ``z_range`` [m]):
+    """Metrics of §2.4 of the GranOO IN718 blade-spreading paper by cell along the plate (cells ``x_edges`` [m] × full width × ``z_range`` [m]):
     ``phi`` packing fraction of the free powder in the volume not taken by fixed substrate spheres [-],
     ``phi_raw`` over the whole cell volume [-], ``Z`` mean coordination number of the free particles whose
     centre lies in the cell (touching particle–particle contacts, substrate spheres included, plate-wall

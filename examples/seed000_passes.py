@@ -1,4 +1,4 @@
-"""Gallery, seed 000: packed beds vs cohesion and friction, and 4 passes of a slider vs a roller.
+"""Gallery 000 (the LAMMPS-granular slides): packed beds vs cohesion and friction, and 4 passes of a slider vs a roller.
 
 Seed: ../shared/seeds/000_28f4152c2a7bdf49.txt (slides, LAMMPS granular: gran/hertz, dmt/rolling,
 jkr/rolling). Two studies, at reduced scale:
@@ -290,7 +290,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
     a = ap.parse_args(argv)
     if a.scale == "seed":
-        ap.error("--scale seed: seed 000 (slides) states no domain size and no particle count, so there is no "
+        ap.error("--scale seed: the LAMMPS-granular slides state no domain size and no particle count, so there is no "
                  "seed geometry to run; use --scale gallery")
     a.smoke = a.scale == "smoke"
     from taichidem import runtime

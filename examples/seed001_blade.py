@@ -1,4 +1,4 @@
-"""Gallery: seed 001 (Amrapurkar, EDEM thesis) -- blade spreading of stainless-steel powder, Hertz-Mindlin + JKR.
+"""Gallery 001: Amrapurkar's EDEM thesis -- blade spreading of stainless-steel powder, Hertz-Mindlin + JKR.
 
 A blade pushes a heap off a raised feed plate (the stepped bed: the blade edge runs just above the feed
 plate, the build plate lies ``gap`` below it) over a build plate with periodic sides. Reduced sweep of
@@ -26,11 +26,11 @@ import _blade_gallery as G  # noqa: E402
 NAME = "seed001_blade"
 D = 90e-6                     # nominal particle diameter [m] (seed: M 90 um)
 REF_GAP, REF_SPEED = 4.0, 0.05   # reference point of the COR / cohesion / PSD comparisons
-FRICTION_PRESETS = {"table": 0.5, "text": 0.05}   # seed 001 table 4.1 vs the text of section 4.1
+FRICTION_PRESETS = {"table": 0.5, "text": 0.05}   # Amrapurkar's thesis table 4.1 vs the text of section 4.1
 
 
 def powder(*, restitution=0.64, surface_energy=1.4e-3, friction=0.5, youngs_modulus=5e7):
-    """Stainless steel of seed 001 table 4.1 (rho 7980 kg/m^3, nu 0.3, mu_r 0.01) with E reduced to
+    """Stainless steel of Amrapurkar's thesis table 4.1 (rho 7980 kg/m^3, nu 0.3, mu_r 0.01) with E reduced to
     ``youngs_modulus`` [Pa] (seed: 2.1 GPa, itself reduced from 211 GPa; here 0.05 GPa by default)."""
     import taichidem as td
     return td.Material("ss316", density=7980.0, youngs_modulus=youngs_modulus, poisson_ratio=0.3,
@@ -42,7 +42,7 @@ def make_psd(kind: str):
     """``normal``: N(90, 18) um cut at 36-162 um (mu - 3 sigma, mu + 4 sigma; 0.14 % of the parent
     normal removed; a finite support keeps the domain, the periodic width and the time step bounded);
     ``capped``: truncated
-    at 60-120 um (seed 001 fig 5.15)."""
+    at 60-120 um (Amrapurkar's thesis fig 5.15)."""
     from taichidem import psd
     if kind == "normal":
         return psd.TruncatedNormal(90e-6, 18e-6, 36e-6, 162e-6)
@@ -142,7 +142,7 @@ def _find(points, **kw):
 
 
 def check_trends(points: list) -> list:
-    """Directions of seed 001's trends on the measured points."""
+    """Directions of the trends of Amrapurkar's thesis on the measured points."""
     T = []
     gs = sorted({r["params"]["gap_D"] for r in points if r["params"]["group"] == "gap_speed"})
     vs = sorted({r["params"]["speed"] for r in points if r["params"]["group"] == "gap_speed"})
@@ -223,7 +223,7 @@ def figures(points: list, out: str) -> list:
         {"xlabel": "gap / D", "ylabel": "packing density [-]", "series": series("packing_density")},
         {"xlabel": "gap / D", "ylabel": "MFR under blade [g/s]", "series": series("mfr_abs", 1e3)},
         {"xlabel": "gap / D", "ylabel": "heap repose angle [deg]", "series": series("repose_deg")}],
-        title="seed 001 reduced: blade, Hertz-Mindlin + JKR (1.4 mJ/m2), e = 0.64"))
+        title="Amrapurkar's thesis, reduced: blade, Hertz-Mindlin + JKR (1.4 mJ/m2), e = 0.64"))
     ref = _find(core, gap_D=REF_GAP, speed=REF_SPEED)
     other = [r for r in points if r["params"]["group"] != "gap_speed"]
     if ref and other:
@@ -239,7 +239,7 @@ def figures(points: list, out: str) -> list:
             {"xlabel": "0: reference, 1: e = 0.32, 2: capped PSD", "ylabel": "packing density [-]",
              "series": [("PD", list(range(1 + len(extra))),
                          [ref[0]["metrics"]["packing_density"]] + [r["metrics"]["packing_density"] for r in extra])]}],
-            title="seed 001 reduced: cohesion, restitution and PSD capping"))
+            title="Amrapurkar's thesis, reduced: cohesion, restitution and PSD capping"))
     return files
 
 

@@ -1,4 +1,4 @@
-"""Gallery, seed 002: roller spreading of Al2O3 powder (EDEM, Hertz–Mindlin + JKR), at reduced scale.
+"""Gallery 002 (the Al2O3 roller-spreading paper): roller spreading of Al2O3 powder (EDEM, Hertz–Mindlin + JKR), at reduced scale.
 
 Seed: ../shared/seeds/002_672f3cd77c779318.txt (Table 2 materials, Table 3 parameters, eqs 12–14).
 A roller translating at V_s and counter-rotating at ω spreads one layer of thickness H over a build
@@ -76,7 +76,7 @@ SMOKE = {
 
 # ---------------------------------------------------------------------------------------------- set-up
 def materials(E: float):
-    """Table 2 of seed 002 (E reduced): Al2O3 powder and the steel roller/plates [SI]."""
+    """Table 2 of the Al2O3 roller-spreading paper (E reduced): Al2O3 powder and the steel roller/plates [SI]."""
     import taichidem as td
     al = td.Material("Al2O3", density=3820.0, youngs_modulus=E, poisson_ratio=0.3, restitution=0.50,
                      friction=0.34, rolling_friction=0.05, surface_energy=0.15e-3)
@@ -266,7 +266,7 @@ class Group:
                "n_layer_zone": int(n_layer), "n_on_plate": on_plate, "n_inserted": int(st.n_inserted),
                "n_in_domain": int(sim.n_particles), "n_removed": int(sim.n_removed),
                "settle_time": float(self.t_settle), "feed": self.feed, "feed_surface_m": self.feed_top}
-        # three zones at mid-stroke (seed 002 Fig 5): force threshold = the seed's 1e-7 N scaled with the
+        # three zones at mid-stroke (Fig 5 of the Al2O3 roller-spreading paper): force threshold = the seed's 1e-7 N scaled with the
         # particle weight (×SCALE³), speed threshold = V_s / 4 (the seed gives none)
         if rec.snap is not None:
             s = rec.snap
@@ -295,7 +295,7 @@ class Group:
 
 #: a roller force above this [N] (≈ the weight of 1e5 of these particles) means particles were jammed
 #: between the rigid roller and the plate at a gap near D50 and squeezed to overlaps of order R: the
-#: point blew up numerically (seed 002 reports jamming at H = 50 µm; a soft-sphere DEM with a rigid
+#: point blew up numerically (the Al2O3 roller-spreading paper reports jamming at H = 50 µm; a soft-sphere DEM with a rigid
 #: roller cannot represent it) and is excluded from the trends
 FZ_BLOWUP = 1e-3
 
@@ -376,7 +376,7 @@ def figures(results, out_dir, img_dir=None, base=BASE):
             ax.set_ylabel(ylab)
             ax.set_ylim(bottom=0)
             ax.grid(alpha=0.3)
-    fig.suptitle("seed 002 roller, reduced scale: grid packing fraction of the layer")
+    fig.suptitle("The Al2O3 roller-spreading paper, roller, reduced scale: grid packing fraction of the layer")
     fig.tight_layout()
     p1 = os.path.join(out_dir, "seed002_phi.png")
     fig.savefig(p1, dpi=80)
@@ -437,7 +437,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
     ap.add_argument("--feed", default=None, choices=["heap", "piston"],
-                    help="roller_study feed: a heap behind a gate (default) or seed 002's feed box with a rising "
+                    help="roller_study feed: a heap behind a gate (default) or the Al2O3 roller-spreading paper's feed box with a rising "
                          "piston (at this plate size the mound above the roller gap is limited by the angle of "
                          "repose: see docs/gallery/seed002_roller.md)")
     ap.add_argument("--only", default=None, help="comma-separated sweep keys to run (e.g. V_s,omega_rpm)")

@@ -1,7 +1,7 @@
-"""Gallery: seed 003 (GranOO, IN718) -- blade spreading with a linear spring, constant adhesion and
+"""Gallery 003: the GranOO IN718 blade-spreading paper -- blade spreading with a linear spring, constant adhesion and
 regularised Coulomb friction, on a smooth or rough plate.
 
-Contact law of seed 003 section 2.2: ``NormalHooke`` (F = k delta, k the pair ``stiffness``),
+Contact law of the GranOO IN718 blade-spreading paper section 2.2: ``NormalHooke`` (F = k delta, k the pair ``stiffness``),
 ``DampingRestitution(clip=False)`` (GranOO's F_d = 2 alpha sqrt(k M) V, alpha from the restitution
 e = 0.1, never clipped), ``CohesionConstantAdhesion`` (F_a = gamma R*, factor 1) and
 ``TangentialRegularizedCoulomb`` (mu tanh(|v_t|/v_reg)). Rough plate: fixed spheres of 7 / 30 / 50 um
@@ -43,12 +43,12 @@ LAYER = 75e-6             # blade edge height above the mean substrate level [m]
 # hold 10,000 x 1.90e-14 m^3 / (1.2e-6 m^2 x 0.6) = 265 um of powder: the layer the seed implies
 # (its layer thickness is not stated; 1.90e-14 m^3 is the mean grain volume of its 7-70 um PSD)
 LAYER_SEED = 265e-6
-K_SEED = 0.1              # seed 003's contact stiffness [N/m]
+K_SEED = 0.1              # the GranOO IN718 blade-spreading paper's contact stiffness [N/m]
 
 
 def powder(*, stiffness, friction=0.3, surface_energy=0.0, restitution=0.1):
-    """IN718 (seed 003 table 2: rho = 8000 kg/m^3, e = 0.1). ``stiffness`` [N/m], ``surface_energy`` is
-    seed 003's adhesion energy gamma [J/m^2] (F_a = gamma R*). E and nu are not used by NormalHooke."""
+    """IN718 (the GranOO IN718 blade-spreading paper table 2: rho = 8000 kg/m^3, e = 0.1). ``stiffness`` [N/m], ``surface_energy`` is
+    the GranOO IN718 blade-spreading paper's adhesion energy gamma [J/m^2] (F_a = gamma R*). E and nu are not used by NormalHooke."""
     import taichidem as td
     return td.Material("in718", density=8000.0, youngs_modulus=2e9, poisson_ratio=0.3, restitution=restitution,
                        friction=friction, surface_energy=surface_energy, stiffness=stiffness)
@@ -237,7 +237,7 @@ def figures(points: list, out: str) -> list:
                            "series": [(lab(r), np.asarray(r["cells"]["x_center"]) * 1e3,
                                        np.asarray(r["cells"][mk], float) * sc) for r in rows]})
         files.append(G.line_figure(os.path.join(out, f"seed003_cells_{gname}.png"), panels,
-                                   title=f"seed 003 reduced: {gname} (by cell along the plate)"))
+                                   title=f"The GranOO IN718 blade-spreading paper, reduced: {gname} (by cell along the plate)"))
     return files
 
 

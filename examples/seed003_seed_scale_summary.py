@@ -18,7 +18,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _blade_gallery as G  # noqa: E402
 
-SEED_PHI = {0.05: "> 0.60", 0.25: "0.40-0.50"}     # seed 003's reported packing fractions
+SEED_PHI = {0.05: "> 0.60", 0.25: "0.40-0.50"}     # the GranOO IN718 blade-spreading paper's reported packing fractions
 
 
 def rows_of(dirs) -> list:
@@ -80,7 +80,7 @@ def figure(rows, path) -> str:
                "series": [(lab(r), np.asarray(r["cells"]["x_center"]) * 1e3,
                            np.asarray([np.nan if v is None else v for v in r["cells"][k]], float)) for r in rows]}
               for k, yl in (("phi", "packing fraction (free volume) [-]"), ("Z", "coordination number [-]"))]
-    return G.line_figure(path, panels, title="seed 003 at seed scale: 4 mm x 0.3 mm plate, by cell")
+    return G.line_figure(path, panels, title="The GranOO IN718 blade-spreading paper, at seed scale: 4 mm x 0.3 mm plate, by cell")
 
 
 def main(argv=None) -> dict:

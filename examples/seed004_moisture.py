@@ -1,4 +1,4 @@
-"""Gallery, seed 004: moisture (Mikami liquid bridges) and argon shield-gas flow in blade spreading.
+"""Gallery 004 (Chakraborty's thesis): moisture (Mikami liquid bridges) and argon shield-gas flow in blade spreading.
 
 Seed: ../shared/seeds/004_26d1f33251edf6e8.txt (thesis, EDEM + OpenFOAM). 316L spheres of radius
 60 µm, Hertz–Mindlin (no slip) + Mikami liquid bridge + standard rolling friction; relative humidity
@@ -299,7 +299,7 @@ def figures(results, out_dir, img_dir=None):
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle("seed 004 moisture, reduced scale (316L, r = 60 µm)")
+    fig.suptitle("Chakraborty's thesis, moisture, reduced scale (316L, r = 60 µm)")
     fig.tight_layout()
     p1 = os.path.join(out_dir, "seed004_moisture.png")
     fig.savefig(p1, dpi=80)

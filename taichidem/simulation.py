@@ -49,10 +49,10 @@ class Simulation:
     impact_velocity: expected largest impact speed [m/s] for ``dt="auto"`` (default: the largest of the
         initial particle speeds, the wall speeds, sqrt(2 g H) over the domain height, and 0.1 m/s).
     skin: Verlet skin [m]. Default: the smallest radius r_min, or less where a periodic axis is shorter
-        than twice the interaction range 2 (2 r_max + skin + reach) with it (down to 0.3 r_min, the
-        default before session 11). Measured on 2 CPU threads (``benchmarks/results/pareto.md``, session
-        11): against 0.3 r_min, 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.63x the CPU of
-        the impact test, 1.01-1.06x the time of a settled 50,000-sphere bed.
+        than twice the interaction range 2 (2 r_max + skin + reach) with it (down to 0.3 r_min). Against a
+        skin of 0.3 r_min it takes 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.63x the CPU of
+        the impact test and 1.01-1.06x the time of a settled 50,000-sphere bed (``benchmarks/README.md``,
+        ``bench_pareto.py``).
     strict: raise instead of warn when an explicit dt exceeds the critical value (``guards={"dt": "error"}``).
     capacity: particle capacity (default: the scene's count plus ``reserve``).
     max_radius: the largest radius [m] that will ever be present (for later insertions).
@@ -175,9 +175,8 @@ class Simulation:
         self.wall_time = 0.0
         #: run whole blocks of steps in one serial kernel launch on the CPU below ``serial_below``
         #: particles (default 1500, where per-step launches dominate small scenes, and every size on one
-        #: CPU thread: one launch per rebuild interval; the serial kernel's 1.5-2.2x CPU advantage in f64,
-        #: benchmarks/results/scaling.md, was mostly the float64 atomic max since removed, and the two
-        #: kernels' pass 1 was within 0-4 % in session 4)
+        #: CPU thread: one launch per rebuild interval; the two kernels' pass over the pairs costs the same
+        #: to within a few per cent, see ``benchmarks/README.md``)
         auto = serial_below is None and runtime.cpu_threads() > 1
         if serial_below is None:
             serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
@@ -524,10 +523,10 @@ class Simulation:
         return max(kb, min(chunk * 2, want) // kb * kb)
 
     #: blocks shorter than this many steps are timed by a chooser of their own: their fixed costs (the
-    #: parallel launch wakes the thread pool, about 1 ms on a virtual machine, once per block) are not
-    #: those of a full block. A run stepped one step at a time before long blocks (a warm-up, a viewer)
-    #: made the one chooser run the 20,000-sphere blade heap serially through its first ~900 long
-    #: blocks' steps, 1.4x the parallel time there (session 12)
+    #: parallel launch wakes the thread pool, of order 1 ms, once per block) are not those of a full
+    #: block. With one chooser, a run stepped one step at a time before long blocks (a warm-up, a viewer)
+    #: ran a 20,000-sphere blade heap serially through its first ~900 long blocks' steps, 1.4x the
+    #: parallel time there
     SHORT_BLOCK = 16
 
     def _chooser(self, kk: int) -> PathChooser:

@@ -2,7 +2,7 @@
 
 Frame: x is the spreading direction, y the width (periodic by default), z up. The build plate's top is
 ``z = 0`` from ``x = 0`` to ``x = plate_length``; the powder heap is generated on a feed plate ahead of
-the recoater at ``x < 0`` (raised by ``step_height`` for the stepped bed of seeds 001/003). The
+the recoater at ``x < 0`` (raised by ``step_height`` for the stepped bed of Amrapurkar's thesis and the GranOO IN718 paper). The
 recoater's lower edge (blade) or lowest point (roller) sits ``gap`` above the build plate. Particles
 pushed past the end of the plate fall off and leave the domain: they are removed and counted.
 

@@ -64,7 +64,7 @@ def blade_study(*, material: Material, psd, gap: float, blade_speed: float, plat
                 wall_material: Material | None = None, periodic: bool = True, substrate=None,
                 seed: int = 0, gravity=(0.0, 0.0, -9.81), gate: bool = True,
                 overtravel: float | None = None) -> SpreadingStudy:
-    """A blade spreading a heap over a build plate (seeds 001, 003, 004).
+    """A blade spreading a heap over a build plate (Amrapurkar's thesis, the GranOO IN718 blade-spreading paper, Chakraborty's thesis).
 
     Lengths in m, speed in m/s. ``gap``: blade edge height above the plate; ``heap_*``: the powder box
     generated ahead of the blade (volume fraction ``heap_fraction`` by random sequential addition, then
@@ -136,18 +136,18 @@ def roller_study(*, material: Material, psd, gap: float, roller_speed: float, ro
                  periodic: bool = True, seed: int = 0, gravity=(0.0, 0.0, -9.81), gate: bool = True,
                  feed: str = "heap", dose_factor: float = 2.0, piston_speed: float = 0.05) -> SpreadingStudy:
     """A roller translating at ``roller_speed`` [m/s] along +x and spinning at ``angular_velocity``
-    [rad/s] about +y (seed 002). With the roller moving along +x, ω > 0 is forward rolling (bottom
-    surface speed V − ωR); counter-rotation (seed 002) is ω < 0 (bottom surface speed V + |ω|R). The
+    [rad/s] about +y (the Al2O3 roller-spreading paper). With the roller moving along +x, ω > 0 is forward rolling (bottom
+    surface speed V − ωR); counter-rotation (the Al2O3 roller-spreading paper) is ω < 0 (bottom surface speed V + |ω|R). The
     default −100 rpm is counter-rotating. The roller is an exact analytic cylinder, infinite along y.
 
     ``feed="heap"``: a heap on a feed plate ahead of the roller (held by a gate until the stroke, as in
-    :func:`blade_study`), re-dosed between layers. ``feed="piston"``: seed 002's feed box, a pocket
+    :func:`blade_study`), re-dosed between layers. ``feed="piston"``: the Al2O3 roller-spreading paper's feed box, a pocket
     ``heap_length`` long [m] between the roller's start and the build platform, filled with powder; its
     piston rises before every pass by ``dose_factor`` × layer volume / pocket length (the first rise
     also lifts the settled powder to the plate level) at ``piston_speed`` [m/s]; no powder is inserted
     between layers. The pocket is deep enough for all ``layers``. Limitation: the roller's gap is
     measured from the plate and the feed-box top alike, so only powder raised above ``gap`` is fed; in
-    seed 002 the roller runs at the feed level and the build platform is lowered by the layer
+    the Al2O3 roller-spreading paper the roller runs at the feed level and the build platform is lowered by the layer
     thickness instead (for thick layers and short feed boxes, ``feed="heap"`` feeds better).
     """
     layer_thickness = gap if layer_thickness is None else layer_thickness

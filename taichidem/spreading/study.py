@@ -91,7 +91,7 @@ class SpreadingStudy:
         # gate: {"motion", "x0", "x1", "bottom", "top", "open_dz"} holds the heap until the stroke starts
         self.gate = gate
         self._gate_open = False
-        # piston: {"motion", "x0", "x1", "rises" (per layer, m), "speed" (m/s)} of a feed box (seed 002)
+        # piston: {"motion", "x0", "x1", "rises" (per layer, m), "speed" (m/s)} of a feed box (the Al2O3 roller-spreading paper)
         self.piston = piston
         self.motion, self.platform_motion = motion, platform_motion
         self.material, self.psd = material, psd
@@ -260,7 +260,7 @@ class SpreadingStudy:
         self._gate_open = False
 
     def raise_piston(self, k: int, _state: dict | None = None):
-        """Raise the feed piston by the dose of layer ``k`` (seed 002's feed box)."""
+        """Raise the feed piston by the dose of layer ``k`` (the Al2O3 roller-spreading paper's feed box)."""
         if self.piston is None:
             return
         pz = self.piston
