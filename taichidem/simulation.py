@@ -13,6 +13,7 @@ from .engine import BlockPath, Engine, EngineOptions, PathChooser
 from . import guards as _guards
 from .models.base import ContactModel
 from .scene import Scene
+from .state_access import StateAccess
 from .triggers import Trigger
 
 __all__ = ["Simulation", "rayleigh_time", "hertz_contact_time"]
@@ -37,7 +38,7 @@ def _rotation_change_norm(R, R0) -> float:
     return float(np.linalg.norm(np.asarray(R) - np.asarray(R0), 2))
 
 
-class Simulation:
+class Simulation(StateAccess):
     """A running DEM simulation.
 
     Parameters

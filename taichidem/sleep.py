@@ -213,8 +213,7 @@ class Sleep:
                     raise TypeError(f"Sleep: moving wall {w.name!r} of type {type(w.wall).__name__} has no distance "
                                     f"function; sleeping next to it is not supported") from None
         self._sim = sim
-        if self not in getattr(sim, "_contact_sources", []):
-            sim._contact_sources.append(self)
+        sim.add_contact_source(self)
 
     # ------------------------------------------------------------------ helpers
     def _grow(self, n_ids):
@@ -308,19 +307,15 @@ class Sleep:
 
     # ------------------------------------------------------------------ the check
     def __call__(self, sim) -> None:
-        e = sim.engine
         n = sim.n_particles
         self.n_checks += 1
         if n == 0:
             self.last_step = sim.step
             return
-        fixed = e.fixed.to_numpy()[:n]
-        pid = e.pid.to_numpy()[:n].astype(np.int64)
-        v = e.v.to_numpy()[:n].astype(np.float64)
-        w = e.w.to_numpy()[:n].astype(np.float64)
-        r = e.r.to_numpy()[:n].astype(np.float64)
-        x = e.x.to_numpy()[:n].astype(np.float64)
-        self._grow(int(sim._next_pid))
+        st = sim.engine_state("flag", "id", "velocity", "angular_velocity", "radius", "position")
+        fixed, pid = st["flag"], st["id"]
+        v, w, r, x = st["velocity"], st["angular_velocity"], st["radius"], st["position"]
+        self._grow(sim.next_particle_id)
         awake = fixed == 0
         asleep = fixed == 2
         sp = np.linalg.norm(v, axis=1)
@@ -329,13 +324,11 @@ class Sleep:
         fast = awake & ((sp > self.wake_speed) | (rim > self.wake_speed))
         # disturbance: entries of fast awake rows (every non-empty row belongs to an awake particle)
         disturbed = np.zeros(n, bool)
-        M = int(e.total[None])
-        if M and fast.any():
-            nbs = e.nb_start.to_numpy()[: int(e.n_built[None]) + 1]
-            rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
-            j = sim._store.j.to_numpy()[:M]
+        if fast.any():
+            nb = sim.neighbour_entries()
+            rows, j = nb["row"], nb["partner"]
             disturbed[j[fast[rows]]] = True
-            if e.half:                       # a half list holds each pair once: both directions
+            if sim.half_list:                # a half list holds each pair once: both directions
                 disturbed[rows[fast[j]]] = True
         near = self._wall_near(sim, x, r)
         wake = asleep & (disturbed | near)
@@ -358,50 +351,47 @@ class Sleep:
                              n_go, n_wake))
 
     def _transition(self, sim, fixed, pid, go, wake):
-        e = sim.engine
         n = len(fixed)
-        H = e.H
-        has_h = e.has_history and self.keep_history
+        H = sim.history_size
+        has_h = H > 0 and self.keep_history
+        half = sim.half_list
         new_fixed = fixed.copy()
         new_fixed[go] = 2
         new_fixed[wake] = 0
         rowless_after = new_fixed != 0
         # zero the velocities of the new sleepers first: the frozen contact records see them at rest
         if go.any():
-            nr = sim._np_real()
-            for name in ("v", "vp", "w", "wp"):
-                fld = getattr(e, name)
-                a = fld.to_numpy()
-                a[:n][go] = 0.0
-                fld.from_numpy(a.astype(nr))
-        M = int(e.total[None])
+            names = ("velocity", "predicted_velocity", "angular_velocity", "predicted_angular_velocity")
+            st = sim.engine_state(*names)
+            for a in st.values():
+                a[go] = 0.0
+            sim.set_engine_state(**st)
         woken_pid = pid[wake]
         # frozen contact records: drop those of woken particles (the engine reports them again)
         fz = self._frozen
         if len(fz["pi"]) and len(woken_pid):
             keep = ~(np.isin(fz["pi"], woken_pid) | np.isin(fz["pj"], woken_pid))
             self._frozen = fz = {k: v[keep] for k, v in fz.items()}
-        if M and go.any():
-            nbs = e.nb_start.to_numpy()[: int(e.n_built[None]) + 1]
-            rows = np.repeat(np.arange(len(nbs) - 1), np.diff(nbs))
-            raw = sim._raw_contacts()
-            oi, oj, od, on, ofn, oft, fl = raw
+        nb = sim.neighbour_entries(history=has_h) if go.any() else {"row": ()}
+        if len(nb["row"]):
+            rep = sim.contact_report()
+            oi, oj, fl = rep["row"], rep["partner"], rep["flag"]
             # entries of new sleepers' rows whose partner is rowless afterwards vanish from the list
             gone = go[oi] & rowless_after[oj]
             # keep one entry per pair (both rows of a full list hold it when both fall asleep now)
-            dup = gone & go[oj] & (pid[oi] > pid[oj]) & (not e.half)
+            dup = gone & go[oj] & (pid[oi] > pid[oj]) & (not half)
             rec = gone & ~dup & ((fl & 3) > 0)
             if rec.any():
-                for k, val in (("pi", pid[oi[rec]]), ("pj", pid[oj[rec]]), ("d", od[rec].astype(float)),
-                               ("n", on[rec].astype(float)), ("fn", ofn[rec].astype(float)),
-                               ("ft", oft[rec].astype(float)), ("flag", fl[rec].astype(np.int32))):
+                for k, val in (("pi", pid[oi[rec]]), ("pj", pid[oj[rec]]), ("d", rep["overlap"][rec]),
+                               ("n", rep["normal"][rec]), ("fn", rep["normal_force"][rec]),
+                               ("ft", rep["tangential_force"][rec]), ("flag", fl[rec].astype(np.int32))):
                     fz[k] = np.concatenate([fz[k], val])
             if has_h:
-                hist = sim._store.hist.to_numpy()[:M].reshape(M, H)
+                hist = nb["history"]
                 bank = gone & np.any(hist != 0, axis=1)
                 if bank.any():
                     pi, pj, hb = pid[oi[bank]], pid[oj[bank]], hist[bank]
-                    if e.half:
+                    if half:
                         # a half list holds a pair once, in the row of an owner that may change: bank
                         # it under the smaller id, seen from that side
                         par = np.asarray(sim.model.history_parity() or (1,) * H, float)[:H]
@@ -409,8 +399,8 @@ class Sleep:
                         pi, pj = np.where(sw, pj, pi), np.where(sw, pi, pj)
                         hb = np.where(sw[:, None], hb * par, hb)
                     self._bank_add((pi << _SHIFT) | pj, hb)
-        e.fixed.from_numpy(np.concatenate([new_fixed, e.fixed.to_numpy()[n:]]).astype(np.int32))
-        sim._rebuild()
+        sim.set_engine_state(flag=new_fixed)
+        sim.rebuild_neighbours()
         if has_h and len(woken_pid):
             self._restore_history(sim, woken_pid)
 
@@ -425,25 +415,22 @@ class Sleep:
     def _restore_history(self, sim, woken_pid):
         """After the rebuild: the rows of woken particles take the history of their pairs over, from
         the awake partner's entry (with the pair parity) or from the bank."""
-        e = sim.engine
-        n = sim.n_particles
-        M = int(e.total[None])
+        half = sim.half_list
+        nb = sim.neighbour_entries(history=True)
+        M = len(nb["row"])
         if M == 0:
-            self._bank_drop(woken_pid, both=e.half)
+            self._bank_drop(woken_pid, both=half)
             return
-        H = e.H
-        pid = e.pid.to_numpy()[:n].astype(np.int64)
-        nbs = e.nb_start.to_numpy()[: n + 1]
-        rows = np.repeat(np.arange(n), np.diff(nbs))
-        j = sim._store.j.to_numpy()[:M]
+        H = sim.history_size
+        st = sim.engine_state("id", "flag")
+        pid, fixed = st["id"], st["flag"]
+        rows, j = nb["row"], nb["partner"]
         woke = np.isin(pid, woken_pid)
-        fixed = e.fixed.to_numpy()[:n]
         ent = np.flatnonzero(woke[rows])
         if not len(ent):
-            self._bank_drop(woken_pid, both=e.half)
+            self._bank_drop(woken_pid, both=half)
             return
-        full = sim._store.hist.to_numpy()
-        hist = full[:M].reshape(M, H)
+        hist = nb["history"]
         keys = (pid[rows] << _SHIFT) | pid[j]
         order = np.argsort(keys, kind="stable")
         sk = keys[order]
@@ -464,7 +451,7 @@ class Sleep:
         if len(e2) and len(self._bank_key):
             bk = self._bank_key
             k2, flip = keys[e2], np.zeros(len(e2), bool)
-            if e.half:                                  # banked under the smaller id (see _transition)
+            if half:                                    # banked under the smaller id (see _transition)
                 flip = pid[rows[e2]] > pid[j[e2]]
                 k2 = np.where(flip, (pid[j[e2]] << _SHIFT) | pid[rows[e2]], k2)
             pos = np.searchsorted(bk, k2)
@@ -473,9 +460,8 @@ class Sleep:
             hist[e2[ok]] = np.where(flip[ok][:, None], hb * par, hb)
             changed |= bool(ok.any())
         if changed:
-            full[:M] = hist.reshape(full[:M].shape)
-            sim._store.hist.from_numpy(full)
-        self._bank_drop(woken_pid, both=e.half)
+            sim.set_neighbour_history(hist)
+        self._bank_drop(woken_pid, both=half)
 
     def _bank_drop(self, woken_pid, both=False):
         """Forget the banked pairs of woken particles (``both``: by either id, for the half list's
@@ -492,12 +478,12 @@ class Sleep:
         sim = sim or self._sim
         if sim is None:
             raise RuntimeError("Sleep.wake_all: the operation is not attached to a Simulation")
-        e = sim.engine
         n = sim.n_particles
-        fixed = e.fixed.to_numpy()[:n]
+        st = sim.engine_state("flag", "id")
+        fixed = st["flag"]
         wake = fixed == 2
         if wake.any():
-            pid = e.pid.to_numpy()[:n].astype(np.int64)
+            pid = st["id"]
             self.count[pid[wake]] = 0
             self._transition(sim, fixed, pid, np.zeros(n, bool), wake)
         return int(wake.sum())
@@ -511,7 +497,7 @@ class Sleep:
     def n_sleeping(self, sim=None) -> int:
         """Particles asleep now."""
         sim = sim or self._sim
-        return int((sim.engine.fixed.to_numpy()[: sim.n_particles] == 2).sum())
+        return int((sim.engine_state("flag")["flag"] == 2).sum())
 
     def __repr__(self):
         return (f"Sleep(speed={self.speed}, checks={self.checks}, wake_speed={self.wake_speed}, "

@@ -24,7 +24,7 @@ def demo_study(*, smoke: bool = False) -> SpreadingStudy:
     so its nominal packing fraction (over the gap) falls with the blade speed and rises with gap/D.
     With this powder φ̄ was 0.06 at 0.2 m/s and 2.5 D, 0.20 at 50 mm/s and 2.5 D, 0.11 at 0.2 m/s and
     4 D, 0.29 at 50 mm/s and 4 D, 0.31 at 50 mm/s and 5 D (``examples/blade_layer_scan.py``)."""
-    from .psd import TruncatedNormal
+    from ..psd import TruncatedNormal
     steel = Material("316L", density=7980.0, youngs_modulus=2.1e7, poisson_ratio=0.3, restitution=0.5,
                      friction=0.5, rolling_friction=0.05)
     psd = TruncatedNormal(60e-6, 8e-6, 45e-6, 80e-6)
@@ -48,13 +48,13 @@ def run_demo(out_dir: str = "taichidem-demo", *, smoke: bool = False, progress=N
     import os
     os.makedirs(out_dir, exist_ok=True)
     st = demo_study(smoke=smoke)
-    from .models import RollingEPSD, hertz_mindlin
+    from ..models import RollingEPSD, hertz_mindlin
     sim = st.build(hertz_mindlin(rolling=RollingEPSD()))
     writer = None
     h5 = os.path.join(out_dir, "run.h5")
     try:
-        from .io import WriterHDF5
-        from .triggers import Every
+        from ..io import WriterHDF5
+        from ..triggers import Every
         writer = WriterHDF5(h5, trigger=Every(time=2e-3 if not smoke else 1e-3))
         sim.add_operation(writer)
     except ImportError:

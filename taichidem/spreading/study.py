@@ -129,8 +129,8 @@ class SpreadingStudy:
         every 100 steps). Defaults: ``speed`` 1 % of the recoater speed [m/s], ``checks`` 3,
         ``recoater`` this study's recoater, ``window`` 4 d_max [m], ``lookahead`` the heap length plus
         2 d_max [m] (the heap the recoater pushes stays awake). Returns the operation."""
-        from .sleep import Sleep
-        from .triggers import Every
+        from ..sleep import Sleep
+        from ..triggers import Every
         if self.sim is None:
             raise RuntimeError("SpreadingStudy.attach_sleep: build() the Simulation first")
         if isinstance(sleep, Sleep):
@@ -330,7 +330,7 @@ class SpreadingStudy:
         sim = self.sim
         self.close_gate()
         snap = sim.snapshot()
-        from .insertion import InsertionJammedError
+        from ..insertion import InsertionJammedError
         frac = self.heap_fraction
         for attempt in range(4):
             try:
@@ -352,7 +352,7 @@ class SpreadingStudy:
         self.n_inserted += len(pr)
 
     def layer_metrics(self, k: int) -> dict:
-        self.sim._rebuild()   # count the particles pushed out of the domain at once
+        self.sim.rebuild_neighbours()   # count the particles pushed out of the domain at once
         snap = self.sim.snapshot(contacts=True)
         if snap["fixed"].any():
             snap = _free_only(snap)      # a rough substrate's fixed spheres are not powder
@@ -378,7 +378,7 @@ class SpreadingStudy:
         ``progress`` as in :meth:`Simulation.run` (default none; a ``Progress`` handed in is set to this
         schedule), over the planned simulated time [s]: each settling counted at its cap
         ``settle_time`` until it ends, then at what it took."""
-        from .models import hertz_mindlin
+        from ..models import hertz_mindlin
         t0 = _time.perf_counter()
         if self.sim is None:
             self.build(model or hertz_mindlin(), sleep=sleep, **sim_kw)
@@ -386,7 +386,7 @@ class SpreadingStudy:
             self.attach_sleep(sleep)
         if self._pos["phase"] == "done":      # a finished schedule runs again from its start
             self._pos = _fresh_position()
-        from .progress import resolve
+        from ..progress import resolve
         plan = self.sim.time + self._planned_time(settle_time)
         prog, owned = resolve(progress, total_time=plan, start_time=self.sim.time, desc="spreading")
         if prog is not None:             # a reporter handed in follows this schedule
