@@ -13,6 +13,7 @@ from .engine import BlockPath, Engine, EngineOptions, PathChooser
 from . import guards as _guards
 from .models.base import ContactModel
 from .scene import Scene
+from .scene_changes import SceneChanges
 from .state_access import StateAccess
 from .triggers import Trigger
 
@@ -38,7 +39,7 @@ def _rotation_change_norm(R, R0) -> float:
     return float(np.linalg.norm(np.asarray(R) - np.asarray(R0), 2))
 
 
-class Simulation(StateAccess):
+class Simulation(StateAccess, SceneChanges):
     """A running DEM simulation.
 
     Parameters
@@ -356,8 +357,8 @@ class Simulation(StateAccess):
                 continue
             if self._static_walls[wi]:
                 raise ValueError(f"Simulation: wall {entry.name!r} was added without a motion, and its forces "
-                                 f"are compiled for a wall at rest; give it its motion (motion=...) in "
-                                 f"Scene.add_wall before creating the Simulation")
+                                 f"are compiled for a wall at rest; give it its motion with "
+                                 f"Simulation.set_wall_motion (or motion=... in Scene.add_wall)")
             if hasattr(entry.motion, "poses"):          # vectorised (every taichidem Motion)
                 nt = len(times)
                 R[:nt, wi], t[:nt, wi], v[:nt, wi], w[:nt, wi] = entry.motion.poses(np.asarray(times, float))
@@ -775,14 +776,17 @@ class Simulation(StateAccess):
         st["removed"] = [dict(r) for r in self.removed]
         st["operations"] = [op[0].state_dict() if hasattr(op[0], "state_dict") else None for op in self.operations]
         st["operation_next"] = [int(op[2]) for op in self.operations]
+        st["walls"] = self._wall_layout()                  # walls taken out or put in (scene_changes)
+        st["wall_changes"] = [dict(c) for c in self.wall_changes]
         return st
 
     def load_state_dict(self, st: dict) -> None:
         """Restore a :meth:`state_dict` taken from a simulation of the same scene layout and model."""
-        e = self.engine
         sc = st["scalars"]
         if float(sc["dt"]) != self.dt:
             raise ValueError(f"Simulation.load_state_dict: checkpoint dt={sc['dt']} s differs from {self.dt} s")
+        st = self._match_wall_layout(st)                   # the checkpoint's walls (scene_changes)
+        e = self.engine
         for k in self._ENGINE_FIELDS:
             arr = np.asarray(st["fields"][k])
             fld = getattr(e, k)
@@ -814,6 +818,7 @@ class Simulation(StateAccess):
         self.step, self.time = int(sc["step"]), float(sc["time"])
         self._next_pid, self.n_removed, self.n_rebuilds = int(sc["next_pid"]), int(sc["n_removed"]), int(sc["n_rebuilds"])
         self.removed = [dict(r) for r in st.get("removed", [])]
+        self.wall_changes[:] = [dict(c) for c in st.get("wall_changes", [])]
         self._set_poses(np.array([self.time]))
         for op, s_op, nxt in zip(self.operations, st.get("operations", []), st.get("operation_next", [])):
             if s_op is not None and hasattr(op[0], "load_state_dict"):

@@ -237,7 +237,7 @@ class Sleep:
         t_now = sim.time
         margin = r + sim.skin + sim.reach
         for wi, w in enumerate(sim.scene.walls):
-            rec = wi in self._rec
+            rec = w.name in self.recoater       # by name: walls may be taken out or put in
             if w.motion is None:
                 if rec:
                     R, t = np.eye(3), np.zeros(3)

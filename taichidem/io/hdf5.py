@@ -27,6 +27,8 @@ Layout (``F`` frames, ``C`` particle slots; SI units everywhere)::
     /observables/walls/<wall>/{force [N], torque [N m], position [m] (pose t), orientation (pose R)}/value
     /walls/<wall>/             attrs material, kind, moving; vertices (V, 3) body frame [m], faces (T, 3)
                                world_vertices/value (F, V, 3) [m] (moving walls only)
+                               (a wall taken out during the run has NaN poses and zero force from then
+                               on; one put in after the file was opened is not recorded)
     /parameters/               json (sim.parameters()), versions (json), config (json, if given);
                                attrs git_revision, seed
 
@@ -550,8 +552,13 @@ class WriterHDF5:
             ds.resize(k + 1, axis=0)
             ds[k] = np.asarray(v, dtype=ds.dtype).reshape(ds.shape[1:])
         react = sim.wall_reactions() if hasattr(sim, "wall_reactions") else {}
+        present = ({w.name for w in sim.scene.walls} if hasattr(getattr(sim, "scene", None), "walls") else None)
         for name, V, wv, ob in self._walls:
-            pose = sim.wall_pose(name) if hasattr(sim, "wall_pose") else _identity_pose()
+            if present is not None and name not in present:
+                # taken out during the run (Simulation.remove_wall): a NaN pose marks the frames without it
+                pose = {"R": np.full((3, 3), np.nan), "t": np.full(3, np.nan)}
+            else:
+                pose = sim.wall_pose(name) if hasattr(sim, "wall_pose") else _identity_pose()
             R, t = np.asarray(pose["R"], float), np.asarray(pose["t"], float)
             F, T = react.get(name, (np.zeros(3), np.zeros(3)))
             for key, v in (("force", F), ("torque", T), ("position", t), ("orientation", R)):
