@@ -295,10 +295,14 @@ class SceneChanges:
         entries.sort(key=lambda w: want.index(w.name))
         if [w.name for w in entries] != have:
             self._relayout(entries, refresh=False)
+        if [int(x) for x in lay["slots"]] == [int(self.engine.wslot[k]) for k in range(len(want))]:
+            return st                    # the same history slots: nothing to move
+        wh_ck = np.asarray(st["fields"]["whist"])
+        if wh_ck.shape != self.engine.whist.shape + ((self.engine.H,) if wh_ck.ndim == 3 else ()):
+            return st                    # another capacity: load_state_dict says so
         # the checkpoint's histories into this layout (the same names, now in the same order)
         st = dict(st)
         f = dict(st["fields"])
-        wh_ck = np.asarray(f["whist"])
         wh = np.zeros_like(self.engine.whist.to_numpy())
         for k, nm in enumerate(want):
             nf = int(lay["features"][k])

@@ -7,7 +7,7 @@ import pytest
 
 import taichidem as td
 from taichidem.io import load_checkpoint, save_checkpoint
-from taichidem.geometry import MotionLinear, WallPlane
+from taichidem.geometry import MotionLinear, WallMesh, WallPlane
 
 R = 1e-3                     # sphere radius [m]
 G = 9.81
@@ -45,6 +45,9 @@ def test_removed_plate_lets_the_resting_sphere_fall_freely_and_checkpoints_keep_
     sim.run(steps=600)                                  # settles on the plate (e = 0.1)
     d = _rest_overlap()
     assert abs((R - _z(sim)) - d) < 0.02 * d           # resting at the Hertz overlap (2 %: residual bounce)
+    from taichidem.io import WriterHDF5, open_run
+    writer = sim.add_operation(WriterHDF5(tmp_path / "run.h5", trigger=td.Every(steps=50)))
+    sim.run(steps=50)
     snap = sim.snapshot()
     z0, v0, t0 = snap["position"][0, 2], snap["velocity"][0, 2], sim.time
     entry = sim.remove_wall("plate")
@@ -58,6 +61,12 @@ def test_removed_plate_lets_the_resting_sphere_fall_freely_and_checkpoints_keep_
         # velocity Verlet is exact for a constant acceleration: only round-off (1e-15 m on 1e-3 m) remains.
         # A first half kick with the plate's force still in it would be off by g dt t / 2 ~ 1e-8 m here
         assert abs(_z(sim) - (z0 + v0 * t - 0.5 * G * t * t)) < 1e-14
+    writer.close()
+    run = open_run(tmp_path / "run.h5")
+    (plate,) = run.walls
+    assert np.isfinite(plate.t[0]).all() and np.isnan(plate.t[-1]).all()    # the frames after it went: no pose
+    np.testing.assert_array_equal(plate.force[-1], 0.0)
+    run.close()
     # a fresh simulation of the original scene (plate in it) restores the checkpoint without the plate
     other = _sim(_scene(R))
     assert other.wall_names() == ["plate"]
@@ -124,3 +133,32 @@ def test_cleared_wall_history_leaves_no_tangential_spring_at_the_next_step():
     assert abs(sim.wall_reactions()["plate"][0][0]) < 1e-3 * m * gx
     with pytest.raises(KeyError, match="walls"):
         sim.clear_wall_history("nope")
+
+
+@pytest.mark.slow               # three engines with a mesh wall compile (about 40 s each on a shared 2-core machine)
+@pytest.mark.filterwarnings("ignore:WallMesh 'tile': mesh is not watertight")
+def test_mesh_tile_put_in_stops_the_sphere_and_a_far_wall_taken_out_changes_nothing():
+    """A two-triangle tile (a WallMesh) put under a falling sphere holds it at the Hertz overlap; taking
+    out a wall far below, which moves the tile to another index of the new engine (its candidate lists
+    and reference pose follow it by name), leaves the run the same to the bit."""
+    sc = _scene(1.2 * R, plate=False)
+    sc.add_wall(WallPlane(origin=[0, 0, -20 * R], normal=[0, 0, 1]), material=MAT, name="floor")
+    sim = _sim(sc)
+    sim.run(steps=10)
+    L = 5 * R
+    tile = WallMesh([[-L, -L, 0], [L, -L, 0], [L, L, 0], [-L, L, 0]], [[0, 1, 2], [0, 2, 3]], name="tile")
+    sim.add_wall(tile, material=MAT, name="tile")
+    assert sim.wall_names() == ["floor", "tile"]
+    sim.run(until=0.03)             # 0.2 R of fall (6 ms), then bounces of e^2 = 1 % of the height
+    d = _rest_overlap()
+    assert abs((R - _z(sim)) - d) < 0.02 * d
+    st = sim.state_dict()
+    sim.run(steps=100)
+    ref = sim.snapshot()
+    sim.load_state_dict(st)
+    sim.remove_wall("floor")
+    assert sim.wall_names() == ["tile"]
+    sim.run(steps=100)
+    got = sim.snapshot()
+    for k in ("position", "velocity", "angular_velocity", "force"):
+        np.testing.assert_array_equal(got[k], ref[k])
