@@ -177,8 +177,8 @@ class Simulation(StateAccess, SceneChanges):
         self.wall_time = 0.0
         #: run whole blocks of steps in one serial kernel launch on the CPU below ``serial_below``
         #: particles (default 1500, where per-step launches dominate small scenes, and every size on one
-        #: CPU thread: one launch per rebuild interval; the two kernels' pass over the pairs costs the same
-        #: to within a few per cent, see ``benchmarks/README.md``)
+        #: CPU thread: one launch per rebuild interval; measured, the two kernels' pass over the pairs
+        #: costs the same to within 0-4 %)
         auto = serial_below is None and runtime.cpu_threads() > 1
         if serial_below is None:
             serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
@@ -781,7 +781,8 @@ class Simulation(StateAccess, SceneChanges):
         return st
 
     def load_state_dict(self, st: dict) -> None:
-        """Restore a :meth:`state_dict` taken from a simulation of the same scene layout and model."""
+        """Restore a :meth:`state_dict` taken from a simulation of the same scene and model (walls the
+        checkpoint's run had taken out are taken out here, see :meth:`remove_wall`)."""
         sc = st["scalars"]
         if float(sc["dt"]) != self.dt:
             raise ValueError(f"Simulation.load_state_dict: checkpoint dt={sc['dt']} s differs from {self.dt} s")
