@@ -11,7 +11,7 @@ MAT = td.Material("m", density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3, re
 
 @pytest.mark.parametrize("half_list", [True, False])
 def test_chain_of_three_touching_spheres_reads_back_in_engine_order(half_list):
-    # three spheres in a row along x, each overlapping the next by 1 % of R, a fourth far away; no gravity
+    # three spheres in a row along x 1.99 R apart (overlap 0.01 R), a fourth far away; no gravity
     x = np.array([[0.0, 0, 0], [1.99 * R, 0, 0], [3.98 * R, 0, 0], [0.0, 6 * R, 0]])
     sc = td.Scene(bounds=([-5 * R, -5 * R, -5 * R], [10 * R, 10 * R, 5 * R]), gravity=(0, 0, 0))
     sc.add_particles(positions=x, radii=[R] * 4, material=MAT)
@@ -28,7 +28,7 @@ def test_chain_of_three_touching_spheres_reads_back_in_engine_order(half_list):
     assert nb["history"].shape == (len(nb["row"]), sim.history_size)
     touching = (rep["flag"] & 1) > 0
     assert touching.sum() == (2 if half_list else 4)                  # each pair once, or from both rows
-    np.testing.assert_allclose(rep["overlap"][touching], 0.02 * R, rtol=1e-9)
+    np.testing.assert_allclose(rep["overlap"][touching], 0.01 * R, rtol=1e-9)   # 2 R - 1.99 R, to round-off
     # a sleeper-style write: flag 1 (fixed) on the middle sphere, then a rebuild: it has no row
     mid = order[1]
     flag = st["flag"].copy()
