@@ -136,7 +136,7 @@ def test_cleared_wall_history_leaves_no_tangential_spring_at_the_next_step():
 
 
 @pytest.mark.slow               # three engines with a mesh wall compile (about 40 s each on a shared 2-core machine)
-@pytest.mark.filterwarnings("ignore:WallMesh 'tile': mesh is not watertight")
+@pytest.mark.filterwarnings("ignore:WallMesh 'tile'. mesh is not watertight")
 def test_mesh_tile_put_in_stops_the_sphere_and_a_far_wall_taken_out_changes_nothing():
     """A two-triangle tile (a WallMesh) put under a falling sphere holds it at the Hertz overlap; taking
     out a wall far below, which moves the tile to another index of the new engine (its candidate lists
