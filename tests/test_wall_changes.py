@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import taichidem as td
-from taichidem.io import load_checkpoint, save_checkpoint
+from taichidem.io import save_checkpoint
 from taichidem.geometry import MotionLinear, WallMesh, WallPlane
 
 R = 1e-3                     # sphere radius [m]
@@ -70,7 +70,7 @@ def test_removed_plate_lets_the_resting_sphere_fall_freely_and_checkpoints_keep_
     # a fresh simulation of the original scene (plate in it) restores the checkpoint without the plate
     other = _sim(_scene(R))
     assert other.wall_names() == ["plate"]
-    load_checkpoint(other, ck)
+    other.restore(ck)
     assert other.wall_names() == []
     other.run(steps=150)
     assert _z(other) == _z(sim)                        # the same run, bit for bit
