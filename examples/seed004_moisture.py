@@ -1,4 +1,4 @@
-"""Gallery, seed 004: moisture (Mikami liquid bridges) and argon shield-gas flow in blade spreading.
+"""Gallery 004 (Chakraborty's thesis): moisture (Mikami liquid bridges) and argon shield-gas flow in blade spreading.
 
 Seed: ../shared/seeds/004_26d1f33251edf6e8.txt (thesis, EDEM + OpenFOAM). 316L spheres of radius
 60 µm, Hertz–Mindlin (no slip) + Mikami liquid bridge + standard rolling friction; relative humidity
@@ -164,13 +164,13 @@ class GasGroup:
     simulation is built with the largest RH so that the neighbour reach covers every bridge."""
 
     def __init__(self, cfg, gas: bool, rh_max: float, seed: int):
-        from taichidem.spreading import blade_scene
+        from taichidem.spreading import blade_study
         import taichidem as td
         self.t0 = time.perf_counter()
         self.cfg, self.gas = cfg, gas
         self.ss, self.wall, vpw = materials(rh_max)
         from taichidem import psd
-        self.st = blade_scene(material=self.ss, psd=psd.Monodisperse(D_P), gap=cfg["gap"], blade_speed=cfg["speed"],
+        self.st = blade_study(material=self.ss, psd=psd.Monodisperse(D_P), gap=cfg["gap"], blade_speed=cfg["speed"],
                               plate_length=cfg["plate_length"], width=cfg["width"], heap_length=cfg["heap_length"],
                               heap_height=cfg["heap_height"], heap_fraction=cfg["heap_fraction"],
                               wall_material=self.wall, seed=seed)
@@ -299,7 +299,7 @@ def figures(results, out_dir, img_dir=None):
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle("seed 004 moisture, reduced scale (316L, r = 60 µm)")
+    fig.suptitle("Chakraborty's thesis, moisture, reduced scale (316L, r = 60 µm)")
     fig.tight_layout()
     p1 = os.path.join(out_dir, "seed004_moisture.png")
     fig.savefig(p1, dpi=80)

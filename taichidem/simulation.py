@@ -13,6 +13,8 @@ from .engine import BlockPath, Engine, EngineOptions, PathChooser
 from . import guards as _guards
 from .models.base import ContactModel
 from .scene import Scene
+from .scene_changes import SceneChanges
+from .state_access import StateAccess
 from .triggers import Trigger
 
 __all__ = ["Simulation", "rayleigh_time", "hertz_contact_time"]
@@ -37,7 +39,7 @@ def _rotation_change_norm(R, R0) -> float:
     return float(np.linalg.norm(np.asarray(R) - np.asarray(R0), 2))
 
 
-class Simulation:
+class Simulation(StateAccess, SceneChanges):
     """A running DEM simulation.
 
     Parameters
@@ -49,10 +51,10 @@ class Simulation:
     impact_velocity: expected largest impact speed [m/s] for ``dt="auto"`` (default: the largest of the
         initial particle speeds, the wall speeds, sqrt(2 g H) over the domain height, and 0.1 m/s).
     skin: Verlet skin [m]. Default: the smallest radius r_min, or less where a periodic axis is shorter
-        than twice the interaction range 2 (2 r_max + skin + reach) with it (down to 0.3 r_min, the
-        default before session 11). Measured on 2 CPU threads (``benchmarks/results/pareto.md``, session
-        11): against 0.3 r_min, 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.63x the CPU of
-        the impact test, 1.01-1.06x the time of a settled 50,000-sphere bed.
+        than twice the interaction range 2 (2 r_max + skin + reach) with it (down to 0.3 r_min). Against a
+        skin of 0.3 r_min it takes 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.63x the CPU of
+        the impact test and 1.01-1.06x the time of a settled 50,000-sphere bed (``benchmarks/README.md``,
+        ``bench_pareto.py``).
     strict: raise instead of warn when an explicit dt exceeds the critical value (``guards={"dt": "error"}``).
     capacity: particle capacity (default: the scene's count plus ``reserve``).
     max_radius: the largest radius [m] that will ever be present (for later insertions).
@@ -175,9 +177,8 @@ class Simulation:
         self.wall_time = 0.0
         #: run whole blocks of steps in one serial kernel launch on the CPU below ``serial_below``
         #: particles (default 1500, where per-step launches dominate small scenes, and every size on one
-        #: CPU thread: one launch per rebuild interval; the serial kernel's 1.5-2.2x CPU advantage in f64,
-        #: benchmarks/results/scaling.md, was mostly the float64 atomic max since removed, and the two
-        #: kernels' pass 1 was within 0-4 % in session 4)
+        #: CPU thread: one launch per rebuild interval; measured, the two kernels' pass over the pairs
+        #: costs the same to within 0-4 %)
         auto = serial_below is None and runtime.cpu_threads() > 1
         if serial_below is None:
             serial_below = 1500 if runtime.cpu_threads() > 1 else 2 ** 31 - 1
@@ -356,8 +357,8 @@ class Simulation:
                 continue
             if self._static_walls[wi]:
                 raise ValueError(f"Simulation: wall {entry.name!r} was added without a motion, and its forces "
-                                 f"are compiled for a wall at rest; give it its motion (motion=...) in "
-                                 f"Scene.add_wall before creating the Simulation")
+                                 f"are compiled for a wall at rest; give it its motion with "
+                                 f"Simulation.set_wall_motion (or motion=... in Scene.add_wall)")
             if hasattr(entry.motion, "poses"):          # vectorised (every taichidem Motion)
                 nt = len(times)
                 R[:nt, wi], t[:nt, wi], v[:nt, wi], w[:nt, wi] = entry.motion.poses(np.asarray(times, float))
@@ -524,10 +525,10 @@ class Simulation:
         return max(kb, min(chunk * 2, want) // kb * kb)
 
     #: blocks shorter than this many steps are timed by a chooser of their own: their fixed costs (the
-    #: parallel launch wakes the thread pool, about 1 ms on a virtual machine, once per block) are not
-    #: those of a full block. A run stepped one step at a time before long blocks (a warm-up, a viewer)
-    #: made the one chooser run the 20,000-sphere blade heap serially through its first ~900 long
-    #: blocks' steps, 1.4x the parallel time there (session 12)
+    #: parallel launch wakes the thread pool, of order 1 ms, once per block) are not those of a full
+    #: block. With one chooser, a run stepped one step at a time before long blocks (a warm-up, a viewer)
+    #: ran a 20,000-sphere blade heap serially through its first ~900 long blocks' steps, 1.4x the
+    #: parallel time there
     SHORT_BLOCK = 16
 
     def _chooser(self, kk: int) -> PathChooser:
@@ -780,14 +781,18 @@ class Simulation:
         st["removed"] = [dict(r) for r in self.removed]
         st["operations"] = [op[0].state_dict() if hasattr(op[0], "state_dict") else None for op in self.operations]
         st["operation_next"] = [int(op[2]) for op in self.operations]
+        st["walls"] = self._wall_layout()                  # walls taken out or put in (scene_changes)
+        st["wall_changes"] = [dict(c) for c in self.wall_changes]
         return st
 
     def load_state_dict(self, st: dict) -> None:
-        """Restore a :meth:`state_dict` taken from a simulation of the same scene layout and model."""
-        e = self.engine
+        """Restore a :meth:`state_dict` taken from a simulation of the same scene and model (walls the
+        checkpoint's run had taken out are taken out here, see :meth:`remove_wall`)."""
         sc = st["scalars"]
         if float(sc["dt"]) != self.dt:
             raise ValueError(f"Simulation.load_state_dict: checkpoint dt={sc['dt']} s differs from {self.dt} s")
+        st = self._match_wall_layout(st)                   # the checkpoint's walls (scene_changes)
+        e = self.engine
         for k in self._ENGINE_FIELDS:
             arr = np.asarray(st["fields"][k])
             fld = getattr(e, k)
@@ -819,6 +824,7 @@ class Simulation:
         self.step, self.time = int(sc["step"]), float(sc["time"])
         self._next_pid, self.n_removed, self.n_rebuilds = int(sc["next_pid"]), int(sc["n_removed"]), int(sc["n_rebuilds"])
         self.removed = [dict(r) for r in st.get("removed", [])]
+        self.wall_changes[:] = [dict(c) for c in st.get("wall_changes", [])]
         self._set_poses(np.array([self.time]))
         for op, s_op, nxt in zip(self.operations, st.get("operations", []), st.get("operation_next", [])):
             if s_op is not None and hasattr(op[0], "load_state_dict"):

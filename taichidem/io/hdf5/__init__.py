@@ -27,6 +27,8 @@ Layout (``F`` frames, ``C`` particle slots; SI units everywhere)::
     /observables/walls/<wall>/{force [N], torque [N m], position [m] (pose t), orientation (pose R)}/value
     /walls/<wall>/             attrs material, kind, moving; vertices (V, 3) body frame [m], faces (T, 3)
                                world_vertices/value (F, V, 3) [m] (moving walls only)
+                               (a wall taken out during the run has NaN poses and zero force from then
+                               on; one put in after the file was opened is not recorded)
     /parameters/               json (sim.parameters()), versions (json), config (json, if given);
                                attrs git_revision, seed
 
