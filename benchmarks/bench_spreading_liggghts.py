@@ -13,7 +13,7 @@ blade-spreading study, docs/references.md) behind a heap of 5,000 spheres 1.5 mm
 0.6 mm (10 d; that study's 0.3 mm holds only 5 of these 60 um spheres), blade only, plain variant,
 skin = the smallest radius (taichidem's default skin, passed to LIGGGHTS too). Configurations
 (``CONFIGS_SEED``, interleaved): taichidem 1 and 2 threads with the settings a user gets from
-``blade_scene`` (no Sleep: ``SpreadingStudy.build``/``run`` attach none unless asked), the same with
+``blade_study`` (no Sleep: ``SpreadingStudy.build``/``run`` attach none unless asked), the same with
 the Sleep operation ``SpreadingStudy.attach_sleep`` attaches by default (``td1s``, ``td2s``; speed 1 %
 of the blade's, 3 checks 100 steps apart, window 4 d_max, lookahead heap length + 2 d_max, the blade
 mesh as the recoater), LIGGGHTS 1 rank with its default atom sorting and without (``lig1u``: forces

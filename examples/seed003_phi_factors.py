@@ -197,7 +197,7 @@ def main(argv=None) -> dict:
         return {}
     import taichidem as td
     from taichidem.geometry.builders import rough_substrate
-    from taichidem.spreading import blade_scene
+    from taichidem.spreading import blade_study
     td.init(arch="cpu", precision="f64", cpu_threads=1)
     f = a.factor
     speed = 0.25 if f.startswith("v250") else 0.05
@@ -213,7 +213,7 @@ def main(argv=None) -> dict:
     if f in ("flat", "v250flat"):
         hl, hh = 2.5 * a.heap, 0.4 * a.heap
     sub = rough_substrate(length=L, width=W, sphere_diameter=ds, pattern="regular")
-    st = blade_scene(material=mat, psd=P, gap=gap, blade_speed=speed, plate_length=L, width=W, heap_length=hl,
+    st = blade_study(material=mat, psd=P, gap=gap, blade_speed=speed, plate_length=L, width=W, heap_length=hl,
                      heap_height=hh, heap_fraction=0.35, blade_height=1.0e-3,
                      step_height=gap - 0.25 * P.support()[0], substrate=sub, seed=a.seed,
                      overtravel=0.2e-3 + 2 * 70e-6, wall_material=wmat)

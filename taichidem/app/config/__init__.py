@@ -38,7 +38,7 @@ LogNormal | FromPercentiles | Tabulated | Discrete and that class's arguments (d
 term of that slot (``taichidem.models.registered_terms(slot)``) or ``{type = "...", <keyword options>}``
 (cohesion: also a list).
 ``[scene]`` ``builder`` = "box" | "blade" | "roller" and the builder's keyword arguments (checked
-against its signature: :func:`box_scene`, ``taichidem.spreading.blade_scene`` / ``roller_scene``); a
+against its signature: :func:`box_scene`, ``taichidem.spreading.blade_study`` / ``roller_study``); a
 string naming a material becomes that :class:`Material`; ``psd`` defaults to the ``[psd]`` table.
 ``[simulation]`` dt ("auto" or a time), dt_fraction, skin, capacity, reserve, max_radius, impact_velocity,
 guards (a mode "error"/"warn"/"off" for every run guard, or a table such as ``{ speed = "warn", start =
