@@ -1,0 +1,330 @@
+"""Running guards: checks at block boundaries from one kernel launch (``taichidem.guards``)."""
+import math
+import warnings
+
+import numpy as np
+import taichi as ti
+
+from ..geometry.walls import WallBox, WallCylinder
+from .settings import RUNNING, RunGuardError, RunGuardWarning, log
+from .start import _start_contacts, wall_gaps
+
+@ti.kernel
+def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f64, big: ti.f64,
+            energy: ti.i32, fo: ti.types.ndarray(), io: ti.types.ndarray(), so: ti.types.ndarray(),
+            xo: ti.types.ndarray(), po: ti.types.ndarray()):
+    """One pass: fo[0] largest speed [m/s], fo[1] largest overlap / smaller radius; io[0] non-finite
+    count, io[1] a particle id with a non-finite value, io[2] the id at the largest speed, io[3], io[4]
+    the ids of the worst pair; so[0] kinetic energy [J], so[1] gravitational potential -m g.x [J];
+    xo, po: positions and ids (for the lost-particle check). The energies only with ``energy`` != 0.
+    Maxima are read before the atomic (most values are below the running maximum, and an atomic max
+    on the CPU is a compare-and-swap that writes the shared cache line even then)."""
+    n = e.n_particles[None]
+    g = ti.Vector([gx, gy, gz])
+    for a in range(n):
+        xa = ti.cast(e.x[a], ti.f64)
+        va = ti.cast(e.v[a], ti.f64)
+        for q in ti.static(range(3)):
+            xo[a, q] = xa[q]
+        po[a] = e.pid[a]
+        ok = 1
+        for q in ti.static(range(3)):
+            if not (ti.abs(xa[q]) < big and ti.abs(va[q]) < big):
+                ok = 0
+        if ok == 0:
+            ti.atomic_add(io[0], 1)
+            io[1] = e.pid[a]
+        elif e.fixed[a] != 1:
+            sp = ti.cast(va.norm(), ti.f32)
+            if sp > fo[0]:
+                ti.atomic_max(fo[0], sp)
+            if energy != 0:
+                m = ti.cast(e.m[a], ti.f64)
+                ek = 0.5 * m * va.norm_sqr()
+                if ti.static(e.rotation):
+                    wa = ti.cast(e.w[a], ti.f64)
+                    ek += 0.5 * wa.norm_sqr() * 0.4 * m * ti.cast(e.r[a], ti.f64) ** 2
+                so[0] += ek
+                so[1] -= m * g.dot(xa)
+    nb = e.n_built[None]
+    for a in range(nb):
+        for k in range(e.nb_start[a], e.nb_start[a + 1]):
+            b = s.j[k]
+            d = e.min_image(e.x[a] - e.x[b])
+            ra = e.r[a]
+            rb = e.r[b]
+            ratio = ti.cast((ra + rb - d.norm()) / ti.min(ra, rb), ti.f32)
+            if ratio > fo[1]:
+                ti.atomic_max(fo[1], ratio)
+    for a in range(n):
+        if e.fixed[a] != 1 and ti.cast(e.v[a].norm(), ti.f32) >= fo[0]:
+            io[2] = e.pid[a]
+    for a in range(nb):
+        for k in range(e.nb_start[a], e.nb_start[a + 1]):
+            b = s.j[k]
+            d = e.min_image(e.x[a] - e.x[b])
+            ra = e.r[a]
+            rb = e.r[b]
+            ratio = (ra + rb - d.norm()) / ti.min(ra, rb)
+            if fo[1] > 0 and ti.cast(ratio, ti.f32) >= fo[1]:
+                io[3] = e.pid[a]
+                io[4] = e.pid[b]
+
+
+class RunGuards:
+    """The running guards of one Simulation (bookkeeping between checks; see the module docstring)."""
+
+    def __init__(self, sim, settings, P):
+        self.sim = sim
+        self.s = settings
+        self.active = any(settings[k] != "off" for k in RUNNING)
+        self.last_step = sim.step
+        self.warned = set()
+        self.n_open = 0                 # removals through open faces of the domain
+        self.n_wall = 0
+        self.n_checks = 0
+        self.removed_seen = 0
+        self.removed_speed = {}         # id -> speed [m/s] at removal
+        sc = sim.scene
+        n = len(P["radius"])
+        v0 = float(np.linalg.norm(P["velocity"], axis=1).max()) if n else 0.0
+        H = float(np.max(sc.hi - sc.lo))
+        vg = math.sqrt(2 * float(np.linalg.norm(sc.gravity)) * H)
+        vw = 0.0
+        for w in sc.walls:
+            if w.motion is None or not hasattr(w.motion, "pose"):
+                continue
+            ext = float(np.linalg.norm(sc.hi - sc.lo))
+            if isinstance(w.wall, WallCylinder):
+                ext = w.wall.radius
+            try:
+                for tt in np.linspace(0.0, 1.0, 11):
+                    p = w.motion.pose(float(tt))
+                    vw = max(vw, float(np.linalg.norm(p.v)) + float(np.linalg.norm(p.omega)) * ext)
+            except Exception:   # noqa: BLE001 -- a motion that cannot be sampled: no wall speed
+                pass
+        self.v_scale = max(v0, vg, vw, 0.1, float(sim.dt_info.get("impact_velocity", 0.0)) if
+                           sim.dt_info.get("mode") == "auto" else 0.0)
+        self.v_scale_parts = {"initial": v0, "gravity": vg, "walls": vw}
+        self.g = np.asarray(sc.gravity, float)
+        self.closed = (not any(w.motion is not None for w in sc.walls) and not sim.body_forces
+                       and float(sim.reach) == 0.0
+                       and not any(sc.periodic[ax] and self.g[ax] != 0 for ax in range(3)))
+        # the budget holds kinetic and gravitational energy only: a start state with contacts (elastic
+        # energy stored in overlaps, released in the first steps) or with mesh walls (whose overlaps are
+        # not measured here) is not checked
+        self.closed = self.closed and not _start_contacts(P, sc)
+        self._energy_start(P)
+        self.floor = None
+        nr = sim._np_real()
+        cap = sim.capacity
+        self.fo = np.zeros(2, np.float32)
+        self.io = np.zeros(5, np.int32)
+        self.so = np.zeros(2, nr)
+        self.xo = [np.zeros((cap, 3)), np.zeros((cap, 3))]
+        self.po = [np.zeros(cap, np.int32), np.zeros(cap, np.int32)]
+        self.buf = 0
+        self.prev = (np.asarray(P["position"], float).copy(), np.arange(n))
+        self.big = 3e38 if nr == np.float32 else 1e300
+
+    # ---------------------------------------------------------------- hooks
+    def note_speeds(self, v):
+        """Particles inserted with velocities ``v`` (K,3) [m/s] raise the speed scale."""
+        if len(v):
+            self.v_scale = max(self.v_scale, float(np.linalg.norm(np.asarray(v, float), axis=1).max()))
+
+    def on_removed(self, ids, vs):
+        """The last speeds [m/s] of particles the engine removed (called from the neighbour rebuild)."""
+        if self.active and len(ids):
+            sp = np.linalg.norm(np.asarray(vs, float), axis=1)
+            for k, v in zip(np.asarray(ids).tolist(), sp.tolist()):
+                self.removed_speed[int(k)] = v
+
+    def restart(self):
+        """After a checkpoint was loaded: the state, the step and the removal list are new."""
+        sim = self.sim
+        n = sim.n_particles
+        self.last_step = sim.step
+        self.removed_seen = len(sim.removed)
+        self.removed_speed.clear()
+        self.prev = (sim.engine.x.to_numpy()[:n].astype(float), sim.engine.pid.to_numpy()[:n])
+        self.e0 = None              # the start energy of a resumed run is not known
+
+    def due(self, *, end=False, force=False) -> bool:
+        if not self.active:
+            return False
+        k = self.sim.step - self.last_step
+        if force:
+            return k > 0
+        return k >= self.sim.engine.pose_block or (end and k > 0)
+
+    # ---------------------------------------------------------------- the check
+    def check(self):
+        sim = self.sim
+        e = sim.engine
+        self.n_checks += 1
+        self.last_step = sim.step
+        cap = e.N
+        if self.xo[0].shape[0] < cap:
+            self.xo = [np.zeros((cap, 3)), np.zeros((cap, 3))]
+            self.po = [np.zeros(cap, np.int32), np.zeros(cap, np.int32)]
+        b = self.buf = 1 - self.buf
+        self.fo[:] = 0
+        self.io[:] = 0
+        self.so[:] = 0
+        want_e = (self.s["energy"] != "off" and self.closed and sim.n_removed == 0
+                  and not getattr(sim, "n_inserted", 0) and self.e0 is not None)
+        _k_scan(e, sim._store, float(self.g[0]), float(self.g[1]), float(self.g[2]), self.big, int(want_e),
+                self.fo, self.io, self.so, self.xo[b], self.po[b])
+        n = sim.n_particles
+        vmax, omax = float(self.fo[0]), float(self.fo[1])
+        s = self.s
+        if self.io[0] > 0 and s["nonfinite"] != "off":
+            self._fire("nonfinite", int(self.io[1]), "non-finite position or velocity components (particles)",
+                       int(self.io[0]), 0, "particle(s)")
+        lim_v = s["speed_factor"] * self.v_scale
+        if s["speed"] != "off":
+            # removed particles first: an explosion ejects them before anything else is seen
+            if self.removed_speed:
+                pid, sp = max(self.removed_speed.items(), key=lambda kv: kv[1])
+                if sp > lim_v:
+                    self.removed_speed.clear()
+                    self._fire("speed", pid, "speed at removal from the domain", sp, lim_v, "m/s")
+            if vmax > lim_v:
+                self._fire("speed", int(self.io[2]), "speed", vmax, lim_v, "m/s")
+        self.removed_speed.clear()
+        if s["overlap"] != "off" and omax > s["overlap_limit"]:
+            self._fire("overlap", int(self.io[3]), f"overlap with particle {int(self.io[4])} / smaller radius",
+                       omax, s["overlap_limit"], "(-)")
+        self._check_removed(b)
+        if want_e:
+            etot = float(self.so[0] + self.so[1])
+            if etot > self.e0 + s["energy_tolerance"] * self.e_ref:
+                self._fire("energy", None, "kinetic + gravitational energy growth", etot - self.e0,
+                           s["energy_tolerance"] * self.e_ref, "J")
+        self.prev = (self.xo[b][:n], self.po[b][:n])
+
+    def _energy_start(self, P):
+        """The energy at the start [J] (kinetic, rotational and gravitational -m g.x of the mobile
+        particles, from the scene's arrays) and the scale of the tolerance: the kinetic energy plus the
+        potential energy above the domain's lowest corner along gravity."""
+        sc = self.sim.scene
+        n = len(P["radius"])
+        if n == 0:
+            self.e0, self.e_ref = 0.0, 1e-300
+            return
+        rho = np.array([sc.materials[k].density for k in P["material"]])
+        r = np.asarray(P["radius"], float)
+        m = 4.0 / 3.0 * math.pi * r ** 3 * rho * (~np.asarray(P["fixed"], bool))
+        x = np.asarray(P["position"], float)
+        ke = float(0.5 * np.sum(m * np.sum(np.asarray(P["velocity"], float) ** 2, 1))
+                   + 0.5 * np.sum(0.4 * m * r ** 2 * np.sum(np.asarray(P["angular_velocity"], float) ** 2, 1)))
+        g = self.g
+        pe = float(-np.sum(m * (x @ g)))
+        corners = np.array([[(sc.hi if i & 1 else sc.lo)[0], (sc.hi if i & 2 else sc.lo)[1],
+                             (sc.hi if i & 4 else sc.lo)[2]] for i in range(8)])
+        base = float(np.min(-(corners @ g)))          # the lowest potential per unit mass in the box
+        self.e0 = ke + pe
+        self.e_ref = max(ke + pe - float(np.sum(m)) * base, 1e-300)
+
+    def _check_removed(self, b):
+        sim = self.sim
+        new = sim.removed[self.removed_seen:]
+        self.removed_seen = len(sim.removed)
+        if not new:
+            return
+        ids = np.concatenate([np.asarray(r["ids"]) for r in new]).astype(np.int64)
+        xs = np.concatenate([np.asarray(r["positions"], float).reshape(-1, 3) for r in new])
+        px, pp = self.prev
+        if len(pp):
+            srt = np.argsort(pp, kind="stable")
+            ps = pp[srt]
+            k = np.minimum(np.searchsorted(ps, ids), len(ps) - 1)
+            known = ps[k] == ids
+            x0 = np.where(known[:, None], px[srt][k], xs)
+        else:
+            x0 = xs.copy()
+        crossed = np.zeros(len(ids), bool)
+        which = [""] * len(ids)
+        t_now = sim.time
+        for entry in sim.scene.walls:
+            if entry.motion is None:
+                R, t = np.eye(3), np.zeros(3)
+            else:
+                p = entry.motion.pose(float(t_now))
+                R, t = np.asarray(p.R, float), np.asarray(p.t, float)
+            g1 = wall_gaps(entry.wall, (xs - t) @ R)
+            if g1 is None:
+                continue
+            g0 = wall_gaps(entry.wall, (x0 - t) @ R)
+            if isinstance(entry.wall, WallBox) and not entry.wall.inside:
+                # a solid block: the path entered it (a sample of the segment lies inside)
+                hit = g1 < 0
+                for f in np.linspace(0.0, 1.0, 17)[1:-1]:
+                    hit |= wall_gaps(entry.wall, ((x0 + f * (xs - x0)) - t) @ R) < 0
+                c = hit & (g0 > 0)
+            elif isinstance(entry.wall, WallCylinder) and not entry.wall.inside:
+                c = g1 < 0
+            else:
+                # a plane, a confining box or tube: the centre went from the powder side to beyond the
+                # surface (an overlap of more than the radius)
+                c = (g0 > 0) & (g1 < 0)
+            for q in np.nonzero(c & ~crossed)[0]:
+                which[q] = entry.name
+            crossed |= c
+        n_open = int((~crossed).sum())
+        self.n_open += n_open
+        if n_open:
+            log.info("taichidem: %d particle(s) left through open faces of the domain (%d in all)", n_open,
+                     self.n_open)
+        if crossed.any():
+            self.n_wall += int(crossed.sum())
+            q = int(np.nonzero(crossed)[0][0])
+            if self.s["lost"] != "off":
+                self._fire("lost", int(ids[q]), f"particles removed after passing through wall {which[q]!r} "
+                           f"(of {len(ids)} removed since the last check)", int(crossed.sum()), 0, "particle(s)")
+
+    # ---------------------------------------------------------------- firing
+    def cause(self, guard) -> str:
+        sim = self.sim
+        info = sim.dt_info
+        crit = float(info.get("critical_dt", math.inf))
+        start = getattr(sim, "_start_findings", [])
+        if math.isfinite(crit) and sim.dt > crit:
+            return (f"dt = {sim.dt:.3g} s is {sim.dt / crit:.3g} x the critical step {crit:.3g} s "
+                    f"(Rayleigh time {info.get('rayleigh_time', math.inf):.3g} s, contact time/10 "
+                    f"{info.get('contact_time', math.inf) / 10:.3g} s): use dt='auto' or a smaller dt")
+        if start:
+            return f"the start state ({start[0][0]} found before the first step; the start guard was not 'error')"
+        if guard == "overlap" and sim.reach > 0:
+            return ("the stiffness is too low for the cohesion (cohesive pull-in overlaps spheres): "
+                    "raise the Young's modulus / stiffness or lower the surface energy")
+        if guard == "lost":
+            return "particles tunnelled through a wall: a wall too thin for the speed, or dt too large for the wall stiffness"
+        if guard == "energy":
+            return "the integration gains energy: dt too large for the contact stiffness or damping"
+        return ("dt near the stability limit for this contact model, or a very stiff contact: try a smaller "
+                "dt_fraction")
+
+    def _fire(self, guard, pid, quantity, value, limit, unit):
+        mode = self.s[guard]
+        err = RunGuardError(guard, step=self.sim.step, time=self.sim.time, particle_id=pid, quantity=quantity,
+                            value=value, limit=limit, unit=unit, cause=self.cause(guard),
+                            checkpoint=self._checkpoint())
+        if mode == "error":
+            raise err
+        if guard not in self.warned:
+            self.warned.add(guard)
+            warnings.warn(str(err), RunGuardWarning, stacklevel=4)
+
+    def _checkpoint(self):
+        for op, _, _ in self.sim.operations:
+            latest = getattr(op, "latest", None)
+            if latest and hasattr(op, "existing"):
+                return latest
+        return None
+
+    def report(self) -> dict:
+        return {"checks": self.n_checks, "removed_open": self.n_open, "removed_through_walls": self.n_wall,
+                "speed_limit": self.s["speed_factor"] * self.v_scale, "speed_scale": self.v_scale,
+                "closed": self.closed, "warned": sorted(self.warned)}
