@@ -250,7 +250,9 @@ def impact_worker(args):
     c0 = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=args.dt_fractions[0] * t_r, skin=skin * R_IMP)
+        # the sweep measures the error past the critical step on purpose: the dt guard only warns
+        sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=args.dt_fractions[0] * t_r, skin=skin * R_IMP,
+                            guards={"dt": "warn"})
     build_cpu = time.process_time() - c0
     refs = _impact_refs(sim, td)
     m = 4 / 3 * math.pi * R_IMP ** 3 * RHO
@@ -331,7 +333,7 @@ def impact_worker(args):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sim2 = td.Simulation(_impact_scene(td, lo, hi, X, V, steel, wmat), td.models.hertz_mindlin(),
-                                 dt=args.dt_fractions[-1] * t_r, skin=skin * R_IMP)
+                                 dt=args.dt_fractions[-1] * t_r, skin=skin * R_IMP, guards={"dt": "warn"})
         sim2.run(steps=out[-1]["steps"])
         vf = sim2.snapshot()["velocity"]
         _set_dt(sim, st0, args.dt_fractions[-1] * t_r)

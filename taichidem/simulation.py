@@ -53,7 +53,7 @@ class Simulation:
         default before session 11). Measured on 2 CPU threads (``benchmarks/results/pareto.md``, session
         11): against 0.3 r_min, 0.72-0.76x the run time of a 20,000-sphere blade heap, 0.63x the CPU of
         the impact test, 1.01-1.06x the time of a settled 50,000-sphere bed.
-    strict: raise instead of warn when an explicit dt exceeds the critical value (``guards={"dt": "error"}``).
+    strict: raise when an explicit dt exceeds the critical step even where ``guards={"dt": "warn"}``.
     capacity: particle capacity (default: the scene's count plus ``reserve``).
     max_radius: the largest radius [m] that will ever be present (for later insertions).
     body_forces: extra per-particle forces (e.g. ``models.GasDrag``): objects with ``_prepare(sim)``
@@ -75,7 +75,7 @@ class Simulation:
     guards: run guards and start-state checks (``taichidem.guards``): ``None`` (defaults: a NaN, a
         blown-up speed, an overlap above 0.25 of the smaller radius, a particle lost through a wall or
         energy growth in a closed scene raise :class:`~taichidem.guards.RunGuardError`; an explicit dt
-        above the critical step warns; start
+        above the critical step raises a ``ValueError`` (``{"dt": "warn"}`` accepts it); start
         overlaps above 0.05 of the smaller radius, coincident centres and particles in or behind walls
         raise :class:`~taichidem.guards.StartStateError`), one mode ``"error"``/``"warn"``/``"off"`` for
         all, or a dict overriding single guards and limits, e.g. ``{"start": "relax", "speed_factor": 20}``.
@@ -250,12 +250,7 @@ class Simulation:
                 raise ValueError(f"Simulation: dt={dt} [s] must be finite and > 0")
             info["mode"] = "explicit"
             mode = "error" if strict else self.guard_settings["dt"]      # the dt guard (taichidem.guards)
-            if value > crit and mode != "off":
-                msg = (f"Simulation: dt={value:.3e} s exceeds the critical value {crit:.3e} s "
-                       f"(Rayleigh time {t_r:.3e} s, contact time/10 {t_c / 10:.3e} s)")
-                if mode == "error":
-                    raise ValueError(msg)
-                warnings.warn(msg)
+            _guards.dt_guard(value, info, mode)
         return value, info
 
     def _upload(self, P):

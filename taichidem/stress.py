@@ -5,7 +5,9 @@ did against an analytic or exact reference:
 
 ``dt_restitution``  a sphere (steel, R = 50 um, E = 2.1 GPa) hits a plane at 1 m/s, e = 0.5, at dt =
                     f T_R for f = 0.1 .. 3 (T_R the Rayleigh time): the measured restitution against e.
-                    Where the relative error exceeds ``E_BOUND`` (5 %) a guard must have fired.
+                    Where the relative error exceeds ``E_BOUND`` (5 %) a guard must have fired: the dt
+                    guard at build (default settings), and, run anyway with ``guards={"dt": "warn"}``,
+                    what the running guards do.
 ``dt_bed``          80 spheres dropped into a box open at the top, at the same dt fractions: the number
                     of spheres lost; where any is lost a guard must have fired.
 ``materials``       very soft (E = 1 MPa) and very stiff (E = 200 GPa) beds at the automatic dt: no guard
@@ -37,7 +39,9 @@ R = 50e-6
 RHO, E_Y, NU = 7800.0, 2.1e9, 0.3
 E_BOUND = 0.05
 FRACTIONS_QUICK = (0.2, 1.0, 3.0)
-FRACTIONS_FULL = (0.1, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0)
+FRACTIONS_FULL = (0.1, 0.2, 0.3, 0.4, 0.5, 1.0, 1.5, 2.0, 3.0)
+#: the guard settings of the runs past the critical step: the dt guard warns instead of refusing
+PAST_DT = {"dt": "warn"}
 
 
 def _mat(E=E_Y, e=0.5, mu=0.3, name="steel", **kw):
@@ -54,8 +58,20 @@ def _build(sc, model=None, **kw):
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
         sim = td.Simulation(sc, model or td.models.hertz_mindlin(), **kw)
-    sim.dt_warned = any("exceeds the critical value" in str(x.message) for x in w)
+    sim.dt_warned = any("exceeds the critical step" in str(x.message) for x in w)
     return sim
+
+
+def _refused(sc, dt, model=None):
+    """Whether the default settings refuse ``dt`` [s] at build (the dt guard's ``ValueError``; it is
+    raised before any kernel is compiled)."""
+    try:
+        td.Simulation(sc, model or td.models.hertz_mindlin(), dt=dt)
+    except ValueError as e:
+        if "exceeds the critical step" in str(e):
+            return True
+        raise
+    return False
 
 
 def _run_guarded(sim, steps):
@@ -74,7 +90,8 @@ def dt_restitution(fraction, e=0.5, v0=1.0):
     sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="floor")
     sc.add_particles(positions=[[5e-4, 5e-4, 1.05 * R]], radii=R, material=mat, velocities=[[0, 0, -v0]])
     dt = fraction * t_rayleigh()
-    sim = _build(sc, dt=dt)
+    refused = _refused(sc, dt)
+    sim = _build(sc, dt=dt, guards=PAST_DT)
     # long enough for the approach (0.05 R at v0) and a few contact times
     t_c = sim.dt_info["contact_time"]
     steps = int(math.ceil((0.05 * R / v0 + 4 * t_c) / dt)) + 1
@@ -86,7 +103,7 @@ def dt_restitution(fraction, e=0.5, v0=1.0):
         e_meas = float(s["velocity"][0, 2] / v0)
     err = abs(e_meas - e) / e if math.isfinite(e_meas) else float("inf")
     return {"case": "dt_restitution", "fraction": fraction, "dt_s": dt, "e": e, "e_measured": e_meas,
-            "rel_error": err, "guard": guard, "dt_warning": sim.dt_warned, "message": msg,
+            "rel_error": err, "dt_refused": refused, "guard": guard, "dt_warning": sim.dt_warned, "message": msg,
             "steps_per_contact": t_c / dt, "dt_over_critical": dt / sim.dt_info["critical_dt"]}
 
 
@@ -110,11 +127,13 @@ def dt_bed(fraction, duration=6e-4):
     g = (0.0, 0.0, -1000.0)
     sc = _box_bed(_mat(), gravity=g)
     steps = int(math.ceil(duration / (fraction * t_rayleigh())))
-    sim = _build(sc, dt=fraction * t_rayleigh())
+    refused = _refused(sc, fraction * t_rayleigh())
+    sim = _build(sc, dt=fraction * t_rayleigh(), guards=PAST_DT)
     guard, msg = _run_guarded(sim, steps)
     off = _build(_box_bed(_mat(), gravity=g), dt=fraction * t_rayleigh(), guards="off")
     off.run(steps=steps)
-    return {"case": "dt_bed", "fraction": fraction, "guard": guard, "dt_warning": sim.dt_warned, "message": msg,
+    return {"case": "dt_bed", "fraction": fraction, "dt_refused": refused, "guard": guard,
+            "dt_warning": sim.dt_warned, "message": msg, "dt_over_critical": sim.dt / sim.dt_info["critical_dt"],
             "lost_without_guards": int(off.n_removed), "of": 80, "step": _step(msg)}
 
 

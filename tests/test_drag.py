@@ -29,7 +29,10 @@ def test_terminal_velocity_stokes():
     sc.add_particles(positions=[[L / 2, L / 2, L / 2]], radii=[d / 2], material=soft(rho))
     drag = GasDrag.argon(velocity=(U, 0.0, 0.0), cell_size=2e-4)
     assert drag.gas_viscosity == pytest.approx(2.0956e-5, rel=1e-12)
-    sim = td.Simulation(sc, td.models.ContactModel(normal=td.models.NormalHertz()), dt=tau / 50, body_forces=[drag])
+    # a lone sphere in the gas never touches anything: the step follows the drag relaxation time tau, not
+    # the contact's critical step (4 x above it here), so the dt guard is off deliberately
+    sim = td.Simulation(sc, td.models.ContactModel(normal=td.models.NormalHertz()), dt=tau / 50, body_forces=[drag],
+                        guards={"dt": "off"})
     sim.run(steps=750)                                   # 15 τ
     v = sim.snapshot()["velocity"][0]
     assert v[0] == pytest.approx(U, rel=1e-6)

@@ -196,10 +196,15 @@ def test_bad_input_errors():
     hooke = td.models.ContactModel(normal=td.models.NormalHooke(), damping=td.models.DampingRestitution())
     with pytest.raises(ValueError, match="stiffness"):
         td.Simulation(sc, hooke)
-    with pytest.warns(UserWarning, match="critical"):
+    # an explicit dt above the critical step is an error by default; guards={"dt": "warn"} accepts it
+    # with a warning, and strict=True refuses it even then
+    with pytest.raises(ValueError, match=r"Simulation: dt=1\.000e-03 s exceeds the critical step .* s \(.* x\)"
+                       r", which is .*guards=\{'dt': 'warn'\}"):
         td.Simulation(sc, td.models.hertz_mindlin(), dt=1e-3)
+    with pytest.warns(UserWarning, match="critical"):
+        td.Simulation(sc, td.models.hertz_mindlin(), dt=1e-3, guards={"dt": "warn"})
     with pytest.raises(ValueError, match="critical"):
-        td.Simulation(sc, td.models.hertz_mindlin(), dt=1e-3, strict=True)
+        td.Simulation(sc, td.models.hertz_mindlin(), dt=1e-3, strict=True, guards={"dt": "warn"})
 
 
 def test_auto_dt_rules():

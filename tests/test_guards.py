@@ -37,9 +37,14 @@ def _sim(sc, dt="auto", **kw):
         return td.Simulation(sc, td.models.hertz_mindlin(), dt=dt, **kw)
 
 
+#: the running guards at a dt above the critical step: the dt guard (an error at build by default) is set
+#: to warn so that the run starts and what happens after it can be tested
+PAST_DT = {"dt": "warn"}
+
+
 def test_dt_three_rayleigh_times_stops_with_the_cause_and_a_good_checkpoint(tmp_path):
     # issue 28: dt = 3 T_R sent 74 of 80 spheres out of the box and the run ended normally
-    sim = _sim(_column_bed(), dt=3 * T_R)
+    sim = _sim(_column_bed(), dt=3 * T_R, guards=PAST_DT)
     ck = sim.add_operation(Checkpointer(tmp_path, every=128, keep=2))
     with pytest.raises(RunGuardError) as ei:
         sim.run(steps=4000)
@@ -52,7 +57,7 @@ def test_dt_three_rayleigh_times_stops_with_the_cause_and_a_good_checkpoint(tmp_
     # the newest checkpoint passed the guards when it was written, and the error names it
     assert err.checkpoint == ck.latest and err.checkpoint is not None
     assert str(err).startswith(f"run guard '{err.guard}' at step {err.step}")
-    good = _sim(_column_bed(), dt=3 * T_R)
+    good = _sim(_column_bed(), dt=3 * T_R, guards=PAST_DT)
     good.restore(err.checkpoint)
     s = good.snapshot()
     assert len(s["id"]) >= 40 and np.abs(s["velocity"]).max() < sim.guard_report()["speed_limit"]
@@ -94,7 +99,7 @@ def test_a_particle_tunnelling_through_the_floor_is_a_lost_particle_not_an_open_
     sc.add_particles(positions=[[3e-4, 5e-4, 2 * R], [7e-4, 5e-4, 5e-4]], radii=R, material=MAT,
                      velocities=[[0, 0, -100.0], [0, 0, 1.0]])
     # dt = 2e-6 s: the sphere moves 4 R a step and passes the plane (which acts within one radius)
-    sim = _sim(sc, dt=2e-6)
+    sim = _sim(sc, dt=2e-6, guards=PAST_DT)
     with pytest.raises(RunGuardError) as ei:
         sim.run(steps=1000)
     assert ei.value.guard == "lost" and ei.value.particle_id == 0 and "'floor'" in ei.value.quantity
@@ -200,9 +205,12 @@ every_steps = 256
 """
 
 
-def _study(tmp_path, dt="auto", extra=""):
+def _study(tmp_path, dt="auto", extra="", guards=None):
     p = tmp_path / "study.toml"
-    p.write_text(STUDY.replace("DT", dt) + extra)
+    text = STUDY.replace("DT", dt)
+    if guards:
+        text = text.replace(f'dt = "{dt}"\n', f'dt = "{dt}"\nguards = {guards}\n')
+    p.write_text(text + extra)
     return str(p)
 
 
@@ -219,15 +227,19 @@ def _one_line_exit_2(capsys, argv):
 
 
 def test_cli_dt_twenty_microseconds_stops_with_one_line_and_the_last_good_checkpoint(tmp_path, capsys):
-    # issue 28: dt = "20 us" (16 Rayleigh times here) printed one warning and exited 0 with the bed gone
+    # issue 28: dt = "20 us" (16 Rayleigh times here) printed one warning and exited 0 with the bed gone;
+    # now the dt guard refuses it before the run, naming the override
     line = _one_line_exit_2(capsys, ["run", _study(tmp_path, "20 us"), "--plain"])
+    assert "dt=2.000e-05 s exceeds the critical step" in line and 'guards = { dt = "warn" }' in line
+    # accepted with the dt guard set to warn: the running guards stop the run
+    line = _one_line_exit_2(capsys, ["run", _study(tmp_path, "20 us", guards='{ dt = "warn" }'), "--plain"])
     assert "run guard '" in line and "critical step" in line
     assert "last good checkpoint: " in line or "no checkpoint was written" in line
 
 
 def test_cli_strict_and_bad_guard_settings_are_one_line(tmp_path, capsys):
     line = _one_line_exit_2(capsys, ["run", _study(tmp_path, "20 us"), "--set", "simulation.strict=true"])
-    assert "exceeds the critical value" in line
+    assert "exceeds the critical step" in line
     line = _one_line_exit_2(capsys, ["run", _study(tmp_path, "auto", ""), "--set", 'simulation.guards="stop"'])
     assert "simulation.guards: guards='stop' must be one of" in line
 

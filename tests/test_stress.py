@@ -11,11 +11,15 @@ from taichidem import stress
 def test_restitution_is_right_or_a_guard_fired(fraction):
     # analytic: DampingRestitution gives the sphere-plane restitution e exactly in the continuum limit;
     # at 0.2 T_R (about 15 steps per contact at 1 m/s) the time discretisation costs well under 5 %
+    # a dt the default settings accept (no dt refusal at build, no running guard) gives e within 5 %
     r = stress.dt_restitution(fraction)
-    if r["guard"] is None:
+    if r["guard"] is None and not r["dt_refused"]:
         assert r["rel_error"] <= stress.E_BOUND, r
     if fraction == 0.2:
-        assert r["guard"] is None and r["rel_error"] <= stress.E_BOUND, r
+        assert r["guard"] is None and not r["dt_refused"] and r["rel_error"] <= stress.E_BOUND, r
+    else:
+        # 3 T_R is 8.3 x the critical step: refused at build, and run anyway the energy guard fires
+        assert r["dt_refused"] and r["dt_over_critical"] > 1 and r["guard"] == "energy", r
 
 
 def test_a_wide_psd_and_a_very_soft_bed_run_without_a_guard():

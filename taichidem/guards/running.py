@@ -7,16 +7,51 @@ import taichi as ti
 
 from ..geometry.walls import WallBox, WallCylinder
 from .settings import RUNNING, RunGuardError, RunGuardWarning, log
+from .energy import restored_reference
+from .mesh import segments_cross
 from .start import _start_contacts, wall_gaps
+
+@ti.func
+def _wall_overlap(e: ti.template(), a, wp: ti.types.ndarray()):
+    """The largest overlap / radius of particle ``a`` with a wall, and that wall's index (-1 for none):
+    the analytic walls' features where the engine applies them (gap above -radius), and the mesh
+    triangles in the particle's candidate list (the engine's own list, built at the neighbour rebuild).
+    ``wp[wi]``: the rotation (row-major) and translation of wall ``wi`` now."""
+    worst = ti.cast(-1.0, ti.f64)
+    wbest = -1
+    ra = ti.cast(e.r[a], ti.f64)
+    xa = ti.cast(e.x[a], ti.f64)
+    for wi, wobj in ti.static(enumerate(e.wall_objs)):
+        Rm = ti.Matrix([[wp[wi, 0], wp[wi, 1], wp[wi, 2]], [wp[wi, 3], wp[wi, 4], wp[wi, 5]],
+                        [wp[wi, 6], wp[wi, 7], wp[wi, 8]]], ti.f64)
+        tw = ti.Vector([wp[wi, 9], wp[wi, 10], wp[wi, 11]], ti.f64)
+        xb = ti.cast(Rm.transpose() @ (xa - tw), e.real)
+        if ti.static(getattr(wobj, "kind", "") == "mesh"):
+            for k in range(wobj.cnt[a]):
+                q, kind = wobj.closest(wobj.cand[a, k], xb)
+                ov = (ra - ti.cast((xb - q).norm(), ti.f64)) / ra
+                if ov > worst:
+                    worst, wbest = ov, wi
+        else:
+            for kf in ti.static(range(wobj.n_features)):
+                gk, nb = wobj.feature(kf, xb)
+                gap = ti.cast(gk, ti.f64)
+                if gap > -ra and (ra - gap) / ra > worst:
+                    worst, wbest = (ra - gap) / ra, wi
+    return worst, wbest
+
 
 @ti.kernel
 def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f64, big: ti.f64,
             energy: ti.i32, fo: ti.types.ndarray(), io: ti.types.ndarray(), so: ti.types.ndarray(),
-            xo: ti.types.ndarray(), po: ti.types.ndarray()):
+            xo: ti.types.ndarray(), po: ti.types.ndarray(), wp: ti.types.ndarray(), wo: ti.types.ndarray(),
+            wk: ti.types.ndarray()):
     """One pass: fo[0] largest speed [m/s], fo[1] largest overlap / smaller radius; io[0] non-finite
     count, io[1] a particle id with a non-finite value, io[2] the id at the largest speed, io[3], io[4]
     the ids of the worst pair; so[0] kinetic energy [J], so[1] gravitational potential -m g.x [J];
-    xo, po: positions and ids (for the lost-particle check). The energies only with ``energy`` != 0.
+    xo, po: positions and ids (for the lost-particle check); wo, wk: each mobile particle's largest
+    overlap / radius with a wall and the wall's index (-1: none; ``_wall_overlap``, poses ``wp``). The
+    energies only with ``energy`` != 0.
     Maxima are read before the atomic (most values are below the running maximum, and an atomic max
     on the CPU is a compare-and-swap that writes the shared cache line even then)."""
     n = e.n_particles[None]
@@ -31,10 +66,16 @@ def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f
         for q in ti.static(range(3)):
             if not (ti.abs(xa[q]) < big and ti.abs(va[q]) < big):
                 ok = 0
+        wo[a] = ti.cast(-1.0, ti.f32)
+        wk[a] = -1
         if ok == 0:
             ti.atomic_add(io[0], 1)
             io[1] = e.pid[a]
         elif e.fixed[a] != 1:
+            if ti.static(len(e.wall_objs) > 0):
+                ow, kw = _wall_overlap(e, a, wp)
+                wo[a] = ti.cast(ow, ti.f32)
+                wk[a] = kw
             sp = ti.cast(va.norm(), ti.f32)
             if sp > fo[0]:
                 ti.atomic_max(fo[0], sp)
@@ -123,6 +164,9 @@ class RunGuards:
         self.so = np.zeros(2, nr)
         self.xo = [np.zeros((cap, 3)), np.zeros((cap, 3))]
         self.po = [np.zeros(cap, np.int32), np.zeros(cap, np.int32)]
+        self.wo = np.zeros(cap, np.float32)
+        self.wk = np.zeros(cap, np.int32)
+        self.wp = np.zeros((max(1, len(sc.walls)), 12))
         self.buf = 0
         self.prev = (np.asarray(P["position"], float).copy(), np.arange(n))
         self.big = 3e38 if nr == np.float32 else 1e300
@@ -148,7 +192,16 @@ class RunGuards:
         self.removed_seen = len(sim.removed)
         self.removed_speed.clear()
         self.prev = (sim.engine.x.to_numpy()[:n].astype(float), sim.engine.pid.to_numpy()[:n])
-        self.e0 = None              # the start energy of a resumed run is not known
+        # the energy budget of the resumed run: the restored state's energy plus the elastic energy in
+        # its overlaps (guards.energy), or no budget (logged) where that cannot be estimated
+        self.e0 = None
+        self.restored_elastic = None
+        if self.closed and self.s["energy"] != "off":
+            e0, e_ref, el = restored_reference(sim, self.g)
+            if e0 is None:
+                log.info("taichidem: energy guard off after the restore at step %d: %s", sim.step, el)
+            else:
+                self.e0, self.e_ref, self.restored_elastic = e0, e_ref, el
 
     def due(self, *, end=False, force=False) -> bool:
         if not self.active:
@@ -168,6 +221,14 @@ class RunGuards:
         if self.xo[0].shape[0] < cap:
             self.xo = [np.zeros((cap, 3)), np.zeros((cap, 3))]
             self.po = [np.zeros(cap, np.int32), np.zeros(cap, np.int32)]
+            self.wo = np.zeros(cap, np.float32)
+            self.wk = np.zeros(cap, np.int32)
+        for wi, entry in enumerate(sim.scene.walls):
+            if entry.motion is None:
+                self.wp[wi, :9], self.wp[wi, 9:] = np.eye(3).ravel(), 0.0
+            else:
+                p = entry.motion.pose(float(sim.time))
+                self.wp[wi, :9], self.wp[wi, 9:] = np.asarray(p.R, float).ravel(), np.asarray(p.t, float)
         b = self.buf = 1 - self.buf
         self.fo[:] = 0
         self.io[:] = 0
@@ -175,7 +236,7 @@ class RunGuards:
         want_e = (self.s["energy"] != "off" and self.closed and sim.n_removed == 0
                   and not getattr(sim, "n_inserted", 0) and self.e0 is not None)
         _k_scan(e, sim._store, float(self.g[0]), float(self.g[1]), float(self.g[2]), self.big, int(want_e),
-                self.fo, self.io, self.so, self.xo[b], self.po[b])
+                self.fo, self.io, self.so, self.xo[b], self.po[b], self.wp, self.wo, self.wk)
         n = sim.n_particles
         vmax, omax = float(self.fo[0]), float(self.fo[1])
         s = self.s
@@ -196,6 +257,12 @@ class RunGuards:
         if s["overlap"] != "off" and omax > s["overlap_limit"]:
             self._fire("overlap", int(self.io[3]), f"overlap with particle {int(self.io[4])} / smaller radius",
                        omax, s["overlap_limit"], "(-)")
+        if s["overlap"] != "off" and sim.scene.walls and n:
+            k = int(np.argmax(self.wo[:n]))
+            if self.wo[k] > s["overlap_limit"]:
+                w = sim.scene.walls[int(self.wk[k])]
+                self._fire("overlap", int(self.po[b][k]), f"overlap with wall {w.name!r} / radius",
+                           float(self.wo[k]), s["overlap_limit"], "(-)", wall=w.name)
         self._check_removed(b)
         if want_e:
             etot = float(self.so[0] + self.so[1])
@@ -254,11 +321,14 @@ class RunGuards:
                 p = entry.motion.pose(float(t_now))
                 R, t = np.asarray(p.R, float), np.asarray(p.t, float)
             g1 = wall_gaps(entry.wall, (xs - t) @ R)
-            if g1 is None:
+            if g1 is None and getattr(entry.wall, "kind", "") == "mesh":
+                # a mesh: the path since the last check crossed one of its faces (guards.mesh)
+                c = segments_cross(entry.wall, (x0 - t) @ R, (xs - t) @ R) >= 0
+            elif g1 is None:
                 continue
-            g0 = wall_gaps(entry.wall, (x0 - t) @ R)
-            if isinstance(entry.wall, WallBox) and not entry.wall.inside:
+            elif isinstance(entry.wall, WallBox) and not entry.wall.inside:
                 # a solid block: the path entered it (a sample of the segment lies inside)
+                g0 = wall_gaps(entry.wall, (x0 - t) @ R)
                 hit = g1 < 0
                 for f in np.linspace(0.0, 1.0, 17)[1:-1]:
                     hit |= wall_gaps(entry.wall, ((x0 + f * (xs - x0)) - t) @ R) < 0
@@ -268,7 +338,7 @@ class RunGuards:
             else:
                 # a plane, a confining box or tube: the centre went from the powder side to beyond the
                 # surface (an overlap of more than the radius)
-                c = (g0 > 0) & (g1 < 0)
+                c = (wall_gaps(entry.wall, (x0 - t) @ R) > 0) & (g1 < 0)
             for q in np.nonzero(c & ~crossed)[0]:
                 which[q] = entry.name
             crossed |= c
@@ -285,7 +355,7 @@ class RunGuards:
                            f"(of {len(ids)} removed since the last check)", int(crossed.sum()), 0, "particle(s)")
 
     # ---------------------------------------------------------------- firing
-    def cause(self, guard) -> str:
+    def cause(self, guard, wall=None) -> str:
         sim = self.sim
         info = sim.dt_info
         crit = float(info.get("critical_dt", math.inf))
@@ -296,6 +366,10 @@ class RunGuards:
                     f"{info.get('contact_time', math.inf) / 10:.3g} s): use dt='auto' or a smaller dt")
         if start:
             return f"the start state ({start[0][0]} found before the first step; the start guard was not 'error')"
+        if guard == "overlap" and wall is not None:
+            return (f"the contact with wall {wall!r} is too soft for its load: the Young's modulus of the "
+                    f"particle or wall material too low for the impact speed or the weight, or a wall "
+                    f"pressing the particles harder than intended")
         if guard == "overlap" and sim.reach > 0:
             return ("the stiffness is too low for the cohesion (cohesive pull-in overlaps spheres): "
                     "raise the Young's modulus / stiffness or lower the surface energy")
@@ -306,10 +380,10 @@ class RunGuards:
         return ("dt near the stability limit for this contact model, or a very stiff contact: try a smaller "
                 "dt_fraction")
 
-    def _fire(self, guard, pid, quantity, value, limit, unit):
+    def _fire(self, guard, pid, quantity, value, limit, unit, wall=None):
         mode = self.s[guard]
         err = RunGuardError(guard, step=self.sim.step, time=self.sim.time, particle_id=pid, quantity=quantity,
-                            value=value, limit=limit, unit=unit, cause=self.cause(guard),
+                            value=value, limit=limit, unit=unit, cause=self.cause(guard, wall),
                             checkpoint=self._checkpoint())
         if mode == "error":
             raise err

@@ -1,13 +1,14 @@
 """Guard settings, the errors and warnings the guards raise (``taichidem.guards``)."""
 import logging
 import math
+import warnings
 
 log = logging.getLogger("taichidem")
 
 MODES = ("error", "warn", "off")
 RUNNING = ("nonfinite", "speed", "overlap", "lost", "energy")
 DEFAULT_GUARDS = {"nonfinite": "error", "speed": "error", "overlap": "error", "lost": "error", "energy": "error",
-                  "start": "error", "dt": "warn", "speed_factor": 10.0, "overlap_limit": 0.25, "start_overlap": 0.05,
+                  "start": "error", "dt": "error", "speed_factor": 10.0, "overlap_limit": 0.25, "start_overlap": 0.05,
                   "energy_tolerance": 0.1, "relax_iterations": 500}
 _NUMBERS = {"speed_factor": ("-", 1.0), "overlap_limit": ("of the smaller radius", 0.0),
             "start_overlap": ("of the smaller radius", 0.0), "energy_tolerance": ("of the reference energy", 0.0),
@@ -85,3 +86,31 @@ def parse_guards(arg, where: str = "Simulation") -> dict:
                 raise ValueError(f"{where}: guards[{k!r}]={v!r} must be one of {modes}")
             out[k] = v
     return out
+
+
+def dt_guard(value, info, mode, where="Simulation"):
+    """The ``dt`` guard: an explicit time step ``value`` [s] above the critical step ``info["critical_dt"]``
+    = min(T_R, t_c / 10) [s] (``Simulation.dt_info``: Rayleigh time T_R, contact time t_c at the impact
+    speed) raises a ``ValueError`` (``mode`` ``"error"``, the default), warns (``"warn"``) or passes
+    (``"off"``). The message names the value, the critical step and the limit it comes from, and how to
+    override it. Returns ``True`` when dt exceeds the critical step."""
+    crit = float(info["critical_dt"])
+    if not value > crit:
+        return False
+    if mode == "off":
+        return True
+    t_r, t_c = float(info["rayleigh_time"]), float(info["contact_time"])
+    if t_r <= t_c / 10.0:
+        src = f"the Rayleigh time T_R of the smallest mobile particle (t_c/10 = {t_c / 10:.3e} s)"
+    else:
+        src = (f"t_c/10, a tenth of the contact time t_c = {t_c:.3e} s at the impact speed "
+               f"{float(info.get('impact_velocity', float('nan'))):.3g} m/s (T_R = {t_r:.3e} s)")
+    msg = (f"{where}: dt={value:.3e} s exceeds the critical step {crit:.3e} s ({value / crit:.3g} x), "
+           f"which is {src}; above it the contacts are resolved in too few steps and the results go wrong "
+           f"(docs/reliability.md: 6 % error in the restitution at 1.4 x, 25 % at 2.8 x). Use dt='auto' or a "
+           f"smaller dt, or accept it with guards={{'dt': 'warn'}} (study file: [simulation] guards = "
+           f"{{ dt = \"warn\" }})")
+    if mode == "error":
+        raise ValueError(msg)
+    warnings.warn(msg, RunGuardWarning, stacklevel=4)
+    return True

@@ -6,6 +6,7 @@ import warnings
 import numpy as np
 
 from ..geometry.walls import WallBox, WallCylinder, WallPlane
+from .mesh import is_closed, mesh_gaps
 from .settings import RunGuardWarning, StartStateError, log
 
 #: the largest overlap [fraction of the smaller radius] that :func:`relax_start` leaves
@@ -120,6 +121,19 @@ def wall_gaps(wall, xb):
     return None
 
 
+def _mesh_signed_gaps(wall, xb, r):
+    """The signed gap [m] of points ``xb`` (body frame) from a mesh wall (negative: inside a closed
+    mesh, behind an open one; ``guards.mesh``), ``None`` for other walls. Open meshes are searched for
+    particles behind them within a quarter of the mesh's size, closed ones within the largest radius."""
+    if getattr(wall, "kind", "") != "mesh" or not len(xb):
+        return None
+    pad = float(r.max())
+    if not is_closed(wall):
+        pad = max(pad, 0.25 * float(np.linalg.norm(np.ptp(wall.vertices, axis=0))))
+    dist, back = mesh_gaps(wall, xb, pad)
+    return np.where(back, -dist, dist)
+
+
 def _start_contacts(P, scene) -> bool:
     """True if the start state holds elastic energy the energy budget cannot see: any overlap of two
     particles or of a particle and an analytic wall, or any mesh wall."""
@@ -169,6 +183,8 @@ def check_start(P, scene, settings, *, where="Simulation"):
     for entry in scene.walls:
         R, t = _pose0(entry)
         g = wall_gaps(entry.wall, (x - t) @ R)
+        if g is None:
+            g = _mesh_signed_gaps(entry.wall, (x - t) @ R, r)
         if g is None:
             continue
         fixed = np.asarray(P["fixed"], bool)
@@ -261,6 +277,12 @@ def relax_start(P, scene, settings):
         if not any_move:
             P["velocity"][moved] = 0.0
             P["angular_velocity"][moved] = 0.0
+            # only particles in or behind mesh walls can be left (the relaxation does not move them)
+            left = check_start(P, scene, settings, where="Simulation (relax)") if scene_has_mesh(scene) else []
+            if left:
+                c = left[0]
+                raise StartStateError(f"{c[1]}; the relaxation does not move particles out of mesh walls",
+                                      check=c[0], ids=c[2], count=c[3], worst=c[4], unit=c[5])
             return it
         moved |= np.linalg.norm(dx, axis=1) > 0
         x += dx
@@ -279,6 +301,10 @@ def relax_start(P, scene, settings):
     P["velocity"][moved] = 0.0
     P["angular_velocity"][moved] = 0.0
     return int(settings["relax_iterations"])
+
+
+def scene_has_mesh(scene) -> bool:
+    return any(getattr(e.wall, "kind", "") == "mesh" for e in scene.walls)
 
 
 def start_state(P, scene, settings, where="Simulation"):
