@@ -106,10 +106,9 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     dt = hooke_dt(P, mat.density, stiffness)
     G.fast_wall_motions(st.scene)      # workaround: pure-Python wall poses dominate small runs
     t0 = time.perf_counter()
-    with warnings.catch_warnings():
-        # the automatic critical-dt check also counts the fixed substrate spheres (tiny, but they never move)
-        warnings.filterwarnings("ignore", message=".*exceeds the critical value.*")
-        sim = st.build(model(), dt=dt, impact_velocity=max(p["speed"], 0.1))
+    # dt is a tenth of the linear contact time of the PSD's smallest possible grains: at most the critical
+    # step t_c/10 of the grains drawn (0.96 of it at the smoke scale), so the dt guard accepts it
+    sim = st.build(model(), dt=dt, impact_velocity=max(p["speed"], 0.1))
     sampler = G.StrokeSampler(st, x_lo=0.15 * L, x_hi=0.85 * L + 0.2e-3, floor=0.0, toe_height=base, repose=True)
     sim.add_operation(sampler, Every(time=scale["sample_dt"]))
     lm, steps = G.run_study(st, settle_time=scale["settle_time"])

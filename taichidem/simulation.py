@@ -4,7 +4,6 @@ from __future__ import annotations
 import copy
 import math
 import time as _time
-import warnings
 
 import numpy as np
 
