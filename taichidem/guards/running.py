@@ -169,6 +169,7 @@ class RunGuards:
         self.wp = np.zeros((max(1, len(sc.walls)), 12))
         self.buf = 0
         self.prev = (np.asarray(P["position"], float).copy(), np.arange(n))
+        self.prev_time = float(sim.time)      # [s] the time of self.prev (the last check)
         self.big = 3e38 if nr == np.float32 else 1e300
 
     # ---------------------------------------------------------------- hooks
@@ -192,6 +193,7 @@ class RunGuards:
         self.removed_seen = len(sim.removed)
         self.removed_speed.clear()
         self.prev = (sim.engine.x.to_numpy()[:n].astype(float), sim.engine.pid.to_numpy()[:n])
+        self.prev_time = float(sim.time)
         # the energy budget of the resumed run: the restored state's energy plus the elastic energy in
         # its overlaps (guards.energy), or no budget (logged) where that cannot be estimated
         self.e0 = None
@@ -270,6 +272,7 @@ class RunGuards:
                 self._fire("energy", None, "kinetic + gravitational energy growth", etot - self.e0,
                            s["energy_tolerance"] * self.e_ref, "J")
         self.prev = (self.xo[b][:n], self.po[b][:n])
+        self.prev_time = float(sim.time)
 
     def _energy_start(self, P):
         """The energy at the start [J] (kinetic, rotational and gravitational -m g.x of the mobile
@@ -322,8 +325,13 @@ class RunGuards:
                 R, t = np.asarray(p.R, float), np.asarray(p.t, float)
             g1 = wall_gaps(entry.wall, (xs - t) @ R)
             if g1 is None and getattr(entry.wall, "kind", "") == "mesh":
-                # a mesh: the path since the last check crossed one of its faces (guards.mesh)
-                c = segments_cross(entry.wall, (x0 - t) @ R, (xs - t) @ R) >= 0
+                # a mesh: the path since the last check, in the mesh's frame (its start at the mesh's pose
+                # of the last check, its end at the pose now), crossed one of its faces (guards.mesh)
+                R0, t0 = R, t
+                if entry.motion is not None:
+                    p0 = entry.motion.pose(float(self.prev_time))
+                    R0, t0 = np.asarray(p0.R, float), np.asarray(p0.t, float)
+                c = segments_cross(entry.wall, (x0 - t0) @ R0, (xs - t) @ R) >= 0
             elif g1 is None:
                 continue
             elif isinstance(entry.wall, WallBox) and not entry.wall.inside:
