@@ -69,9 +69,10 @@ class Simulation:
     half_list: ``True``: list each particle pair once, in its owner's row; the owner evaluates it and
         adds the reaction to the partner directly (on the CPU in two colours of chunks of the particle
         order, so no two threads write one particle; on GPUs with atomics). Half the list to build and
-        each pair evaluated once. Needs a pair-symmetric model (``models.Term.pair_symmetric``). ``None``
-        (default): on for pair-symmetric models, else off (every pair evaluated from both sides). Runs with
-        one and two CPU threads give the same bits; the sums differ in rounding from the full list.
+        each pair evaluated once. Needs a model evaluable once per pair (every shipped one;
+        ``models.ContactModel.once_per_pair``). ``None`` (default): on for such models, else off (every
+        pair evaluated from both sides). Runs with one and two CPU threads give the same bits; the sums
+        differ in rounding from the full list.
     guards: run guards and start-state checks (``taichidem.guards``): ``None`` (defaults: a NaN, a
         blown-up speed, an overlap above 0.25 of the smaller radius, a particle lost through a wall or
         energy growth in a closed scene raise :class:`~taichidem.guards.RunGuardError`; an explicit dt
@@ -290,12 +291,7 @@ class Simulation:
         e.dt[None] = self.dt
 
     def _want_half(self, half_list) -> bool:
-        if half_list is None:
-            return bool(self.model.pair_symmetric)
-        if half_list and not self.model.pair_symmetric:
-            raise ValueError("Simulation: half_list=True needs a model whose terms are all pair-symmetric "
-                             "(models.Term.pair_symmetric); RollingConstantTorque, for one, is not")
-        return bool(half_list)
+        return Engine.list_layout(self.model, half_list)
 
     def _np_real(self):
         return np.float64 if runtime.precision() == "f64" else np.float32

@@ -135,7 +135,8 @@ def test_rolling_conventions_differ_as_documented(rolled):
     for k in range(len(PAIRS)):
         np.testing.assert_array_equal(sl["torque"][2 * k], -sl["torque"][2 * k + 1])
     assert sim_l.model.pair_symmetric and sim_l.engine.half
-    assert not sim_e.model.pair_symmetric and not sim_e.engine.half
+    # the EDEM form is not pair-symmetric, but per side: the half list applies it to both sides of a pair
+    assert not sim_e.model.pair_symmetric and sim_e.model.once_per_pair and sim_e.engine.half
 
 
 def test_rolling_on_a_wall(rolled):
@@ -194,9 +195,9 @@ def test_rolling_convention_is_validated_and_described():
     with pytest.raises(ValueError, match="convention"):
         M.RollingConstantTorque(convention="EDEM")
     assert M.RollingConstantTorque().convention == "edem"
-    assert not M.RollingConstantTorque().pair_symmetric
+    assert not M.RollingConstantTorque().pair_symmetric and M.RollingConstantTorque().per_side_torque
     d = M.RollingConstantTorque(convention="liggghts").describe()
-    assert d["convention"] == "liggghts" and "pair_symmetric" not in d
+    assert d["convention"] == "liggghts" and "pair_symmetric" not in d and "per_side_torque" not in d
 
 
 def test_toml_passes_the_options():

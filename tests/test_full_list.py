@@ -1,5 +1,5 @@
 """The full neighbour list (every pair in both partners' rows, evaluated from both sides): against brute
-force, serial against parallel drivers, and as the layout of models with per-side torques. Also the
+force, serial against parallel drivers, and on request for models with per-side torques. Also the
 packings shared by the half-list tests."""
 import math
 
@@ -93,15 +93,18 @@ def test_serial_multi_step_path_bit_identical(f64):
         np.testing.assert_array_equal(snaps[0][k], snaps[1][k])
 
 
-def test_models_with_per_side_torque_use_two_sided_evaluation(f64):
+def test_models_with_per_side_torque_take_the_full_list_on_request(f64):
+    """Constant-torque rolling (a per-side torque) gets the half list by default
+    (``tests/test_per_side_torque.py``); the two-sided full list stays available for it."""
     x, r = _box(seed=4, grow=1.0, n=300)
     model = td.models.ContactModel(normal=td.models.NormalHertz(), damping=td.models.DampingRestitution(),
                                    tangential=td.models.TangentialMindlin(),
                                    rolling=td.models.RollingConstantTorque())
-    assert not model.pair_symmetric
+    assert not model.pair_symmetric and model.once_per_pair
     mat = td.Material("m", density=RHO, youngs_modulus=E_Y, poisson_ratio=NU, restitution=0.5, friction=0.5,
                       rolling_friction=0.1)
     sc = td.Scene(bounds=([0, 0, 0], L), periodic=(True, True, True), gravity=(0, 0, 0))
     sc.add_particles(positions=x, radii=r, material=mat)
-    assert not td.Simulation(sc, model, dt=2e-8).engine.half
+    assert td.Simulation(sc, model, dt=2e-8).engine.half
+    assert not td.Simulation(sc, model, dt=2e-8, half_list=False).engine.half
     assert td.models.hertz_mindlin().history_parity() == (-1, -1, -1)

@@ -65,9 +65,20 @@ def test_default_is_the_half_list_for_pair_symmetric_models(f64):
     assert td.Simulation(sc, _epsd(), dt=2e-8).engine.half
     ct = td.models.ContactModel(normal=td.models.NormalHertz(), damping=td.models.DampingRestitution(),
                                 tangential=td.models.TangentialMindlin(), rolling=td.models.RollingConstantTorque())
-    assert not td.Simulation(sc, ct, dt=2e-8).engine.half          # per-side torques: both sides
-    with pytest.raises(ValueError, match="half_list=True needs a model whose terms are all pair-symmetric"):
-        td.Simulation(sc, ct, dt=2e-8, half_list=True)
+    assert td.Simulation(sc, ct, dt=2e-8).engine.half              # per-side torques: both in one visit
+
+    class OneSided(td.models.RollingConstantTorque):                 # neither symmetric nor per side
+        name = "OneSidedRollingForTheLayoutTest"
+        per_side_torque = False
+
+        def __init__(self):
+            super().__init__()
+            self.per_side_torque = False
+
+    os_ = td.models.ContactModel(normal=td.models.NormalHertz(), rolling=OneSided())
+    assert not td.Simulation(sc, os_, dt=2e-8).engine.half          # evaluated from both sides
+    with pytest.raises(ValueError, match="half_list=True needs a model evaluable once per pair.*OneSided"):
+        td.Simulation(sc, os_, dt=2e-8, half_list=True)
 
 
 @pytest.mark.gpu_path          # the half list's reactions against brute force: atomics on a GPU backend

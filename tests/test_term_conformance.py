@@ -9,7 +9,8 @@ slot) and is evaluated on ten contact records for six steps, each record keeping
 * action = reaction for a pair-symmetric term: the record seen from j (normal, tangential velocity and
   relative spin negated, the two materials exchanged, j's own radius, inertia and spin) gives the same
   normal force along its own normal and the opposite tangential force and torque, at every step, and its
-  history is the declared ``history_parity`` times i's (a sticking and a sliding contact);
+  history is the declared ``history_parity`` times i's (a sticking and a sliding contact); for a
+  ``per_side_torque`` term (evaluated per side on the half list) the same for the forces, and no history;
 * finite outputs and history at overlaps of +-1e-12 R (pair and wall);
 * float32 and float64 agree (same records, a fresh runtime in each precision).
 """
@@ -170,6 +171,15 @@ def test_term_f64(cls, k):
     # the touching records do touch (the probe would otherwise test nothing)
     assert np.all(out[:, 0, 4] == 1.0) and np.all(out[:, 4, 4] == 1.0)
     if not term.pair_symmetric:
+        if term.per_side_torque:
+            # a per-side term (evaluated on the half list by applying it to j's mirrored record, which is
+            # what the record seen from j here is): it must leave the forces mirrored (action = reaction)
+            # and keep no history; its torque follows each side (no condition)
+            assert term.history_size == 0
+            for i, j in PAIRS:
+                scale_f = np.abs(out[:, i, [FN, 6, 7, 8]]).max() + 1e-300
+                np.testing.assert_allclose(out[:, j, FN], out[:, i, FN], rtol=0, atol=1e-12 * scale_f)
+                np.testing.assert_allclose(out[:, j, FT], -out[:, i, FT], rtol=0, atol=1e-12 * scale_f)
         return
     # action = reaction, and the history seen from j is parity x the history seen from i. In exact
     # arithmetic the two sides compute the same numbers up to sign (every input is the same or negated);

@@ -187,3 +187,4 @@ def test_model_list_layout_follows_the_declarations():
     rt = models.ContactModel(normal=models.NormalHertz(), cohesion=ToyAdhesion(),
                              rolling=models.RollingConstantTorque())
     assert not rt.pair_symmetric               # one term evaluated from both sides: the whole model is
+    assert rt.once_per_pair                    # ... but its torque per side, in one visit: the half list

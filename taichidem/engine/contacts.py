@@ -6,7 +6,10 @@ history), and the two layouts' passes: the full list (:meth:`ContactPass._pair_f
 gathers over its own row, every pair evaluated from both sides with the same arithmetic) and the half
 list (:meth:`ContactPass._half_eval`, each pair evaluated once by its owner, the reaction added to the
 partner's sums ``fs``/``ts``: in two colours of chunks of the particle order on the CPU, with atomics on
-GPU backends). Also the contact report for output (:meth:`ContactPass.k_contacts`).
+GPU backends). On the half list a model with a per-side torque term (``Term.per_side_torque``,
+constant-torque rolling) is evaluated for both sides in the owner's visit
+(``ContactModel.evaluate_pair``), and the partner gets its own torque instead of minus the owner's.
+Also the contact report for output (:meth:`ContactPass.k_contacts`).
 """
 import taichi as ti
 
@@ -37,13 +40,16 @@ class ContactPass:
         return c
 
     @ti.func
-    def _pair_contact(self, a, s: ti.template(), k, xa, va, ra, wa, Ia):
+    def _pair_contact(self, a, s: ti.template(), k, xa, va, ra, wa, Ia, sides: ti.template()):
         """Entry ``k`` of ``a``'s row: whether the partner is in range and, if so, the contact record
-        evaluated by the model from ``a``'s side (the entry's history updated). The squared-distance test
-        comes first (most entries are out of range); its margin keeps the exact test decisive, so the
-        in-range decision is the same as without it."""
+        evaluated by the model from ``a``'s side (the entry's history updated), and (``sides`` True,
+        a model with a per-side torque on the half list) the terms' torque [N m] on the partner
+        (:meth:`ContactModel.evaluate_pair`; else zero). The squared-distance test comes first (most
+        entries are out of range); its margin keeps the exact test decisive, so the in-range decision is
+        the same as without it."""
         zero = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         c = self._contact(0.0, zero, 0.0, 0.0, ra, zero, wa, zero, Ia, 0, 0, 0)
+        tb = zero
         b = s.j[k]
         d = self.min_image_near(xa - self.x[b])
         rb = self.r[b]
@@ -62,9 +68,13 @@ class ContactPass:
                 vrel = va - self.vp[b] - (ra * wa + rb * wb).cross(n)
                 c = self._contact(delta, n, ra * rb / (ra + rb), 1.0 / (self.inv_m[a] + self.inv_m[b]), ra, vrel,
                                   wa, wa - wb, Ia, self.mat[a], self.mat[b], 0)
-                c, h = self.model.evaluate(c, s.hist[k])
+                h = s.hist[k]
+                if ti.static(sides):
+                    c, h, tb = self.model.evaluate_pair(c, h, rb, 0.4 * self.m[b] * rb * rb, wb)
+                else:
+                    c, h = self.model.evaluate(c, h)
                 s.hist[k] = h
-        return inr, c
+        return inr, c, tb
 
     @ti.func
     def _pair_forces(self, a, s: ti.template()):
@@ -73,7 +83,7 @@ class ContactPass:
         F = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         T = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         for k in range(self.nb_start[a], self.nb_start[a + 1]):
-            inr, c = self._pair_contact(a, s, k, xa, va, ra, wa, Ia)
+            inr, c, _ = self._pair_contact(a, s, k, xa, va, ra, wa, Ia, False)
             if inr:
                 F += c.fn * c.n + c.ft
                 T += (-ra * c.n).cross(c.ft) + c.torque
@@ -96,7 +106,7 @@ class ContactPass:
         Fo = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         To = ti.Vector([0.0, 0.0, 0.0], dt=self.real)
         for k in range(self.nb_start[a], self.nb_start[a + 1]):
-            inr, c = self._pair_contact(a, s, k, xa, va, ra, wa, Ia)
+            inr, c, tb = self._pair_contact(a, s, k, xa, va, ra, wa, Ia, ti.static(self.per_side))
             if inr:
                 Fc = c.fn * c.n + c.ft
                 Mc = c.n.cross(c.ft)
@@ -108,7 +118,9 @@ class ContactPass:
                 b = s.j[k]
                 if self.fixed[b] == 0:
                     Tb = -self.r[b] * Mc
-                    if ti.static(self.pair_torque):
+                    if ti.static(self.per_side):
+                        Tb += tb                    # the partner's own side of the terms' torque
+                    elif ti.static(self.pair_torque):
                         Tb -= c.torque
                     if ti.static(self.atomic_reactions):
                         ti.atomic_add(self.fs[b], -Fc)

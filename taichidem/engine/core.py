@@ -20,7 +20,22 @@ from .particles import ParticleStore
 from .scheduling import Scheduling
 from .wall_contact import WallContact
 
-__all__ = ["Engine"]
+__all__ = ["Engine", "list_layout"]
+
+
+def list_layout(model, half_list) -> bool:
+    """The neighbour-list layout for ``model``: ``True`` the half list (each pair once, in its owner's
+    row), ``False`` the full list (each pair from both sides). ``half_list=None`` (default) takes the
+    half list whenever the model can be evaluated once per pair (``ContactModel.once_per_pair``: every
+    term pair-symmetric or with a per-side torque, which is every shipped term); ``True`` on a model
+    that cannot is a ValueError."""
+    if half_list is None:
+        return bool(model.once_per_pair)
+    if half_list and not model.once_per_pair:
+        bad = [t.name for t in model.terms if not (t.pair_symmetric or t.per_side_torque)]
+        raise ValueError(f"Simulation: half_list=True needs a model evaluable once per pair (every term "
+                         f"pair_symmetric or per_side_torque, models.Term); {', '.join(bad)} is neither")
+    return bool(half_list)
 
 
 @ti.data_oriented
@@ -39,6 +54,8 @@ class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, WallContact, 
     half_list: the list layout (True: half list). static_walls: per wall, True if it has no motion.
     options: :class:`~taichidem.engine.EngineOptions` (default: ``EngineOptions()``).
     """
+
+    list_layout = staticmethod(list_layout)
 
     def __init__(self, *, capacity: int, real, model, walls, n_materials: int, lo, hi, periodic, gravity,
                  cell_size: float, cut_extra: float, reach: float, pose_block: int, body_forces=(),
@@ -61,13 +78,12 @@ class Engine(ParticleStore, CellGrid, NeighbourBuild, ContactPass, WallContact, 
         self.has_history = model.history_size > 0
         # half list: each pair is listed once, in the row of its owner, which evaluates it and adds the
         # reaction to the partner's accumulator directly; pair-symmetric models only
-        self.half = bool(half_list)
-        if self.half and not model.pair_symmetric:
-            raise ValueError("Engine: half_list=True needs a model whose terms are all pair-symmetric "
-                             "(e.g. RollingConstantTorque is evaluated from both sides)")
-        # the half list: the terms' own torque on the owner, minus it on the partner; the history seen
+        self.half = bool(list_layout(model, half_list))
+        # the half list: the terms' own torque on the owner, minus it on the partner (a model with a
+        # per-side torque term: the partner's own torque, ContactModel.evaluate_pair); the history seen
         # from the partner's side (the model's parity, per history component)
         self.pair_torque = self.half and bool(model.applies_torque)
+        self.per_side = self.half and not model.pair_symmetric
         self.parity = tuple(model.history_parity()) if self.half else ()
         self._init_box(lo, hi, periodic, cell_size)
         self.gravity = [float(g) for g in gravity]

@@ -120,6 +120,15 @@ class Term:
     #: :attr:`applies_torque`). A model whose terms are all pair-symmetric is evaluated once per pair
     #: (the half neighbour list); otherwise from both sides. (Declared by every term class.)
     pair_symmetric: ClassVar[bool]
+    #: (optional, default False) True for a term that is not pair-symmetric only through its own
+    #: torque: it keeps no history (``history_size`` 0), its force outputs (``fn``, ``ft``, ``fn_off``,
+    #: ``kn``, ``a``, ``touch``, ``bond``) are left as the symmetric terms set them, and the torque it adds
+    #: to ``c.torque`` follows the side it is evaluated from (it reads ``c.Ri``, ``c.Ii`` or ``c.wi``:
+    #: constant directional torque rolling). A model whose terms are all pair-symmetric or
+    #: ``per_side_torque`` is still evaluated once per pair (the half list): the owner's visit applies
+    #: such a term twice, to the owner's record and to the partner's mirrored record
+    #: (:meth:`ContactModel.evaluate_pair`), so each sphere gets the torque of its own side.
+    per_side_torque: ClassVar[bool] = False
 
     def __init_subclass__(cls, abstract: bool = False, **kw):
         super().__init_subclass__(**kw)
@@ -137,7 +146,7 @@ class Term:
         checks.choice(where, "slot", cls.slot, SLOTS, exc=TypeError)
         if not (isinstance(cls.name, str) and cls.name.isidentifier()):
             checks.fail(where, "name", cls.name, None, "must be a Python identifier (the TOML name)", exc=TypeError)
-        for k in ("pair_symmetric", "applies_torque", "needs_rotation", "cohesive"):
+        for k in ("pair_symmetric", "applies_torque", "needs_rotation", "cohesive", "per_side_torque"):
             if not isinstance(getattr(cls, k), bool):
                 checks.fail(where, k, getattr(cls, k), None, "must be True or False", exc=TypeError)
         h = cls.history_size
@@ -213,7 +222,8 @@ class Term:
         """A JSON-able description (class name and constructor options) for output files."""
         d = {"type": self.name}
         for k, v in vars(self).items():
-            if not k.startswith("_") and k not in ("table", "hoff", "requires", "history_size", "pair_symmetric") \
+            if not k.startswith("_") and k not in ("table", "hoff", "requires", "history_size", "pair_symmetric",
+                                                       "per_side_torque") \
                     and isinstance(v, (int, float, str, bool)):
                 d[k] = v
         return d
@@ -251,6 +261,11 @@ class ContactModel:
                 raise TypeError(f"ContactModel: {term.name}.requires reads {extra}, which its class does not "
                                 f"declare in pair_properties {term.pair_properties}")
             term.parity()
+            if term.per_side_torque and not term.pair_symmetric and (term.history_size or not term.applies_torque):
+                raise TypeError(f"ContactModel: {term.name} declares per_side_torque=True, which needs "
+                                f"history_size=0 (has {term.history_size}) and applies_torque=True (has "
+                                f"{term.applies_torque}): the partner's side is evaluated on a mirrored record "
+                                f"without a history of its own")
         # each model owns copies of its terms: a term object given to two models must not share the
         # history offset (hoff) or the coefficient table of one of them
         cp = lambda t: None if t is None else copy.copy(t)  # noqa: E731
@@ -293,6 +308,12 @@ class ContactModel:
     def pair_symmetric(self) -> bool:
         """True if every term is pair-symmetric (see :attr:`Term.pair_symmetric`)."""
         return all(t.pair_symmetric for t in self.terms)
+
+    @property
+    def once_per_pair(self) -> bool:
+        """True if the model can be evaluated once per pair (the half neighbour list): every term is
+        pair-symmetric or gives each side its own torque (:attr:`Term.per_side_torque`)."""
+        return all(t.pair_symmetric or t.per_side_torque for t in self.terms)
 
     def history_parity(self) -> tuple:
         """Sign of each real of the contact history seen from the other side of a pair."""
@@ -361,3 +382,44 @@ class ContactModel:
         for t in ti.static(self.terms):
             c, h = t.apply(c, h)
         return c, h
+
+    @ti.func
+    def evaluate_pair(self, c, h, Rj, Ij, wj):
+        """One evaluation of a pair for both sides (:attr:`once_per_pair` models): ``c`` is the record
+        from i's side; ``Rj`` [m], ``Ij`` [kg m^2] and ``wj`` [rad/s] are j's radius, moment of inertia
+        and (predicted) angular velocity. Returns ``(c, h, tj)``: the record of i's side (``c.torque``:
+        the terms' torque on i [N m]), the pair's history (seen from i) and ``tj`` [N m], the terms'
+        torque on j. A pair-symmetric term's torque on j is minus its torque on i; a
+        :attr:`Term.per_side_torque` term is applied a second time to j's side of the record (n, vt, ft,
+        wrel negated; Ri, Ii, wi and the material indices j's), with the outputs of the terms before it,
+        exactly what evaluating the pair from j would give it. The forces are i's (j gets their
+        negative)."""
+        tj = c.torque * 0.0
+        for t in ti.static(self.terms):
+            if ti.static(t.pair_symmetric and t.applies_torque):
+                # its own torque apart (a term adds to c.torque: 0 + x is x, then t0 + x is what the
+                # term adding to t0 gives), minus it on j
+                t0 = c.torque
+                c.torque = tj * 0.0
+                c, h = t.apply(c, h)
+                x = c.torque
+                c.torque = t0 + x
+                tj -= x
+            elif ti.static(t.pair_symmetric):
+                c, h = t.apply(c, h)
+            else:
+                cj = c
+                cj.n = -c.n
+                cj.vt = -c.vt
+                cj.ft = -c.ft
+                cj.wrel = -c.wrel
+                cj.wi = wj
+                cj.Ri = Rj
+                cj.Ii = Ij
+                cj.mi = c.mj
+                cj.mj = c.mi
+                cj.torque = tj
+                c, h = t.apply(c, h)
+                cj, hj = t.apply(cj, h)
+                tj = cj.torque
+        return c, h, tj

@@ -73,6 +73,7 @@ class RollingConstantTorque(Term):
     history_size = 0
     history_parity = ()
     pair_symmetric = False    # the instance says True for convention="liggghts"
+    per_side_torque = True    # (convention="edem"; the instance says False for "liggghts")
     applies_torque = True
     needs_rotation = True
     cohesive = False
@@ -89,6 +90,9 @@ class RollingConstantTorque(Term):
         self.share_pair = float(share_pair)
         # the LIGGGHTS form reads only pair-symmetric inputs and gives j exactly minus i's torque
         self.pair_symmetric = self.convention == "liggghts"
+        # the EDEM form: each side's torque follows its own R_i, I_i and ω_r; no history, and the
+        # forces are the other terms'. The half list applies it to both sides of a pair in one visit
+        self.per_side_torque = self.convention == "edem"
         self._exponent = 1.5
 
     @classmethod
