@@ -79,10 +79,10 @@ def test_per_side_declaration_needs_no_history_and_a_torque():
         M.ContactModel(normal=M.NormalHertz(), rolling=Bad())
 
 
-@pytest.mark.parametrize("twist", [False, True])
-def test_half_list_matches_the_full_list(f64, twist):
+def test_half_list_matches_the_full_list(f64):
     """600 steps with rebuilds (and pairs changing owner): the half list with the per-side evaluation
-    against the two-sided full list. Each side's torque is computed from the same numbers in both
+    against the two-sided full list, for a model with a per-side torque term (rolling) next to a
+    pair-symmetric one (twisting). Each side's torque is computed from the same numbers in both
     layouts; only the order of the sums over a particle's contacts differs, so the runs agree to
     round-off growing through this mildly chaotic flow: 1e-9 r_min in position, 1e-7 of the largest
     spin in ω, 1e-6 of the largest torque (the bounds of test_half_list's half-against-full test). A
@@ -90,7 +90,7 @@ def test_half_list_matches_the_full_list(f64, twist):
     differs by |R_i - R_j|/R ~ 0.5 of the rolling torque, far above these bounds."""
     snaps = {}
     for half in (True, False):
-        sim, r = _falling(_ct(twist), half=half, serial_below=0)
+        sim, r = _falling(_ct(twist=True), half=half, serial_below=0)
         assert sim.engine.half is half
         sim.run(steps=600)
         assert sim.n_rebuilds > 2
