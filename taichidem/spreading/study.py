@@ -62,7 +62,7 @@ class _ScheduleState:
     """Operation attached by :meth:`SpreadingStudy.build`: it never fires, and its ``state_dict`` is the
     study's schedule state, so every checkpoint of the Simulation (``io.save_checkpoint``, a
     ``Checkpointer``, ``taichidem run``) also holds where the schedule stands and
-    ``load_checkpoint`` puts the study back there."""
+    ``Simulation.restore`` puts the study back there."""
 
     def __init__(self, study):
         self.study = study
