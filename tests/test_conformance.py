@@ -1,7 +1,7 @@
 """Conformance matrix: every contact reads its own pair's properties, on every wall kind, with and without
 ``set_pair``, on both list layouts and every step driver.
 
-What it covers, in one scene per (property family, layout, driver):
+What it covers, in one scene per case (property family, layout, driver: the covering ``CASES`` below):
 
 * pair properties, each read by the term that needs it: E* (``NormalHertz``, ``NormalDMT``), G*
   (``TangentialMindlin``'s stiffness, ``TwistingSDS``), e (``DampingRestitution``, the Mindlin dashpot), μ
@@ -341,11 +341,28 @@ def _build(family, half):
 
 DRIVERS = ([("full", "serial"), ("full", "step"), ("half", "serial"), ("half", "step"), ("half", "threaded")]
            if CPU else [("full", "device"), ("half", "device")])
+# The cases: a covering of (family x driver), not the whole product. What a family tests (which pair row
+# each term reads: the coefficient tables and the terms' ``apply``) is one ti.func, inlined the same way
+# into every driver's kernel; what a driver tests (its loops, the history it carries, the list layout) is
+# the same for every family with the same history, apart from one compile-time switch: a model with a
+# history (Mindlin, rolling, twisting: "hertz") or without one ("hooke", "cohesive": ``has_history``
+# False). So "hertz", the family with the most terms and the whole history, runs on every driver; "hooke"
+# and "cohesive" run once per layout each, on different drivers, so that each layout and four of the
+# five CPU drivers also run a model without history (each (family, driver) pair left out exercises the
+# same code as one kept: its family's terms on another driver, its driver with the other history-free
+# family or with "hertz"). Each case builds and compiles its own engine (most of its time), so this is
+# 9 engines instead of 15 on the CPU, 4 instead of 6 on an accelerator.
+if CPU:
+    CASES = ([("hertz",) + d for d in DRIVERS]
+             + [("hooke", "full", "serial"), ("hooke", "half", "step"),
+                ("cohesive", "full", "step"), ("cohesive", "half", "threaded")])
+else:
+    CASES = [("hertz",) + d for d in DRIVERS] + [("hooke",) + DRIVERS[0], ("cohesive",) + DRIVERS[1]]
+assert {c[0] for c in CASES} == set(FAMILIES) and {c[1:] for c in CASES} == set(DRIVERS)
 
 
 @pytest.mark.gpu_path
-@pytest.mark.parametrize("layout,driver", DRIVERS)
-@pytest.mark.parametrize("family", sorted(FAMILIES))
+@pytest.mark.parametrize("family,layout,driver", CASES)
 def test_conformance_matrix(family, layout, driver):
     half = layout == "half"
     if driver == "threaded" and runtime.cpu_threads() < 2:
