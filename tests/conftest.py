@@ -33,3 +33,23 @@ def f64():
     if runtime.precision() != "f64":
         td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision="f64")
     yield
+
+
+@pytest.hookimpl(tryfirst=True)       # before xdist's own hook, which reads the mark under loadgroup
+def pytest_collection_modifyitems(config, items):
+    """Keep each module that has a module-scoped fixture of its own on one xdist worker.
+
+    Such a fixture builds (and compiles) a simulation once for several tests; under ``-n 2`` with the
+    default ``--dist load`` the tests of a module are dealt out to both workers in turn, so each worker
+    builds it. Marking the module's tests ``xdist_group`` (by module) makes ``--dist loadgroup`` (CI)
+    run them on one worker; the other tests are dealt out as before. No effect without xdist or with
+    another ``--dist``."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None or getattr(item, "module", None) is None:
+            continue
+        mod_id = item.nodeid.split("::", 1)[0]
+        own = any(fd.scope == "module" and fd.baseid == mod_id
+                  for defs in info.name2fixturedefs.values() for fd in defs)
+        if own:
+            item.add_marker(pytest.mark.xdist_group(mod_id))
