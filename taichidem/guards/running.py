@@ -225,6 +225,8 @@ class RunGuards:
             self.po = [np.zeros(cap, np.int32), np.zeros(cap, np.int32)]
             self.wo = np.zeros(cap, np.float32)
             self.wk = np.zeros(cap, np.int32)
+        if self.wp.shape[0] < len(sim.scene.walls):          # a wall added during the run
+            self.wp = np.zeros((len(sim.scene.walls), 12))
         for wi, entry in enumerate(sim.scene.walls):
             if entry.motion is None:
                 self.wp[wi, :9], self.wp[wi, 9:] = np.eye(3).ravel(), 0.0
