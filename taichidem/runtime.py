@@ -24,7 +24,8 @@ _state = {"initialized": False, "arch": None, "precision": None, "generation": 0
 
 def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | None = None,
          debug: bool = False, offline_cache: bool = True, log_level: str = "warn",
-         device_memory_GB: float | None = None, fast_math: bool = False) -> None:
+         device_memory_GB: float | None = None, fast_math: bool = False,
+         fast_compile: bool | None = None) -> None:
     """Initialise the Taichi runtime for taichidem.
 
     Parameters
@@ -41,6 +42,12 @@ def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | 
     fast_math:
         Let the compiler reassociate floating-point arithmetic (slightly faster). Off by default: then a
         CPU run is deterministic and a restart or a different split of ``run`` calls is bit-for-bit.
+    fast_compile:
+        Skip Taichi's advanced IR optimisation passes: kernels compile about 35–40 % faster and run
+        up to about 1.5–2× slower (measured on a 300- and a 5,000-sphere Hertz–Mindlin box on the CPU):
+        worth it for short runs and tests, where compiling dominates, not for production runs. The
+        arithmetic is the same (no reassociation). ``None`` reads ``TAICHIDEM_FAST_COMPILE``
+        (``1``: on; default off); the test suite turns it on.
 
     Calling :func:`init` again resets Taichi: simulations created before become unusable.
     """
@@ -56,8 +63,14 @@ def init(arch: str | None = None, precision: str = "f64", *, cpu_threads: int | 
         del os.environ["TI_ARCH"]
     if _state["initialized"]:
         ti.reset()
+    if fast_compile is None:
+        fc = os.environ.get("TAICHIDEM_FAST_COMPILE", "0").strip()
+        if fc not in ("0", "1", ""):
+            raise ValueError(f"taichidem.init: TAICHIDEM_FAST_COMPILE={fc!r} must be 0 or 1")
+        fast_compile = fc == "1"
     kwargs = dict(default_fp=ti.f64 if precision == "f64" else ti.f32, default_ip=ti.i32,
-                  debug=debug, offline_cache=offline_cache, log_level=log_level, fast_math=bool(fast_math))
+                  debug=debug, offline_cache=offline_cache, log_level=log_level, fast_math=bool(fast_math),
+                  advanced_optimization=not bool(fast_compile))
     if cpu_threads is None:
         cpu_threads = default_cpu_threads()
     if isinstance(cpu_threads, bool) or not isinstance(cpu_threads, numbers.Integral) or cpu_threads < 1:

@@ -5,6 +5,11 @@ import pytest
 
 import taichidem as td
 
+# Compiling dominates the tests' run time (most scenes have a few hundred spheres and run a few hundred
+# steps): skip Taichi's advanced optimisation passes (about 35-40 % less compile time, same arithmetic),
+# in this process and in the `taichidem` subprocesses the tests start. TAICHIDEM_FAST_COMPILE=0 turns it off.
+os.environ.setdefault("TAICHIDEM_FAST_COMPILE", "1")
+
 
 def pytest_configure(config):
     td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision="f64")
