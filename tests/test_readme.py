@@ -78,10 +78,15 @@ def test_readme_setup_commands_exist():
     deps = project["optional-dependencies"][extra]
     assert any(d.startswith("pytest-xdist") for d in deps), "-n needs pytest-xdist in the extra"
     assert test[:3] == ["python", "-m", "pytest"] and "-n" in test
-    assert all((ROOT / a).is_dir() for a in test[3:] if not a.startswith("-") and not a.isdigit())
+    # the positional arguments (not an option, not the value of -n / --dist / -m / -k) are test directories
+    valued = {"-n", "--dist", "-m", "-k"}
+    paths = [a for prev, a in zip(test[2:], test[3:]) if not a.startswith("-") and prev not in valued]
+    assert paths and all((ROOT / a).is_dir() for a in paths), paths
+    if "--dist" in test:
+        assert test[test.index("--dist") + 1] in ("load", "loadscope", "loadfile", "loadgroup", "worksteal", "no")
     # CI runs the same tests (with its own -p/arch flags), in two parts whose marker selections are
     # complementary: "not external" while apt-get installs the external programs, then "external"
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     assert f'pip install -q -e ".[{extra}]"' in ci
-    assert '-m pytest -q -p no:cacheprovider -n 2 -m "not external" tests' in ci
-    assert "-m pytest -q -p no:cacheprovider -n 2 -rs -m external tests" in ci
+    assert '-m pytest -q -p no:cacheprovider -n 2 --dist loadgroup -m "not external" tests' in ci
+    assert "-m pytest -q -p no:cacheprovider -n 2 --dist loadgroup -rs -m external tests" in ci
