@@ -5,6 +5,7 @@ import warnings
 import numpy as np
 import taichi as ti
 
+from .. import runtime as _runtime
 from ..geometry.walls import WallBox, WallCylinder
 from .settings import RUNNING, RunGuardError, RunGuardWarning, log
 from .energy import restored_reference
@@ -261,7 +262,9 @@ class RunGuards:
         if s["overlap"] != "off" and omax > s["overlap_limit"]:
             self._fire("overlap", int(self.io[3]), f"overlap with particle {int(self.io[4])} / smaller radius",
                        omax, s["overlap_limit"], "(-)")
-        if s["overlap"] != "off" and sim.scene.walls and n:
+        # the wall overlaps are not trusted on Taichi's gfx backends (Vulkan, Metal): through lavapipe the
+        # scan reports overlaps of 1.9 radii for spheres resting on a plane (a known limitation, CHANGELOG)
+        if s["overlap"] != "off" and sim.scene.walls and n and not _runtime.is_gfx():
             k = int(np.argmax(self.wo[:n]))
             if self.wo[k] > s["overlap_limit"]:
                 w = sim.scene.walls[int(self.wk[k])]
