@@ -42,6 +42,13 @@ def _wall_overlap(e: ti.template(), a, wp: ti.types.ndarray()):
     return worst, wbest
 
 
+@ti.func
+def _pair_overlap(e: ti.template(), a, b):
+    """Overlap of particles ``a`` and ``b`` over the smaller radius (negative: apart)."""
+    d = e.min_image(e.x[a] - e.x[b])
+    return (e.r[a] + e.r[b] - d.norm()) / ti.min(e.r[a], e.r[b])
+
+
 @ti.kernel
 def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f64, big: ti.f64,
             energy: ti.i32, fo: ti.types.ndarray(), io: ti.types.ndarray(), so: ti.types.ndarray(),
@@ -91,11 +98,7 @@ def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f
     nb = e.n_built[None]
     for a in range(nb):
         for k in range(e.nb_start[a], e.nb_start[a + 1]):
-            b = s.j[k]
-            d = e.min_image(e.x[a] - e.x[b])
-            ra = e.r[a]
-            rb = e.r[b]
-            ratio = ti.cast((ra + rb - d.norm()) / ti.min(ra, rb), ti.f32)
+            ratio = ti.cast(_pair_overlap(e, a, s.j[k]), ti.f32)
             if ratio > fo[1]:
                 ti.atomic_max(fo[1], ratio)
     for a in range(n):
@@ -104,11 +107,7 @@ def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f
     for a in range(nb):
         for k in range(e.nb_start[a], e.nb_start[a + 1]):
             b = s.j[k]
-            d = e.min_image(e.x[a] - e.x[b])
-            ra = e.r[a]
-            rb = e.r[b]
-            ratio = (ra + rb - d.norm()) / ti.min(ra, rb)
-            if fo[1] > 0 and ti.cast(ratio, ti.f32) >= fo[1]:
+            if fo[1] > 0 and ti.cast(_pair_overlap(e, a, b), ti.f32) >= fo[1]:
                 io[3] = e.pid[a]
                 io[4] = e.pid[b]
 
