@@ -11,6 +11,7 @@ from taichidem.metrics.flow import count_in_box, heap_mass, in_box, mass_flow_ra
 from taichidem.metrics.graph import connected_components
 from taichidem.metrics.packing import (
     GridPacking,
+    core_packing_fraction,
     packing_fraction_box,
     packing_fraction_grid,
     packing_fraction_profile,
@@ -51,7 +52,7 @@ __all__ = [
     "contact_overlaps", "max_relative_overlap", "rotational_kinetic_energy", "translational_kinetic_energy",
     "count_in_box", "heap_mass", "in_box", "mass_flow_rate", "mass_in_box", "removed_fraction",
     "connected_components",
-    "GridPacking", "packing_fraction_box", "packing_fraction_grid", "packing_fraction_profile",
+    "GridPacking", "core_packing_fraction", "packing_fraction_box", "packing_fraction_grid", "packing_fraction_profile",
     "sphere_box_volume", "void_fraction_box",
     "HeapAngles", "heap_repose_angle", "recoater_heap_repose_angle", "slope_angle",
     "axial_stresses", "bin_stress", "particle_stress",

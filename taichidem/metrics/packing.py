@@ -45,6 +45,7 @@ __all__ = [
     "packing_fraction_box",
     "void_fraction_box",
     "packing_fraction_profile",
+    "core_packing_fraction",
 ]
 
 _CHUNK = 40_000  # sphere-cell pairs per vectorised batch (27 terms each): bounds temporary memory
@@ -373,3 +374,84 @@ def packing_fraction_profile(positions, radii, *, z_edges, x_range, y_range, per
     g = packing_fraction_grid(positions, radii, x_edges=list(x_range), y_edges=list(y_range), z_edges=ez,
                               periodic_y=periodic_y)
     return 0.5 * (ez[:-1] + ez[1:]), g.phi[0, 0, :]
+
+
+def core_packing_fraction(positions, radii, *, x_range, y_range, base, surface, margin=None,
+                          periodic_y=None) -> float:
+    """Interior (core) packing fraction of a layer: the exact solid fraction of the slab from one margin
+    above the layer's base to one margin below its mean surface, away from both the plate and the free
+    surface.
+
+    Next to a plane that grains cannot cross, and under a free surface, a packing is looser than in its
+    interior over about one grain diameter (the wall effect, e.g. Amrapurkar's thesis, *Discrete Element
+    Simulations of Powder Spreading in Additive Manufacturing*, section 5.2.5); a layer only a few grains
+    high is mostly such boundary. This is the packing fraction of the interior alone, the bulk
+    packing a random packing of the same powder is compared with (a monodisperse random close packing
+    is about 0.64), and the slab convention of the bulk packing of a settled bed in the LAMMPS-granular
+    slides' packed-bed study (the gallery's seed 000 example excludes 1.5 D at the floor and 2 D
+    under the surface). With the default margin (one number-mean diameter) it is the ``phi_core`` of
+    :func:`taichidem.spreading.bed_metrics`.
+
+    Parameters
+    ----------
+    positions : array (N, 3) [m]
+        Sphere centres.
+    radii : array (N,) or scalar [m]
+        Sphere radii, > 0.
+    x_range, y_range : (float, float) [m]
+        Lateral extent (lo, hi) of the slab.
+    base : float [m]
+        Height of the layer's base: the plate, or the tops of the spheres of a rough substrate.
+    surface : float [m]
+        Mean height of the layer's free surface (e.g. ``bed_metrics``' ``surface_mean``).
+    margin : float or None [m]
+        Thickness left out at the base and under the surface, >= 0; default: the number-mean diameter
+        of the spheres whose centre lies in the lateral range between ``base`` and ``surface``.
+    periodic_y : float or None [m]
+        Period of y (see :func:`packing_fraction_grid`).
+
+    Returns
+    -------
+    float [-]
+        Solid volume inside the slab ``[x_range] x [y_range] x [base + margin, surface - margin]`` over
+        the slab volume (exact sphere parts); NaN when the slab is empty (``surface - base <= 2 margin``)
+        or, with the default margin, when no sphere lies between base and surface.
+    """
+    c = as_points("positions", positions)
+    r = as_per_item("radii", radii, c.shape[0], unit="m", positive=True)
+    rng = {}
+    for name, value in (("x_range", x_range), ("y_range", y_range)):
+        a = np.asarray(value, dtype=np.float64)
+        if a.shape != (2,) or not np.all(np.isfinite(a)) or not a[1] > a[0]:
+            raise ValueError(f"core_packing_fraction: {name}={value!r} [m] must be (lo, hi) with hi > lo")
+        rng[name] = a
+    z = {}
+    for name, value in (("base", base), ("surface", surface)):
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            v = float("nan")
+        if not np.isfinite(v):
+            raise ValueError(f"core_packing_fraction: {name}={value!r} [m] must be a finite height")
+        z[name] = v
+    if margin is None:
+        xs, ys = rng["x_range"], rng["y_range"]
+        yc = c[:, 1] if periodic_y is None else ys[0] + np.mod(c[:, 1] - ys[0],
+                                                              positive_scalar("periodic_y", periodic_y, unit="m"))
+        inside = ((c[:, 0] >= xs[0]) & (c[:, 0] <= xs[1]) & (yc >= ys[0]) & (yc <= ys[1])
+                  & (c[:, 2] >= z["base"]) & (c[:, 2] <= z["surface"]))
+        if not inside.any():
+            return float("nan")
+        m = float(np.mean(2.0 * r[inside]))
+    else:
+        try:
+            m = float(margin)
+        except (TypeError, ValueError):
+            m = float("nan")
+        if not (np.isfinite(m) and m >= 0.0):
+            raise ValueError(f"core_packing_fraction: margin={margin!r} [m] must be a finite length >= 0")
+    lo, hi = z["base"] + m, z["surface"] - m
+    if not hi > lo:
+        return float("nan")
+    return packing_fraction_box(c, r, lo=[rng["x_range"][0], rng["y_range"][0], lo],
+                                hi=[rng["x_range"][1], rng["y_range"][1], hi], periodic_y=periodic_y)

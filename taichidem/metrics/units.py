@@ -16,6 +16,7 @@ METRIC_UNITS = {
     # bed quality (taichidem.spreading.bed_metrics)
     "phi_mean": "-", "phi_std": "-", "packing_density": "-", "surface_mean": "m", "Rq": "m", "Rku": "-",
     "coverage": "-", "coordination": "-", "layer_height": "m", "phi_below_surface": "-",
+    "phi_core": "-",
     # schedule bookkeeping (SpreadingStudy.layer_metrics)
     "piston_raised": "m", "n_particles": "count", "n_removed": "count", "n_inserted": "count",
     "n_on_plate": "count", "n_in_heap": "count", "time": "s", "layer": "count",

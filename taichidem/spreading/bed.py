@@ -33,7 +33,7 @@ class SpreadingResult:
 
 
 def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: float = 0.0, cells_x: int = 20,
-                cells_y: int = 1, periodic_y: float | None = None) -> dict:
+                cells_y: int = 1, periodic_y: float | None = None, substrate_top: float | None = None) -> dict:
     """Bed quality of the layer between ``floor`` and ``layer_top`` [m] over ``x_range`` [m]: grid
     packing fraction (mean φ̄ ``phi_mean`` and std S ``phi_std``, N−1, as in the roller-spreading study
     of Al2O3 powder-bed density, eqs 12-14: solid
@@ -42,13 +42,18 @@ def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: f
     (if contacts are in ``snap``), and the layer as deposited: ``layer_height`` [m], the mean surface
     height above ``floor``, and ``phi_below_surface`` [-], the solid fraction between ``floor`` and
     that mean surface (a layer that fills only part of the gap has φ̄ ≈ phi_below_surface ×
-    layer_height / (layer_top − floor))."""
+    layer_height / (layer_top − floor)); and ``phi_core`` [-], the solid fraction of the layer's interior,
+    from one number-mean diameter above its base to one below the mean surface
+    (``metrics.core_packing_fraction``; NaN when the layer is less than two diameters high). The base
+    is ``substrate_top`` [m], the tops of the fixed spheres of a rough plate (left out of ``snap``), or
+    ``floor`` when it is not given."""
     x, r = snap["position"], snap["radius"]
     y0 = -0.5 * width
     if len(r) == 0:                      # everything left the domain: an empty bed, said as such
         out = {k: 0.0 for k in ("phi_mean", "phi_std", "packing_density", "surface_mean", "Rq", "Rku",
                                 "coverage", "layer_height", "phi_below_surface")}
         out["Rku"] = float("nan")
+        out["phi_core"] = float("nan")
         if "contact_pairs" in snap:
             out["coordination"] = float("nan")
         return out
@@ -69,6 +74,10 @@ def bed_metrics(snap: dict, *, x_range, width: float, layer_top: float, floor: f
     out["phi_below_surface"] = (float(_metrics.packing_fraction_box(
         x, r, lo=[x_range[0], y0, floor], hi=[x_range[1], y0 + width, float(rough.mean)], periodic_y=periodic_y))
         if out["layer_height"] > 0 else 0.0)
+    base = floor if substrate_top is None else max(float(substrate_top), floor)
+    out["phi_core"] = float(_metrics.core_packing_fraction(
+        x, r, x_range=x_range, y_range=(y0, y0 + width), base=base, surface=float(rough.mean),
+        periodic_y=periodic_y))
     hm = _metrics.surface_height_map(x[sel], r[sel], x_edges=hx, y_edges=np.linspace(y0, y0 + width, 5),
                                      floor=floor, periodic_y=periodic_y)
     out["coverage"] = float(_metrics.coverage(hm, threshold=floor + 0.5 * float(np.median(r))))

@@ -354,14 +354,21 @@ class SpreadingStudy:
     def layer_metrics(self, k: int) -> dict:
         self.sim.rebuild_neighbours()   # count the particles pushed out of the domain at once
         snap = self.sim.snapshot(contacts=True)
-        if snap["fixed"].any():
-            snap = _free_only(snap)      # a rough substrate's fixed spheres are not powder
         floor = -k * self.layer_thickness
         top = self.gap
         x0 = 0.1 * self.plate_length
         x1 = 0.9 * self.plate_length
+        sub_top = None
+        if snap["fixed"].any():
+            # the layer's interior (phi_core) starts above the tops of a rough substrate's spheres
+            fx = snap["fixed"]
+            p, rr = snap["position"][fx], snap["radius"][fx]
+            under = (p[:, 0] >= x0) & (p[:, 0] <= x1)
+            if under.any():
+                sub_top = float((p[under, 2] + rr[under]).max())
+            snap = _free_only(snap)      # a rough substrate's fixed spheres are not powder
         m = bed_metrics(snap, x_range=(x0, x1), width=self.width, layer_top=top, floor=floor,
-                        periodic_y=self.width if self.periodic else None)
+                        periodic_y=self.width if self.periodic else None, substrate_top=sub_top)
         heap = snap["position"][:, 0] < 0
         if self.piston is not None:
             m["piston_raised"] = float(self.piston.get("raised", 0.0))
