@@ -20,86 +20,94 @@ __all__ = ["fast_wall_motions", "run_study", "StrokeSampler", "blade_front", "ce
            "write_json", "line_figure", "accounting"]
 
 
-class _PoseLite:
-    """Duck-typed ``geometry.motion.Pose`` (R, t, v, omega arrays) without the per-call validation."""
-    __slots__ = ("R", "t", "v", "omega")
-
-    def __init__(self, R, t, v, omega):
-        self.R, self.t, self.v, self.omega = R, t, v, omega
-
-
-_EYE = np.eye(3)
-_ZERO = np.zeros(3)
-
-
-class _FastTranslation:
-    """Wraps a ``spreading.RecoaterMotion`` whose strokes are pure translations (no spin) and evaluates
-    its pose with plain floats: same pose as ``RecoaterMotion.pose`` (R = I, t = jumps + stroke
-    displacements, v = the current stroke's velocity), about 20x cheaper. Strokes and jumps are read from
-    the wrapped motion at every call, so the study can keep adding them. Falls back to the wrapped
-    ``pose`` when a stroke spins."""
-
-    def __init__(self, motion):
-        self.motion = motion
-        self._last = None
-
-    def __getattr__(self, name):          # add_stroke, end_time, strokes, ... of the wrapped motion
-        return getattr(self.motion, name)
-
-    def pose(self, time):
-        m = self.motion
-        if any(s[3] != 0.0 for s in m.strokes) or np.any(m.center != 0.0):
-            return m.pose(time)
-        d = [0.0, 0.0, 0.0]
-        v = (0.0, 0.0, 0.0)
-        for tj, dj in getattr(m, "jumps", ()):
-            if time >= tj:
-                d[0] += dj[0]; d[1] += dj[1]; d[2] += dj[2]  # noqa: E702
-        for t0, t1, vel, _ in m.strokes:
-            dt = min(max(time - t0, 0.0), t1 - t0)
-            if dt != 0.0:
-                d[0] += vel[0] * dt; d[1] += vel[1] * dt; d[2] += vel[2] * dt  # noqa: E702
-            if t0 <= time < t1:
-                v = (vel[0], vel[1], vel[2])
-        key = (d[0], d[1], d[2]) + v
-        if self._last is not None and self._last[0] == key:
-            return self._last[1]
-        p = _PoseLite(_EYE, np.array(d), np.array(v), _ZERO)
-        self._last = (key, p)
-        return p
-
-    def __repr__(self):
-        return f"FastTranslation({self.motion!r})"
-
-
 def fast_wall_motions(scene) -> int:
-    """Replace the scene's ``RecoaterMotion`` wall motions (blade, platform, gate: translations only) by
-    :class:`_FastTranslation` wrappers before the Simulation is built. Workaround for a cost of
-    taichidem 1.x: ``Simulation._set_poses`` calls the pure-Python ``RecoaterMotion.pose`` (numpy cross
-    products, rotation matrix, validated ``Pose``) for every moving wall at every step, ~0.2 ms each,
-    which is ~90 % of the wall time of a few-hundred-particle blade run. Returns the number wrapped."""
-    from taichidem.spreading import RecoaterMotion
-    n = 0
-    for w in scene.walls:
-        if isinstance(w.motion, RecoaterMotion):
-            w.motion = _FastTranslation(w.motion)
-            n += 1
-    return n
+    """Kept for the examples that call it; wraps nothing now and returns 0. It used to replace the
+X
+    per-step pure-Python poses; ``Simulation`` now evaluates every taichidem ``Motion`` vectorised over
+    a block of steps (``Motion.poses``), and a wrapped motion is not a ``RecoaterMotion``, so a study's
+    schedule state (what a checkpoint saves) would lose its strokes."""
+    return 0
 
 
-def run_study(study, *, settle_time: float):
-    """``study.run(settle_time=...)`` -> (layer metrics dict, steps). Workaround: taichidem's
-    ``SpreadingStudy.layer_metrics`` (via ``bed_metrics``) raises on ``r.max()`` of an empty array when
-    every particle has left the domain (the whole heap pushed off the plate); then the layer metrics are
-    returned empty (``{"layer_empty": True}``) and the caller computes its own from the snapshot."""
+class _WallClock:
+    """Operation that never fires and carries the wall time [s] spent before the last restore in its
+    state, so a run resumed from a checkpoint reports its whole cost."""
+
+    def __init__(self):
+        from taichidem.spreading.study import _Never
+        self.trigger = _Never()
+        self.before = 0.0
+        self.t0 = None
+
+    def __call__(self, sim):
+        pass
+
+    def elapsed(self) -> float:
+        import time
+        return self.before + (time.perf_counter() - self.t0 if self.t0 is not None else 0.0)
+
+    def state_dict(self) -> dict:
+        return {"elapsed": self.elapsed()}
+
+    def load_state_dict(self, state: dict) -> None:
+        import time
+        self.before = float(state["elapsed"])
+        self.t0 = time.perf_counter()
+
+
+def point_tag(p: dict, seed: int) -> str:
+    """A file-name tag of a sweep point and its random seed (for checkpoint directories)."""
+    keys = [k for k in sorted(p) if k != "group"]
+    return "_".join(f"{k}{p[k]:g}" if isinstance(p[k], (int, float)) else f"{k}{p[k]}" for k in keys) + f"_s{seed}"
+
+
+def run_study(study, *, settle_time: float, checkpoint: str | None = None, checkpoint_every: int = 20000):
+    """``study.run(settle_time=...)`` -> (layer metrics dict, steps).
+
+    ``checkpoint``: a directory; a checkpoint of the Simulation (with the study's schedule and the
+    state of every operation that has one, e.g. :class:`StrokeSampler`) is written there every
+    ``checkpoint_every`` steps (the last one kept), and when the directory already holds one the
+    run is first restored from it, so a run killed and started again with the same arguments
+    continues where its last checkpoint stood. The operations must be added in the same order as in
+    the run that wrote it (call this after adding them). ``study.resume_info`` then says whether it
+    resumed (``resumed_from_step``) and the wall time [s] of the whole run over all restarts
+    (``wall_time_s``, filled in at the end).
+
+    Workaround: taichidem's ``SpreadingStudy.layer_metrics`` (via ``bed_metrics``) raised on
+    ``r.max()`` of an empty array when every particle had left the domain (the whole heap pushed off
+    the plate); then the layer metrics are returned empty (``{"layer_empty": True}``) and the caller
+    computes its own from the snapshot."""
+    import time
+    sim = study.sim
+    info = {"resumed_from_step": None, "checkpoint_dir": checkpoint}
+    clock = None
+    if checkpoint is not None:
+        import os
+        from taichidem.io.checkpoint import Checkpointer
+        os.makedirs(checkpoint, exist_ok=True)
+        clock = _WallClock()
+        sim.add_operation(clock)
+        latest = Checkpointer.find_latest(checkpoint)
+        sim.add_operation(Checkpointer(checkpoint, every=checkpoint_every, keep=1))
+        if latest is not None:
+            sim.restore(latest)
+            info["resumed_from_step"] = int(sim.step)
+            print(f"  resumed from {latest} at step {sim.step} (t = {sim.time:.6g} s)", flush=True)
+        else:
+            clock.t0 = time.perf_counter()
+    study.resume_info = info
     try:
         res = study.run(settle_time=settle_time)
-        return dict(res.metrics), int(res.steps)
+        out = dict(res.metrics), int(res.steps)
     except ValueError as e:
         snap = study.sim.snapshot()
         if "zero-size array" in str(e) and not (~snap["fixed"]).any():
-            return {"layer_empty": True}, int(study.sim.step)
-        raise
+            out = {"layer_empty": True}, int(study.sim.step)
+        else:
+            raise
+    if clock is not None:
+        info["wall_time_s"] = clock.elapsed()
+    return out
 
 
 def blade_front(study, sim) -> float:
@@ -192,6 +200,15 @@ class StrokeSampler:
                     s["repose_deg"] = metrics.recoater_heap_repose_angle(xc, H, x_front=front,
                                                                          layer_height=self.toe_height)
         self.samples.append(s)
+
+    def state_dict(self) -> dict:
+        """The samples so far and the overlap maxima (saved in checkpoints)."""
+        return {"samples": [dict(s) for s in self.samples], "max_overlap": self.max_overlap,
+                "p99_overlap": self.p99_overlap}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.samples = [{k: float(v) for k, v in s.items()} for s in state["samples"]]
+        self.max_overlap, self.p99_overlap = float(state["max_overlap"]), float(state["p99_overlap"])
 
     def summary(self) -> dict:
         """Means over the window samples: ``mfr_abs``, ``mfr_rel`` [kg/s], ``repose_deg`` [deg] (NaN-aware),

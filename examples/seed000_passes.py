@@ -45,6 +45,14 @@ GALLERY = {
                "heap_length": 0.8e-3, "heap_height": 0.8e-3, "heap_fraction": 0.33, "settle_time": 4e-3,
                "roller_diameter": 1e-3, "omega_rpm": 200.0},
 }
+#: seed scale (a choice: the slides state no domain size or particle count): packed beds 20 D x 20 D
+#: periodic, filled 30 D high at 0.35 (~7,800 grains, about 4 x the gallery's box side); four passes on a
+#: plate 100 D long x 10 D wide (8 mm x 0.8 mm), each dose a heap of 3 mm x 1.2 mm at 0.33 (~3,500
+#: grains, about twice the powder of a 2 D layer at 0.5), so the heap does not run out along the plate
+SEED = dict(GALLERY,
+            box={"nx_d": 20, "fill_d": 30, "settle_time": 0.03, "fraction": 0.35},
+            passes=dict(GALLERY["passes"], plate_length=8e-3, width=0.8e-3, heap_length=3e-3, heap_height=1.2e-3,
+                        settle_time=0.01, roller_diameter=3e-3))
 SMOKE = {
     "E": 0.2e9, "dt_fraction": 0.3,
     "box": {"nx_d": 5, "fill_d": 8, "settle_time": 0.004, "fraction": 0.3},
@@ -279,24 +287,25 @@ def figures(beds, passes, cfg, out_dir, img_dir=None):
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scale", choices=("smoke", "gallery", "seed"), default="gallery",
-                    help="smoke: tiny CI run (<= 90 s); gallery: the gallery's reduced size; seed: not available (the seed's slides state no domain size or particle count)")
+                    help="smoke: tiny CI run (<= 90 s); gallery: the gallery's reduced size; seed: a size of our "
+                    "choosing (the slides state none): beds of ~7,800 grains, passes on a 100 D x 10 D plate")
     ap.add_argument("--smoke", action="store_const", const="smoke", dest="scale", help="alias of --scale smoke")
     ap.add_argument("--out", default=os.path.join("examples", "out", NAME))
     ap.add_argument("--seeds", type=int, default=1, help="random seeds per sweep point")
     ap.add_argument("--precision", default="f64", choices=["f32", "f64"])
     ap.add_argument("--skip-passes", action="store_true", help="only the packed beds (i)")
+    ap.add_argument("--skip-beds", action="store_true", help="only the passes (ii)")
+    ap.add_argument("--recoater", choices=("blade", "roller"), default=None, help="passes of this recoater only")
+    ap.add_argument("--first-seed", type=int, default=0, help="random seed of the first powder realisation")
     ap.add_argument("--beds-from", default=None, metavar="JSON",
                     help="take the packed beds (i) from a stored results(_partial).json instead of running them")
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
     a = ap.parse_args(argv)
-    if a.scale == "seed":
-        ap.error("--scale seed: the LAMMPS-granular slides state no domain size and no particle count, so there is no "
-                 "seed geometry to run; use --scale gallery")
     a.smoke = a.scale == "smoke"
     from taichidem import runtime
     if not (runtime.is_initialized() and runtime.precision() == a.precision):
         runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
-    cfg = SMOKE if a.smoke else GALLERY
+    cfg = {"smoke": SMOKE, "gallery": GALLERY, "seed": SEED}[a.scale]
     os.makedirs(a.out, exist_ok=True)
     setup = {"seed_file": SEED_FILE, "mode": a.scale, "precision": a.precision, "arch": "cpu",
              "psd": "TruncatedNormal(80 um, 8 um, 60-100 um)", "E_Pa": cfg["E"], "density": 7980.0,
@@ -310,7 +319,7 @@ def main(argv=None) -> dict:
         with open(a.beds_from) as fh:
             beds = json.load(fh)["beds"]
         print(f"[{NAME}] packed beds read from {a.beds_from} ({len(beds)} points, not re-run)")
-    for k in range(0 if a.beds_from else a.seeds):
+    for k in ([] if (a.beds_from or a.skip_beds) else range(a.first_seed, a.first_seed + a.seeds)):
         bs = BedStudy(cfg, seed=k)
         for mu, g in pts:
             m = bs.run(mu, g)
@@ -323,7 +332,9 @@ def main(argv=None) -> dict:
     passes = []
     if not a.skip_passes:
         for rc in cfg["passes"].get("recoaters", ["blade", "roller"]):
-            for k in range(a.seeds):
+            if a.recoater is not None and rc != a.recoater:
+                continue
+            for k in range(a.first_seed, a.first_seed + a.seeds):
                 run = run_passes(cfg, rc, seed=k)
                 run["seed"] = k
                 passes.append(run)

@@ -14,6 +14,7 @@ SI units inside; the tables print D-normalised gaps, m/s, kg/s, degrees.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -73,7 +74,8 @@ SCALES = {
 }
 
 
-def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: float) -> dict:
+def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: float,
+              checkpoint: str | None = None) -> dict:
     """One spreading pass for the parameters ``p`` (gap_D, speed [m/s], cor, gamma [J/m^2], psd)."""
     from taichidem.spreading import blade_study
     from taichidem.triggers import Every
@@ -91,8 +93,10 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
     L = st.plate_length
     sampler = G.StrokeSampler(st, x_lo=0.15 * L, x_hi=0.85 * L + 0.2e-3, floor=0.0, toe_height=0.0)
     sim.add_operation(sampler, Every(time=scale["sample_dt"]))
-    lm, steps = G.run_study(st, settle_time=scale["settle_time"])
-    wall = time.perf_counter() - t0
+    # checkpoint: one directory per point and seed; a killed run started again continues from it
+    ck = os.path.join(checkpoint, G.point_tag(p, seed)) if checkpoint else None
+    lm, steps = G.run_study(st, settle_time=scale["settle_time"], checkpoint=ck)
+    wall = st.resume_info.get("wall_time_s", time.perf_counter() - t0)
     snap = sim.snapshot(contacts=True)
     box = G.layer_box_packing(snap, x_range=(0.1 * L, 0.9 * L), width=st.width, z_range=(0.0, gap))
     acc = G.accounting(st, sim)
@@ -107,7 +111,7 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
     out = {"params": dict(p, gap=gap, seed=seed, friction=friction, youngs_modulus=mat.youngs_modulus),
            "metrics": good, "unmeasured": bad, "accounting": acc,
            "samples": {"n": s["n_samples"], "repose": s["repose_samples"]},
-           "wall_time_s": wall, "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt),
+           "wall_time_s": wall, "resumed_from_step": st.resume_info["resumed_from_step"], "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt),
            "n_particles": acc["inserted"], "sim_time_s": float(sim.time)}
     print(f"  gap {p['gap_D']:.1f}D v {p['speed']:.3f} m/s e {p['cor']:.2f} gamma {p['gamma']*1e3:.1f} mJ/m2 "
           f"psd {p['psd']:6s}: PD {m['packing_density']:.3f} MFR {m['mfr_abs']*1e3:.3g} g/s "
@@ -274,6 +278,11 @@ def main(argv=None) -> dict:
                     "'reference' = the gap 4 D, 0.05 m/s point alone); default: all")
     ap.add_argument("--from-results", action="store_true",
                     help="no simulation: re-evaluate the trends and figures of OUT/results.json")
+    ap.add_argument("--checkpoint", default=None, metavar="DIR",
+                    help="write a checkpoint of each point every 20,000 steps into DIR/<point>_s<seed>/ and, "
+                    "when one is there, continue from it (run the same command again after a kill)")
+    ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
+                    help="run only the sweep points with this parameter value (e.g. gap_D=4; repeatable)")
     a = ap.parse_args(argv)
     a.smoke = a.scale == "smoke"
     if a.from_results:
@@ -297,13 +306,18 @@ def main(argv=None) -> dict:
 
     def wanted(p):
         is_ref = p["group"] == "gap_speed" and p["gap_D"] == REF_GAP and p["speed"] == REF_SPEED
+        for spec in a.point:
+            key, _, val = spec.partition("=")
+            if key not in p or not math.isclose(float(p[key]), float(val), rel_tol=1e-9):
+                return False
         return not groups or p["group"] in groups or ("reference" in groups and is_ref)
     pts = []
     for p in sweep_points(a.smoke):
         if not wanted(p):
             continue
         for k in range(a.seeds):
-            pts.append(run_point(p, scale, seed=a.first_seed + k, friction=mu, dt_fraction=a.dt_fraction))
+            pts.append(run_point(p, scale, seed=a.first_seed + k, friction=mu, dt_fraction=a.dt_fraction,
+                                 checkpoint=a.checkpoint))
     # average over seeds: one entry per sweep point with the per-seed rows kept
     merged = []
     for p in filter(wanted, sweep_points(a.smoke)):

@@ -443,6 +443,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--only", default=None, help="comma-separated sweep keys to run (e.g. V_s,omega_rpm)")
     ap.add_argument("--reanalyse", default=None, metavar="RESULTS_JSON",
                     help="no simulation: recompute validity flags, trends and figures of a stored results.json")
+    ap.add_argument("--first-seed", type=int, default=0, help="random seed of the first powder realisation")
+    ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
+                    help="run only the sweep points with this parameter value (e.g. V_s=0.04; repeatable)")
     a = ap.parse_args(argv)
     a.smoke = a.scale == "smoke"
     if a.reanalyse:
@@ -467,10 +470,15 @@ def main(argv=None) -> dict:
     results = []
     t_all = time.perf_counter()
     pts = sweep_points(cfg)
+    for spec in a.point:
+        key, _, val = spec.partition("=")
+        pts = [p for p in pts if key in p and math.isclose(p[key], float(val), rel_tol=1e-9)]
+    if not pts:
+        ap.error(f"--point {a.point}: no sweep point matches")
     groups = {}
     for p in pts:
         groups.setdefault(p["D_roller"], []).append(p)
-    todo = [(p, k) for key in groups for k in range(a.seeds) for p in groups[key]]
+    todo = [(p, k) for key in groups for k in range(a.first_seed, a.first_seed + a.seeds) for p in groups[key]]
     group = None
     for p, k in todo:
         gkey = (p["D_roller"], k)

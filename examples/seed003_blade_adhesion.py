@@ -128,7 +128,8 @@ def paper_packing(snap, *, x_edges, inner, width, gap, d_sub) -> dict:
     return out
 
 
-def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: float) -> dict:
+def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: float,
+              checkpoint: str | None = None) -> dict:
     """One pass for ``p`` (speed [m/s], mu, gamma [J/m^2], rough: substrate sphere diameter [m] or 0)."""
     from taichidem.geometry.builders import rough_substrate
     from taichidem.spreading import blade_study
@@ -155,8 +156,10 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     sim = st.build(model(), dt=dt, impact_velocity=max(p["speed"], 0.1), guards=guards)
     sampler = G.StrokeSampler(st, x_lo=0.15 * L, x_hi=0.85 * L + 0.2e-3, floor=0.0, toe_height=base, repose=True)
     sim.add_operation(sampler, Every(time=scale["sample_dt"]))
-    lm, steps = G.run_study(st, settle_time=scale["settle_time"])
-    wall = time.perf_counter() - t0
+    # checkpoint: one directory per point and seed; a killed run started again continues from it
+    ck = os.path.join(checkpoint, G.point_tag(p, seed)) if checkpoint else None
+    lm, steps = G.run_study(st, settle_time=scale["settle_time"], checkpoint=ck)
+    wall = st.resume_info.get("wall_time_s", time.perf_counter() - t0)
     snap = sim.snapshot(contacts=True)
     edges = np.linspace(0.0, L, scale["cells"] + 1)
     cm = G.cell_metrics(snap, x_edges=edges, width=W, z_range=(0.0, gap))
@@ -187,7 +190,7 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     good, bad = G.finite_metrics(m)
     out = {"params": dict(p, gap=gap, seed=seed, stiffness=stiffness, psd_lo=lo_cut), "metrics": good, "unmeasured": bad,
            "cells": {k: v for k, v in cm.items()}, "accounting": acc,
-           "wall_time_s": wall, "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt), "n_particles": acc["inserted"],
+           "wall_time_s": wall, "resumed_from_step": st.resume_info["resumed_from_step"], "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt), "n_particles": acc["inserted"],
            "n_substrate": acc["fixed"], "sim_time_s": float(sim.time)}
     print(f"  v {p['speed']*1e3:.0f} mm/s mu {p['mu']:.2f} gamma {p['gamma']*1e3:.1f} mJ/m2 rough {ds*1e6:.0f} um: "
           f"phi {m['packing_fraction']:.3f} Z {m['coordination']:.2f} d {m['mean_diameter']*1e6:.1f} um "
@@ -320,6 +323,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
     ap.add_argument("--only", default="", help="comma-separated groups to run (reference, speed, adhesion, "
                     "friction, roughness); default: all")
+    ap.add_argument("--checkpoint", default=None, metavar="DIR",
+                    help="write a checkpoint of each point every 20,000 steps into DIR/<point>_s<seed>/ and, "
+                    "when one is there, continue from it (run the same command again after a kill)")
     a = ap.parse_args(argv)
     import taichidem as td
     from taichidem import runtime
@@ -337,7 +343,8 @@ def main(argv=None) -> dict:
     for p in sweep_points(a.scale):
         if groups and p["group"] not in groups:
             continue
-        rows = [run_point(p, scale, seed=a.first_seed + k, stiffness=a.stiffness, lo_cut=a.psd_lo) for k in range(a.seeds)]
+        rows = [run_point(p, scale, seed=a.first_seed + k, stiffness=a.stiffness, lo_cut=a.psd_lo,
+                          checkpoint=a.checkpoint) for k in range(a.seeds)]
         keys = sorted(set().union(*[r["metrics"] for r in rows]))
         m = {k: float(np.mean([r["metrics"][k] for r in rows if k in r["metrics"]])) for k in keys}
         sd = {k: (float(np.std([r["metrics"][k] for r in rows if k in r["metrics"]], ddof=1)) if len(rows) > 1 else None)

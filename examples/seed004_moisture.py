@@ -43,7 +43,8 @@ GALLERY = {"plate_length": 1.5e-3, "width": 0.6e-3, "heap_length": 1.2e-3, "heap
            "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 5e-3, "dt_fraction": 0.3,
            "rh": {False: [0.0, 0.1, 0.5, 0.9], True: [0.0, 0.9]}}
 # the seed's domain: 350 D long x 20 D wide (42 mm x 2.4 mm), ~31,600 grains (heap 6 mm x 4 mm at 0.3)
-SEED = dict(GALLERY, plate_length=350 * D_P, width=20 * D_P, heap_length=6e-3, heap_height=4e-3, settle_time=0.02)
+SEED = dict(GALLERY, plate_length=350 * D_P, width=20 * D_P, heap_length=6e-3, heap_height=4e-3, settle_time=0.02,
+            rh={False: [0.0, 0.5, 1.0], True: [0.0, 1.0]})      # the seed's RH 0 / 50 / 100 %
 SMOKE = {"plate_length": 0.6e-3, "width": 0.5e-3, "heap_length": 0.5e-3, "heap_height": 0.5e-3,
          "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 2e-3, "dt_fraction": 0.3,
          "rh": {False: [0.0, 0.9]}}
@@ -354,6 +355,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
     ap.add_argument("--reanalyse", default=None, metavar="RESULTS_JSON",
                     help="no simulation: recompute the trends and figures of a stored results.json")
+    ap.add_argument("--first-seed", type=int, default=0, help="random seed of the first heap packing")
+    ap.add_argument("--rh", type=float, action="append", default=None, metavar="RH",
+                    help="run only this relative humidity [-] of the sweep (0-1; repeatable)")
+    ap.add_argument("--gas", choices=("on", "off"), default=None, help="run only with (on) or without (off) "
+                    "the shield gas")
     a = ap.parse_args(argv)
     a.smoke = a.scale == "smoke"
     if a.reanalyse:
@@ -374,8 +380,14 @@ def main(argv=None) -> dict:
              "model": "hertz_mindlin + CohesionLiquidBridge + RollingConstantTorque"}
     results = []
     t_all = time.perf_counter()
-    for k in range(a.seeds):
+    for k in range(a.first_seed, a.first_seed + a.seeds):
         for gas, rhs in cfg["rh"].items():
+            if a.gas is not None and gas != (a.gas == "on"):
+                continue
+            if a.rh is not None:
+                rhs = [v for v in rhs if any(math.isclose(v, w, abs_tol=1e-12) for w in a.rh)]
+                if not rhs:
+                    continue
             rhs = sorted(rhs, reverse=True)          # build with the largest bridge first (reach)
             g = GasGroup(cfg, gas, rhs[0], seed=k)
             for rh in rhs:

@@ -196,7 +196,3 @@ def test_config_loads(name):
     assert study.config["scene"]["builder"] == "blade" and study.config["scene"]["gap"] > 0
 
 
-def test_scale_seed_refused_without_a_seed_geometry():
-    # seed 000's slides give no domain size or particle count: --scale seed says so and runs nothing
-    with pytest.raises(SystemExit):
-        load_example("seed000_passes").main(["--scale", "seed"])

@@ -1,0 +1,495 @@
+"""The gallery's seed studies at the seeds' own scale: what a point costs, a resumable background driver,
+and the gallery tables.
+
+Every headline point of seeds 002, 004, 000 and 001 is one *job*: one run of the seed's example script
+(``examples/seed00N_*.py --scale seed``) for one point and one powder realisation, in its own process,
+writing ``OUT/seed00N/<job>_r<k>/results.json`` (``OUT`` = ``examples/out/seed_scale``)::
+
+    python examples/seed_scale.py measure 002 --steps 3000   # cost of one seed-scale point (no results)
+    python examples/seed_scale.py list                       # the jobs and which are done
+    python examples/seed_scale.py run                        # every job not yet done, cheapest seed first
+    python examples/seed_scale.py summary --md tables.md     # the gallery tables from the finished jobs
+
+``run`` takes the jobs one at a time (``nice -n 19``, one thread: ``TAICHIDEM_THREADS=1``), cheapest
+seed first, three realisations per point (``--realisations``), logs in ``OUT/logs/``, the state of each
+job in ``OUT/status.json``. It is resumable by running the same command again: a finished job (its
+``results.json`` exists) is skipped; the blade studies (seeds 001 and 000's passes) write a checkpoint
+every 20,000 steps into the job's ``ckpt/`` and continue from it; the other jobs (seeds 002, 004 and
+000's packed beds: their example scripts drive the roller, the gas and the beds step by step, outside
+the study's resumable schedule) start their point again. One driver at a time (``OUT/driver.pid``).
+
+``measure`` runs the first ``--steps`` steps (after ``--warm`` steps that include compiling) of a
+job in this process and extrapolates to the whole point: simulated time planned (settling at its cap)
+over dt gives the steps; wall and CPU seconds per step give the hours.
+
+SI units inside; the tables print µm, mm, mm/s, %.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+OUT = os.path.join(HERE, "out", "seed_scale")
+SCRIPTS = {"000": "seed000_passes.py", "001": "seed001_blade.py", "002": "seed002_roller.py",
+           "003": "seed003_blade_adhesion.py", "004": "seed004_moisture.py"}
+#: seeds in the order ``run`` takes them: cheapest per point first (measured, see docs/gallery.md)
+ORDER = ("002", "004", "000", "001")
+#: scripts whose blade studies checkpoint and resume (``--checkpoint``)
+CHECKPOINTS = {"001", "003"}
+
+
+def jobs(scale: str = "seed") -> dict:
+    """``{seed: [(job name, script arguments)]}``, the headline points of each seed at ``scale``
+    (``seed``, or ``smoke`` to try the driver in a few minutes)."""
+    if scale == "smoke":
+        return {"002": [("Vs250", ["--point", "V_s=0.25"])],
+                "004": [("dry", ["--gas", "off", "--rh", "0"])],
+                "000": [("beds", ["--skip-passes"])],
+                "001": [("gap4_v0.05", ["--point", "gap_D=4", "--point", "speed=0.05"])],
+                "003": [("ref", ["--only", "reference"])]}
+    return {
+        # the seed's V_s sweep (phi-bar 0.51 -> 0.43, S 0.048 -> 0.084 over 40 -> 160 mm/s)
+        "002": [(f"Vs{v * 1e3:.0f}", ["--only", "V_s", "--point", f"V_s={v}"]) for v in (0.04, 0.08, 0.16)],
+        # RH 0 / 50 / 100 % without the gas, 0 / 100 % with it
+        "004": [(f"rh{rh * 100:.0f}_{g}", ["--gas", g, "--rh", f"{rh}"])
+                for g, rhs in (("off", (0.0, 0.5, 1.0)), ("on", (0.0, 1.0))) for rh in rhs],
+        # packed beds (gamma 0 / 1 / 5 mJ/m2, mu 0 / 0.3 / 0.8) and four passes of each recoater
+        "000": [("beds", ["--skip-passes"]), ("blade", ["--skip-beds", "--recoater", "blade"]),
+                ("roller", ["--skip-beds", "--recoater", "roller"])],
+        # packing density against gap at 0.05 m/s, and against speed at 4 D
+        "001": [(f"gap{g:g}_v{v:g}", ["--point", f"gap_D={g}", "--point", f"speed={v}"])
+                for g, v in ((1.5, 0.05), (2.5, 0.05), (4.0, 0.05), (4.0, 0.16))],
+        # seed 003's table is committed (docs/gallery/seed003_seed_scale.json, seed003_seed_scale_summary.py);
+        # its reference point is here to compare ``measure`` with a measured whole run (k = 0.1 N/m)
+        "003": [("ref_k0.1", ["--only", "reference", "--stiffness", "0.1"])],
+    }
+
+
+def job_dir(out: str, seed: str, name: str, k: int) -> str:
+    return os.path.join(out, f"seed{seed}", f"{name}_r{k}")
+
+
+def first_realisation(seed: str) -> int:
+    """The scripts number their realisations from 1 (001, 003) or 0 (the others)."""
+    return 1 if seed in ("001", "003") else 0
+
+
+def command(seed: str, args: list, k: int, d: str, scale: str) -> list:
+    cmd = ["nice", "-n", "19", sys.executable, os.path.join(HERE, SCRIPTS[seed]), "--scale", scale, *args,
+           "--seeds", "1", "--first-seed", str(k), "--out", d]
+    if seed in CHECKPOINTS:
+        cmd += ["--checkpoint", os.path.join(d, "ckpt")]
+    return cmd
+
+
+# ------------------------------------------------------------------------------------------------ run
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def run(out: str, seeds, realisations: int, scale: str) -> int:
+    """Run every job not done, one at a time (see the module docstring). Returns the failures."""
+    os.makedirs(os.path.join(out, "logs"), exist_ok=True)
+    lock = os.path.join(out, "driver.pid")
+    if os.path.exists(lock):
+        with open(lock) as fh:
+            other = int(fh.read().strip() or 0)
+        if other != os.getpid() and _alive(other):
+            sys.exit(f"seed_scale run: another driver (pid {other}) runs on {out}; {lock}")
+    with open(lock, "w") as fh:
+        fh.write(str(os.getpid()))
+    status_path = os.path.join(out, "status.json")
+    status = json.load(open(status_path)) if os.path.exists(status_path) else {}
+    env = dict(os.environ, TAICHIDEM_THREADS="1", OMP_NUM_THREADS="1",
+               PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    failures = 0
+    child = {"p": None}
+
+    def stop(signum, frame):              # a kill of the driver ends its job too (resumed next time)
+        if child["p"] is not None and child["p"].poll() is None:
+            child["p"].send_signal(signal.SIGTERM)
+        sys.exit(128 + signum)
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        todo = jobs(scale)
+        for k in range(realisations):     # realisation 1 of every point first: a full table soonest
+            for seed in [s for s in ORDER if s in seeds]:
+                for name, args in todo[seed]:
+                    r = first_realisation(seed) + k
+                    d = job_dir(out, seed, name, r)
+                    key = f"{seed}/{name}_r{r}"
+                    if os.path.exists(os.path.join(d, "results.json")):
+                        continue
+                    os.makedirs(d, exist_ok=True)
+                    log = os.path.join(out, "logs", f"seed{seed}_{name}_r{r}.log")
+                    cmd = command(seed, args, r, d, scale)
+                    t0 = time.time()
+                    status[key] = {"state": "running", "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                                   "log": log, "command": cmd}
+                    json.dump(status, open(status_path, "w"), indent=1)
+                    print(f"[seed_scale] {key}: started, log {log}", flush=True)
+                    with open(log, "a") as fh:
+                        fh.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
+                        fh.flush()
+                        child["p"] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+                        rc = child["p"].wait()
+                        child["p"] = None
+                    ok = rc == 0 and os.path.exists(os.path.join(d, "results.json"))
+                    failures += not ok
+                    status[key].update(state="done" if ok else f"failed (rc {rc})", wall_s=time.time() - t0)
+                    json.dump(status, open(status_path, "w"), indent=1)
+                    print(f"[seed_scale] {key}: {status[key]['state']} after {time.time() - t0:.0f} s", flush=True)
+    finally:
+        if os.path.exists(lock):
+            os.remove(lock)
+    return failures
+
+
+# -------------------------------------------------------------------------------------------- measure
+class _Measured(Exception):
+    pass
+
+
+def measure(seed: str, steps: int, warm: int, scale: str) -> dict:
+    """Run ``warm`` + ``steps`` steps of the seed's first headline job in this process and extrapolate
+    (see the module docstring)."""
+    sys.path.insert(0, HERE)
+    import importlib
+
+    import taichidem as td
+    from taichidem.simulation import Simulation
+    from taichidem.spreading.study import SpreadingStudy
+    mod = importlib.import_module(SCRIPTS[seed][:-3])
+    name, args = jobs(scale)[seed][0]
+    seen = {"study": None, "sim": None}
+    built = SpreadingStudy.build
+
+    def build(self, *a, **kw):
+        seen["study"] = self
+        return built(self, *a, **kw)
+    SpreadingStudy.build = build
+    orig = Simulation.run
+    clock = {}
+
+    def run_(self, *a, **kw):
+        if seen["sim"] is None:
+            seen["sim"] = self
+            clock["step0"] = self.step
+        if self is not seen["sim"]:
+            return orig(self, *a, **kw)
+        # one block at most per call, so that the budget is kept
+        target = kw.get("steps")
+        until = kw.get("until")
+        if target is None and until is None and a:
+            target = a[0]
+        n = int(target) if target is not None else int(math.ceil((float(until) - self.time) / self.dt - 1e-9))
+        done = self.step - clock["step0"]
+        if "t_wall" not in clock and done >= warm:
+            clock.update(t_wall=time.perf_counter(), t_cpu=time.process_time(), step1=self.step)
+        budget = (warm if "t_wall" not in clock else warm + steps) - done
+        n = min(n, budget)
+        if n > 0:
+            orig(self, steps=n, **{k: v for k, v in kw.items() if k not in ("steps", "until")})
+        if "t_wall" in clock and self.step - clock["step0"] >= warm + steps:
+            raise _Measured()
+        if "t_wall" not in clock and self.step - clock["step0"] >= warm:
+            clock.update(t_wall=time.perf_counter(), t_cpu=time.process_time(), step1=self.step)
+        return None
+    Simulation.run = run_
+    t0 = time.perf_counter()
+    try:
+        mod.main(["--scale", scale, *args, "--seeds", "1", "--out", os.path.join(OUT, "measure", f"seed{seed}")])
+        raise RuntimeError("seed_scale measure: the job ended before the step budget; use fewer --steps")
+    except _Measured:
+        pass
+    finally:
+        Simulation.run = orig
+        SpreadingStudy.build = built
+    sim, st = seen["sim"], seen["study"]
+    n = sim.step - clock["step1"]
+    wall = (time.perf_counter() - clock["t_wall"]) / n
+    cpu = (time.process_time() - clock["t_cpu"]) / n
+    plan = planned_time(seed, mod, scale, st)
+    total = plan / sim.dt
+    out = {"seed": seed, "job": name, "scale": scale, "n_particles": int(sim.n_particles),
+           "n_inserted_planned": int(st.n_inserted) if st is not None else int(sim.n_particles),
+           "dt_s": float(sim.dt), "steps_measured": int(n), "warm_steps": int(warm),
+           "wall_s_per_step": wall, "cpu_s_per_step": cpu, "planned_sim_time_s": plan,
+           "planned_steps": int(total), "planned_wall_h": wall * total / 3600, "planned_cpu_h": cpu * total / 3600,
+           "setup_and_warm_wall_s": clock["t_wall"] - t0, "load_avg": os.getloadavg(),
+           "plate_m": [float(st.plate_length), float(st.width)] if st is not None else None,
+           "threads": td.runtime.default_cpu_threads() if hasattr(td.runtime, "default_cpu_threads") else None}
+    os.makedirs(os.path.join(OUT, "measure"), exist_ok=True)
+    with open(os.path.join(OUT, "measure", f"seed{seed}_cost.json"), "w") as fh:
+        json.dump(out, fh, indent=1)
+    print(json.dumps(out, indent=1))
+    return out
+
+
+def planned_time(seed: str, mod, scale: str, st) -> float:
+    """Simulated time [s] of one point of the seed's first headline job, every settling at its cap."""
+    cfg_name = {"smoke": "SMOKE", "gallery": "GALLERY", "seed": "SEED"}[scale]
+    if seed in ("001", "003"):
+        sc = mod.SCALES[scale]
+        return st._planned_time(sc["settle_time"])
+    cfg = getattr(mod, cfg_name)
+    if seed == "002":         # settle, piston and top-up (about 4 rises of 1 ms rest + 0.3 mm at 0.05 m/s), stroke, 1 ms
+        stroke = (st.plate_length + 0.3e-3 - st.recoater_start) / st.speed
+        return cfg["settle_time"] + 4 * (1e-3 + 0.3e-3 / cfg.get("piston_speed", 0.05)) + stroke + 1e-3
+    if seed == "004":         # per RH point: settle, stroke to 2 D past the plate, 1 ms
+        return cfg["settle_time"] + (st.plate_length + 2 * mod.D_P - st.recoater_start) / st.speed + 1e-3
+    if seed == "000":         # the beds job: the bed points, each settled for box settle_time
+        npts = len(cfg["gamma"]) + len([m for m in cfg["mu"] if m != cfg["mu_base"]])
+        return npts * cfg["box"]["settle_time"]
+    raise ValueError(seed)
+
+
+# -------------------------------------------------------------------------------------------- summary
+def _load(out: str, seed: str, scale: str) -> dict:
+    """``{job name: [results.json of each finished realisation]}``."""
+    res = {}
+    for name, _ in jobs(scale)[seed]:
+        for k in range(first_realisation(seed), first_realisation(seed) + 20):
+            p = os.path.join(job_dir(out, seed, name, k), "results.json")
+            if os.path.exists(p):
+                with open(p) as fh:
+                    res.setdefault(name, []).append(json.load(fh))
+    return res
+
+
+def _ms(vals):
+    """(mean, sample SD or None, n) of the finite values."""
+    v = [float(x) for x in vals if x is not None and math.isfinite(float(x))]
+    if not v:
+        return float("nan"), None, 0
+    return float(np.mean(v)), (float(np.std(v, ddof=1)) if len(v) > 1 else None), len(v)
+
+
+def _fmt(m, sd, n, scale=1.0, digits=3):
+    if n == 0:
+        return "—"
+    s = f"{m * scale:.{digits}f}"
+    if sd is not None:
+        s += f" ± {sd * scale:.{digits}f}"
+    return s + f" (n={n})"
+
+
+def verdict(lo, hi, sign: int) -> str:
+    """Trend verdict from two (mean, SD, n): the change hi − lo against twice its standard error
+    (SD/√n of each end; one realisation: no scatter known). ``sign`` +1 the seed's trend rises,
+    −1 falls, 0 the seed says it barely changes (|Δ| < 0.05 taken as flat)."""
+    (a, sa, na), (b, sb, nb) = lo, hi
+    if na == 0 or nb == 0:
+        return "not run"
+    d = b - a
+    se = math.sqrt(((sa or 0.0) ** 2 / na) + ((sb or 0.0) ** 2 / nb))
+    scatter = "" if sa is not None and sb is not None else " (one realisation: scatter unknown)"
+    if sign == 0:
+        return ("reproduced" if abs(d) < 0.05 else "not reproduced") + f": Δ = {d:+.3f}" + scatter
+    if d * sign > 2 * se:
+        return f"reproduced: Δ = {d:+.3f} (> 2 SE = {2 * se:.3f})" + scatter
+    if d * sign < -2 * se:
+        return f"opposite: Δ = {d:+.3f} (2 SE = {2 * se:.3f})" + scatter
+    return f"within the scatter: Δ = {d:+.3f} (2 SE = {2 * se:.3f})" + scatter
+
+
+def _wall_h(rows, key="wall_time_s"):
+    w = [r.get(key) for r in rows if r.get(key) is not None]
+    return f"{np.mean(w) / 3600:.2f} h" if w else "—"
+
+
+def table_002(res: dict) -> str:
+    seed_phi = {"Vs40": 0.51, "Vs160": 0.43}
+    seed_S = {"Vs40": 0.048, "Vs160": 0.084}
+    lines = ["| V_s [mm/s] | seed φ̄ | taichidem φ̄ | Δφ̄ | seed S | taichidem S | particles | plate [mm] | wall/realisation |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    stats = {}
+    for name in ("Vs40", "Vs80", "Vs160"):
+        rows = [p for r in res.get(name, []) for p in r["points"]]
+        phi = _ms([p["metrics"]["phi_mean"] for p in rows if p["metrics"].get("valid", True)])
+        S = _ms([p["metrics"]["phi_std"] for p in rows if p["metrics"].get("valid", True)])
+        stats[name] = (phi, S)
+        setup = res[name][0]["setup"] if res.get(name) else {}
+        npart = _ms([p["metrics"]["n_particles"] for p in rows])[0]
+        d = phi[0] - seed_phi[name] if name in seed_phi and phi[2] else float("nan")
+        lines.append(f"| {name[2:]} | {seed_phi.get(name, '—')} | {_fmt(*phi)} | "
+                     f"{'—' if not math.isfinite(d) else f'{d:+.3f}'} | {seed_S.get(name, '—')} | {_fmt(*S)} | "
+                     f"{'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
+                     f"{setup.get('plate_length_mm', '—')} × {setup.get('width_mm', '—')} | "
+                     f"{_wall_h([p['metrics'] for p in rows])} |")
+    lines += ["", "| trend (seed, 40 → 160 mm/s) | verdict |", "|---|---|",
+              f"| φ̄ falls (0.51 → 0.43) | {verdict(stats['Vs40'][0], stats['Vs160'][0], -1)} |",
+              f"| S rises (0.048 → 0.084) | {verdict(stats['Vs40'][1], stats['Vs160'][1], +1)} |"]
+    return "\n".join(lines)
+
+
+def table_004(res: dict) -> str:
+    lines = ["| RH [%] | gas | void fraction | R_q [µm] | R_ku | agglomerated [%] | particles | plate [mm] | wall/realisation |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    st = {}
+    for name, _ in jobs("seed")["004"]:
+        rows = [p for r in res.get(name, []) for p in r["points"]]
+        setup = res[name][0]["setup"] if res.get(name) else {}
+        m = lambda k: _ms([p["metrics"].get(k) for p in rows])  # noqa: E731
+        st[name] = {k: m(k) for k in ("void_fraction", "Rq", "Rku", "agglomerated_pct")}
+        rh, gas = name[2:].split("_")
+        npart = m("n_particles")[0]
+        lines.append(f"| {rh} | {gas} | {_fmt(*st[name]['void_fraction'])} | {_fmt(*st[name]['Rq'], scale=1e6, digits=1)} | "
+                     f"{_fmt(*st[name]['Rku'], digits=2)} | {_fmt(*st[name]['agglomerated_pct'], digits=0)} | "
+                     f"{'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
+                     f"{setup.get('plate_mm', '—')} × {setup.get('width_mm', '—')} | "
+                     f"{_wall_h([p['metrics'] for p in rows])} |")
+    g = lambda n, k: st.get(n, {}).get(k, (float("nan"), None, 0))  # noqa: E731
+    lines += ["", "| trend (seed) | verdict |", "|---|---|",
+              f"| void fraction rises with humidity (RH 0 → 100 %, no gas) | {verdict(g('rh0_off', 'void_fraction'), g('rh100_off', 'void_fraction'), +1)} |",
+              f"| roughness R_q rises with humidity | {verdict(g('rh0_off', 'Rq'), g('rh100_off', 'Rq'), +1)} |",
+              f"| shield gas lowers the void fraction a little (RH 100 %) | {verdict(g('rh100_off', 'void_fraction'), g('rh100_on', 'void_fraction'), -1)} |"]
+    a = g("rh50_off", "agglomerated_pct")
+    lines.append(f"| about half of the particles agglomerate once moisture is present (RH 50 %) | "
+                 f"{'not run' if not a[2] else f'{a[0]:.0f} % (seed: about 50 %)'} |")
+    return "\n".join(lines)
+
+
+def table_000(res: dict) -> str:
+    beds = [b for r in res.get("beds", []) for b in r["beds"]]
+    lines = ["| bed | packing fraction | particles | wall/realisation |", "|---|---|---|---|"]
+    key = lambda b: (b["params"]["mu"], b["params"]["gamma"])  # noqa: E731
+    st = {}
+    for mu, g in sorted({key(b) for b in beds}):
+        rows = [b["metrics"] for b in beds if key(b) == (mu, g)]
+        st[(mu, g)] = _ms([m["packing_fraction"] for m in rows])
+        lines.append(f"| μ_s {mu:g}, γ {g * 1e3:g} mJ/m² | {_fmt(*st[(mu, g)])} | {rows[0]['n_particles']} | "
+                     f"{_wall_h(rows)} |")
+    if st:
+        gs = sorted(g for mu, g in st if mu == 0.3)
+        ms = sorted(mu for mu, g in st if g == 0.0)
+        lines += ["", "| trend (slides) | verdict |", "|---|---|"]
+        if len(gs) > 1:
+            lines.append(f"| packing falls with cohesion (γ {gs[0] * 1e3:g} → {gs[-1] * 1e3:g} mJ/m²) | "
+                         f"{verdict(st[(0.3, gs[0])], st[(0.3, gs[-1])], -1)} |")
+        if len(ms) > 1:
+            lines.append(f"| packing falls with friction (μ_s {ms[0]:g} → {ms[-1]:g}) | "
+                         f"{verdict(st[(ms[0], 0.0)], st[(ms[-1], 0.0)], -1)} |")
+    lines += ["", "| recoater | pass | R_q [µm] | correlation length [µm] | on plate | particles inserted | wall/realisation |",
+              "|---|---|---|---|---|---|---|"]
+    for rc in ("blade", "roller"):
+        runs = [p for r in res.get(rc, []) for p in r["passes"]]
+        for k in range(4):
+            rows = [run["passes"][k] for run in runs if len(run["passes"]) > k]
+            if not rows:
+                continue
+            lines.append(f"| {rc} | {k + 1} | {_fmt(*_ms([p['Rq'] for p in rows]), scale=1e6, digits=1)} | "
+                         f"{_fmt(*_ms([p['correlation_length'] for p in rows]), scale=1e6, digits=0)} | "
+                         f"{_ms([p['n_on_plate'] for p in rows])[0]:.0f} | {_ms([p['n_inserted'] for p in rows])[0]:.0f} | "
+                         f"{_wall_h(runs) if k == 0 else ''} |")
+    return "\n".join(lines)
+
+
+def table_001(res: dict) -> str:
+    lines = ["| gap [D] | speed [m/s] | packing density | MFR [g/s] | repose [deg] | particles | bed [mm] | wall/realisation |",
+             "|---|---|---|---|---|---|---|---|"]
+    st = {}
+    for name, _ in jobs("seed")["001"]:
+        rows = [run for r in res.get(name, []) for p in r["points"] for run in p["runs"]]
+        g, v = name[3:].split("_v")
+        m = lambda k: _ms([run["metrics"].get(k) for run in rows])  # noqa: E731
+        st[name] = m("packing_density")
+        sc = res[name][0]["scale"] if res.get(name) else {}
+        npart = _ms([run["n_particles"] for run in rows])[0]
+        lines.append(f"| {g} | {v} | {_fmt(*st[name])} | {_fmt(*m('mfr_abs'), scale=1e3, digits=2)} | "
+                     f"{_fmt(*m('repose_deg'), digits=1)} | {'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
+                     f"{sc.get('plate_length', float('nan')) * 1e3:.1f} × {sc.get('width', float('nan')) * 1e3:.2f} | "
+                     f"{_wall_h(rows)} |")
+    lines += ["", "| trend (seed) | verdict |", "|---|---|",
+              f"| packing density rises with the gap (1.5 → 4 D, 0.05 m/s) | {verdict(st['gap1.5_v0.05'], st['gap4_v0.05'], +1)} |",
+              f"| packing density falls with blade speed (0.05 → 0.16 m/s, 4 D) | {verdict(st['gap4_v0.05'], st['gap4_v0.16'], -1)} |"]
+    return "\n".join(lines)
+
+
+TABLES = {"002": table_002, "004": table_004, "000": table_000, "001": table_001}
+TITLES = {"002": "Seed 002 (roller, Al2O3): V_s sweep", "004": "Seed 004 (moisture, shield gas)",
+          "000": "Seed 000 (LAMMPS slides): packed beds and four passes", "001": "Seed 001 (blade, stainless steel)"}
+
+
+def summary(out: str, seeds, scale: str = "seed", md: str | None = None) -> str:
+    parts = []
+    for seed in [s for s in ORDER if s in seeds]:
+        res = _load(out, seed, scale)
+        done = sum(len(v) for v in res.values())
+        parts.append(f"## {TITLES[seed]}\n\n{done} of {len(jobs(scale)[seed])} × realisations finished "
+                     f"(results in {os.path.relpath(os.path.join(out, 'seed' + seed), ROOT)}).\n\n"
+                     + (TABLES[seed](res) if scale == "seed" else _smoke_table(seed, res)))
+    text = "\n\n".join(parts) + "\n"
+    if md:
+        with open(md, "w") as fh:
+            fh.write(text)
+    return text
+
+
+def _smoke_table(seed, res):
+    """At smoke scale the jobs are other points: one row per finished job with its wall time."""
+    rows = ["| job | realisations | wall/realisation |", "|---|---|---|"]
+    for name, rs in res.items():
+        rows.append(f"| {name} | {len(rs)} | {np.mean([r.get('wall_time_s', float('nan')) for r in rs]):.0f} s |")
+    return "\n".join(rows)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name in ("run", "list", "summary", "measure"):
+        p = sub.add_parser(name)
+        p.add_argument("--out", default=OUT, help="results folder (default examples/out/seed_scale)")
+        p.add_argument("--scale", choices=("seed", "smoke"), default="seed")
+        if name == "measure":
+            p.add_argument("seed", choices=sorted(SCRIPTS))
+            p.add_argument("--steps", type=int, default=3000)
+            p.add_argument("--warm", type=int, default=500, help="steps before the timing starts (compiling)")
+        else:
+            p.add_argument("--seeds", default=",".join(ORDER), help="comma-separated seeds (default all)")
+        if name == "run":
+            p.add_argument("--realisations", type=int, default=3)
+        if name == "summary":
+            p.add_argument("--md", default=None, help="also write the tables to this markdown file")
+    a = ap.parse_args(argv)
+    if a.cmd == "measure":
+        from taichidem import runtime
+        runtime.init(arch="cpu", precision="f64", cpu_threads=1)
+        return measure(a.seed, a.steps, a.warm, a.scale)
+    seeds = [s.strip() for s in a.seeds.split(",") if s.strip()]
+    bad = [s for s in seeds if s not in SCRIPTS]
+    if bad:
+        ap.error(f"--seeds: {bad} not among {sorted(SCRIPTS)}")
+    if a.cmd == "run":
+        return run(a.out, seeds, a.realisations, a.scale)
+    if a.cmd == "list":
+        for seed in [s for s in ORDER if s in seeds]:
+            for name, args in jobs(a.scale)[seed]:
+                for k in range(3):
+                    r = first_realisation(seed) + k
+                    d = job_dir(a.out, seed, name, r)
+                    state = "done" if os.path.exists(os.path.join(d, "results.json")) else (
+                        "checkpointed" if os.path.isdir(os.path.join(d, "ckpt")) and os.listdir(os.path.join(d, "ckpt"))
+                        else "to do")
+                    print(f"{seed} {name}_r{r}: {state}")
+        return 0
+    print(summary(a.out, seeds, a.scale, a.md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
