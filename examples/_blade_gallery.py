@@ -55,6 +55,10 @@ class _WallClock:
         self.t0 = time.perf_counter()
 
 
+#: steps between the checkpoints of run_study in the example scripts (their --checkpoint-every)
+CHECKPOINT_EVERY = 20000
+
+
 def point_tag(p: dict, seed: int) -> str:
     """A file-name tag of a sweep point and its random seed (for checkpoint directories)."""
     keys = [k for k in sorted(p) if k != "group"]

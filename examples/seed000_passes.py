@@ -33,6 +33,9 @@ import time
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _resume import Flow  # noqa: E402
+
 NAME = "seed000_passes"
 SEED_FILE = "../shared/seeds/000_28f4152c2a7bdf49.txt"
 D_MEAN = 80e-6
@@ -147,8 +150,9 @@ class BedStudy:
 
 
 # ---------------------------------------------------------------------------------------- (ii) passes
-def run_passes(cfg, recoater, seed):
-    """Four passes of ``recoater`` ('blade' or 'roller'); H(x), ACF and R_q after each pass."""
+def run_passes(cfg, recoater, seed, checkpoint=None, checkpoint_every=20000):
+    """Four passes of ``recoater`` ('blade' or 'roller'); H(x), ACF and R_q after each pass.
+    ``checkpoint``: a directory for checkpoints (see ``_resume.Flow``): a killed run continues from it."""
     from taichidem import metrics
     from taichidem.spreading import blade_study, roller_study
     t0 = time.perf_counter()
@@ -168,7 +172,12 @@ def run_passes(cfg, recoater, seed):
     nb = int(round((x1 - x0) / (0.5 * D_MEAN)))
     xe = np.linspace(x0, x1, nb + 1)
     dx = float(xe[1] - xe[0])
-    passes = []
+    # max_radius: later doses draw from the PSD and may hold a sphere larger than any in the first heap
+    # (SpreadingStudy.build does not pass the PSD's upper bound to the Simulation)
+    st.build(contact_model(), dt_fraction=cfg["dt_fraction"], max_radius=0.5 * float(powder_psd().support()[1]))
+    # the passes measured so far travel in the checkpoints with the study's own schedule
+    flow = Flow(checkpoint, every=checkpoint_every).start(st.sim, ["passes"])
+    passes = flow.values.setdefault("passes", [])
 
     def after_pass(study, k, lm):
         s = study.sim.snapshot()
@@ -190,15 +199,14 @@ def run_passes(cfg, recoater, seed):
                        "n_inserted": int(lm["n_inserted"]), "n_removed": int(lm["n_removed"]),
                        "n_particles": int(lm["n_particles"]), "time": float(lm["time"])})
 
-    # max_radius: later doses draw from the PSD and may hold a sphere larger than any in the first heap
-    # (SpreadingStudy.build does not pass the PSD's upper bound to the Simulation)
-    res = st.run(model=contact_model(), settle_time=pc["settle_time"], callback=after_pass,
-                 dt_fraction=cfg["dt_fraction"], max_radius=0.5 * float(powder_psd().support()[1]))
+    res = st.run(settle_time=pc["settle_time"], callback=after_pass)
     sim = st.sim
     out = {"recoater": recoater, "passes": passes, "steps": int(res.steps), "dt": float(sim.dt),
            "n_particles": int(st.n_inserted), "n_removed": int(sim.n_removed), "dx": dx,
            "conserved": bool(st.n_inserted == sim.n_particles + sim.n_removed),
            "wall_time_s": time.perf_counter() - t0}
+    if checkpoint is not None:                        # the whole run over every restart
+        out["wall_time_s"], out["resumed_from_step"] = flow.wall_time(), flow.resumed_from_step
     sim.close()
     return out
 
@@ -297,6 +305,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--skip-beds", action="store_true", help="only the passes (ii)")
     ap.add_argument("--recoater", choices=("blade", "roller"), default=None, help="passes of this recoater only")
     ap.add_argument("--first-seed", type=int, default=0, help="random seed of the first powder realisation")
+    ap.add_argument("--checkpoint-every", type=int, default=20000, help="steps between checkpoints")
+    ap.add_argument("--checkpoint", default=None, metavar="DIR",
+                    help="passes: write a checkpoint every --checkpoint-every steps into DIR/<recoater>_s<seed>/ "
+                    "and, when one is there, continue from it")
     ap.add_argument("--beds-from", default=None, metavar="JSON",
                     help="take the packed beds (i) from a stored results(_partial).json instead of running them")
     ap.add_argument("--img-dir", default=None, help="also copy the figures here (docs/gallery/img)")
@@ -335,7 +347,8 @@ def main(argv=None) -> dict:
             if a.recoater is not None and rc != a.recoater:
                 continue
             for k in range(a.first_seed, a.first_seed + a.seeds):
-                run = run_passes(cfg, rc, seed=k)
+                ck = os.path.join(a.checkpoint, f"{rc}_s{k}") if a.checkpoint else None
+                run = run_passes(cfg, rc, seed=k, checkpoint=ck, checkpoint_every=a.checkpoint_every)
                 run["seed"] = k
                 passes.append(run)
                 print(f"[{NAME}] {rc} seed={k}: R_q per pass [um] = "

@@ -95,7 +95,8 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
     sim.add_operation(sampler, Every(time=scale["sample_dt"]))
     # checkpoint: one directory per point and seed; a killed run started again continues from it
     ck = os.path.join(checkpoint, G.point_tag(p, seed)) if checkpoint else None
-    lm, steps = G.run_study(st, settle_time=scale["settle_time"], checkpoint=ck)
+    lm, steps = G.run_study(st, settle_time=scale["settle_time"], checkpoint=ck,
+                            checkpoint_every=G.CHECKPOINT_EVERY)
     wall = st.resume_info.get("wall_time_s", time.perf_counter() - t0)
     snap = sim.snapshot(contacts=True)
     box = G.layer_box_packing(snap, x_range=(0.1 * L, 0.9 * L), width=st.width, z_range=(0.0, gap))
@@ -278,12 +279,14 @@ def main(argv=None) -> dict:
                     "'reference' = the gap 4 D, 0.05 m/s point alone); default: all")
     ap.add_argument("--from-results", action="store_true",
                     help="no simulation: re-evaluate the trends and figures of OUT/results.json")
+    ap.add_argument("--checkpoint-every", type=int, default=20000, help="steps between checkpoints")
     ap.add_argument("--checkpoint", default=None, metavar="DIR",
                     help="write a checkpoint of each point every 20,000 steps into DIR/<point>_s<seed>/ and, "
                     "when one is there, continue from it (run the same command again after a kill)")
     ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
                     help="run only the sweep points with this parameter value (e.g. gap_D=4; repeatable)")
     a = ap.parse_args(argv)
+    G.CHECKPOINT_EVERY = a.checkpoint_every
     a.smoke = a.scale == "smoke"
     if a.from_results:
         import json

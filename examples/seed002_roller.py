@@ -40,6 +40,9 @@ import time
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _resume import Flow  # noqa: E402
+
 NAME = "seed002_roller"
 SEED_FILE = "../shared/seeds/002_672f3cd77c779318.txt"
 SCALE = 1.5                       # particle-size (and layer-thickness) scale factor vs the seed
@@ -60,9 +63,10 @@ GALLERY = {
     "sweeps": {"V_s": [0.12, 0.16, 0.08], "omega_rpm": [80.0, 200.0], "H_seed": [50e-6, 100e-6, 150e-6],
                },
 }
-#: the seed's platform, 10 mm long x 2 mm wide, fed with ~10,000 grains (heap 3 mm x 1.5 mm at 0.35).
-#: Reduced as in the gallery: E (0.05 GPa) and the particle size (x SCALE, so ~3,000 of the larger grains
-#: carry the powder volume of the seed's 10,000)
+#: the seed's platform, 10 mm long x 2 mm wide, fed by a heap of 3 mm x 1.5 mm at 0.35: about 11,400 of the
+#: x SCALE grains (measured), i.e. about 3.8 x the powder volume of the seed's 10,000 grains (which hold
+#: less than one 150 um layer over the platform at 0.5). Reduced as in the gallery: E (0.05 GPa) and the
+#: particle size (x SCALE)
 SEED = dict(GALLERY, plate_length=10e-3, width=2e-3, heap_length=3e-3, heap_height=1.5e-3, settle_time=15e-3,
             grid_x=(1e-3, 9e-3), cell=0.5e-3, base=BASE,
             sweeps={"V_s": [0.04, 0.08, 0.16]})
@@ -147,6 +151,14 @@ class RollerRecorder:
         if self.snap is None and xc >= self.x_snap:
             self.snap = sim.snapshot(contacts=True)
 
+    def state_dict(self) -> dict:
+        """The samples so far and the mid-plate snapshot (saved in checkpoints)."""
+        return {"t": list(self.t), "x": list(self.x), "fz": list(self.fz), "snap": self.snap}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.t, self.x, self.fz = ([float(v) for v in state[k]] for k in ("t", "x", "fz"))
+        self.snap = state["snap"]
+
 
 def feed_surface(st, sim) -> float:
     """Mean height [m] of the powder surface over the feed box (cells of about 2 D50)."""
@@ -199,7 +211,8 @@ class Group:
     once, its state saved, and every (V_s, ω) point of the group restarts from that state (the
     recoater motions are reset), so the V_s and ω sweeps share one compile and one settle."""
 
-    def __init__(self, p: dict, cfg: dict, seed: int, h_max: float | None = None):
+    def __init__(self, p: dict, cfg: dict, seed: int, h_max: float | None = None, checkpoint: str | None = None,
+                 checkpoint_every: int = 20000):
         """``p``: the point that sets the geometry: roller diameter and the smallest layer thickness of
         the group (the roller is parked at that gap; larger layers raise it by a jump before the stroke).
         ``h_max`` [m]: the largest model layer of the group (sets the feed mound height, 3.2 h_max)."""
@@ -211,13 +224,26 @@ class Group:
         self.sim = self.st.build(contact_model(), dt_fraction=cfg["dt_fraction"], impact_velocity=0.25)
         self.rec = RollerRecorder(every=2000, x_snap=0.5 * self.st.plate_length, center=self.st.motion.center)
         self.sim.add_operation(self.rec)
-        self.t_settle = self.st.settle(max_time=cfg["settle_time"])
-        self.feed_top = None
-        if getattr(self.st, "piston", None) is not None:
-            self.st.raise_piston(0)                      # feed box: lift the powder above the plate level
-            # top up: the powder above the roller's largest gap must hold about twice a layer
-            hm = h_max if h_max is not None else self.st.gap
-            self.feed_top = raise_feed(self.st, self.sim, 3.2 * hm, cfg.get("piston_speed", 0.05))
+        # checkpoint: one point per group; a killed run started again continues from the newest one
+        fl = self.flow = Flow(checkpoint, every=checkpoint_every).start(self.sim, ["settle", "feed", "stroke", "rest"])
+        v = fl.values
+        if fl.at("settle"):
+            v["t_settle"] = self.st.settle(max_time=cfg["settle_time"], _state=fl.pos["settle"])
+            fl.advance("settle")
+        self.t_settle = v["t_settle"]
+        if fl.at("feed"):
+            v.setdefault("feed_top", None)
+            if getattr(self.st, "piston", None) is not None:
+                pz = self.st.piston
+                # feed box: lift the powder above the plate level (resumable: the stroke is kept)
+                self.st.raise_piston(0, v.setdefault("piston", {"started": False}))
+                if pz["motion"].end_time() > self.sim.time:   # resumed during a top-up rise: finish it
+                    self.sim.run(until=pz["motion"].end_time() + 1e-3)
+                # top up: the powder above the roller's largest gap must hold about twice a layer
+                hm = h_max if h_max is not None else self.st.gap
+                v["feed_top"] = raise_feed(self.st, self.sim, 3.2 * hm, cfg.get("piston_speed", 0.05))
+            fl.advance("feed")
+        self.feed_top = v["feed_top"]
         self.state = self.st.state_dict()             # simulation + strokes, jumps, gate, piston
         self.setup_wall = time.perf_counter() - self.t0
         self.n_points = 0
@@ -227,28 +253,42 @@ class Group:
         from taichidem import metrics
         from taichidem.triggers import Every
         t0 = time.perf_counter()
-        st, sim, rec = self.st, self.sim, self.rec
+        st, sim, rec, fl = self.st, self.sim, self.rec, self.flow
         if self.n_points:
+            if fl.directory is not None:
+                raise RuntimeError("Group: a checkpointed group runs one point")
             st.load_state_dict(self.state)
+            fl.pos.update(phase="stroke", values={})
         self.n_points += 1
-        step0 = sim.step
+        v = fl.values
+        v.setdefault("step0", int(sim.step))
+        step0 = v["step0"]
         st.speed, st.spin = p["V_s"], -p["omega_rpm"] * RPM
         H = p["H_seed"] * SCALE
-        if H > self.gap0 * (1 + 1e-12):
-            # raise the roller to this layer's gap (a jump away from the powder: no overlap is created)
-            st.motion.add_jump(time=sim.time, displacement=[0.0, 0.0, H - self.gap0])
-        rec.trigger = Every(steps=max(1, int(2e-5 / p["V_s"] / sim.dt)))
-        sim.operations[-1][2] = rec.trigger.next_step(sim.step, sim.dt)
-        rec.t, rec.x, rec.fz, rec.snap = [], [], [], None
         L = st.plate_length
-        # the stroke: open the heap's gate, then translate (and spin) until the roller axis, its lowest
-        # point, is 0.3 mm past the plate end (the builder's pass goes on for 4 gaps more: not needed)
-        if hasattr(st, "open_gate"):
-            st.open_gate()
-        dist = (L + 0.3e-3) - roller_axis_x(st, sim)
-        st.motion.add_stroke(start=sim.time, duration=dist / st.speed, velocity=[st.speed, 0, 0], spin=st.spin)
-        sim.run(until=st.motion.end_time())
-        sim.run(until=sim.time + 1e-3)                 # let the last grains come to rest
+        rec.trigger = Every(steps=max(1, int(2e-5 / p["V_s"] / sim.dt)))
+        if fl.at("stroke"):
+            if not fl.started("stroke"):
+                if H > self.gap0 * (1 + 1e-12):
+                    # raise the roller to this layer's gap (a jump away from the powder: no overlap is created)
+                    st.motion.add_jump(time=sim.time, displacement=[0.0, 0.0, H - self.gap0])
+                i = [op[0] for op in sim.operations].index(rec)
+                sim.operations[i][2] = rec.trigger.next_step(sim.step, sim.dt)
+                rec.t, rec.x, rec.fz, rec.snap = [], [], [], None
+                # the stroke: open the heap's gate, then translate (and spin) until the roller axis, its
+                # lowest point, is 0.3 mm past the plate end (the builder's pass goes on for 4 gaps more)
+                if hasattr(st, "open_gate"):
+                    st.open_gate()
+                dist = (L + 0.3e-3) - roller_axis_x(st, sim)
+                st.motion.add_stroke(start=sim.time, duration=dist / st.speed, velocity=[st.speed, 0, 0],
+                                     spin=st.spin)
+                fl.mark("stroke")
+            sim.run(until=st.motion.end_time())
+            v["rest_end"] = sim.time + 1e-3            # let the last grains come to rest
+            fl.advance("stroke")
+        if fl.at("rest"):
+            sim.run(until=v["rest_end"])
+            fl.advance("rest")
         snap = sim.snapshot(contacts=True)
         x, r = snap["position"], snap["radius"]
         y0 = -0.5 * st.width
@@ -286,6 +326,9 @@ class Group:
         out["dt"] = float(sim.dt)
         out["n_particles"] = int(st.n_inserted)
         out["wall_time_s"] = time.perf_counter() - t0 + (self.setup_wall if self.n_points == 1 else 0.0)
+        if fl.directory is not None:                  # the whole point over every restart
+            out["wall_time_s"] = fl.wall_time()
+            out["resumed_from_step"] = fl.resumed_from_step
         out["group_setup_wall_s"] = self.setup_wall
         return out
 
@@ -444,6 +487,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--reanalyse", default=None, metavar="RESULTS_JSON",
                     help="no simulation: recompute validity flags, trends and figures of a stored results.json")
     ap.add_argument("--first-seed", type=int, default=0, help="random seed of the first powder realisation")
+    ap.add_argument("--checkpoint-every", type=int, default=20000, help="steps between checkpoints")
+    ap.add_argument("--checkpoint", default=None, metavar="DIR",
+                    help="write a checkpoint every 20,000 steps into DIR/<point>/ and, when one is there, continue "
+                    "from it (one point per run: --point V_s=... --seeds 1)")
     ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
                     help="run only the sweep points with this parameter value (e.g. V_s=0.04; repeatable)")
     a = ap.parse_args(argv)
@@ -487,7 +534,10 @@ def main(argv=None) -> dict:
                 group.close()
             hmin = min(q["H_seed"] for q in groups[p["D_roller"]])
             hmax = max(q["H_seed"] for q in groups[p["D_roller"]]) * SCALE
-            group = Group(dict(p, H_seed=hmin), cfg, seed=k, h_max=hmax)
+            if a.checkpoint and len(todo) > 1:
+                ap.error("--checkpoint: one point per run (e.g. --point V_s=0.04 --seeds 1)")
+            ck = os.path.join(a.checkpoint, f"Vs{p['V_s']:g}_s{k}") if a.checkpoint else None
+            group = Group(dict(p, H_seed=hmin), cfg, seed=k, h_max=hmax, checkpoint=ck, checkpoint_every=a.checkpoint_every)
             group.key = gkey
         m = group.run(p)
         row = {"params": p, "seed": k, "metrics": m, "setup": setup}

@@ -158,7 +158,8 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     sim.add_operation(sampler, Every(time=scale["sample_dt"]))
     # checkpoint: one directory per point and seed; a killed run started again continues from it
     ck = os.path.join(checkpoint, G.point_tag(p, seed)) if checkpoint else None
-    lm, steps = G.run_study(st, settle_time=scale["settle_time"], checkpoint=ck)
+    lm, steps = G.run_study(st, settle_time=scale["settle_time"], checkpoint=ck,
+                            checkpoint_every=G.CHECKPOINT_EVERY)
     wall = st.resume_info.get("wall_time_s", time.perf_counter() - t0)
     snap = sim.snapshot(contacts=True)
     edges = np.linspace(0.0, L, scale["cells"] + 1)
@@ -323,10 +324,12 @@ def main(argv=None) -> dict:
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
     ap.add_argument("--only", default="", help="comma-separated groups to run (reference, speed, adhesion, "
                     "friction, roughness); default: all")
+    ap.add_argument("--checkpoint-every", type=int, default=20000, help="steps between checkpoints")
     ap.add_argument("--checkpoint", default=None, metavar="DIR",
                     help="write a checkpoint of each point every 20,000 steps into DIR/<point>_s<seed>/ and, "
                     "when one is there, continue from it (run the same command again after a kill)")
     a = ap.parse_args(argv)
+    G.CHECKPOINT_EVERY = a.checkpoint_every
     import taichidem as td
     from taichidem import runtime
     if not runtime.is_initialized():

@@ -34,6 +34,9 @@ import time
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _resume import Flow  # noqa: E402
+
 NAME = "seed004_moisture"
 SEED_FILE = "../shared/seeds/004_26d1f33251edf6e8.txt"
 R_P = 60e-6                       # particle radius [m]
@@ -42,8 +45,9 @@ D_P = 2 * R_P
 GALLERY = {"plate_length": 1.5e-3, "width": 0.6e-3, "heap_length": 1.2e-3, "heap_height": 1.0e-3,
            "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 5e-3, "dt_fraction": 0.3,
            "rh": {False: [0.0, 0.1, 0.5, 0.9], True: [0.0, 0.9]}}
-# the seed's domain: 350 D long x 20 D wide (42 mm x 2.4 mm), ~31,600 grains (heap 6 mm x 4 mm at 0.3)
-SEED = dict(GALLERY, plate_length=350 * D_P, width=20 * D_P, heap_length=6e-3, heap_height=4e-3, settle_time=0.02,
+# the seed's domain: 350 D long x 20 D wide (42 mm x 2.4 mm) and its ~31,600 grains (a heap of 8 mm x 5 mm at
+# 0.3: 8 x 5 x 2.4 mm^3 x 0.3 / (pi/6 (120 um)^3) = 31,800)
+SEED = dict(GALLERY, plate_length=350 * D_P, width=20 * D_P, heap_length=8e-3, heap_height=5e-3, settle_time=0.02,
             rh={False: [0.0, 0.5, 1.0], True: [0.0, 1.0]})      # the seed's RH 0 / 50 / 100 %
 SMOKE = {"plate_length": 0.6e-3, "width": 0.5e-3, "heap_length": 0.5e-3, "heap_height": 0.5e-3,
          "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 2e-3, "dt_fraction": 0.3,
@@ -97,6 +101,14 @@ class BladeRecorder:
 
     def reset(self):
         self.x, self.mdot, self.snap = [], [], None
+
+    def state_dict(self) -> dict:
+        """The samples so far and the mid-plate snapshot (saved in checkpoints)."""
+        return {"x": list(self.x), "mdot": list(self.mdot), "snap": self.snap}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.x, self.mdot = [float(v) for v in state["x"]], [float(v) for v in state["mdot"]]
+        self.snap = state["snap"]
 
     def front(self, sim):
         return self.x_front0 + float(sim.wall_pose("blade")["t"][0])
@@ -164,7 +176,8 @@ class GasGroup:
     from the unsettled initial heap with new bridge volumes (``Simulation.set_pair``, no recompile). The
     simulation is built with the largest RH so that the neighbour reach covers every bridge."""
 
-    def __init__(self, cfg, gas: bool, rh_max: float, seed: int):
+    def __init__(self, cfg, gas: bool, rh_max: float, seed: int, checkpoint: str | None = None,
+                 checkpoint_every: int = 20000):
         from taichidem.spreading import blade_study
         import taichidem as td
         self.t0 = time.perf_counter()
@@ -183,29 +196,45 @@ class GasGroup:
         self.rec = BladeRecorder(self.st, every=max(1, int(0.25 * D_P / cfg["speed"] / self.sim.dt)))
         self.sim.add_operation(self.rec)
         self.state = self.st.state_dict()             # simulation + strokes, jumps, gate, piston
+        # checkpoint: one RH point per group; a killed run started again continues from the newest one
+        self.flow = Flow(checkpoint, every=checkpoint_every).start(self.sim, ["settle", "stroke", "rest"])
         self.setup_wall = time.perf_counter() - self.t0
         self.n_points = 0
 
     def run(self, rh: float) -> dict:
         t0 = time.perf_counter()
-        st, sim, rec = self.st, self.sim, self.rec
+        st, sim, rec, fl = self.st, self.sim, self.rec, self.flow
         if self.n_points:
+            if fl.directory is not None:
+                raise RuntimeError("GasGroup: a checkpointed group runs one RH point")
             st.load_state_dict(self.state)
+            rec.reset()
+            fl.pos.update(phase="settle", settle={"started": False, "s_next": -1}, values={})
         self.n_points += 1
         w, vpp, vpw = bridge_volumes(rh)
-        sim.set_pair(self.ss, self.ss, liquid_volume=vpp)
-        sim.set_pair(self.ss, self.wall, liquid_volume=vpw)
-        rec.reset()
-        step0 = sim.step
-        t_settle = st.settle(max_time=self.cfg["settle_time"])
-        # the stroke: open the heap's gate, push until the blade front is 2 D past the plate end (the
-        # builder's pass goes on for 4 gaps more, which this measurement does not need)
-        if hasattr(st, "open_gate"):
-            st.open_gate()
-        dist = st.plate_length + 2 * D_P - rec.front(sim)
-        st.motion.add_stroke(start=sim.time, duration=dist / st.speed, velocity=[st.speed, 0, 0])
-        sim.run(until=st.motion.end_time())
-        sim.run(until=sim.time + 1e-3)
+        sim.set_pair(self.ss, self.ss, liquid_volume=vpp)     # pair properties are not in a checkpoint:
+        sim.set_pair(self.ss, self.wall, liquid_volume=vpw)   # set again after a restore
+        v = fl.values
+        v.setdefault("step0", int(sim.step))
+        if fl.at("settle"):
+            v["t_settle"] = st.settle(max_time=self.cfg["settle_time"], _state=fl.pos["settle"])
+            fl.advance("settle")
+        if fl.at("stroke"):
+            # the stroke: open the heap's gate, push until the blade front is 2 D past the plate end (the
+            # builder's pass goes on for 4 gaps more, which this measurement does not need)
+            if not fl.started("stroke"):
+                if hasattr(st, "open_gate"):
+                    st.open_gate()
+                dist = st.plate_length + 2 * D_P - rec.front(sim)
+                st.motion.add_stroke(start=sim.time, duration=dist / st.speed, velocity=[st.speed, 0, 0])
+                fl.mark("stroke")
+            sim.run(until=st.motion.end_time())
+            v["rest_end"] = sim.time + 1e-3
+            fl.advance("stroke")
+        if fl.at("rest"):
+            sim.run(until=v["rest_end"])
+            fl.advance("rest")
+        t_settle, step0 = v["t_settle"], v["step0"]
         snap = sim.snapshot(contacts=True)
         m = layer_metrics(snap, st)
         xs, md = np.asarray(rec.x), np.asarray(rec.mdot)
@@ -221,6 +250,9 @@ class GasGroup:
                   "n_in_domain": int(sim.n_particles),
                   "conserved": bool(st.n_inserted == sim.n_particles + sim.n_removed)})
         m["wall_time_s"] = time.perf_counter() - t0 + (self.setup_wall if self.n_points == 1 else 0.0)
+        if fl.directory is not None:                  # the whole point over every restart
+            m["wall_time_s"] = fl.wall_time() + self.setup_wall
+            m["resumed_from_step"] = fl.resumed_from_step
         return m
 
     def close(self):
@@ -356,6 +388,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--reanalyse", default=None, metavar="RESULTS_JSON",
                     help="no simulation: recompute the trends and figures of a stored results.json")
     ap.add_argument("--first-seed", type=int, default=0, help="random seed of the first heap packing")
+    ap.add_argument("--checkpoint-every", type=int, default=20000, help="steps between checkpoints")
+    ap.add_argument("--checkpoint", default=None, metavar="DIR",
+                    help="write a checkpoint every 20,000 steps into DIR/<point>/ and, when one is there, continue "
+                    "from it (one RH point and gas setting per run)")
     ap.add_argument("--rh", type=float, action="append", default=None, metavar="RH",
                     help="run only this relative humidity [-] of the sweep (0-1; repeatable)")
     ap.add_argument("--gas", choices=("on", "off"), default=None, help="run only with (on) or without (off) "
@@ -389,7 +425,11 @@ def main(argv=None) -> dict:
                 if not rhs:
                     continue
             rhs = sorted(rhs, reverse=True)          # build with the largest bridge first (reach)
-            g = GasGroup(cfg, gas, rhs[0], seed=k)
+            if a.checkpoint and len(rhs) > 1:
+                ap.error("--checkpoint: one RH point per run (--rh RH --gas on|off)")
+            ck = os.path.join(a.checkpoint, f"gas{int(gas)}_rh{rhs[0]:g}_s{k}") if a.checkpoint else None
+            g = GasGroup(cfg, gas, rhs[0], seed=k, checkpoint=ck,
+                                  checkpoint_every=a.checkpoint_every)
             for rh in rhs:
                 m = g.run(rh)
                 results.append({"params": {"RH": rh, "gas": gas}, "seed": k, "metrics": m})

@@ -13,10 +13,9 @@ writing ``OUT/seed00N/<job>_r<k>/results.json`` (``OUT`` = ``examples/out/seed_s
 ``run`` takes the jobs one at a time (``nice -n 19``, one thread: ``TAICHIDEM_THREADS=1``), cheapest
 seed first, three realisations per point (``--realisations``), logs in ``OUT/logs/``, the state of each
 job in ``OUT/status.json``. It is resumable by running the same command again: a finished job (its
-``results.json`` exists) is skipped; the blade studies (seeds 001 and 000's passes) write a checkpoint
-every 20,000 steps into the job's ``ckpt/`` and continue from it; the other jobs (seeds 002, 004 and
-000's packed beds: their example scripts drive the roller, the gas and the beds step by step, outside
-the study's resumable schedule) start their point again. One driver at a time (``OUT/driver.pid``).
+``results.json`` exists) is skipped, and a job that was killed continues from the checkpoint it
+writes every 20,000 steps into its ``ckpt/`` (the scripts' ``--checkpoint``; seed 000's packed beds,
+about 5 CPU-minutes, start again). One driver at a time (``OUT/driver.pid``).
 
 ``measure`` runs the first ``--steps`` steps (after ``--warm`` steps that include compiling) of a
 job in this process and extrapolates to the whole point: simulated time planned (settling at its cap)
@@ -45,7 +44,7 @@ SCRIPTS = {"000": "seed000_passes.py", "001": "seed001_blade.py", "002": "seed00
 #: seeds in the order ``run`` takes them: cheapest per point first (measured, see docs/gallery.md)
 ORDER = ("002", "004", "000", "001")
 #: scripts whose blade studies checkpoint and resume (``--checkpoint``)
-CHECKPOINTS = {"001", "003"}
+CHECKPOINTS = {"000", "001", "002", "003", "004"}
 
 
 def jobs(scale: str = "seed") -> dict:
@@ -164,9 +163,9 @@ class _Measured(Exception):
     pass
 
 
-def measure(seed: str, steps: int, warm: int, scale: str) -> dict:
-    """Run ``warm`` + ``steps`` steps of the seed's first headline job in this process and extrapolate
-    (see the module docstring)."""
+def measure(seed: str, steps: int, warm: int, scale: str, job: str | None = None) -> dict:
+    """Run ``warm`` + ``steps`` steps of one of the seed's headline jobs (``job``, default the first) in
+    this process and extrapolate (see the module docstring)."""
     sys.path.insert(0, HERE)
     import importlib
 
@@ -174,7 +173,11 @@ def measure(seed: str, steps: int, warm: int, scale: str) -> dict:
     from taichidem.simulation import Simulation
     from taichidem.spreading.study import SpreadingStudy
     mod = importlib.import_module(SCRIPTS[seed][:-3])
-    name, args = jobs(scale)[seed][0]
+    table = dict(jobs(scale)[seed])
+    name = job or next(iter(table))
+    if name not in table:
+        raise SystemExit(f"seed_scale measure: job {name!r} of seed {seed} is not among {sorted(table)}")
+    args = table[name]
     seen = {"study": None, "sim": None}
     built = SpreadingStudy.build
 
@@ -223,7 +226,7 @@ def measure(seed: str, steps: int, warm: int, scale: str) -> dict:
     n = sim.step - clock["step1"]
     wall = (time.perf_counter() - clock["t_wall"]) / n
     cpu = (time.process_time() - clock["t_cpu"]) / n
-    plan = planned_time(seed, mod, scale, st)
+    plan = planned_time(seed, mod, scale, st, name)
     total = plan / sim.dt
     out = {"seed": seed, "job": name, "scale": scale, "n_particles": int(sim.n_particles),
            "n_inserted_planned": int(st.n_inserted) if st is not None else int(sim.n_particles),
@@ -234,14 +237,14 @@ def measure(seed: str, steps: int, warm: int, scale: str) -> dict:
            "plate_m": [float(st.plate_length), float(st.width)] if st is not None else None,
            "threads": td.runtime.default_cpu_threads() if hasattr(td.runtime, "default_cpu_threads") else None}
     os.makedirs(os.path.join(OUT, "measure"), exist_ok=True)
-    with open(os.path.join(OUT, "measure", f"seed{seed}_cost.json"), "w") as fh:
+    with open(os.path.join(OUT, "measure", f"seed{seed}_{name}_cost.json"), "w") as fh:
         json.dump(out, fh, indent=1)
     print(json.dumps(out, indent=1))
     return out
 
 
-def planned_time(seed: str, mod, scale: str, st) -> float:
-    """Simulated time [s] of one point of the seed's first headline job, every settling at its cap."""
+def planned_time(seed: str, mod, scale: str, st, job: str = "") -> float:
+    """Simulated time [s] of one point of a headline job, every settling at its cap."""
     cfg_name = {"smoke": "SMOKE", "gallery": "GALLERY", "seed": "SEED"}[scale]
     if seed in ("001", "003"):
         sc = mod.SCALES[scale]
@@ -252,6 +255,8 @@ def planned_time(seed: str, mod, scale: str, st) -> float:
         return cfg["settle_time"] + 4 * (1e-3 + 0.3e-3 / cfg.get("piston_speed", 0.05)) + stroke + 1e-3
     if seed == "004":         # per RH point: settle, stroke to 2 D past the plate, 1 ms
         return cfg["settle_time"] + (st.plate_length + 2 * mod.D_P - st.recoater_start) / st.speed + 1e-3
+    if seed == "000" and job in ("blade", "roller"):      # the study's own schedule (four layers)
+        return st._planned_time(cfg["passes"]["settle_time"])
     if seed == "000":         # the beds job: the bed points, each settled for box settle_time
         npts = len(cfg["gamma"]) + len([m for m in cfg["mu"] if m != cfg["mu_base"]])
         return npts * cfg["box"]["settle_time"]
@@ -459,6 +464,7 @@ def main(argv=None):
             p.add_argument("seed", choices=sorted(SCRIPTS))
             p.add_argument("--steps", type=int, default=3000)
             p.add_argument("--warm", type=int, default=500, help="steps before the timing starts (compiling)")
+            p.add_argument("--job", default=None, help="which headline job (default the seed's first; see list)")
         else:
             p.add_argument("--seeds", default=",".join(ORDER), help="comma-separated seeds (default all)")
         if name == "run":
@@ -469,7 +475,7 @@ def main(argv=None):
     if a.cmd == "measure":
         from taichidem import runtime
         runtime.init(arch="cpu", precision="f64", cpu_threads=1)
-        return measure(a.seed, a.steps, a.warm, a.scale)
+        return measure(a.seed, a.steps, a.warm, a.scale, a.job)
     seeds = [s.strip() for s in a.seeds.split(",") if s.strip()]
     bad = [s for s in seeds if s not in SCRIPTS]
     if bad:

@@ -1,0 +1,128 @@
+"""Seed-scale runs (examples/seed_scale.py): the seed scripts' ``--scale seed`` is the seeds' geometry,
+a blade point killed and started again continues from its checkpoint, and the driver's tables."""
+import importlib
+import json
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+import taichidem as td
+from taichidem import psd
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+EXAMPLES = os.path.join(HERE, "..", "examples")
+
+
+def _example(name):
+    if EXAMPLES not in sys.path:
+        sys.path.insert(0, EXAMPLES)
+    return importlib.import_module(name)
+
+
+def test_seed_scale_is_the_seeds_geometry():
+    # the seeds' domains (../shared/seeds/README.md): 002 a 10 mm x 2 mm platform; 003 a 4 mm x 300 um
+    # periodic plate; 001 a bed 600 D x 10 D (D = 90 um); 004 350 D x 20 D (D = 120 um)
+    s002 = _example("seed002_roller").SEED
+    assert (s002["plate_length"], s002["width"]) == (10e-3, 2e-3)
+    s003 = _example("seed003_blade_adhesion").SCALES["seed"]
+    assert (s003["plate_length"], s003["width"]) == (4e-3, 0.3e-3)
+    m001 = _example("seed001_blade")
+    assert (m001.SCALES["seed"]["plate_length"], m001.SCALES["seed"]["width"]) == (600 * 90e-6, 10 * 90e-6)
+    m004 = _example("seed004_moisture")
+    assert (m004.SEED["plate_length"], m004.SEED["width"]) == (350 * 120e-6, 20 * 120e-6)
+    assert sorted(m004.SEED["rh"][False]) == [0.0, 0.5, 1.0]         # the seed's RH 0 / 50 / 100 %
+    # the driver's headline jobs are the seeds' sweeps: V_s 40 / 80 / 160 mm/s; RH with and without gas
+    S = _example("seed_scale")
+    jobs = S.jobs("seed")
+    assert [n for n, _ in jobs["002"]] == ["Vs40", "Vs80", "Vs160"]
+    assert [n for n, _ in jobs["004"]] == ["rh0_off", "rh50_off", "rh100_off", "rh0_on", "rh100_on"]
+    assert set(S.ORDER) == {"000", "001", "002", "004"}
+
+
+POWDER = td.Material("powder", density=7980.0, youngs_modulus=2e7, poisson_ratio=0.3, restitution=0.4,
+                     friction=0.5)
+PSD = psd.TruncatedNormal(50e-6, 6e-6, 40e-6, 65e-6)
+
+
+class _Kill(Exception):
+    pass
+
+
+def _point(tmp, *, kill_at=None, checkpoint=True):
+    """A small blade pass through the gallery helpers (StrokeSampler + run_study), checkpointing every
+    300 steps into ``tmp``; ``kill_at``: an operation raises there (a killed process)."""
+    from taichidem.spreading import blade_study
+    from taichidem.triggers import Every
+    G = _example("_blade_gallery")
+    st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.3, plate_length=0.4e-3, width=0.2e-3,
+                     heap_length=0.25e-3, heap_height=0.3e-3, heap_fraction=0.3, seed=3)
+    sim = st.build(td.models.hertz_mindlin())
+    L = st.plate_length
+    sampler = G.StrokeSampler(st, x_lo=0.0, x_hi=L + 0.2e-3, repose=False)
+    sim.add_operation(sampler, Every(steps=100))
+    def kill(s):                     # in every run, so that the operations line up with the checkpoint's
+        if kill_at is not None and s.step >= kill_at:
+            raise _Kill()
+    sim.add_operation(kill, Every(steps=1000))
+    lm, steps = G.run_study(st, settle_time=0.5e-3, checkpoint=str(tmp) if checkpoint else None,
+                            checkpoint_every=300)
+    snap = sim.snapshot()
+    out = (lm, steps, snap["position"], sampler.summary(), len(sampler.samples), st.resume_info)
+    sim.close()
+    return out
+
+
+def _same(a: dict, b: dict) -> bool:
+    """Equal dicts of numbers, NaN equal to NaN (an unmeasured metric)."""
+    return a.keys() == b.keys() and all(
+        (isinstance(a[k], float) and isinstance(b[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
+        or a[k] == b[k] for k in a)
+
+
+def test_a_killed_blade_point_continues_from_its_checkpoint(tmp_path, f64):
+    ref = _point(tmp_path / "ref", checkpoint=False)
+    assert ref[4] > 3 and ref[1] > 1200           # the pass is sampled, and runs past the kill below
+    with pytest.raises(_Kill):
+        _point(tmp_path / "ck", kill_at=1000)
+    assert sorted(os.listdir(tmp_path / "ck")) == ["checkpoint_000000000900.h5"]   # the last one kept
+    lm, steps, pos, samp, n, info = _point(tmp_path / "ck")
+    assert info["resumed_from_step"] == 900
+    # CPU f64 runs are deterministic: the continued run ends where the uninterrupted one does, with
+    # the stroke samples taken before the kill carried in the checkpoint
+    assert steps == ref[1]
+    np.testing.assert_array_equal(pos, ref[2])
+    assert n == ref[4] and _same(samp, ref[3])
+    assert _same(lm, ref[0])
+    assert info["wall_time_s"] > 0
+
+
+def _fake_002(d, vs, k, phi, S, n=3000):
+    os.makedirs(d, exist_ok=True)
+    pt = {"params": {"V_s": vs}, "seed": k, "metrics": {"phi_mean": phi, "phi_std": S, "valid": True,
+                                                        "n_particles": n, "wall_time_s": 7200.0}}
+    with open(os.path.join(d, "results.json"), "w") as fh:
+        json.dump({"setup": {"plate_length_mm": 10.0, "width_mm": 2.0}, "points": [pt]}, fh)
+
+
+def test_summary_table_and_verdicts(tmp_path):
+    S = _example("seed_scale")
+    # three realisations at 40 mm/s (phi 0.50, 0.52, 0.51) and at 160 mm/s (0.44, 0.42, 0.43): the
+    # change -0.08 is far beyond twice its standard error (0.01 / sqrt 3 each end: 2 SE = 0.0163)
+    for k, (a, b) in enumerate([(0.50, 0.44), (0.52, 0.42), (0.51, 0.43)]):
+        _fake_002(S.job_dir(str(tmp_path), "002", "Vs40", k), 0.04, k, a, 0.05)
+        _fake_002(S.job_dir(str(tmp_path), "002", "Vs160", k), 0.16, k, b, 0.08)
+    text = S.summary(str(tmp_path), ["002"], md=str(tmp_path / "t.md"))
+    assert "| 40 | 0.51 | 0.510 ± 0.010 (n=3) | +0.000 |" in text
+    assert "| 80 | — | — |" in text                         # not run: said, not invented
+    assert "φ̄ falls (0.51 → 0.43) | reproduced: Δ = -0.080 (> 2 SE = 0.016)" in text
+    assert "S rises (0.048 → 0.084) | reproduced" in text     # no scatter, SE 0: any rise counts
+    assert "| 3000 | 10.0 × 2.0 | 2.00 h |" in text
+    assert (tmp_path / "t.md").read_text() == text
+    # the verdict rules
+    assert S.verdict((0.5, 0.02, 3), (0.49, 0.02, 3), -1).startswith("within the scatter")
+    assert S.verdict((0.5, 0.01, 3), (0.55, 0.01, 3), -1).startswith("opposite")
+    assert S.verdict((0.5, None, 1), (0.4, None, 1), -1).endswith("(one realisation: scatter unknown)")
+    assert S.verdict((math.nan, None, 0), (0.4, None, 1), -1) == "not run"
