@@ -104,7 +104,9 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
     nan = float("nan")
     m = {"packing_density": box["phi_box"], "phi_mean": lm.get("phi_mean", 0.0 if lm.get("layer_empty") else nan),
          "phi_std": lm.get("phi_std", nan), "Rq": lm.get("Rq", nan), "coverage": lm.get("coverage", nan),
-         "coordination": lm.get("coordination", nan)}
+         "coordination": lm.get("coordination", nan),
+         # the layer's interior (one mean diameter in from the plate and from the mean surface)
+         "phi_core": lm.get("phi_core", nan), "layer_height": lm.get("layer_height", nan)}
     s = sampler.summary()
     m.update({"mfr_abs": s["mfr_abs"], "mfr_rel": s["mfr_rel"], "repose_deg": s["repose_deg"],
               "max_overlap_rel": s["max_overlap_rel"], "p99_overlap_rel": s["p99_overlap_rel"]})

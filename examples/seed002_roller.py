@@ -225,6 +225,7 @@ class Group:
         self.rec = RollerRecorder(every=2000, x_snap=0.5 * self.st.plate_length, center=self.st.motion.center)
         self.sim.add_operation(self.rec)
         # checkpoint: one point per group; a killed run started again continues from the newest one
+        self.build_wall = time.perf_counter() - self.t0    # build and compile (before the flow's clock)
         fl = self.flow = Flow(checkpoint, every=checkpoint_every).start(self.sim, ["settle", "feed", "stroke", "rest"])
         v = fl.values
         if fl.at("settle"):
@@ -327,7 +328,7 @@ class Group:
         out["n_particles"] = int(st.n_inserted)
         out["wall_time_s"] = time.perf_counter() - t0 + (self.setup_wall if self.n_points == 1 else 0.0)
         if fl.directory is not None:                  # the whole point over every restart
-            out["wall_time_s"] = fl.wall_time()
+            out["wall_time_s"] = fl.wall_time() + self.build_wall
             out["resumed_from_step"] = fl.resumed_from_step
         out["group_setup_wall_s"] = self.setup_wall
         return out

@@ -42,7 +42,7 @@ OUT = os.path.join(HERE, "out", "seed_scale")
 SCRIPTS = {"000": "seed000_passes.py", "001": "seed001_blade.py", "002": "seed002_roller.py",
            "003": "seed003_blade_adhesion.py", "004": "seed004_moisture.py"}
 #: seeds in the order ``run`` takes them: cheapest per point first (measured, see docs/gallery.md)
-ORDER = ("002", "004", "000", "001")
+ORDER = ("000", "002", "004", "001")
 #: scripts whose blade studies checkpoint and resume (``--checkpoint``)
 CHECKPOINTS = {"000", "001", "002", "003", "004"}
 
