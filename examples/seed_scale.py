@@ -11,7 +11,8 @@ writing ``OUT/seed00N/<job>_r<k>/results.json`` (``OUT`` = ``examples/out/seed_s
     python examples/seed_scale.py summary --md tables.md     # the gallery tables from the finished jobs
 
 ``run`` takes the jobs one at a time (``nice -n 19``, one thread: ``TAICHIDEM_THREADS=1``), cheapest
-seed first, three realisations per point (``--realisations``), logs in ``OUT/logs/``, the state of each
+seed first (all of its realisations before the next seed), three realisations per point
+(``--realisations``), logs in ``OUT/logs/``, the state of each
 job in ``OUT/status.json``. It is resumable by running the same command again: a finished job (its
 ``results.json`` exists) is skipped, and a job that was killed continues from the checkpoint it
 writes every 20,000 steps into its ``ckpt/`` (the scripts' ``--checkpoint``; seed 000's packed beds,
@@ -29,6 +30,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -66,7 +68,7 @@ def jobs(scale: str = "seed") -> dict:
         "000": [("beds", ["--skip-passes"]), ("blade", ["--skip-beds", "--recoater", "blade"]),
                 ("roller", ["--skip-beds", "--recoater", "roller"])],
         # packing density against gap at 0.05 m/s, and against speed at 4 D
-        "001": [(f"gap{g:g}_v{v:g}", ["--point", f"gap_D={g}", "--point", f"speed={v}"])
+        "001": [(f"gap{g:g}_v{v:g}", ["--only", "gap_speed", "--point", f"gap_D={g}", "--point", f"speed={v}"])
                 for g, v in ((1.5, 0.05), (2.5, 0.05), (4.0, 0.05), (4.0, 0.16))],
         # seed 003's table is committed (docs/gallery/seed003_seed_scale.json, seed003_seed_scale_summary.py);
         # its reference point is here to compare ``measure`` with a measured whole run (k = 0.1 N/m)
@@ -125,8 +127,8 @@ def run(out: str, seeds, realisations: int, scale: str) -> int:
     signal.signal(signal.SIGTERM, stop)
     try:
         todo = jobs(scale)
-        for k in range(realisations):     # realisation 1 of every point first: a full table soonest
-            for seed in [s for s in ORDER if s in seeds]:
+        for seed in [s for s in ORDER if s in seeds]:      # cheapest seed first, all its realisations
+            for k in range(realisations):                    # realisation 1 of every point first
                 for name, args in todo[seed]:
                     r = first_realisation(seed) + k
                     d = job_dir(out, seed, name, r)
@@ -149,6 +151,8 @@ def run(out: str, seeds, realisations: int, scale: str) -> int:
                         child["p"] = None
                     ok = rc == 0 and os.path.exists(os.path.join(d, "results.json"))
                     failures += not ok
+                    if ok:                            # a finished job's checkpoints are not needed
+                        shutil.rmtree(os.path.join(d, "ckpt"), ignore_errors=True)
                     status[key].update(state="done" if ok else f"failed (rc {rc})", wall_s=time.time() - t0)
                     json.dump(status, open(status_path, "w"), indent=1)
                     print(f"[seed_scale] {key}: {status[key]['state']} after {time.time() - t0:.0f} s", flush=True)

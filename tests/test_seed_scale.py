@@ -82,6 +82,7 @@ def _same(a: dict, b: dict) -> bool:
         or a[k] == b[k] for k in a)
 
 
+@pytest.mark.slow     # three small blade runs (the reference, the killed one, the continued one): ~25 s idle
 def test_a_killed_blade_point_continues_from_its_checkpoint(tmp_path, f64):
     ref = _point(tmp_path / "ref", checkpoint=False)
     assert ref[4] > 3 and ref[1] > 1200           # the pass is sampled, and runs past the kill below
