@@ -176,6 +176,7 @@ def run_passes(cfg, recoater, seed, checkpoint=None, checkpoint_every=20000):
     # (SpreadingStudy.build does not pass the PSD's upper bound to the Simulation)
     st.build(contact_model(), dt_fraction=cfg["dt_fraction"], max_radius=0.5 * float(powder_psd().support()[1]))
     # the passes measured so far travel in the checkpoints with the study's own schedule
+    t_build = time.perf_counter() - t0               # scene, build and compile (before the flow's clock)
     flow = Flow(checkpoint, every=checkpoint_every).start(st.sim, ["passes"])
     passes = flow.values.setdefault("passes", [])
 
@@ -206,7 +207,7 @@ def run_passes(cfg, recoater, seed, checkpoint=None, checkpoint_every=20000):
            "conserved": bool(st.n_inserted == sim.n_particles + sim.n_removed),
            "wall_time_s": time.perf_counter() - t0}
     if checkpoint is not None:                        # the whole run over every restart
-        out["wall_time_s"], out["resumed_from_step"] = flow.wall_time(), flow.resumed_from_step
+        out["wall_time_s"], out["resumed_from_step"] = flow.wall_time() + t_build, flow.resumed_from_step
     sim.close()
     return out
 

@@ -46,7 +46,7 @@ GALLERY = {"plate_length": 1.5e-3, "width": 0.6e-3, "heap_length": 1.2e-3, "heap
            "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 5e-3, "dt_fraction": 0.3,
            "rh": {False: [0.0, 0.1, 0.5, 0.9], True: [0.0, 0.9]}}
 # the seed's domain: 350 D long x 20 D wide (42 mm x 2.4 mm) and its ~31,600 grains (a heap of 8 mm x 5 mm at
-# 0.3: 8 x 5 x 2.4 mm^3 x 0.3 / (pi/6 (120 um)^3) = 31,800)
+# 0.3: 8 x 5 x 2.4 mm^3 x 0.3 / (pi/6 (120 um)^3) = 31,800; fill_box inserts 32,213 with seed 0)
 SEED = dict(GALLERY, plate_length=350 * D_P, width=20 * D_P, heap_length=8e-3, heap_height=5e-3, settle_time=0.02,
             rh={False: [0.0, 0.5, 1.0], True: [0.0, 1.0]})      # the seed's RH 0 / 50 / 100 %
 SMOKE = {"plate_length": 0.6e-3, "width": 0.5e-3, "heap_length": 0.5e-3, "heap_height": 0.5e-3,

@@ -85,8 +85,8 @@ def first_realisation(seed: str) -> int:
     return 1 if seed in ("001", "003") else 0
 
 
-def command(seed: str, args: list, k: int, d: str, scale: str) -> list:
-    cmd = ["nice", "-n", "19", sys.executable, os.path.join(HERE, SCRIPTS[seed]), "--scale", scale, *args,
+def command(seed: str, args: list, k: int, d: str, scale: str, nice: int = 19) -> list:
+    cmd = ["nice", "-n", str(nice), sys.executable, os.path.join(HERE, SCRIPTS[seed]), "--scale", scale, *args,
            "--seeds", "1", "--first-seed", str(k), "--out", d]
     if seed in CHECKPOINTS:
         cmd += ["--checkpoint", os.path.join(d, "ckpt")]
@@ -102,7 +102,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def run(out: str, seeds, realisations: int, scale: str) -> int:
+def run(out: str, seeds, realisations: int, scale: str, nice: int = 19) -> int:
     """Run every job not done, one at a time (see the module docstring). Returns the failures."""
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
     lock = os.path.join(out, "driver.pid")
@@ -137,7 +137,7 @@ def run(out: str, seeds, realisations: int, scale: str) -> int:
                         continue
                     os.makedirs(d, exist_ok=True)
                     log = os.path.join(out, "logs", f"seed{seed}_{name}_r{r}.log")
-                    cmd = command(seed, args, r, d, scale)
+                    cmd = command(seed, args, r, d, scale, nice)
                     t0 = time.time()
                     status[key] = {"state": "running", "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                    "log": log, "command": cmd}
@@ -297,23 +297,28 @@ def _fmt(m, sd, n, scale=1.0, digits=3):
     return s + f" (n={n})"
 
 
-def verdict(lo, hi, sign: int) -> str:
+def verdict(lo, hi, sign: int, scale: float = 1.0, unit: str = "") -> str:
     """Trend verdict from two (mean, SD, n): the change hi − lo against twice its standard error
-    (SD/√n of each end; one realisation: no scatter known). ``sign`` +1 the seed's trend rises,
-    −1 falls, 0 the seed says it barely changes (|Δ| < 0.05 taken as flat)."""
+    (SD/√n of each end). ``sign`` +1 the seed's trend rises, −1 falls, 0 the seed says it barely
+    changes (|Δ| < 0.05 taken as flat). With one realisation at an end the scatter is unknown and only
+    the direction is said. ``scale``, ``unit``: how Δ is printed (e.g. 1e6, " µm")."""
     (a, sa, na), (b, sb, nb) = lo, hi
     if na == 0 or nb == 0:
         return "not run"
     d = b - a
-    se = math.sqrt(((sa or 0.0) ** 2 / na) + ((sb or 0.0) ** 2 / nb))
-    scatter = "" if sa is not None and sb is not None else " (one realisation: scatter unknown)"
+    ds = f"Δ = {d * scale:+.3f}{unit}"
     if sign == 0:
-        return ("reproduced" if abs(d) < 0.05 else "not reproduced") + f": Δ = {d:+.3f}" + scatter
+        return ("reproduced" if abs(d) < 0.05 else "not reproduced") + f": {ds}"
+    if sa is None or sb is None:
+        return (f"{'same direction as' if d * sign > 0 else 'opposite to'} the seed: {ds} "
+                "(one realisation: scatter unknown)")
+    se = math.sqrt(sa ** 2 / na + sb ** 2 / nb)
+    tail = f"2 SE = {2 * se * scale:.3f}{unit}"
     if d * sign > 2 * se:
-        return f"reproduced: Δ = {d:+.3f} (> 2 SE = {2 * se:.3f})" + scatter
+        return f"reproduced: {ds} (> {tail})"
     if d * sign < -2 * se:
-        return f"opposite: Δ = {d:+.3f} (2 SE = {2 * se:.3f})" + scatter
-    return f"within the scatter: Δ = {d:+.3f} (2 SE = {2 * se:.3f})" + scatter
+        return f"opposite: {ds} ({tail})"
+    return f"within the scatter: {ds} ({tail})"
 
 
 def _wall_h(rows, key="wall_time_s"):
@@ -365,7 +370,7 @@ def table_004(res: dict) -> str:
     g = lambda n, k: st.get(n, {}).get(k, (float("nan"), None, 0))  # noqa: E731
     lines += ["", "| trend (seed) | verdict |", "|---|---|",
               f"| void fraction rises with humidity (RH 0 → 100 %, no gas) | {verdict(g('rh0_off', 'void_fraction'), g('rh100_off', 'void_fraction'), +1)} |",
-              f"| roughness R_q rises with humidity | {verdict(g('rh0_off', 'Rq'), g('rh100_off', 'Rq'), +1)} |",
+              f"| roughness R_q rises with humidity | {verdict(g('rh0_off', 'Rq'), g('rh100_off', 'Rq'), +1, 1e6, ' µm')} |",
               f"| shield gas lowers the void fraction a little (RH 100 %) | {verdict(g('rh100_off', 'void_fraction'), g('rh100_on', 'void_fraction'), -1)} |"]
     a = g("rh50_off", "agglomerated_pct")
     lines.append(f"| about half of the particles agglomerate once moisture is present (RH 50 %) | "
@@ -439,8 +444,8 @@ def summary(out: str, seeds, scale: str = "seed", md: str | None = None) -> str:
     for seed in [s for s in ORDER if s in seeds]:
         res = _load(out, seed, scale)
         done = sum(len(v) for v in res.values())
-        parts.append(f"## {TITLES[seed]}\n\n{done} of {len(jobs(scale)[seed])} × realisations finished "
-                     f"(results in {os.path.relpath(os.path.join(out, 'seed' + seed), ROOT)}).\n\n"
+        parts.append(f"## {TITLES[seed]}\n\n{done} finished runs (points × realisations) of "
+                     f"{len(jobs(scale)[seed])} points, in {os.path.join(out, 'seed' + seed)}.\n\n"
                      + (TABLES[seed](res) if scale == "seed" else _smoke_table(seed, res)))
     text = "\n\n".join(parts) + "\n"
     if md:
@@ -473,6 +478,7 @@ def main(argv=None):
             p.add_argument("--seeds", default=",".join(ORDER), help="comma-separated seeds (default all)")
         if name == "run":
             p.add_argument("--realisations", type=int, default=3)
+            p.add_argument("--nice", type=int, default=19, help="niceness of the jobs (default 19)")
         if name == "summary":
             p.add_argument("--md", default=None, help="also write the tables to this markdown file")
     a = ap.parse_args(argv)
@@ -485,7 +491,7 @@ def main(argv=None):
     if bad:
         ap.error(f"--seeds: {bad} not among {sorted(SCRIPTS)}")
     if a.cmd == "run":
-        return run(a.out, seeds, a.realisations, a.scale)
+        return run(a.out, seeds, a.realisations, a.scale, a.nice)
     if a.cmd == "list":
         for seed in [s for s in ORDER if s in seeds]:
             for name, args in jobs(a.scale)[seed]:

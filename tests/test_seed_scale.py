@@ -125,5 +125,7 @@ def test_summary_table_and_verdicts(tmp_path):
     # the verdict rules
     assert S.verdict((0.5, 0.02, 3), (0.49, 0.02, 3), -1).startswith("within the scatter")
     assert S.verdict((0.5, 0.01, 3), (0.55, 0.01, 3), -1).startswith("opposite")
-    assert S.verdict((0.5, None, 1), (0.4, None, 1), -1).endswith("(one realisation: scatter unknown)")
+    assert S.verdict((0.5, None, 1), (0.4, None, 1), -1) == ("same direction as the seed: Δ = -0.100 "
+                                                             "(one realisation: scatter unknown)")
+    assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm") == "reproduced: Δ = +10.000 µm (> 2 SE = 1.633 µm)"
     assert S.verdict((math.nan, None, 0), (0.4, None, 1), -1) == "not run"
