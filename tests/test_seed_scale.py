@@ -129,3 +129,51 @@ def test_summary_table_and_verdicts(tmp_path):
                                                              "(one realisation: scatter unknown)")
     assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm") == "reproduced: Δ = +10.000 µm (> 2 SE = 1.633 µm)"
     assert S.verdict((math.nan, None, 0), (0.4, None, 1), -1) == "not run"
+
+
+def _flow_point(tmp, monkeypatch, stop=None):
+    """A settle-stroke-rest flow written step by step, as seed004_moisture's RH point, through
+    examples/_resume.Flow (checkpoints every 300 steps into ``tmp``); ``stop``: the run stops there."""
+    from taichidem.spreading import blade_study
+    R = _example("_resume")
+    if stop is None:
+        monkeypatch.delenv("SEED_SCALE_STOP_AT_STEP", raising=False)
+    else:
+        monkeypatch.setenv("SEED_SCALE_STOP_AT_STEP", str(stop))
+    st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.3, plate_length=0.4e-3, width=0.2e-3,
+                     heap_length=0.25e-3, heap_height=0.3e-3, heap_fraction=0.3, seed=4)
+    sim = st.build(td.models.hertz_mindlin())
+    fl = R.Flow(str(tmp), every=300).start(sim, ["settle", "stroke", "rest"])
+    v = fl.values
+    if fl.at("settle"):
+        v["t_settle"] = st.settle(max_time=0.5e-3, _state=fl.pos["settle"])
+        fl.advance("settle")
+    if fl.at("stroke"):
+        if not fl.started("stroke"):
+            st.open_gate()
+            st.motion.add_stroke(start=sim.time, duration=0.5e-3 / 0.3, velocity=[0.3, 0, 0])
+            fl.mark("stroke")
+        sim.run(until=st.motion.end_time())
+        v["rest_end"] = sim.time + 0.2e-3
+        fl.advance("stroke")
+    if fl.at("rest"):
+        sim.run(until=v["rest_end"])
+        fl.advance("rest")
+    out = (sim.step, sim.snapshot()["position"], dict(v), fl.resumed_from_step, fl.pos["phase"])
+    sim.close()
+    return out
+
+
+@pytest.mark.slow     # three small blade runs, as the test above
+def test_a_stopped_scripted_flow_continues_from_its_checkpoint(tmp_path, monkeypatch, f64):
+    ref = _flow_point(tmp_path / "ref", monkeypatch)
+    assert ref[4] == "done" and ref[0] > 1000
+    with pytest.raises(SystemExit, match="stopped at step 1000"):
+        _flow_point(tmp_path / "ck", monkeypatch, stop=1000)
+    assert sorted(os.listdir(tmp_path / "ck")) == ["checkpoint_000000000900.h5"]
+    step, pos, values, resumed, phase = _flow_point(tmp_path / "ck", monkeypatch)
+    assert resumed == 900 and phase == "done"
+    # the same end as the run that was not stopped: steps, positions, settling time, stroke end
+    assert step == ref[0]
+    np.testing.assert_array_equal(pos, ref[1])
+    assert values == ref[2]
