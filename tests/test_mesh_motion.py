@@ -45,7 +45,7 @@ def test_rotation_change_norm_closed_form_bounds_the_spectral_norm():
     never below it, and above it by at most ~1.2e-7 (the guard sqrt(1e-14 + trace round-off); ~1e-7 x the mesh
     radius in the displacement bound, far below any skin) plus 1e-9 relative (round-off)."""
     from scipy.spatial.transform import Rotation
-    from taichidem.simulation import _rotation_change_norm
+    from taichidem.wall_poses import _rotation_change_norm
     rng = np.random.default_rng(0)
     for _ in range(500):
         R0 = Rotation.random(random_state=rng).as_matrix()
