@@ -73,7 +73,7 @@ class _FastTranslation:
 
 
 def fast_wall_motions(scene) -> int:
-    """Replace the scene's ``RecoaterMotion`` wall motions (blade, platform, gate: translations only) by
+    """Replace the scene's ``RecoaterMotion`` wall motions (blade, platform: translations only) by
     :class:`_FastTranslation` wrappers before the Simulation is built. Workaround for a cost of
     taichidem 1.x: ``Simulation._set_poses`` calls the pure-Python ``RecoaterMotion.pose`` (numpy cross
     products, rotation matrix, validated ``Pose``) for every moving wall at every step, ~0.2 ms each,

@@ -235,7 +235,8 @@ class Group:
         st.speed, st.spin = p["V_s"], -p["omega_rpm"] * RPM
         H = p["H_seed"] * SCALE
         if H > self.gap0 * (1 + 1e-12):
-            # raise the roller to this layer's gap (a jump away from the powder: no overlap is created)
+            # raise the roller to this layer's gap: a velocity-free jump of its motion (geometry.Motion.add_jump),
+            # away from the powder, so no overlap is created
             st.motion.add_jump(time=sim.time, displacement=[0.0, 0.0, H - self.gap0])
         rec.trigger = Every(steps=max(1, int(2e-5 / p["V_s"] / sim.dt)))
         sim.operations[-1][2] = rec.trigger.next_step(sim.step, sim.dt)

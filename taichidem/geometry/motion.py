@@ -13,6 +13,13 @@ A :class:`Motion` is a function of time [s] returning a :class:`Pose`;
 ``(K, 3, 3)``, ``(K, 3)``, ``(K, 3)``, ``(K, 3)``) so the engine can precompute
 many steps with one call.
 
+Any motion can also be given velocity-free jumps while a run goes on
+(:meth:`Motion.add_jump`): from its time on, a jump adds its displacement to
+the translation ``t`` and leaves ``v`` and ``omega`` as they were, so contacts
+see the body at its new place and never a huge speed. That is how a wall is
+moved out of the way (a gate lifted off a settled heap) or put back without
+a new engine (``Simulation.remove_wall``/``add_wall`` recompile).
+
 Sign conventions
 ----------------
 * Rotations are right-handed about their (unit-normalised) axis: a positive
@@ -62,10 +69,50 @@ class Motion:
     :meth:`poses` validate the times and wrap the result.
     """
 
+    #: ``True`` in a subclass whose :meth:`_poses` adds :attr:`jumps` itself (``spreading.RecoaterMotion``)
+    _applies_jumps = False
+
+    @property
+    def jumps(self) -> list:
+        """The velocity-free jumps of this motion, in the order added: ``[(time [s], displacement (3,) [m]),
+        ...]`` (see :meth:`add_jump`)."""
+        return self.__dict__.setdefault("_jumps", [])
+
+    @jumps.setter
+    def jumps(self, value) -> None:
+        self.__dict__["_jumps"] = list(value)
+
+    def add_jump(self, *, time: float, displacement) -> None:
+        """Move the body by ``displacement`` (3,) [m], in the world frame, at ``time`` [s] without a
+        velocity: for every time >= ``time`` the translation is ``t + displacement`` and ``v``, ``omega``
+        are unchanged. Jumps add up; a jump may be added while the run goes on (a wall taken out of the
+        way, or put back: ``add_jump(time=sim.time, displacement=[0, 0, lift])``; a wall built without a
+        motion first needs one, ``Simulation.set_wall_motion(name, MotionStatic())``). The forces of the
+        current step are those of the old pose: the jump acts from the next step's forces on."""
+        o = f"{type(self).__name__}.add_jump"
+        tj = _scalar(o, "time", time, "s")
+        d = _vec3(o, "displacement", displacement, "m")
+        self.jumps.append((tj, d))
+
+    def _jump_offsets(self, times: np.ndarray) -> np.ndarray:
+        """Sum [m] of the displacements of the jumps at or before each of ``times`` (K,) [s], shape (K, 3)."""
+        disp = np.zeros((times.shape[0], 3))
+        for tj, dj in self.jumps:
+            disp += (times >= tj)[:, None] * dj
+        return disp
+
+    def _poses_at(self, times: np.ndarray):
+        """:meth:`_poses` with this motion's jumps applied (what every caller of a motion evaluates)."""
+        out = self._poses(times)
+        if not self.jumps or self._applies_jumps:
+            return out
+        r, t, v, w = out
+        return r, t + self._jump_offsets(times), v, w
+
     def pose(self, time: float) -> Pose:
         """Pose at ``time`` [s] (finite)."""
         t = _scalar(type(self).__name__, "time", time, "s")
-        r, tt, v, w = self._poses(np.array([t]))
+        r, tt, v, w = self._poses_at(np.array([t]))
         return Pose(R=r[0], t=tt[0], v=v[0], omega=w[0])
 
     def poses(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -75,7 +122,7 @@ class Motion:
         fresh float64 arrays (C-contiguous).
         """
         tt = _times(type(self).__name__, times)
-        out = self._poses(tt)
+        out = self._poses_at(tt)
         return tuple(np.ascontiguousarray(a, dtype=float) for a in out)  # type: ignore[return-value]
 
     def max_point_speed(self, times, *, radius: float) -> float:
@@ -238,8 +285,8 @@ class MotionCompose(Motion):
         self.inner = inner
 
     def _poses(self, times):
-        a = self.outer._poses(times)
-        b = self.inner._poses(times)
+        a = self.outer._poses_at(times)
+        b = self.inner._poses_at(times)
         return _compose_arrays(*a, *b)
 
     def __repr__(self):
@@ -290,17 +337,26 @@ class MotionSequence(Motion):
             checks.fail("MotionSequence", "repeat", True, None, "needs finite durations; a segment lasts inf s")
         self.starts = np.concatenate([[0.0], np.cumsum(self.durations)[:-1]])
         self.total_duration = float(self.durations.sum())
-        # start poses P_k (rest), k = 0..n (P_n = end of the cycle)
+        self._start_key = None
+        self._start_poses()
+
+    def _start_poses(self) -> None:
+        """The start poses P_k (rest), k = 0..n (P_n = end of the cycle), evaluated again when a
+        segment's motion has been given a jump since (:meth:`Motion.add_jump`)."""
+        key = tuple((tj, tuple(dj)) for m in self.motions for tj, dj in m.jumps)
+        if key == self._start_key:
+            return
         rs = [_EYE.copy()]
         ts = [np.zeros(3)]
-        for m, d in zip(motions, durations):
+        for m, d in zip(self.motions, self.durations):
             if not np.isfinite(d):
                 break
-            r_m, t_m, _, _ = m._poses(np.array([d]))
+            r_m, t_m, _, _ = m._poses_at(np.array([d]))
             rs.append(r_m[0] @ rs[-1])
             ts.append(r_m[0] @ ts[-1] + t_m[0])
         self._start_r = rs
         self._start_t = ts
+        self._start_key = key
 
     def _cycle_power(self, n: int):
         """(R, t) of the end-of-cycle pose applied n times (binary exponentiation)."""
@@ -315,6 +371,7 @@ class MotionSequence(Motion):
         return r_acc, t_acc
 
     def _poses(self, times):
+        self._start_poses()
         k = times.shape[0]
         r_out = np.empty((k, 3, 3))
         t_out = np.empty((k, 3))
@@ -346,7 +403,7 @@ class MotionSequence(Motion):
                 r0 = self._start_r[s] @ rc
                 t0 = self._start_r[s] @ tc + self._start_t[s]
                 m = int(mask.sum())
-                a = self.motions[s]._poses(local[mask] - self.starts[s])
+                a = self.motions[s]._poses_at(local[mask] - self.starts[s])
                 b = (np.broadcast_to(r0, (m, 3, 3)), np.broadcast_to(t0, (m, 3)), np.zeros((m, 3)), np.zeros((m, 3)))
                 r, t, v, w = _compose_arrays(*a, *b)
                 r_out[mask], t_out[mask], v_out[mask], w_out[mask] = r, t, v, w

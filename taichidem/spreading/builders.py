@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ..geometry.motion import MotionStatic
 from ..geometry.walls import WallBox, WallCylinder
 from ..insertion import fill_box
 from ..materials import Material
@@ -48,8 +49,9 @@ def _common(material, psd, gap, speed, plate_length, width, heap_length, heap_he
 
 
 def _add_gate(sc, wmat, *, x0, bottom, top, lift):
-    """A thin box at x0 ≤ x ≤ x0 + 20 µm holding the heap until the first stroke (moved out by a jump)."""
-    gm = RecoaterMotion()
+    """A thin box at x0 ≤ x ≤ x0 + 20 µm holding the heap until the first stroke, moved out of the way
+    and back by velocity-free jumps of its motion (``geometry.Motion.add_jump``)."""
+    gm = MotionStatic()
     inf = math.inf
     x1 = x0 + 20e-6
     sc.add_wall(WallBox(lo=[x0, -inf, bottom], hi=[x1, inf, top], inside=False), material=wmat, motion=gm,

@@ -1,5 +1,5 @@
-"""The recoater's motion in a spreading study: linear strokes (and velocity-free jumps) appended while
-the run goes on."""
+"""The recoater's motion in a spreading study: linear strokes appended while the run goes on (and, as
+every ``geometry.Motion``, velocity-free jumps: ``Motion.add_jump``)."""
 from __future__ import annotations
 
 import numpy as np
@@ -13,22 +13,16 @@ class RecoaterMotion(Motion):
     """A motion made of linear strokes appended while the run goes on (start after settling, return
     strokes between layers). Each stroke ``(t0, t1, velocity (3,) [m/s], spin [rad/s])`` translates the
     body and spins it about ``axis`` through its moving ``center`` (a roller); before the first stroke
-    and between strokes the body rests."""
+    and between strokes the body rests. Velocity-free jumps (:meth:`~taichidem.geometry.Motion.add_jump`,
+    inherited) are added to the translation, as on every motion."""
+
+    _applies_jumps = True          # _poses adds the jumps to the stroke displacements itself
 
     def __init__(self, *, center=(0.0, 0.0, 0.0), axis=(0.0, 1.0, 0.0)):
         self.center = np.asarray(center, float)
         a = np.asarray(axis, float)
         self.axis = a / np.linalg.norm(a)
         self.strokes: list[tuple[float, float, np.ndarray, float]] = []
-        self.jumps: list[tuple[float, np.ndarray]] = []
-
-    def add_jump(self, *, time: float, displacement):
-        """Move the body by ``displacement`` (3,) [m] at ``time`` [s] without a velocity (a gate that is
-        taken out of the scene, or put back): contacts see the new position, never a huge speed."""
-        d = np.asarray(displacement, float).reshape(3)
-        if not np.all(np.isfinite(d)):
-            raise ValueError(f"RecoaterMotion.add_jump: displacement={d.tolist()} [m] must be finite")
-        self.jumps.append((float(time), d))
 
     def add_stroke(self, *, start: float, duration: float, velocity, spin: float = 0.0):
         if duration <= 0:

@@ -8,6 +8,7 @@ import time as _time
 import numpy as np
 
 from .. import metrics as _metrics
+from ..geometry.motion import Motion
 from ..insertion import fill_box
 from ..materials import Material
 from ..scene import Scene
@@ -186,8 +187,8 @@ class SpreadingStudy:
         return sim.time - t0
 
     def state_dict(self) -> dict:
-        """The study's schedule state — the strokes and jumps of every ``RecoaterMotion`` (recoater,
-        platform, gate, piston), the gate and piston bookkeeping, the dose counts — plus the
+        """The study's schedule state — the strokes of every ``RecoaterMotion`` (recoater, platform,
+        piston) and the jumps of every wall's motion (the gate's), the gate and piston bookkeeping, the dose counts — plus the
         Simulation's ``state_dict()`` once built. :meth:`load_state_dict` goes back to it (e.g. to run
         several strokes from one settled heap)."""
         return dict(self._schedule_state(), sim=self.sim.state_dict() if self.sim is not None else None)
@@ -196,8 +197,8 @@ class SpreadingStudy:
         """:meth:`state_dict` without the Simulation: motions, gate and piston bookkeeping (without their
         live motion objects), dose counts and the schedule's position (phase, layer, settling state,
         metrics of the layers spread so far)."""
-        motions = [(list(w.motion.strokes), list(w.motion.jumps)) if isinstance(w.motion, RecoaterMotion)
-                   else None for w in self.scene.walls]
+        motions = [(list(w.motion.strokes) if isinstance(w.motion, RecoaterMotion) else [], list(w.motion.jumps))
+                   if isinstance(w.motion, Motion) else None for w in self.scene.walls]
         bare = lambda d: None if d is None else {k: v for k, v in d.items() if k != "motion"}  # noqa: E731
         pos = dict(self._pos, layers=[_plain(m) for m in self._pos["layers"]])
         return {"motions": motions, "gate": bare(self.gate), "gate_open": self._gate_open,
@@ -207,7 +208,8 @@ class SpreadingStudy:
     def _load_schedule_state(self, state: dict) -> None:
         for w, m in zip(self.scene.walls, state["motions"]):
             if m is not None:
-                w.motion.strokes[:] = [(float(a), float(b), np.asarray(v, float), float(om)) for a, b, v, om in m[0]]
+                if isinstance(w.motion, RecoaterMotion):
+                    w.motion.strokes[:] = [(float(a), float(b), np.asarray(v, float), float(om)) for a, b, v, om in m[0]]
                 w.motion.jumps[:] = [(float(t), np.asarray(d, float)) for t, d in m[1]]
         # the gate and piston dicts hold their wall's live motion object: keep it (a state that went
         # through pickle or a checkpoint holds a copy, and strokes added to a copy would never move the wall)
@@ -234,7 +236,8 @@ class SpreadingStudy:
             self.sim.load_state_dict(state["sim"])
 
     def open_gate(self):
-        """Take the heap's gate out of the scene (a jump upward, no velocity) so the recoater can push."""
+        """Take the heap's gate out of the way (a velocity-free jump of its motion upward,
+        ``geometry.Motion.add_jump``) so the recoater can push."""
         g = self.gate
         if g is None or self._gate_open:
             return
