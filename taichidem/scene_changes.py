@@ -65,7 +65,9 @@ class SceneChanges:
         """Put a wall into the running scene (same arguments as ``Scene.add_wall``: a
         ``geometry`` wall, its ``material``, which must be one of the simulation's materials, an
         optional ``motion`` evaluated at the simulation time [s], a unique ``name``). Its contacts
-        start without history. Returns the ``WallEntry``. Recompiles the engine."""
+        start without history. Returns the ``WallEntry``. Recompiles the engine. An open run file
+        (``io.WriterHDF5``) records the wall from its next frame on (NaN poses before); a name the
+        file holds already (a wall taken out earlier) must come back with the same geometry."""
         self._check_alive()
         sc = self.scene
         names = [m.name for m in sc.materials]
@@ -82,6 +84,10 @@ class SceneChanges:
         if getattr(wall, "kind", "") == "mesh" and not self._meshes_fit(wall):
             raise ValueError(f"Simulation.add_wall: mesh {entry.name!r} lies outside the domain "
                              f"{self.scene.lo.tolist()}..{self.scene.hi.tolist()} [m]")
+        for op, _, _ in self.operations:            # a run-file writer refuses a wall it cannot record
+            check = getattr(op, "check_new_wall", None)
+            if check is not None:
+                check(self, entry)
         self._relayout(entries)
         self._log_wall_change("added", entry.name)
         return entry

@@ -261,7 +261,8 @@ class SceneView:
         if self.frame is None or name not in self._wall_centres:
             return None
         R, t = self.frame["walls"].get(name, (np.eye(3), np.zeros(3)))
-        return (np.asarray(R) @ self._wall_centres[name] + np.asarray(t)) * self.s
+        p = (np.asarray(R) @ self._wall_centres[name] + np.asarray(t)) * self.s
+        return p if np.all(np.isfinite(p)) else None          # the wall is not in the scene now
 
     def _follow(self):
         if not self.follow_box.value:
@@ -277,16 +278,27 @@ class SceneView:
 
     # ------------------------------------------------------------------ walls
     def _wall_style(self):
-        for h in self._wall_handles.values():
-            h.visible = bool(self.show_walls.value)
+        absent = self.__dict__.setdefault("_absent_walls", set())
+        for name, h in self._wall_handles.items():
+            h.visible = bool(self.show_walls.value) and name not in absent
             h.opacity = float(self.wall_opacity.value)
 
     def _move_walls(self, poses):
+        # a NaN pose: the wall is not in the scene in this frame (put in later, or taken out): hidden
+        absent = self.__dict__.setdefault("_absent_walls", set())
         for name, (R, t) in poses.items():
             h = self._wall_handles.get(name)
-            if h is not None:
-                h.wxyz = quat_wxyz(R)
-                h.position = np.asarray(t, float) * self.s
+            if h is None:
+                continue
+            if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+                absent.add(name)
+                h.visible = False
+                continue
+            if name in absent:
+                absent.discard(name)
+                h.visible = bool(self.show_walls.value)
+            h.wxyz = quat_wxyz(R)
+            h.position = np.asarray(t, float) * self.s
 
     # ------------------------------------------------------------------ particles
     def select(self, frame):

@@ -28,7 +28,9 @@ Layout (``F`` frames, ``C`` particle slots; SI units everywhere)::
     /walls/<wall>/             attrs material, kind, moving; vertices (V, 3) body frame [m], faces (T, 3)
                                world_vertices/value (F, V, 3) [m] (moving walls only)
                                (a wall taken out during the run has NaN poses and zero force from then
-                               on; one put in after the file was opened is not recorded)
+                               on; one put in during the run, ``Simulation.add_wall``, is recorded as
+                               moving from the first frame after it went in, with attrs added_step and
+                               added_time [s], NaN poses and world vertices and zero force before)
     /parameters/               json (sim.parameters()), versions (json), config (json, if given);
                                attrs git_revision, seed
 

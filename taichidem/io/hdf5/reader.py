@@ -172,12 +172,17 @@ def _check_run(f, path):
 
 class WallTrack:
     """A wall of a run: ``name``, body-frame mesh ``vertices`` (V, 3) [m] and ``faces`` (T, 3), per-frame
-    pose ``R`` (F, 3, 3) and ``t`` (F, 3) [m], ``force``/``torque`` (F, 3) [N], [N m]."""
+    pose ``R`` (F, 3, 3) and ``t`` (F, 3) [m], ``force``/``torque`` (F, 3) [N], [N m]. Frames in which
+    the wall was not in the scene (before it was put in, after it was taken out) have NaN poses and
+    zero force; ``added_time`` [s] is the time a wall put in during the run went in (None for a wall
+    present from the start)."""
 
-    def __init__(self, name, vertices, faces, R, t, force, torque, material="", kind="", moving=False):
+    def __init__(self, name, vertices, faces, R, t, force, torque, material="", kind="", moving=False,
+                 added_time=None):
         self.name, self.vertices, self.faces = name, vertices, faces
         self.R, self.t, self.force, self.torque = R, t, force, torque
         self.material, self.kind, self.moving = material, kind, moving
+        self.added_time = added_time
 
     def world_vertices(self, k: int) -> np.ndarray:
         """Mesh vertices [m] in the world frame at frame ``k``."""
@@ -255,7 +260,8 @@ class Run:
             o = lambda k: self.observables.get(f"walls/{name}/{k}", np.zeros((0, 3)))  # noqa: E731
             self.walls.append(WallTrack(name, g["vertices"][()], g["faces"][()], o("orientation"), o("position"),
                                         o("force"), o("torque"), str(g.attrs.get("material", "")),
-                                        str(g.attrs.get("kind", "")), bool(g.attrs.get("moving", False))))
+                                        str(g.attrs.get("kind", "")), bool(g.attrs.get("moving", False)),
+                                        float(g.attrs["added_time"]) if "added_time" in g.attrs else None))
         rm = f["particles/removed"]
         self.removed = {k: rm[k][()] for k in ("id", "step", "time", "position")}
         self.by_id = {k: pa[f"by_id/{k}"][()] for k in ("radius", "mass", "material", "fixed")}

@@ -221,35 +221,9 @@ class WriterHDF5:
             og[f"{k}/time"] = self._obs_time
         # walls
         self._walls = []
-        wg = f.create_group("walls")
-        walls = list(getattr(scene, "walls", []) or [])
-        extent = (np.asarray(scene.lo), np.asarray(scene.hi)) if scene is not None else None
-        for w in walls:
-            g = wg.create_group(w.name)
-            g.attrs["material"] = getattr(w.material, "name", str(w.material))
-            g.attrs["kind"] = type(w.wall).__name__
-            moving = w.motion is not None
-            g.attrs["moving"] = moving
-            try:
-                m = w.wall.trimesh(extent=extent)
-                V, T = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
-            except Exception:  # a wall without a mesh: store none
-                V, T = np.zeros((0, 3)), np.zeros((0, 3), np.int64)
-            g.create_dataset("vertices", data=V)
-            g.create_dataset("faces", data=T)
-            wv = None
-            if moving and len(V):
-                wv = g.create_dataset("world_vertices/value", shape=(0, len(V), 3), maxshape=(None, len(V), 3),
-                                      dtype=dt, chunks=(1, len(V), 3), **comp)
-                g["world_vertices/step"] = self._obs_step
-                g["world_vertices/time"] = self._obs_time
-            ob = {}
-            for k, shp in (("force", (3,)), ("torque", (3,)), ("position", (3,)), ("orientation", (3, 3))):
-                ob[k] = og.create_dataset(f"walls/{w.name}/{k}/value", shape=(0,) + shp, maxshape=(None,) + shp,
-                                          dtype=np.float64, chunks=(256,) + shp)
-                og[f"walls/{w.name}/{k}/step"] = self._obs_step
-                og[f"walls/{w.name}/{k}/time"] = self._obs_time
-            self._walls.append((w.name, V, wv, ob))
+        f.create_group("walls")
+        for w in list(getattr(scene, "walls", []) or []):
+            self._walls.append(self._create_wall(f, w, scene))
         # parameters
         pg = f.create_group("parameters")
         params = sim.parameters() if hasattr(sim, "parameters") else {}
@@ -267,6 +241,105 @@ class WriterHDF5:
         f.swmr_mode = True
         self.n_frames = 0
 
+    @staticmethod
+    def _wall_mesh(wall, scene):
+        """Body-frame mesh of a wall for the file: vertices (V, 3) [m] and faces (T, 3); none for a wall
+        without a mesh."""
+        extent = (np.asarray(scene.lo), np.asarray(scene.hi)) if scene is not None else None
+        try:
+            m = wall.trimesh(extent=extent)
+            return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
+        except Exception:  # a wall without a mesh: store none
+            return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+
+    def _create_wall(self, f, w, scene, added=None):
+        """The groups and datasets of wall entry ``w``. ``added``: ``(step, time [s])`` of a wall put in
+        during the run, whose ``n_frames`` earlier frames get NaN poses (and world vertices) and zero
+        reactions; it is recorded as moving (a pose per frame), so readers show it from then on."""
+        og = f["observables"]
+        g = f["walls"].create_group(w.name)
+        g.attrs["material"] = getattr(w.material, "name", str(w.material))
+        g.attrs["kind"] = type(w.wall).__name__
+        moving = w.motion is not None or added is not None
+        g.attrs["moving"] = moving
+        k0 = 0
+        if added is not None:
+            g.attrs["added_step"], g.attrs["added_time"] = int(added[0]), float(added[1])
+            k0 = self.n_frames
+        V, T = self._wall_mesh(w.wall, scene)
+        g.create_dataset("vertices", data=V)
+        g.create_dataset("faces", data=T)
+        late = {"fillvalue": np.nan} if k0 else {}
+        wv = None
+        if moving and len(V):
+            wv = g.create_dataset("world_vertices/value", shape=(k0, len(V), 3), maxshape=(None, len(V), 3),
+                                  dtype=self.dtype, chunks=(1, len(V), 3), **late, **self._comp())
+            g["world_vertices/step"] = self._obs_step
+            g["world_vertices/time"] = self._obs_time
+        ob = {}
+        for k, shp in (("force", (3,)), ("torque", (3,)), ("position", (3,)), ("orientation", (3, 3))):
+            fill = late if k in ("position", "orientation") else {}
+            ob[k] = og.create_dataset(f"walls/{w.name}/{k}/value", shape=(k0,) + shp, maxshape=(None,) + shp,
+                                      dtype=np.float64, chunks=(256,) + shp, **fill)
+            og[f"walls/{w.name}/{k}/step"] = self._obs_step
+            og[f"walls/{w.name}/{k}/time"] = self._obs_time
+        return (w.name, V, wv, ob)
+
+    def check_new_wall(self, sim, entry) -> None:
+        """Called by ``Simulation.add_wall`` before the wall goes in: a wall whose name the file holds
+        already (one taken out earlier) must have the same geometry, or it is refused here."""
+        if self.file is None:
+            return
+        for name, V, _, _ in self._walls:
+            if name == entry.name:
+                V_new, _ = self._wall_mesh(entry.wall, getattr(sim, "scene", None))
+                if V_new.shape != V.shape or not np.array_equal(V_new, V):
+                    raise ValueError(f"WriterHDF5 {self.path!r}: wall name={entry.name!r} is recorded in the run "
+                                     f"file with another geometry ({len(V)} vertices, now {len(V_new)}); put "
+                                     f"the new wall in under another name")
+
+    def _add_walls(self, sim, entries) -> None:
+        """Record walls put in during the run (``Simulation.add_wall``). An SWMR writer cannot create
+        datasets, so the file is closed, opened again out of SWMR mode, given the walls' groups (as
+        :meth:`_create_wall`), and switched back to SWMR; a reader that follows the file live sees
+        them once it opens the file again."""
+        changes = {c["wall"]: (c["step"], c["time"]) for c in getattr(sim, "wall_changes", []) if c["change"] == "added"}
+        self.file.flush()
+        self.file.close()
+        self.file = None
+        f = h5py.File(self.path, "r+", libver=_LIBVER)
+        self.file = f
+        self._bind(f)
+        for w in entries:
+            self._walls.append(self._create_wall(f, w, sim.scene, added=changes.get(w.name, (sim.step, sim.time))))
+        f.flush()
+        f.swmr_mode = True
+
+    def _bind(self, f) -> None:
+        """The dataset handles of an open run file (after opening it again)."""
+        pa = f["particles/all"]
+        self._step, self._time = pa["position/step"], pa["position/time"]
+        self._ds = {k: pa[f"{k}/value"] for k in _VEC_FIELDS if f"{k}/value" in pa}
+        self.fields = tuple(k for k in _VEC_FIELDS if k in self._ds)
+        for k in ("radius", "id", "material", "count"):
+            self._ds[k] = pa[f"{k}/value"]
+        self._by = {k: pa[f"by_id/{k}"] for k in ("radius", "mass", "material", "fixed")}
+        rm = f["particles/removed"]
+        self._rm = {k: rm[k] for k in ("id", "step", "time", "position")}
+        og = f["observables"]
+        self._obs_step, self._obs_time = og["step"], og["time"]
+        self._obs = {k: og[f"{k}/value"] for k in og if k not in ("step", "time", "walls")}
+        self._walls = []
+        for name in f["walls"]:
+            g = f["walls"][name]
+            wv = g["world_vertices/value"] if "world_vertices" in g else None
+            ob = {k: og[f"walls/{name}/{k}/value"] for k in ("force", "torque", "position", "orientation")}
+            self._walls.append((name, g["vertices"][:], wv, ob))
+        self.contacts = "contacts" in f
+        if self.contacts:
+            self._c = {k: f["contacts"][k] for k in f["contacts"]}
+        self._nf = pa["n_frames"]
+
     def _open_append(self, sim):
         path = self.path
         try:
@@ -282,27 +355,8 @@ class WriterHDF5:
         self.capacity = int(pa["id/value"].shape[1])
         self.precision = str(pa.attrs.get("precision", self.precision))
         self.dtype = np.float32 if self.precision == "f32" else np.float64
-        self._step, self._time = pa["position/step"], pa["position/time"]
-        self._ds = {k: pa[f"{k}/value"] for k in _VEC_FIELDS if f"{k}/value" in pa}
-        self.fields = tuple(k for k in _VEC_FIELDS if k in self._ds)
-        for k in ("radius", "id", "material", "count"):
-            self._ds[k] = pa[f"{k}/value"]
-        self._by = {k: pa[f"by_id/{k}"] for k in ("radius", "mass", "material", "fixed")}
+        self._bind(f)
         self._known = pa["by_id/material"][:] >= 0
-        rm = f["particles/removed"]
-        self._rm = {k: rm[k] for k in ("id", "step", "time", "position")}
-        og = f["observables"]
-        self._obs_step, self._obs_time = og["step"], og["time"]
-        self._obs = {k: og[f"{k}/value"] for k in og if k not in ("step", "time", "walls")}
-        self._walls = []
-        for name in f["walls"]:
-            g = f["walls"][name]
-            wv = g["world_vertices/value"] if "world_vertices" in g else None
-            ob = {k: og[f"walls/{name}/{k}/value"] for k in ("force", "torque", "position", "orientation")}
-            self._walls.append((name, g["vertices"][:], wv, ob))
-        self.contacts = "contacts" in f
-        if self.contacts:
-            self._c = {k: f["contacts"][k] for k in f["contacts"]}
         # drop frames after the restart step
         for ds in [self._step, self._time, *self._ds.values(), self._obs_step, self._obs_time, *self._obs.values(),
                    *[d for _, _, wv, ob in self._walls for d in ([wv] if wv is not None else []) + list(ob.values())]]:
@@ -318,7 +372,6 @@ class WriterHDF5:
         for ds in self._rm.values():
             ds.resize(n_rm, axis=0)
         self._n_removed_entries = len(getattr(sim, "removed", []) or [])
-        self._nf = pa["n_frames"]
         self._nf[()] = keep
         self.n_frames = keep
         f.flush()
@@ -341,6 +394,11 @@ class WriterHDF5:
 
     def _write(self, sim) -> None:
         t0 = _time.perf_counter()
+        walls = list(getattr(getattr(sim, "scene", None), "walls", None) or [])
+        known = {w[0] for w in self._walls}
+        new_walls = [w for w in walls if w.name not in known]
+        if new_walls:                      # put in during the run (Simulation.add_wall)
+            self._add_walls(sim, new_walls)
         snap = sim.snapshot(contacts=self.contacts)
         k = self.n_frames
         ids = np.asarray(snap["id"], np.int64)
