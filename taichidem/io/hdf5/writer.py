@@ -294,9 +294,10 @@ class WriterHDF5:
             if name == entry.name:
                 V_new, _ = self._wall_mesh(entry.wall, getattr(sim, "scene", None))
                 if V_new.shape != V.shape or not np.array_equal(V_new, V):
-                    raise ValueError(f"WriterHDF5 {self.path!r}: wall name={entry.name!r} is recorded in the run "
-                                     f"file with another geometry ({len(V)} vertices, now {len(V_new)}); put "
-                                     f"the new wall in under another name")
+                    from ... import checks
+                    checks.fail(f"WriterHDF5 {self.path!r}", "wall name", entry.name, None,
+                                f"is recorded in the run file with another geometry ({len(V)} mesh vertices, now "
+                                f"{len(V_new)}); put the new wall in under another name")
 
     def _add_walls(self, sim, entries) -> None:
         """Record walls put in during the run (``Simulation.add_wall``). An SWMR writer cannot create
