@@ -22,7 +22,6 @@ __all__ = ["fast_wall_motions", "run_study", "StrokeSampler", "blade_front", "ce
 
 def fast_wall_motions(scene) -> int:
     """Kept for the examples that call it; wraps nothing now and returns 0. It used to replace the
-X
     per-step pure-Python poses; ``Simulation`` now evaluates every taichidem ``Motion`` vectorised over
     a block of steps (``Motion.poses``), and a wrapped motion is not a ``RecoaterMotion``, so a study's
     schedule state (what a checkpoint saves) would lose its strokes."""

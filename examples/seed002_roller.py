@@ -271,7 +271,8 @@ class Group:
         if fl.at("stroke"):
             if not fl.started("stroke"):
                 if H > self.gap0 * (1 + 1e-12):
-                    # raise the roller to this layer's gap (a jump away from the powder: no overlap is created)
+                    # raise the roller to this layer's gap: a velocity-free jump of its motion
+                    # (geometry.Motion.add_jump), away from the powder, so no overlap is created
                     st.motion.add_jump(time=sim.time, displacement=[0.0, 0.0, H - self.gap0])
                 i = [op[0] for op in sim.operations].index(rec)
                 sim.operations[i][2] = rec.trigger.next_step(sim.step, sim.dt)
