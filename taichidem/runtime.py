@@ -133,6 +133,16 @@ def default_cpu_threads() -> int:
 # and every element is aligned. Padding never changes a field's shape or values; blocks that are already
 # multiples of 8 (f64 fields, or i32 fields of an even length: the engine rounds its capacities up to a
 # multiple of 8 on these backends) get none.
+#
+# A second hazard of the same backends, not fixed here but avoided in the kernels: a value computed at the
+# top level of a kernel (outside its parallel loops) and used inside one is passed through the kernel's
+# global temporaries, which Taichi 1.7 also packs without alignment. A float64 *vector* built there from
+# runtime values (arguments, field reads) after a 4-byte temporary (``n = self.n_particles[None]``) lands
+# at an offset that is not a multiple of 8, and the whole kernel then writes nothing through lavapipe
+# (indexing single components still works; constant vectors are re-created in each loop and are safe).
+# This once silenced every running guard on Vulkan. Kernels build such vectors inside their loops;
+# ``tests/test_gpu_path.py::test_no_kernel_builds_a_runtime_vector_before_its_parallel_loops`` checks the
+# package's source for the pattern.
 _GFX_ARCHES = ("vulkan", "metal", "opengl", "gles", "dx11", "dx12")
 _pad_patch = {"installed": False, "pads": []}
 

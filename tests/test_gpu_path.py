@@ -9,6 +9,7 @@ same code. Each test builds one Simulation (lavapipe runs a step of a small scen
 compile in a few seconds), so the whole file stays around two minutes there.
 
 Run: ``TAICHIDEM_ARCH=vulkan python -m pytest -q -m gpu_path tests``."""
+import ast
 import json
 import math
 import os
@@ -348,3 +349,130 @@ def test_insertion_and_removal_during_a_run():
     assert s["velocity"][2, 0] == pytest.approx(0.5, rel=2e-3)
     assert np.abs(s["velocity"][0]).max() == 0.0                # the resting one was never touched
     assert np.abs(s["velocity"][1:, 1:]).max() < 1e-9
+
+
+# ------------------------------------------------------------------ the run guards' scan kernel
+def _guarded(kind, z, velocities=None, mat=None, x=None):
+    """Spheres of radius R on a floor at z = 0: a plane, or the top face of a closed mesh plate (a trimesh
+    box 2 R thick), no gravity."""
+    import trimesh
+    R = RADIUS
+    mat = mat or steel(0.5, 0.3, name="s")
+    sc = td.Scene(bounds=([0, 0, -0.5e-3], [1e-3, 1e-3, 1e-3]), gravity=(0, 0, 0))
+    if kind == "plane":
+        sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="floor")
+    else:
+        box = trimesh.creation.box(extents=[1e-3, 1e-3, 2 * R])
+        box.apply_translation([5e-4, 5e-4, -R])
+        sc.add_wall(WallMesh.from_trimesh(box, name="floor"), material=mat, name="floor")
+    if x is None:
+        x = np.column_stack([np.linspace(1e-4, 9e-4, len(z)), np.full(len(z), 5e-4), z])
+    sc.add_particles(positions=x, radii=R, material=mat, velocities=velocities)
+    return sc
+
+
+@pytest.mark.parametrize("kind", ["plane", "mesh"])
+def test_guard_scan_measures_wall_overlaps_exactly_and_fires_on_a_sphere_driven_into_the_floor(kind):
+    """The run guards' one kernel (``guards.running._k_scan``) on this backend, first read at step 0
+    where the engine holds the scene's positions: four spheres resting in the floor (a plane or a mesh
+    plate) at overlaps of 0, 1, 2 and 4 % of R, a pair 3 R above it overlapping 3 % of R, a sphere clear
+    of everything, and one touching the floor at 0.5 m/s downwards. The scan's wall overlap per
+    particle is (R - z) / R exactly (-1: no wall in reach), the pair overlap 0.03, the speed 0.5 m/s,
+    the positions the scene's. Outputs are float32: relative tolerance 1e-6 (float32 rounding is 6e-8).
+    Then the run: the spheres are soft (E = 5 kPa), and Hertz stops the moving one at
+    (15 m v^2 / (16 E* sqrt(R)))^(2/5) = 1.5 R deep, far past the 0.25 R limit of the overlap guard,
+    which must stop the run naming the particle and the wall. (On the gfx backends a float64 vector
+    built before the scan's loop once broke the whole kernel: it wrote nothing, every guard was silent.)"""
+    R = RADIUS
+    soft = td.Material("soft", density=7800.0, youngs_modulus=5e3, poisson_ratio=0.3, restitution=0.5,
+                       friction=0.3)
+    m = 4 / 3 * math.pi * R ** 3 * soft.density
+    e_star = effective_modulus(soft.youngs_modulus, soft.poisson_ratio)
+    assert (15 * m * 0.5 ** 2 / (16 * e_star * math.sqrt(R))) ** 0.4 / R > 1.0
+    z = np.r_[R, 0.99 * R, 0.98 * R, 0.96 * R, 4 * R, 4 * R, 8 * R, R]
+    x = np.column_stack([[1e-4, 2e-4, 3e-4, 4e-4, 6e-4, 6e-4 + 1.97 * R, 8e-4, 9e-4], np.full(8, 5e-4), z])
+    v = np.zeros((8, 3))
+    v[7, 2] = -0.5
+    sim = td.Simulation(_guarded(kind, z, velocities=v, x=x, mat=soft), td.models.hertz_mindlin(),
+                        engine_options=LAYOUT)
+    _check_layout(sim)
+    g = sim._guards
+    g.check()
+    n = sim.n_particles
+    ids = g.po[g.buf][:n]
+    order = np.argsort(ids)
+    assert ids[order].tolist() == list(range(8))
+    np.testing.assert_array_equal(g.xo[g.buf][:n][order], x)
+    wo, wk = g.wo[:n][order], g.wk[:n][order]
+    want = np.r_[(R - z[:4]) / R, -1, -1, -1, 0]
+    np.testing.assert_allclose(wo, want, rtol=1e-6, atol=1e-6)
+    assert wk.tolist() == [0, 0, 0, 0, -1, -1, -1, 0]
+    assert float(g.fo[1]) == pytest.approx(0.03, rel=1e-6) and sorted(g.io[3:5].tolist()) == [4, 5]
+    assert float(g.fo[0]) == pytest.approx(0.5, rel=1e-6) and int(g.io[2]) == 7
+    assert int(g.io[0]) == 0
+    with pytest.raises(td.guards.RunGuardError) as ei:
+        sim.run(until=2 * R / 0.5)
+    e = ei.value
+    assert e.guard == "overlap" and e.particle_id == 7 and e.quantity == "overlap with wall 'floor' / radius"
+    assert 0.25 < e.value < 1.6
+
+
+def _runtime_vectors_before_loops(tree, text):
+    """Statements at the top level of a ``@ti.kernel`` body (before or between its parallel loops) that
+    build a ``ti.Vector`` / ``ti.Matrix`` from values known only when the kernel runs (arguments,
+    field reads): ``(kernel, line, source)``. Python values (literals, attributes of ``self``) are
+    constants that Taichi re-creates in every loop; the others become global temporaries."""
+    found = []
+
+    def runtime_value(node):
+        for sub in ast.walk(node):
+            if isinstance(sub, ast.Name) and sub.id not in ("ti", "self"):
+                return True
+            if isinstance(sub, ast.Subscript):
+                return True
+        return False
+
+    for fn in ast.walk(tree):
+        if not isinstance(fn, ast.FunctionDef):
+            continue
+        if not any(isinstance(d, ast.Attribute) and d.attr == "kernel" for d in fn.decorator_list):
+            continue
+        if not any(isinstance(s, ast.For) for s in fn.body):
+            continue
+        for st in fn.body:
+            if not isinstance(st, (ast.Assign, ast.AnnAssign)) or st.value is None:
+                continue
+            for call in ast.walk(st.value):
+                if (isinstance(call, ast.Call) and isinstance(call.func, ast.Attribute)
+                        and call.func.attr in ("Vector", "Matrix", "vec2", "vec3", "vec4", "mat3")
+                        and any(runtime_value(a) for a in call.args)):
+                    found.append((fn.name, st.lineno, ast.get_source_segment(text, st)))
+    return found
+
+
+def test_no_kernel_builds_a_runtime_vector_before_its_parallel_loops():
+    """Taichi 1.7 on the gfx backends: a float64 vector computed at the top level of a kernel from
+    runtime values (arguments, fields) and used as a whole inside a parallel loop after a 4-byte
+    temporary (e.g. ``n = e.n_particles[None]``) lands misaligned in the kernel's global temporaries,
+    and the whole kernel then writes nothing (lavapipe; every output stayed as it was). Build such
+    vectors inside the loop. A source check over the package, so that it runs on every backend; the
+    checker itself is tested on the pattern it must find and on the constant form it must pass."""
+    bad = textwrap.dedent('''
+        @ti.kernel
+        def k(gx: ti.f64, gz: ti.f64):
+            n = cnt[None]
+            g = ti.Vector([gx, 0.0, gz])
+            h = ti.Vector(self.gravity, dt=self.real)
+            for a in range(n):
+                out[a] = g * a + h
+        ''')
+    assert [f[2] for f in _runtime_vectors_before_loops(ast.parse(bad), bad)] == ["g = ti.Vector([gx, 0.0, gz])"]
+    root = os.path.join(os.path.dirname(td.__file__))
+    hits = []
+    for d, _, files in os.walk(root):
+        for name in files:
+            if name.endswith(".py"):
+                p = os.path.join(d, name)
+                text = open(p, encoding="utf-8").read()
+                hits += [(os.path.relpath(p, root), *f) for f in _runtime_vectors_before_loops(ast.parse(text), text)]
+    assert hits == [], hits

@@ -5,7 +5,6 @@ import warnings
 import numpy as np
 import taichi as ti
 
-from .. import runtime as _runtime
 from ..geometry.walls import WallBox, WallCylinder
 from .settings import RUNNING, RunGuardError, RunGuardWarning, log
 from .energy import restored_reference
@@ -63,8 +62,10 @@ def _k_scan(e: ti.template(), s: ti.template(), gx: ti.f64, gy: ti.f64, gz: ti.f
     Maxima are read before the atomic (most values are below the running maximum, and an atomic max
     on the CPU is a compare-and-swap that writes the shared cache line even then)."""
     n = e.n_particles[None]
-    g = ti.Vector([gx, gy, gz])
     for a in range(n):
+        # (g is built inside the loop: a float64 vector computed before a parallel loop becomes a global
+        # temporary of the kernel, which breaks the whole kernel on the gfx backends; see runtime.py)
+        g = ti.Vector([gx, gy, gz])
         xa = ti.cast(e.x[a], ti.f64)
         va = ti.cast(e.v[a], ti.f64)
         for q in ti.static(range(3)):
@@ -261,9 +262,7 @@ class RunGuards:
         if s["overlap"] != "off" and omax > s["overlap_limit"]:
             self._fire("overlap", int(self.io[3]), f"overlap with particle {int(self.io[4])} / smaller radius",
                        omax, s["overlap_limit"], "(-)")
-        # the wall overlaps are not trusted on Taichi's gfx backends (Vulkan, Metal): through lavapipe the
-        # scan reports overlaps of 1.9 radii for spheres resting on a plane (a known limitation, CHANGELOG)
-        if s["overlap"] != "off" and sim.scene.walls and n and not _runtime.is_gfx():
+        if s["overlap"] != "off" and sim.scene.walls and n:
             k = int(np.argmax(self.wo[:n]))
             if self.wo[k] > s["overlap_limit"]:
                 w = sim.scene.walls[int(self.wk[k])]
