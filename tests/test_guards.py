@@ -244,6 +244,13 @@ def test_cli_strict_and_bad_guard_settings_are_one_line(tmp_path, capsys):
     assert "simulation.guards: guards='stop' must be one of" in line
 
 
+def test_cli_builder_error_is_one_line(tmp_path, capsys):
+    # issue 28: a builder's ValueError ended in a traceback (exit 1); the fill fraction 0.9 is above
+    # the densest packing of equal spheres (pi / sqrt(18) = 0.74), refused before anything is compiled
+    line = _one_line_exit_2(capsys, ["run", _study(tmp_path), "--set", "scene.volume_fraction=0.9"])
+    assert line == "taichidem run: error: fill_box: volume_fraction=0.9 [-] must lie in (0, 0.74)"
+
+
 def test_cli_resume_from_a_checkpoint_of_another_study_is_one_line(tmp_path, capsys):
     from taichidem.app.config import load_config
     from taichidem.io import save_checkpoint

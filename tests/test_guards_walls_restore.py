@@ -134,6 +134,45 @@ def test_start_behind_an_open_mesh_sheet_is_refused():
     assert ei.value.worst == pytest.approx(3.5, rel=1e-9)
 
 
+def test_relax_moves_spheres_out_of_a_closed_mesh_plate_and_an_open_sheet():
+    """``guards={"start": "relax"}`` with mesh walls (issue 28): a closed trimesh box plate 4 R thick
+    (top face at z = 0) with one sphere whose centre is 1 R inside it, one 10 % of R into its top face
+    and a pair above it overlapping by 20 % of R; beside it an open sheet of two triangles at z = 0
+    with one sphere 2.5 R behind it and two in front. The spheres in the plate and behind the sheet
+    move along the line to the closest point on the mesh (here straight up, the nearest face being
+    the top face / the sheet) until they touch: z = R to rounding, x and y unchanged; the pair is
+    pushed apart; all start at rest; the start check then finds nothing, and a short run neither fires
+    a guard nor removes a sphere."""
+    from taichidem.guards import check_start, parse_guards
+    sc = td.Scene(bounds=([0, 0, -1e-3], [2e-3, 1e-3, 1e-3]))
+    sc.add_wall(_plate(thickness=4 * R), material=MAT, name="plate")
+    v = np.array([[1.2e-3, 0, 0], [2e-3, 0, 0], [2e-3, 1e-3, 0], [1.2e-3, 1e-3, 0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")           # an open sheet is not watertight (a warning)
+        sheet = td.geometry.WallMesh(v, np.array([[0, 1, 2], [0, 2, 3]]), name="sheet")
+    sc.add_wall(sheet, material=MAT, name="sheet")
+    x = np.array([[2e-4, 5e-4, -R], [4e-4, 5e-4, 0.9 * R], [6e-4, 5e-4, 3 * R], [6e-4 + 1.8 * R, 5e-4, 3 * R],
+                  [1.5e-3, 5e-4, -2.5 * R], [1.4e-3, 3e-4, 2 * R], [1.7e-3, 7e-4, 3 * R]])
+    sc.add_particles(positions=x, radii=R, material=MAT, velocities=np.full((7, 3), 0.01))
+    found = check_start(sc.particle_arrays(), sc, parse_guards(None))
+    assert sorted(f[0] for f in found) == ["overlap", "wall", "wall"]
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), guards={"start": "relax"})
+    s = sim.snapshot()
+    p = s["position"][np.argsort(s["id"])]
+    # moved straight up to touch: exact but for the rounding of q + R u (a few ulp of 1e-4 m)
+    np.testing.assert_allclose(p[[0, 1, 4], 2], R, rtol=1e-12)
+    np.testing.assert_allclose(p[[0, 1, 4], :2], x[[0, 1, 4], :2], rtol=1e-12)
+    assert np.linalg.norm(p[2] - p[3]) >= 2 * R * (1 - 1e-3)
+    np.testing.assert_array_equal(p[[5, 6]], x[[5, 6]])               # clear of everything: not moved
+    assert np.all(s["velocity"][np.isin(s["id"], [0, 1, 2, 3, 4])] == 0)
+    assert not check_start({"position": s["position"], "radius": s["radius"], "fixed": s["fixed"]}, sc,
+                           parse_guards(None))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RunGuardWarning)
+        sim.run(steps=300)
+    assert sim.n_removed == 0 and not sim.guard_report()["warned"]
+
+
 def test_a_sphere_tunnelling_through_a_mesh_plate_is_lost_not_an_open_boundary():
     # 100 m/s at dt = 2e-6 s: 4 R a step through a plate 2 R thick, out through the bottom of the domain
     sc = _on_plate(_plate(), [3 * R], velocities=[[0, 0, -100.0]], gravity=(0, 0, 0))

@@ -90,17 +90,21 @@ def _chunks(k, T):
     return [slice(s, min(k, s + step)) for s in range(0, k, step)]
 
 
-def mesh_gaps(wall, xb, pad):
+def mesh_gaps(wall, xb, pad, *, closest=False):
     """Distance [m] from points ``xb`` (body frame, (N,3)) to the mesh and whether each is inside (a
     closed mesh) or behind (an open one; module docstring): ``(dist, back)``. Points farther than
-    ``pad`` [m] from the mesh's bounding box get ``inf`` and ``False``."""
+    ``pad`` [m] from the mesh's bounding box get ``inf`` and ``False``. With ``closest``, also the
+    closest point on the mesh [m] (body frame; NaN where ``dist`` is inf) and the unit normal of the
+    face it lies on (as the mesh orders the face's vertices): ``(dist, back, q, normal)``."""
     a, b, c = _tris(wall)
     lo, hi = wall.vertices.min(0) - pad, wall.vertices.max(0) + pad
     near = np.nonzero(np.all((xb >= lo) & (xb <= hi), 1))[0]
     dist = np.full(len(xb), np.inf)
     back = np.zeros(len(xb), bool)
+    qout = np.full((len(xb), 3), np.nan)
+    nout = np.full((len(xb), 3), np.nan)
     if not len(near):
-        return dist, back
+        return (dist, back, qout, nout) if closest else (dist, back)
     nrm = np.cross(b - a, c - a)
     nrm /= np.linalg.norm(nrm, axis=1)[:, None]
     side = np.zeros(len(near))                   # +1 / -1: side of the nearest face (face region only)
@@ -113,6 +117,8 @@ def mesh_gaps(wall, xb, pad):
         k = np.argmin(d2, 1)
         rows = np.arange(len(p))
         dist[near[sl]] = np.sqrt(d2[rows, k])
+        qout[near[sl]] = q[rows, k]
+        nout[near[sl]] = nrm[k]
         if closed:
             # ray parity along a direction off every axis and diagonal
             ray = np.array([0.5377, 0.6215, 0.5697])
@@ -125,7 +131,7 @@ def mesh_gaps(wall, xb, pad):
     if not closed:
         front = 1.0 if (side > 0).sum() >= (side < 0).sum() else -1.0
         back[near] = side == -front
-    return dist, back
+    return (dist, back, qout, nout) if closest else (dist, back)
 
 
 def segments_cross(wall, x0, x1):

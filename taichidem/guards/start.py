@@ -121,17 +121,30 @@ def wall_gaps(wall, xb):
     return None
 
 
-def _mesh_signed_gaps(wall, xb, r):
+def _mesh_signed_gaps(wall, xb, r, *, outward=False):
     """The signed gap [m] of points ``xb`` (body frame) from a mesh wall (negative: inside a closed
     mesh, behind an open one; ``guards.mesh``), ``None`` for other walls. Open meshes are searched for
-    particles behind them within a quarter of the mesh's size, closed ones within the largest radius."""
+    particles behind them within a quarter of the mesh's size, closed ones within the largest radius.
+    With ``outward``, also the closest points on the mesh [m] and the unit directions from them to
+    the free side (away from the mesh for a point in front, through it for a point behind or inside):
+    ``(gap, q, u)``."""
     if getattr(wall, "kind", "") != "mesh" or not len(xb):
         return None
     pad = float(r.max())
     if not is_closed(wall):
         pad = max(pad, 0.25 * float(np.linalg.norm(np.ptp(wall.vertices, axis=0))))
-    dist, back = mesh_gaps(wall, xb, pad)
-    return np.where(back, -dist, dist)
+    if not outward:
+        dist, back = mesh_gaps(wall, xb, pad)
+        return np.where(back, -dist, dist)
+    dist, back, q, nf = mesh_gaps(wall, xb, pad, closest=True)
+    d = xb - q
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = d / dist[:, None]
+    u = np.where(back[:, None], -u, u)
+    # a centre on the surface itself: the face normal (an iteration later corrects a wrong side)
+    on = np.isfinite(dist) & (dist <= 1e-12 * r)
+    u[on] = nf[on]
+    return np.where(back, -dist, dist), q, u
 
 
 def _start_contacts(P, scene) -> bool:
@@ -205,12 +218,15 @@ def check_start(P, scene, settings, *, where="Simulation"):
 
 def relax_start(P, scene, settings):
     """Push the particles of ``P`` apart (in place) until no overlap exceeds ``RELAX_TARGET`` (1e-3) of
-    the smaller radius, nor an analytic wall overlap that fraction of the particle's radius.
+    the smaller radius, nor a wall overlap (analytic or mesh) that fraction of the particle's radius.
 
     Geometric relaxation (Jacobi iterations, at most ``relax_iterations``): each pair above the target
     moves apart along its centre line by half its overlap, shared in proportion to the other
     particle's mass (fixed particles do not move); coincident centres get a fixed pseudo-random
-    direction (seed 0); a particle in or behind a wall moves along the wall normal to touch it. Moved
+    direction (seed 0); a particle in or behind an analytic wall moves along the wall normal to touch
+    it, one in, behind or overlapping a mesh wall along the line from the closest point on the mesh to
+    the free side (for a closed mesh: out of the solid; for an open one: to the side most particles
+    are on; ``guards.mesh``) until it touches. Moved
     particles start at rest. The target is far below ``start_overlap``: the elastic energy of an
     overlap of 2.5 % of the radius launches a 50 um steel sphere at about 1.6 m/s (Hertz, E = 2.1 GPa),
     of 1e-3 at 0.03 m/s. Returns the number of iterations taken; raises :class:`StartStateError` if
@@ -257,6 +273,16 @@ def relax_start(P, scene, settings):
             xb = (x - t) @ R
             g = wall_gaps(entry.wall, xb)
             if g is None:
+                # a mesh: out along the line from the closest point on the mesh to the free side
+                mg = _mesh_signed_gaps(entry.wall, xb, r, outward=True)
+                if mg is None:
+                    continue
+                g, q, u = mg
+                badw = ((r - g) > lim * r) & ~fixed
+                if badw.any():
+                    any_move = True
+                    tgt = q[badw] + (r[badw] * (1 - target))[:, None] * u[badw]
+                    dx[badw] += (tgt - xb[badw]) @ R.T
                 continue
             badw = ((r - g) > lim * r) & ~fixed
             if not badw.any():
@@ -277,12 +303,6 @@ def relax_start(P, scene, settings):
         if not any_move:
             P["velocity"][moved] = 0.0
             P["angular_velocity"][moved] = 0.0
-            # only particles in or behind mesh walls can be left (the relaxation does not move them)
-            left = check_start(P, scene, settings, where="Simulation (relax)") if scene_has_mesh(scene) else []
-            if left:
-                c = left[0]
-                raise StartStateError(f"{c[1]}; the relaxation does not move particles out of mesh walls",
-                                      check=c[0], ids=c[2], count=c[3], worst=c[4], unit=c[5])
             return it
         moved |= np.linalg.norm(dx, axis=1) > 0
         x += dx
@@ -301,10 +321,6 @@ def relax_start(P, scene, settings):
     P["velocity"][moved] = 0.0
     P["angular_velocity"][moved] = 0.0
     return int(settings["relax_iterations"])
-
-
-def scene_has_mesh(scene) -> bool:
-    return any(getattr(e.wall, "kind", "") == "mesh" for e in scene.walls)
 
 
 def start_state(P, scene, settings, where="Simulation"):
