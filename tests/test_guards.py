@@ -92,7 +92,37 @@ def test_nan_velocity_stops_the_run_naming_the_particle():
     assert ei.value.guard == "nonfinite" and ei.value.particle_id == 7 and ei.value.step == 128
 
 
-def test_a_particle_tunnelling_through_the_floor_is_a_lost_particle_not_an_open_boundary():
+def test_a_speed_above_the_bound_stops_the_run_naming_the_particle_and_the_bound():
+    # the bound: speed_factor (10) x the speed scale, here sqrt(2 g H) over the box height H = 40 R
+    sim = _sim(_column_bed(n=16))
+    v = sim.engine.v.to_numpy()
+    k = int(np.nonzero(sim.engine.pid.to_numpy()[:16] == 7)[0][0])
+    v[k] = [0.0, 0.0, 5.0]                                # 25 x the scale; one step changes it by g dt
+    sim.engine.v.from_numpy(v)
+    with pytest.raises(RunGuardError) as ei:
+        sim.run(steps=1)                                  # every run ends with a check
+    e = ei.value
+    lim = 10 * math.sqrt(2 * 9.81 * 40 * R)
+    assert e.guard == "speed" and e.particle_id == 7 and e.step == 1 and e.unit == "m/s"
+    assert e.value == pytest.approx(5.0, rel=1e-4) and e.limit == pytest.approx(lim, rel=1e-12)
+
+
+def test_a_pair_overlap_guard_set_to_warn_names_both_particles_and_the_run_goes_on():
+    # two spheres started 40 % of R into each other (start check off); the speed guard off, so that the
+    # overlap guard (set to warn) is what reports the pair
+    sc = td.Scene(bounds=([0, 0, 0], [20 * R, 20 * R, 20 * R]), gravity=(0, 0, 0))
+    sc.add_particles(positions=[[5 * R, 5 * R, 5 * R], [6.6 * R, 5 * R, 5 * R], [15 * R, 15 * R, 15 * R]],
+                     radii=R, material=MAT)
+    sim = _sim(sc, guards={"start": "off", "speed": "off", "overlap": "warn"})
+    with pytest.warns(RunGuardWarning, match=r"run guard 'overlap' at step 1 \(t = [^)]*\): particle [01]: overlap with "
+                                             r"particle [01] / smaller radius = 0\.[34]\d* \(-\), limit 0\.25") as w:
+        sim.run(steps=1)
+    assert len(w) == 1
+    sim.run(steps=5)                                      # warned once per guard; the run goes on
+    assert sim.step == 6 and sim.guard_report()["warned"] == ["overlap"]
+
+
+def test_a_particle_tunnelling_through_the_floor_is_a_lost_particle_not_an_open_boundary(caplog):
     # one sphere at 100 m/s onto a floor plane, one thrown up and out through the open top
     sc = td.Scene(bounds=([0, 0, -2e-3], [1e-3, 1e-3, 1e-3]), gravity=(0, 0, 0))
     sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=MAT, name="floor")
@@ -109,8 +139,10 @@ def test_a_particle_tunnelling_through_the_floor_is_a_lost_particle_not_an_open_
     sc2.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=MAT, name="floor")
     sc2.add_particles(positions=[[7e-4, 5e-4, 5e-4]], radii=R, material=MAT, velocities=[[0, 0, 1.0]])
     sim2 = _sim(sc2, dt=1e-7)
-    sim2.run(steps=6000)                                   # 0.6 mm at 1 m/s: out through z = 1 mm
+    with caplog.at_level("INFO", logger="taichidem"):
+        sim2.run(steps=6000)                               # 0.6 mm at 1 m/s: out through z = 1 mm
     assert sim2.n_removed == 1 and sim2.guard_report()["removed_open"] == 1
+    assert "taichidem: 1 particle(s) left through open faces of the domain (1 in all)" in caplog.text
 
 
 def test_run_until_nan_is_a_clear_error():
