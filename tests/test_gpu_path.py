@@ -437,7 +437,13 @@ def _runtime_vectors_before_loops(tree, text):
             continue
         if not any(isinstance(d, ast.Attribute) and d.attr == "kernel" for d in fn.decorator_list):
             continue
-        if not any(isinstance(s, ast.For) for s in fn.body):
+        def parallel(st):
+            # a loop at the kernel's top level is a parallel task unless it is unrolled (ti.static)
+            it = st.iter if isinstance(st, ast.For) else None
+            return it is not None and not (isinstance(it, ast.Call) and isinstance(it.func, ast.Attribute)
+                                           and it.func.attr == "static")
+
+        if not any(parallel(st) for st in fn.body):
             continue
         for st in fn.body:
             if not isinstance(st, (ast.Assign, ast.AnnAssign)) or st.value is None:
