@@ -127,15 +127,25 @@ SIZES = {
     # the plate plane (half buried, tops 30 um up), as that study's rough plates (``--size seedrough``)
     "seedrough": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3, heap="seed",
                       substrate_d=60e-6),
+    # a layer that stays behind the blade at rest (``--size seedlayer``): the rough plate, a gap of 3 D50
+    # (150 um above the substrate spheres' tops) and the recoater speed of the GranOO IN718 study's
+    # parametric runs (0.1 m/s); the same heap
+    "seedlayer": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3, heap="seed",
+                      substrate_d=60e-6, gap=180e-6, speed=0.1),
 }
 # [m] the skin of a size when --skin is not given: the seed size runs at taichidem's default skin (r_min),
 # passed to LIGGGHTS too; the others at 9 um (SKIN)
-SIZE_SKIN = {"seed": D_LO / 2, "seedrough": D_LO / 2}
+SIZE_SKIN = {"seed": D_LO / 2, "seedrough": D_LO / 2, "seedlayer": D_LO / 2}
 
 
 def _size(name):
+    """The size ``name`` as a dict; a size with its own ``gap`` [m] or ``speed`` [m/s] sets the module's
+    GAP and SPEED (every entry point, parent and children, reads its size first)."""
+    global GAP, SPEED
     s = dict(SIZES[name])
     s["name"] = name
+    GAP = float(s.get("gap", GAP))
+    SPEED = float(s.get("speed", SPEED))
     return s
 
 
@@ -417,6 +427,8 @@ def probe(args):
         global SKIN
         SKIN = float(load_heap(size)[1].min())
     td.init(arch="cpu", precision="f64", cpu_threads=1)
+    os.makedirs(CACHE, exist_ok=True)
+    write_stl("blade", size, os.path.join(CACHE, f"spread_blade_{size['name']}.stl"))
     sim, _ = build_td(td, "blade", size, "plain")
     attach_sleep(td, sim, "blade", size)
     steps = args.steps or geometry("blade", size)["steps"]

@@ -63,6 +63,7 @@ import numpy as np
 
 from .geometry.mesh import WallMesh
 from .geometry.walls import WallBox, WallCylinder, WallPlane
+from .sleep_check import SleepKernels, wall_shape
 
 __all__ = ["Sleep", "wall_distance"]
 
@@ -133,11 +134,13 @@ class Sleep:
         velocity (default 0; e.g. the length of the heap a blade pushes).
     keep_history: keep the contact history of pairs whose rows vanish while both sleep (default True).
     every: [steps] optional default trigger (``Every(steps=every)``).
+    reference: run each check's classification in numpy instead of the Taichi kernels of
+        :mod:`taichidem.sleep_check` (the same rules and results, about 100 times slower; for tests).
     """
 
     def __init__(self, *, speed: float, checks: int = 3, wake_speed: float | None = None, wake_hops: int = 1,
                  recoater=None, window: float | None = None, lookahead: float = 0.0, keep_history: bool = True,
-                 every: int | None = None):
+                 every: int | None = None, reference: bool = False):
         self.speed = _pos("Sleep", "speed", speed, "m/s")
         if isinstance(checks, bool) or int(checks) != checks or checks < 1:
             raise ValueError(f"Sleep: checks={checks!r} must be an integer >= 1")
@@ -162,6 +165,8 @@ class Sleep:
         if self.window is not None and not self.recoater:
             raise ValueError(f"Sleep: window={self.window} [m] needs recoater= (the wall(s) it follows)")
         self.keep_history = bool(keep_history)
+        self.reference = bool(reference)
+        self._kernels = SleepKernels()
         if every is not None:
             from .triggers import Every
             self.trigger = Every(steps=every)
@@ -206,12 +211,10 @@ class Sleep:
                 raise ValueError(f"Sleep: recoater={nm!r} is not a wall of the scene (walls: {names})")
             self._rec.append(names.index(nm))
         for k, w in enumerate(sim.scene.walls):
-            if w.motion is not None:
-                try:
-                    wall_distance(w.wall, np.eye(3), np.zeros(3), np.zeros((1, 3)))
-                except TypeError:
-                    raise TypeError(f"Sleep: moving wall {w.name!r} of type {type(w.wall).__name__} has no distance "
-                                    f"function; sleeping next to it is not supported") from None
+            if (w.motion is not None or w.name in self.recoater) and wall_shape(w.wall) is None:
+                raise TypeError(f"Sleep: {'moving' if w.motion is not None else 'recoater'} wall {w.name!r} of type "
+                                f"{type(w.wall).__name__} has no distance function; sleeping next to it is not "
+                                f"supported")
         self._sim = sim
         sim.add_contact_source(self)
 
@@ -226,22 +229,21 @@ class Sleep:
                 return int(trig.next_step(sim.step, sim.dt))
         return sim.step
 
-    def _wall_near(self, sim, x, r):
-        """Particles near a moving wall (contact margin) or inside a recoater's window, anywhere on the
-        walls' paths from the previous check to the next one."""
-        near = np.zeros(len(x), bool)
-        if not len(x):
-            return near
+    def _wall_plan(self, sim):
+        """The walls to test at this check: a list of ``(wall, mode, Rs, tt, half_step)``, poses (R, t)
+        sampled along each wall's path from the previous check to the next one. mode 0: a parked
+        recoater (distance - r < window); 1: a moving recoater (distance < window + r + half_step); 2:
+        another moving wall (distance < r + skin + reach + half_step); half_step [m] half the largest
+        distance a wall point moves between two samples."""
+        plan = []
         t0 = (self.last_step if self.last_step is not None else sim.step) * sim.dt
         t1 = self._next_step(sim) * sim.dt
         t_now = sim.time
-        margin = r + sim.skin + sim.reach
-        for wi, w in enumerate(sim.scene.walls):
+        for w in sim.scene.walls:
             rec = w.name in self.recoater       # by name: walls may be taken out or put in
             if w.motion is None:
                 if rec:
-                    R, t = np.eye(3), np.zeros(3)
-                    near |= wall_distance(w.wall, R, t, x) - r < self.window
+                    plan.append((w.wall, 0, np.eye(3)[None], np.zeros((1, 3)), 0.0))
                 continue
             ts = np.unique(np.concatenate([np.linspace(min(t0, t_now), max(t1, t_now), 33), [t_now]]))
             if hasattr(w.motion, "poses"):
@@ -271,15 +273,30 @@ class Sleep:
                     tt = np.concatenate([tt, tv[kv] + ext])
                     Rs = np.concatenate([Rs, np.repeat(Rv[kv:kv + 1], len(ext), axis=0)])
                     moved = True
-            reach = (self.window + r if rec else margin) + 0.5 * step
-            sel = ~near
             if not moved:
                 Rs, tt = Rs[:1], tt[:1]
+            plan.append((w.wall, 1 if rec else 2, np.ascontiguousarray(Rs, float),
+                         np.ascontiguousarray(tt, float), 0.5 * step))
+        return plan
+
+    def _wall_near(self, sim, x, r, plan):
+        """Reference (numpy) of the wall tests of ``plan``: particles near a moving wall (contact
+        margin) or inside a recoater's window."""
+        near = np.zeros(len(x), bool)
+        if not len(x):
+            return near
+        margin = r + sim.skin + sim.reach
+        for wall, mode, Rs, tt, hs in plan:
+            if mode == 0:
+                near |= wall_distance(wall, Rs[0], tt[0], x) - r < self.window
+                continue
+            reach = (self.window + r if mode == 1 else margin) + hs
+            sel = ~near
             for k in range(len(tt)):
                 idx = np.flatnonzero(sel)
                 if not len(idx):
                     break
-                d = wall_distance(w.wall, Rs[k], tt[k], x[idx])
+                d = wall_distance(wall, Rs[k], tt[k], x[idx])
                 hit = d < reach[idx]
                 near[idx[hit]] = True
                 sel[idx[hit]] = False
@@ -312,10 +329,35 @@ class Sleep:
         if n == 0:
             self.last_step = sim.step
             return
+        self._grow(sim.next_particle_id)
+        plan = self._wall_plan(sim)
+        if self.reference:
+            go, wake, counts, fixed, pid = self._check_numpy(sim, plan)
+        else:
+            tasks = []
+            for wall, mode, Rs, tt, hs in plan:
+                code, par = wall_shape(wall)
+                base = self.window if mode < 2 else float(sim.skin)
+                tasks.append((code, par, Rs, tt, mode, base, float(sim.reach), hs))
+            go, wake, counts = self._kernels.check(self, sim, n, self.count, tasks, self._frozen["pi"],
+                                                   self._frozen["pj"])
+            fixed = pid = None
+        n_awake, n_asleep, n_go, n_wake = counts
+        self.last_step = sim.step
+        if n_go or n_wake:
+            if fixed is None:
+                st = sim.engine_state("flag", "id")
+                fixed, pid = st["flag"], st["id"]
+            self._transition(sim, fixed, pid, go, wake)
+        self.history.append((int(sim.step), n_awake - n_go + n_wake, n_asleep + n_go - n_wake, n_go, n_wake))
+
+    def _check_numpy(self, sim, plan):
+        """The reference of one check in numpy (``reference=True``): the same rules as the kernels of
+        :mod:`taichidem.sleep_check`. Returns (go, wake, (awake, asleep, go, wake) counts, flag, id)."""
+        n = sim.n_particles
         st = sim.engine_state("flag", "id", "velocity", "angular_velocity", "radius", "position")
         fixed, pid = st["flag"], st["id"]
         v, w, r, x = st["velocity"], st["angular_velocity"], st["radius"], st["position"]
-        self._grow(sim.next_particle_id)
         awake = fixed == 0
         asleep = fixed == 2
         sp = np.linalg.norm(v, axis=1)
@@ -330,7 +372,7 @@ class Sleep:
             disturbed[j[fast[rows]]] = True
             if sim.half_list:                # a half list holds each pair once: both directions
                 disturbed[rows[fast[j]]] = True
-        near = self._wall_near(sim, x, r)
+        near = self._wall_near(sim, x, r, plan)
         wake = asleep & (disturbed | near)
         if self.wake_hops > 1 and wake.any():
             extra = self._graph_spread(pid[wake], pid[asleep], self.wake_hops - 1)
@@ -343,12 +385,8 @@ class Sleep:
         c[pid[awake & (disturbed | near)]] = 0
         c[pid[wake]] = 0
         go = awake & rest & ~disturbed & ~near & (c[pid] >= self.checks)
-        self.last_step = sim.step
-        n_go, n_wake = int(go.sum()), int(wake.sum())
-        if n_go or n_wake:
-            self._transition(sim, fixed, pid, go, wake)
-        self.history.append((int(sim.step), int(awake.sum()) - n_go + n_wake, int(asleep.sum()) + n_go - n_wake,
-                             n_go, n_wake))
+        counts = (int(awake.sum()), int(asleep.sum()), int(go.sum()), int(wake.sum()))
+        return go, wake, counts, fixed, pid
 
     def _transition(self, sim, fixed, pid, go, wake):
         n = len(fixed)

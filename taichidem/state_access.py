@@ -94,6 +94,21 @@ class StateAccess:
             full[:n] = a
             fld.from_numpy(full)
 
+    def engine_fields(self) -> dict:
+        """The engine's Taichi fields themselves, for an operation's own kernels (no copies): the
+        per-particle fields of :data:`ENGINE_ARRAYS` by the same names (``position`` [m], ``velocity``
+        [m/s], ``angular_velocity`` [rad/s], ``radius`` [m], ``id``, ``flag``, ...; rows
+        ``0 .. n_particles - 1`` in engine order, real fields in the run's precision), plus the
+        neighbour list of the last rebuild: ``nb_start`` (row ``a``'s entries are
+        ``nb_start[a] .. nb_start[a + 1] - 1``), ``n_built`` (0-d: rows built), ``partner`` (the partner
+        row of each entry). A kernel should read them and write only what :meth:`set_engine_state` may
+        write. Fetch them again at every call: a change of the wall layout builds a new engine."""
+        self._check_alive()
+        e = self.engine
+        out = {name: getattr(e, spec[0]) for name, spec in ENGINE_ARRAYS.items()}
+        out.update(nb_start=e.nb_start, n_built=e.n_built, partner=self._store.j)
+        return out
+
     def _engine_field(self, name: str, who: str) -> str:
         if name not in ENGINE_ARRAYS:
             from .checks import fail
