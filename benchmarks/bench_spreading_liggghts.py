@@ -596,6 +596,8 @@ CONFIGS_DEFAULT = [("blade", "plain", "td1"), ("blade", "plain", "lig1"), ("blad
 # summed in another order, its run-to-run scatter at the cost of one rank); 2 ranks last (MPI ranks
 # busy-wait: on a loaded 2-core machine they are the slowest runs)
 CONFIGS_SEED = [("blade", "plain", c) for c in ("lig1", "td1", "td1s", "td2s", "lig1u", "td2", "lig2")]
+# the layer-at-rest stroke: two threads (taichidem's best) first, 2 ranks last
+CONFIGS_SEEDLAYER = [("blade", "plain", c) for c in ("lig1", "td2", "td2s", "lig1u", "td1s", "td1", "lig2")]
 
 
 def main_all(args):
@@ -630,7 +632,8 @@ def main_all(args):
                            "blade_height_m": BLADE_H, "roller_diameter_m": ROLLER_D, "roller_segments": ROLLER_SEG,
                            "roller_omega_rad_s": ROLLER_OMEGA},
             "geometry": {s: geometry(s, size) for s in ("blade", "roller")}, "runs": []}
-    configs = CONFIGS_SEED if size["name"].startswith("seed") else CONFIGS_DEFAULT
+    configs = (CONFIGS_SEEDLAYER if size["name"] == "seedlayer" else
+               CONFIGS_SEED if size["name"].startswith("seed") else CONFIGS_DEFAULT)
     if args.only:
         configs = [c for c in configs if c[0] in args.only.split(",") or f"{c[0]}-{c[1]}" in args.only.split(",")]
     if args.configs:
