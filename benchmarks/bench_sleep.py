@@ -3,6 +3,7 @@
 Run:  python benchmarks/bench_sleep.py                 # both cases (~10 min CPU on 1 thread)
       python benchmarks/bench_sleep.py --case spread   # blade spreading only
       python benchmarks/bench_sleep.py --case bed      # 50,000-sphere settled bed only
+      python benchmarks/bench_sleep.py --case check    # one check's cost: kernels vs numpy reference
       python benchmarks/bench_sleep.py --quick         # small smoke version
 
 Every timing is CPU time (``time.process_time()``) of one Taichi thread (``td.init(arch="cpu",
@@ -191,9 +192,60 @@ def run_bed(args):
     return out
 
 
+# ---------------------------------------------------------------------------------- 3. one check
+def run_check(args):
+    """CPU cost of one Sleep check's classification (speeds, neighbour disturbance, the moving blade's
+    window and lookahead, wake hops, counters): the Taichi kernels against the numpy reference on the
+    same state, a simple-cubic bed of touching spheres (R = 30 um) on a floor with a blade (a solid box)
+    moving in at 0.1 m/s; half the bed put to sleep first so the hops have frozen contacts to follow."""
+    td = _init()
+    R = 30e-6
+    nx, nz = (20, 6) if args.quick else (args.check_nx, 6)
+    g = (np.arange(nx) + 0.5) * 2 * R
+    X, Y, Z = np.meshgrid(g, g, R + 2 * R * np.arange(nz), indexing="ij")
+    x = np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1)
+    L = nx * 2 * R
+    mat = td.Material("steel", density=7980.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.5,
+                      friction=0.5)
+    sc = td.Scene(bounds=([-2e-3, 0, -R], [L + 1e-3, L, 40 * R]), periodic=(False, True, False),
+                  gravity=(0, 0, -9.81))
+    sc.add_particles(positions=x, radii=np.full(len(x), R), material=mat)
+    sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=mat, name="floor")
+    blade = td.geometry.WallBox(lo=[-1.5e-3, -math.inf, 4 * R], hi=[-0.5e-3, math.inf, 40 * R], inside=False)
+    sc.add_wall(blade, material=mat, motion=td.geometry.MotionLinear([0.1, 0, 0]), name="blade")
+    sim = td.Simulation(sc, td.models.hertz_mindlin(), dt=2e-7)
+    op = sim.add_operation(td.Sleep(speed=1e-3, checks=1, recoater="blade", window=4 * 2 * R,
+                                    lookahead=1e-3, wake_hops=3), td.Every(steps=100))
+    sim.run(steps=1)
+    # half the bed (x beyond the middle) asleep: flag 2, then the operation's own bookkeeping at a check
+    st = sim.engine_state("position", "flag")
+    st["flag"][st["position"][:, 0] > 0.5 * L] = 2
+    sim.set_engine_state(flag=st["flag"])
+    sim.rebuild_neighbours()
+    op._grow(sim.next_particle_id)
+    plan = op._wall_plan(sim)
+    out = {"n": int(sim.n_particles), "wall_poses": int(sum(len(p[3]) for p in plan))}
+    for ref in (False, True):
+        op._classify(sim, plan, reference=ref)          # compile / warm
+        k = 3 if ref else 50
+        c0, t0 = time.process_time(), time.perf_counter()
+        for _ in range(k):
+            saved, op.count = op.count, op.count.copy()
+            op._classify(sim, plan, reference=ref)
+            op.count = saved
+        name = "numpy" if ref else "kernel"
+        out[f"{name}_cpu_ms"] = 1e3 * (time.process_time() - c0) / k
+        out[f"{name}_wall_ms"] = 1e3 * (time.perf_counter() - t0) / k
+    out["kernel_cpu_ms_per_10k"] = out["kernel_cpu_ms"] * 1e4 / out["n"]
+    out["numpy_cpu_ms_per_10k"] = out["numpy_cpu_ms"] * 1e4 / out["n"]
+    print("check", out, flush=True)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--case", choices=("spread", "bed", "all"), default="all")
+    ap.add_argument("--case", choices=("spread", "bed", "check", "all"), default="all")
+    ap.add_argument("--check-nx", type=int, default=40, help="bed of nx x nx x 6 spheres for --case check")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--relax", type=float, default=3e-3, help="[s] relaxation after the stroke")
     ap.add_argument("--bed-steps", type=int, default=400)
@@ -204,6 +256,8 @@ def main():
         res["spread" + ("_quick" if args.quick else "")] = run_spread(args)
     if args.case in ("bed", "all"):
         res["bed" + ("_quick" if args.quick else "")] = run_bed(args)
+    if args.case == "check":
+        res["check" + ("_quick" if args.quick else "")] = run_check(args)
     if not args.quick:
         os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
         if os.path.exists(RESULTS):              # merge: another case may have been written meanwhile
@@ -211,6 +265,8 @@ def main():
                 old = json.load(fh)
             old.update({k: v for k, v in res.items() if k in ("spread", "bed") and
                         (k == "spread") == (args.case == "spread") or args.case == "all"})
+            if "check" in res:
+                old["check"] = res["check"]
             res = old
         with open(RESULTS, "w") as fh:
             json.dump(res, fh, indent=1, default=float)

@@ -330,18 +330,7 @@ class Sleep:
             self.last_step = sim.step
             return
         self._grow(sim.next_particle_id)
-        plan = self._wall_plan(sim)
-        if self.reference:
-            go, wake, counts, fixed, pid = self._check_numpy(sim, plan)
-        else:
-            tasks = []
-            for wall, mode, Rs, tt, hs in plan:
-                code, par = wall_shape(wall)
-                base = self.window if mode < 2 else float(sim.skin)
-                tasks.append((code, par, Rs, tt, mode, base, float(sim.reach), hs))
-            go, wake, counts = self._kernels.check(self, sim, n, self.count, tasks, self._frozen["pi"],
-                                                   self._frozen["pj"])
-            fixed = pid = None
+        go, wake, counts, fixed, pid = self._classify(sim, self._wall_plan(sim), reference=self.reference)
         n_awake, n_asleep, n_go, n_wake = counts
         self.last_step = sim.step
         if n_go or n_wake:
@@ -350,6 +339,21 @@ class Sleep:
                 fixed, pid = st["flag"], st["id"]
             self._transition(sim, fixed, pid, go, wake)
         self.history.append((int(sim.step), n_awake - n_go + n_wake, n_asleep + n_go - n_wake, n_go, n_wake))
+
+    def _classify(self, sim, plan, *, reference=False):
+        """One check's classification, updating ``self.count``: (go, wake) bool masks in engine order,
+        the (awake, asleep, go, wake) counts, and the flag and id arrays (``None`` from the kernels,
+        which do not copy them)."""
+        if reference:
+            return self._check_numpy(sim, plan)
+        tasks = []
+        for wall, mode, Rs, tt, hs in plan:
+            code, par = wall_shape(wall)
+            base = self.window if mode < 2 else float(sim.skin)
+            tasks.append((code, par, Rs, tt, mode, base, float(sim.reach), hs))
+        go, wake, counts = self._kernels.check(self, sim, sim.n_particles, self.count, tasks,
+                                               self._frozen["pi"], self._frozen["pj"])
+        return go, wake, counts, None, None
 
     def _check_numpy(self, sim, plan):
         """The reference of one check in numpy (``reference=True``): the same rules as the kernels of

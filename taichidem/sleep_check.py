@@ -81,11 +81,69 @@ def _wall_dist(code, p, xb):
     return d
 
 
+@ti.func
+def _near_one(a, x: ti.template(), r: ti.template(), nw, wcode: ti.template(), wpar: ti.template(),
+              wmode: ti.template(), wnum: ti.template(), woff: ti.template(), Rs: ti.template(), ts: ti.template()):
+    """1 if particle ``a`` lies within its reach of one of the ``nw`` walls at one of its poses (rows
+    woff[w] .. woff[w + 1] - 1 of Rs, ts). wmode 0, a parked recoater: distance - r < base (the window);
+    1, a moving recoater: distance < (base + r) + half_step; 2, another moving wall: distance <
+    ((r + base) + extra) + half_step (base the skin, extra the interaction reach): the expressions of
+    the reference, term by term; wnum = (base, extra, half_step, translation only). For a wall that only
+    translates, a pose is skipped where the distance at an earlier pose exceeds the reach by more than
+    the translation between them (the distance is 1-Lipschitz in the point): it cannot hit."""
+    xa = ti.cast(x[a], ti.f64)
+    ra = ti.cast(r[a], ti.f64)
+    hit = 0
+    for w in range(nw):
+        if hit == 0:
+            code, mode = wcode[w], wmode[w]
+            base, extra, hs, trans = wnum[w, 0], wnum[w, 1], wnum[w, 2], wnum[w, 3]
+            pv = ti.Vector([wpar[w, q] for q in ti.static(range(12))], dt=ti.f64)
+            reach = 0.0
+            if mode == 1:
+                reach = (base + ra) + hs
+            elif mode == 2:
+                reach = ((ra + base) + extra) + hs
+            k = woff[w]
+            while k < woff[w + 1]:
+                u = ti.Vector([xa[0] - ts[k, 0], xa[1] - ts[k, 1], xa[2] - ts[k, 2]])
+                xb = ti.Vector([0.0, 0.0, 0.0])
+                for c in ti.static(range(3)):             # R^T (x - t)
+                    xb[c] = u[0] * Rs[k, 0, c] + u[1] * Rs[k, 1, c] + u[2] * Rs[k, 2, c]
+                d = _wall_dist(code, pv, xb)
+                if mode == 0:
+                    if d - ra < base:
+                        hit = 1
+                elif d < reach:
+                    hit = 1
+                if hit != 0:
+                    break
+                k2 = k + 1
+                if trans != 0.0 and mode != 0:
+                    # a safety margin of 1e-9 of the slack and the reach against round-off
+                    slack = (d - reach) - 1e-9 * (ti.abs(d) + ti.abs(reach))
+                    while k2 < woff[w + 1]:
+                        dt_ = ti.Vector([ts[k2, 0] - ts[k, 0], ts[k2, 1] - ts[k, 1], ts[k2, 2] - ts[k, 2]])
+                        if dt_.norm() >= slack:
+                            break
+                        k2 += 1
+                k = k2
+    return hit
+
+
 @ti.kernel
-def _k_speed(n: ti.i32, v: ti.template(), w: ti.template(), r: ti.template(), fixed: ti.template(),
-             speed: ti.f64, wake_speed: ti.f64, rest: ti.types.ndarray(), fast: ti.types.ndarray(),
-             dist: ti.types.ndarray(), near: ti.types.ndarray()):
-    """rest/fast per engine row (awake particles only), disturbed and near cleared."""
+def _k_classify(n: ti.i32, x: ti.template(), v: ti.template(), w: ti.template(), r: ti.template(),
+                fixed: ti.template(), pid: ti.template(), nb_start: ti.template(), n_built: ti.template(),
+                j: ti.template(), half: ti.i32, speed: ti.f64, wake_speed: ti.f64, nw: ti.i32,
+                wcode: ti.types.ndarray(), wpar: ti.types.ndarray(), wmode: ti.types.ndarray(),
+                wnum: ti.types.ndarray(), woff: ti.types.ndarray(), Rs: ti.types.ndarray(),
+                ts: ti.types.ndarray(), rest: ti.types.ndarray(), fast: ti.types.ndarray(),
+                dist: ti.types.ndarray(), near: ti.types.ndarray(), wake: ti.types.ndarray(),
+                level: ti.types.ndarray(), inv: ti.types.ndarray(), out: ti.types.ndarray()):
+    """rest/fast per engine row (awake particles only); disturbed: the partners in fast rows (and, with
+    a half list, the rows of fast partners); near: the wall tests (_near_one); wake = asleep &
+    (disturbed | near), level 0 for them (-1 else); inv[id] = engine row; out[0] += how many wake.
+    The top-level loops run one after the other."""
     for a in range(n):
         sp = ti.cast(v[a], ti.f64).norm()
         rim = ti.cast(w[a], ti.f64).norm() * ti.cast(r[a], ti.f64)
@@ -93,13 +151,7 @@ def _k_speed(n: ti.i32, v: ti.template(), w: ti.template(), r: ti.template(), fi
         rest[a] = ti.cast(aw and sp < speed and rim < speed, ti.i8)
         fast[a] = ti.cast(aw and (sp > wake_speed or rim > wake_speed), ti.i8)
         dist[a] = ti.i8(0)
-        near[a] = ti.i8(0)
-
-
-@ti.kernel
-def _k_disturb(n: ti.i32, nb_start: ti.template(), n_built: ti.template(), j: ti.template(), half: ti.i32,
-               fast: ti.types.ndarray(), dist: ti.types.ndarray()):
-    """The partners in fast rows are disturbed (and, with a half list, the rows of fast partners)."""
+        near[a] = ti.cast(_near_one(a, x, r, nw, wcode, wpar, wmode, wnum, woff, Rs, ts), ti.i8)
     nb = ti.min(n_built[None], n)
     for a in range(nb):
         fa = fast[a]
@@ -109,48 +161,6 @@ def _k_disturb(n: ti.i32, nb_start: ti.template(), n_built: ti.template(), j: ti
                 dist[b] = ti.i8(1)
             if half != 0 and fast[b] != 0:
                 dist[a] = ti.i8(1)
-
-
-@ti.kernel
-def _k_near(n: ti.i32, x: ti.template(), r: ti.template(), code: ti.i32, p: ti.types.ndarray(),
-            Rs: ti.types.ndarray(), ts: ti.types.ndarray(), n_pose: ti.i32, mode: ti.i32, base: ti.f64,
-            extra: ti.f64, half_step: ti.f64, near: ti.types.ndarray()):
-    """near[a] = 1 where a particle lies within its reach of the wall at one of the poses (Rs, ts).
-    mode 0, a parked recoater: distance - r < base (the window); mode 1, a moving recoater: distance <
-    (base + r) + half_step; mode 2, another moving wall: distance < ((r + base) + extra) + half_step
-    (base the skin, extra the interaction reach): the expressions of the reference, term by term."""
-    pv = ti.Vector([p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11]], dt=ti.f64)
-    for a in range(n):
-        if near[a] == 0:
-            xa = ti.cast(x[a], ti.f64)
-            ra = ti.cast(r[a], ti.f64)
-            reach = 0.0
-            if mode == 1:
-                reach = (base + ra) + half_step
-            elif mode == 2:
-                reach = ((ra + base) + extra) + half_step
-            for k in range(n_pose):
-                u = ti.Vector([xa[0] - ts[k, 0], xa[1] - ts[k, 1], xa[2] - ts[k, 2]])
-                xb = ti.Vector([0.0, 0.0, 0.0])
-                for c in ti.static(range(3)):             # R^T (x - t)
-                    xb[c] = u[0] * Rs[k, 0, c] + u[1] * Rs[k, 1, c] + u[2] * Rs[k, 2, c]
-                d = _wall_dist(code, pv, xb)
-                hit = False
-                if mode == 0:
-                    hit = d - ra < base
-                else:
-                    hit = d < reach
-                if hit:
-                    near[a] = ti.i8(1)
-                    break
-
-
-@ti.kernel
-def _k_wake(n: ti.i32, fixed: ti.template(), pid: ti.template(), dist: ti.types.ndarray(),
-            near: ti.types.ndarray(), wake: ti.types.ndarray(), level: ti.types.ndarray(),
-            inv: ti.types.ndarray(), out: ti.types.ndarray()):
-    """wake = asleep & (disturbed | near); level 0 for them (-1 else); inv[id] = engine row; out[0]
-    += how many wake."""
     for a in range(n):
         wk = fixed[a] == 2 and (dist[a] != 0 or near[a] != 0)
         wake[a] = ti.cast(wk, ti.i8)
@@ -158,6 +168,36 @@ def _k_wake(n: ti.i32, fixed: ti.template(), pid: ti.template(), dist: ti.types.
         inv[pid[a]] = a
         if wk:
             ti.atomic_add(out[0], 1)
+
+
+@ti.kernel
+def _k_near(n: ti.i32, x: ti.template(), r: ti.template(), nw: ti.i32, wcode: ti.types.ndarray(),
+            wpar: ti.types.ndarray(), wmode: ti.types.ndarray(), wnum: ti.types.ndarray(),
+            woff: ti.types.ndarray(), Rs: ti.types.ndarray(), ts: ti.types.ndarray(), near: ti.types.ndarray()):
+    """The wall tests alone (near[a] = _near_one), for tests."""
+    for a in range(n):
+        near[a] = ti.cast(_near_one(a, x, r, nw, wcode, wpar, wmode, wnum, woff, Rs, ts), ti.i8)
+
+
+def wall_table(tasks):
+    """The wall tests of one check as the kernels' arrays: ``tasks`` a list of (code, params, Rs, ts,
+    mode, base, extra, half_step); returns (nw, wcode, wpar, wmode, wnum, woff, Rs, ts)."""
+    nw = len(tasks)
+    m = max(nw, 1)
+    wcode, wmode = np.zeros(m, np.int32), np.zeros(m, np.int32)
+    wpar, wnum = np.zeros((m, 12)), np.zeros((m, 4))
+    woff = np.zeros(m + 1, np.int32)
+    Rl, tl = [np.eye(3)[None]], [np.zeros((1, 3))]
+    for k, (code, par, Rs, ts, mode, base, extra, hs) in enumerate(tasks):
+        wcode[k], wmode[k], wpar[k] = code, mode, par
+        trans = 1.0 if np.array_equal(Rs, np.broadcast_to(Rs[:1], Rs.shape)) else 0.0
+        wnum[k] = (base, extra, hs, trans)
+        woff[k + 1] = woff[k] + len(ts)
+        Rl.append(Rs)
+        tl.append(ts)
+    Rs_all = np.ascontiguousarray(np.concatenate(Rl[1:] or Rl), float)
+    ts_all = np.ascontiguousarray(np.concatenate(tl[1:] or tl), float)
+    return nw, wcode, wpar, wmode, wnum, woff, Rs_all, ts_all
 
 
 @ti.kernel
@@ -214,6 +254,7 @@ class SleepKernels:
     def __init__(self):
         self._cap = 0
         self._cap_id = 0
+        self.inv = np.zeros(0, np.int32)
 
     def _buffers(self, n, n_ids):
         if n > self._cap:
@@ -233,14 +274,11 @@ class SleepKernels:
         order and (awake, asleep, go, wake) counts."""
         f = sim.engine_fields()
         self._buffers(n, len(count))
-        rest, fast, dist, near = self.rest, self.fast, self.dist, self.near
-        _k_speed(n, f["velocity"], f["angular_velocity"], f["radius"], f["flag"], op.speed, op.wake_speed,
-                 rest, fast, dist, near)
-        _k_disturb(n, f["nb_start"], f["n_built"], f["partner"], int(sim.half_list), fast, dist)
-        for code, p, Rs, ts, mode, base, extra, hs in wall_tasks:
-            _k_near(n, f["position"], f["radius"], code, p, Rs, ts, len(ts), mode, base, extra, hs, near)
         out = np.zeros(4, np.int64)
-        _k_wake(n, f["flag"], f["id"], dist, near, self.wake, self.level, self.inv, out)
+        _k_classify(n, f["position"], f["velocity"], f["angular_velocity"], f["radius"], f["flag"], f["id"],
+                    f["nb_start"], f["n_built"], f["partner"], int(sim.half_list), op.speed, op.wake_speed,
+                    *wall_table(wall_tasks), self.rest, self.fast, self.dist, self.near, self.wake, self.level,
+                    self.inv, out)
         if op.wake_hops > 1 and out[0] and len(frozen_pi):
             pi = np.ascontiguousarray(frozen_pi, np.int64)
             pj = np.ascontiguousarray(frozen_pj, np.int64)
@@ -251,6 +289,6 @@ class SleepKernels:
                 if not out[0]:
                     break
         out[:] = 0
-        _k_count(n, f["flag"], f["id"], rest, dist, near, self.level, self.wake, self.go, count, op.checks, out)
+        _k_count(n, f["flag"], f["id"], self.rest, self.dist, self.near, self.level, self.wake, self.go, count, op.checks, out)
         return self.go[:n] != 0, self.wake[:n] != 0, tuple(int(c) for c in out)
 
