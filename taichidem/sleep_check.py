@@ -83,14 +83,16 @@ def _wall_dist(code, p, xb):
 
 @ti.func
 def _near_one(a, x: ti.template(), r: ti.template(), nw, wcode: ti.template(), wpar: ti.template(),
-              wmode: ti.template(), wnum: ti.template(), woff: ti.template(), Rs: ti.template(), ts: ti.template()):
+              wmode: ti.template(), wnum: ti.template(), woff: ti.template(), Rs: ti.template(), ts: ti.template(),
+              far: ti.template()):
     """1 if particle ``a`` lies within its reach of one of the ``nw`` walls at one of its poses (rows
     woff[w] .. woff[w + 1] - 1 of Rs, ts). wmode 0, a parked recoater: distance - r < base (the window);
     1, a moving recoater: distance < (base + r) + half_step; 2, another moving wall: distance <
     ((r + base) + extra) + half_step (base the skin, extra the interaction reach): the expressions of
     the reference, term by term; wnum = (base, extra, half_step, translation only). For a wall that only
     translates, a pose is skipped where the distance at an earlier pose exceeds the reach by more than
-    the translation between them (the distance is 1-Lipschitz in the point): it cannot hit."""
+    the translation between them (the distance is 1-Lipschitz in the point): it cannot hit; far[k] is
+    the largest translation from pose k to a later pose of its wall."""
     xa = ti.cast(x[a], ti.f64)
     ra = ti.cast(r[a], ti.f64)
     hit = 0
@@ -122,6 +124,8 @@ def _near_one(a, x: ti.template(), r: ti.template(), nw, wcode: ti.template(), w
                 if trans != 0.0 and mode != 0:
                     # a safety margin of 1e-9 of the slack and the reach against round-off
                     slack = (d - reach) - 1e-9 * (ti.abs(d) + ti.abs(reach))
+                    if slack > far[k]:                  # no later pose is that far from this one
+                        k2 = woff[w + 1]
                     while k2 < woff[w + 1]:
                         dt_ = ti.Vector([ts[k2, 0] - ts[k, 0], ts[k2, 1] - ts[k, 1], ts[k2, 2] - ts[k, 2]])
                         if dt_.norm() >= slack:
@@ -137,7 +141,7 @@ def _k_classify(n: ti.i32, x: ti.template(), v: ti.template(), w: ti.template(),
                 j: ti.template(), half: ti.i32, speed: ti.f64, wake_speed: ti.f64, nw: ti.i32,
                 wcode: ti.types.ndarray(), wpar: ti.types.ndarray(), wmode: ti.types.ndarray(),
                 wnum: ti.types.ndarray(), woff: ti.types.ndarray(), Rs: ti.types.ndarray(),
-                ts: ti.types.ndarray(), rest: ti.types.ndarray(), fast: ti.types.ndarray(),
+                ts: ti.types.ndarray(), far: ti.types.ndarray(), rest: ti.types.ndarray(), fast: ti.types.ndarray(),
                 dist: ti.types.ndarray(), near: ti.types.ndarray(), wake: ti.types.ndarray(),
                 level: ti.types.ndarray(), inv: ti.types.ndarray(), out: ti.types.ndarray()):
     """rest/fast per engine row (awake particles only); disturbed: the partners in fast rows (and, with
@@ -151,7 +155,7 @@ def _k_classify(n: ti.i32, x: ti.template(), v: ti.template(), w: ti.template(),
         rest[a] = ti.cast(aw and sp < speed and rim < speed, ti.i8)
         fast[a] = ti.cast(aw and (sp > wake_speed or rim > wake_speed), ti.i8)
         dist[a] = ti.i8(0)
-        near[a] = ti.cast(_near_one(a, x, r, nw, wcode, wpar, wmode, wnum, woff, Rs, ts), ti.i8)
+        near[a] = ti.cast(_near_one(a, x, r, nw, wcode, wpar, wmode, wnum, woff, Rs, ts, far), ti.i8)
     nb = ti.min(n_built[None], n)
     for a in range(nb):
         fa = fast[a]
@@ -173,15 +177,16 @@ def _k_classify(n: ti.i32, x: ti.template(), v: ti.template(), w: ti.template(),
 @ti.kernel
 def _k_near(n: ti.i32, x: ti.template(), r: ti.template(), nw: ti.i32, wcode: ti.types.ndarray(),
             wpar: ti.types.ndarray(), wmode: ti.types.ndarray(), wnum: ti.types.ndarray(),
-            woff: ti.types.ndarray(), Rs: ti.types.ndarray(), ts: ti.types.ndarray(), near: ti.types.ndarray()):
+            woff: ti.types.ndarray(), Rs: ti.types.ndarray(), ts: ti.types.ndarray(), far: ti.types.ndarray(),
+            near: ti.types.ndarray()):
     """The wall tests alone (near[a] = _near_one), for tests."""
     for a in range(n):
-        near[a] = ti.cast(_near_one(a, x, r, nw, wcode, wpar, wmode, wnum, woff, Rs, ts), ti.i8)
+        near[a] = ti.cast(_near_one(a, x, r, nw, wcode, wpar, wmode, wnum, woff, Rs, ts, far), ti.i8)
 
 
 def wall_table(tasks):
     """The wall tests of one check as the kernels' arrays: ``tasks`` a list of (code, params, Rs, ts,
-    mode, base, extra, half_step); returns (nw, wcode, wpar, wmode, wnum, woff, Rs, ts)."""
+    mode, base, extra, half_step); returns (nw, wcode, wpar, wmode, wnum, woff, Rs, ts, far)."""
     nw = len(tasks)
     m = max(nw, 1)
     wcode, wmode = np.zeros(m, np.int32), np.zeros(m, np.int32)
@@ -197,7 +202,12 @@ def wall_table(tasks):
         tl.append(ts)
     Rs_all = np.ascontiguousarray(np.concatenate(Rl[1:] or Rl), float)
     ts_all = np.ascontiguousarray(np.concatenate(tl[1:] or tl), float)
-    return nw, wcode, wpar, wmode, wnum, woff, Rs_all, ts_all
+    far = np.zeros(len(ts_all))
+    for k in range(nw):
+        t = ts_all[woff[k]:woff[k + 1]]
+        dd = np.linalg.norm(t[None, :, :] - t[:, None, :], axis=2)         # (P, P) pose-to-pose
+        far[woff[k]:woff[k + 1]] = np.triu(dd, 1).max(axis=1)
+    return nw, wcode, wpar, wmode, wnum, woff, Rs_all, ts_all, far
 
 
 @ti.kernel
