@@ -7,6 +7,8 @@ Run:  python benchmarks/bench_spreading_liggghts.py            # everything (see
       python benchmarks/bench_spreading_liggghts.py --size seed --out benchmarks/results/spreading_seed.json
                                        # the seed-scale blade stroke (4 mm plate, 5,000 spheres), below
       python benchmarks/bench_spreading_liggghts.py probe --size seedrough   # speeds behind the blade
+      python benchmarks/bench_spreading_liggghts.py --size seedlayer --out benchmarks/results/spreading_seedlayer.json
+                                       # a layer at rest behind the blade (rough plate, 0.1 m/s)
 
 The seed-scale blade stroke (``--size seed``): a 4 mm plate (the plate length of the GranOO IN718
 blade-spreading study, docs/references.md) behind a heap of 5,000 spheres 1.5 mm long, periodic width
@@ -23,7 +25,10 @@ The Sleep runs record the time spent in the operation and the awake/asleep count
 of 60 um (``geometry.builders.rough_substrate``, regular hexagonal lattice over x in [0, L]) with their
 centres on the plate plane (tops 30 um above it); taichidem ``fixed=True`` particles, LIGGGHTS atom
 type 2 never integrated (``liggghts/in.spread_blade_rough``: no gravity or wall contacts on them, their
-mutual pairs excluded). On the smooth plate the spheres the blade releases roll on (EPSD rolling
+mutual pairs excluded). ``--size seedlayer``: the rough plate with a gap of 3 D50 (180 um) and the
+recoater speed of that study's parametric runs (0.1 m/s, 106,546 steps): a continuous layer is laid
+and most of it is at rest behind the blade (``probe --size seedlayer``), the case where ``Sleep``
+has something to skip; configurations ``CONFIGS_SEEDLAYER``. On the smooth plate the spheres the blade releases roll on (EPSD rolling
 resistance decelerates a rolling sphere by ~(5/7) mu_r g) and most of the heap leaves the plate; the
 rough plate holds a layer. The bed metrics count the powder only.
 
