@@ -50,7 +50,7 @@ def wall_shape(wall):
 def _wall_dist(code, p, xb):
     """Unsigned distance [m] of the body-frame point ``xb`` to the wall surface (0 inside a solid
     wall), the formulas of ``sleep.wall_distance``."""
-    d = 0.0
+    d = ti.f64(0.0)
     if code == _PLANE:
         d = ti.abs((xb[0] - p[0]) * p[3] + (xb[1] - p[1]) * p[4] + (xb[2] - p[2]) * p[5])
     elif code == _BOX_IN:
@@ -58,7 +58,7 @@ def _wall_dist(code, p, xb):
         m = ti.min(m, ti.min(ti.min(p[3] - xb[0], p[4] - xb[1]), p[5] - xb[2]))
         d = ti.max(m, 0.0)
     elif code == _BOX_OUT:
-        s = 0.0
+        s = ti.f64(0.0)
         for q in ti.static(range(3)):
             o = ti.max(ti.max(p[q] - xb[q], xb[q] - p[3 + q]), 0.0)
             if not (ti.abs(o) < 1e300):           # inf or nan (an infinite box side): no distance
@@ -66,15 +66,15 @@ def _wall_dist(code, p, xb):
             s += o * o
         d = ti.sqrt(s)
     else:
-        u = xb - ti.Vector([p[0], p[1], p[2]])
-        ax = ti.Vector([p[3], p[4], p[5]])
+        u = xb - ti.Vector([p[0], p[1], p[2]], dt=ti.f64)
+        ax = ti.Vector([p[3], p[4], p[5]], dt=ti.f64)
         s = u.dot(ax)
         rho = (u - s * ax).norm()
         if code == _CYL_IN:
             d = ti.max(p[6] - rho, 0.0)
         else:
             dr = ti.max(rho - p[6], 0.0)
-            ds = 0.0
+            ds = ti.f64(0.0)
             if ti.abs(p[7]) < 1e300:
                 ds = ti.max(ti.abs(s) - p[7], 0.0)
             d = ti.sqrt(dr * dr + ds * ds)
@@ -101,15 +101,15 @@ def _near_one(a, x: ti.template(), r: ti.template(), nw, wcode: ti.template(), w
             code, mode = wcode[w], wmode[w]
             base, extra, hs, trans = wnum[w, 0], wnum[w, 1], wnum[w, 2], wnum[w, 3]
             pv = ti.Vector([wpar[w, q] for q in ti.static(range(12))], dt=ti.f64)
-            reach = 0.0
+            reach = ti.f64(0.0)
             if mode == 1:
                 reach = (base + ra) + hs
             elif mode == 2:
                 reach = ((ra + base) + extra) + hs
             k = woff[w]
             while k < woff[w + 1]:
-                u = ti.Vector([xa[0] - ts[k, 0], xa[1] - ts[k, 1], xa[2] - ts[k, 2]])
-                xb = ti.Vector([0.0, 0.0, 0.0])
+                u = ti.Vector([xa[0] - ts[k, 0], xa[1] - ts[k, 1], xa[2] - ts[k, 2]], dt=ti.f64)
+                xb = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
                 for c in ti.static(range(3)):             # R^T (x - t)
                     xb[c] = u[0] * Rs[k, 0, c] + u[1] * Rs[k, 1, c] + u[2] * Rs[k, 2, c]
                 d = _wall_dist(code, pv, xb)
@@ -127,7 +127,8 @@ def _near_one(a, x: ti.template(), r: ti.template(), nw, wcode: ti.template(), w
                     if slack > far[k]:                  # no later pose is that far from this one
                         k2 = woff[w + 1]
                     while k2 < woff[w + 1]:
-                        dt_ = ti.Vector([ts[k2, 0] - ts[k, 0], ts[k2, 1] - ts[k, 1], ts[k2, 2] - ts[k, 2]])
+                        dt_ = ti.Vector([ts[k2, 0] - ts[k, 0], ts[k2, 1] - ts[k, 1], ts[k2, 2] - ts[k, 2]],
+                                        dt=ti.f64)
                         if dt_.norm() >= slack:
                             break
                         k2 += 1

@@ -3,6 +3,7 @@
 pushing into a sleeping bed, on the half and the full neighbour list; and the kernel's wall distances
 against ``sleep.wall_distance`` for every wall shape. SI units."""
 import math
+import os
 
 import numpy as np
 import pytest
@@ -35,11 +36,14 @@ class _Compare:
         self.rows.append(out)
 
 
-@pytest.mark.parametrize("half", [True, False], ids=["half-list", "full-list"])
-def test_kernel_check_equals_reference(f64, half):
+@pytest.mark.parametrize("half,precision", [(True, "f64"), (False, "f64"), (True, "f32")],
+                         ids=["half-list", "full-list", "f32"])
+def test_kernel_check_equals_reference(f64, half, precision):
     # free-standing columns (pitch 2.2 R) of a simple-cubic bed on a floor; a blade (solid box, edge at
     # 2 R) moves in along +x at 0.05 m/s. The bed falls asleep, the window and the pushed spheres wake
     # it, wake_hops 3 spreads along the frozen contacts of each column.
+    if precision != "f64":
+        td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision=precision)
     mat = td.Material("steel", density=7800.0, youngs_modulus=2.1e8, poisson_ratio=0.3, restitution=0.3,
                       friction=0.5, rolling_friction=0.1)
     pitch = 2.2 * R
