@@ -7,6 +7,8 @@ Run:  python benchmarks/bench_spreading_liggghts.py            # everything (see
       python benchmarks/bench_spreading_liggghts.py --size seed --out benchmarks/results/spreading_seed.json
                                        # the seed-scale blade stroke (4 mm plate, 5,000 spheres), below
       python benchmarks/bench_spreading_liggghts.py probe --size seedrough   # speeds behind the blade
+      python benchmarks/bench_spreading_liggghts.py --size seedlayer --out benchmarks/results/spreading_seedlayer.json
+                                       # a layer at rest behind the blade (rough plate, 0.1 m/s)
 
 The seed-scale blade stroke (``--size seed``): a 4 mm plate (the plate length of the GranOO IN718
 blade-spreading study, docs/references.md) behind a heap of 5,000 spheres 1.5 mm long, periodic width
@@ -23,7 +25,10 @@ The Sleep runs record the time spent in the operation and the awake/asleep count
 of 60 um (``geometry.builders.rough_substrate``, regular hexagonal lattice over x in [0, L]) with their
 centres on the plate plane (tops 30 um above it); taichidem ``fixed=True`` particles, LIGGGHTS atom
 type 2 never integrated (``liggghts/in.spread_blade_rough``: no gravity or wall contacts on them, their
-mutual pairs excluded). On the smooth plate the spheres the blade releases roll on (EPSD rolling
+mutual pairs excluded). ``--size seedlayer``: the rough plate with a gap of 3 D50 (180 um) and the
+recoater speed of that study's parametric runs (0.1 m/s, 106,546 steps): a continuous layer is laid
+and most of it is at rest behind the blade (``probe --size seedlayer``), the case where ``Sleep``
+has something to skip; configurations ``CONFIGS_SEEDLAYER``. On the smooth plate the spheres the blade releases roll on (EPSD rolling
 resistance decelerates a rolling sphere by ~(5/7) mu_r g) and most of the heap leaves the plate; the
 rough plate holds a layer. The bed metrics count the powder only.
 
@@ -127,15 +132,25 @@ SIZES = {
     # the plate plane (half buried, tops 30 um up), as that study's rough plates (``--size seedrough``)
     "seedrough": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3, heap="seed",
                       substrate_d=60e-6),
+    # a layer that stays behind the blade at rest (``--size seedlayer``): the rough plate, a gap of 3 D50
+    # (150 um above the substrate spheres' tops) and the recoater speed of the GranOO IN718 study's
+    # parametric runs (0.1 m/s); the same heap
+    "seedlayer": dict(n=5000, width=0.6e-3, heap_length=1.5e-3, plate_length=4.0e-3, heap="seed",
+                      substrate_d=60e-6, gap=180e-6, speed=0.1),
 }
 # [m] the skin of a size when --skin is not given: the seed size runs at taichidem's default skin (r_min),
 # passed to LIGGGHTS too; the others at 9 um (SKIN)
-SIZE_SKIN = {"seed": D_LO / 2, "seedrough": D_LO / 2}
+SIZE_SKIN = {"seed": D_LO / 2, "seedrough": D_LO / 2, "seedlayer": D_LO / 2}
 
 
 def _size(name):
+    """The size ``name`` as a dict; a size with its own ``gap`` [m] or ``speed`` [m/s] sets the module's
+    GAP and SPEED (every entry point, parent and children, reads its size first)."""
+    global GAP, SPEED
     s = dict(SIZES[name])
     s["name"] = name
+    GAP = float(s.get("gap", GAP))
+    SPEED = float(s.get("speed", SPEED))
     return s
 
 
@@ -417,6 +432,8 @@ def probe(args):
         global SKIN
         SKIN = float(load_heap(size)[1].min())
     td.init(arch="cpu", precision="f64", cpu_threads=1)
+    os.makedirs(CACHE, exist_ok=True)
+    write_stl("blade", size, os.path.join(CACHE, f"spread_blade_{size['name']}.stl"))
     sim, _ = build_td(td, "blade", size, "plain")
     attach_sleep(td, sim, "blade", size)
     steps = args.steps or geometry("blade", size)["steps"]
@@ -584,6 +601,8 @@ CONFIGS_DEFAULT = [("blade", "plain", "td1"), ("blade", "plain", "lig1"), ("blad
 # summed in another order, its run-to-run scatter at the cost of one rank); 2 ranks last (MPI ranks
 # busy-wait: on a loaded 2-core machine they are the slowest runs)
 CONFIGS_SEED = [("blade", "plain", c) for c in ("lig1", "td1", "td1s", "td2s", "lig1u", "td2", "lig2")]
+# the layer-at-rest stroke: two threads (taichidem's best) first, 2 ranks last
+CONFIGS_SEEDLAYER = [("blade", "plain", c) for c in ("lig1", "td2", "td2s", "lig1u", "td1s", "td1", "lig2")]
 
 
 def main_all(args):
@@ -618,7 +637,8 @@ def main_all(args):
                            "blade_height_m": BLADE_H, "roller_diameter_m": ROLLER_D, "roller_segments": ROLLER_SEG,
                            "roller_omega_rad_s": ROLLER_OMEGA},
             "geometry": {s: geometry(s, size) for s in ("blade", "roller")}, "runs": []}
-    configs = CONFIGS_SEED if size["name"].startswith("seed") else CONFIGS_DEFAULT
+    configs = (CONFIGS_SEEDLAYER if size["name"] == "seedlayer" else
+               CONFIGS_SEED if size["name"].startswith("seed") else CONFIGS_DEFAULT)
     if args.only:
         configs = [c for c in configs if c[0] in args.only.split(",") or f"{c[0]}-{c[1]}" in args.only.split(",")]
     if args.configs:
