@@ -303,10 +303,29 @@ def run_scene(scene, variants, args, steps, warmup, start):
 
 
 def _verdict(v, res):
-    """'removal candidate' when the default's side gains < 10 % on every scene measured (alternative /
-    default < 1.10 in wall time)."""
-    r = [s["rows"][v]["wall_ratio_median"] for s in res.values() if v in s["rows"]]
-    return "gains >= 10 % somewhere" if any(x >= 1.10 for x in r) else "< 10 % everywhere: removal candidate"
+    """From the round ratios alternative / default (wall time): the default's side gains >= 10 % where
+    every round of a scene says so; it is a removal candidate where every round of every scene says
+    < 10 %; otherwise the rounds straddle 1.10 and the machine's noise does not resolve it."""
+    rows = {s: r["rows"][v] for s, r in res.items() if v in r["rows"]}
+    if v == "fast_compile":
+        # a compile-time switch: what it buys is the build (compile) time, not the run time
+        return "build + warm-up [s], default / fast_compile: " + ", ".join(
+            f"{s} {res[s]['rows']['default']['worker']['setup_s'] + res[s]['rows']['default']['worker']['warmup_s']:.0f}"
+            f" / {r['worker']['setup_s'] + r['worker']['warmup_s']:.0f}" for s, r in rows.items())
+    lo, hi, side = "wall_ratio_min", "wall_ratio_max", "the default's side"
+    if v == "f32":          # the path in question is the alternative: its gain is default / f32
+        lo_f = {s: 1.0 / r["wall_ratio_max"] for s, r in rows.items()}
+        hi_f = {s: 1.0 / r["wall_ratio_min"] for s, r in rows.items()}
+        side = "f32"
+    else:
+        lo_f = {s: r[lo] for s, r in rows.items()}
+        hi_f = {s: r[hi] for s, r in rows.items()}
+    gains = [s for s in rows if lo_f[s] >= 1.10]
+    if gains:
+        return f"{side} gains >= 10 % in every round: " + ", ".join(gains)
+    if all(hi_f[s] < 1.10 for s in rows):
+        return f"{side} gains < 10 % in every round everywhere: removal candidate"
+    return "not resolved (rounds straddle 1.10)"
 
 
 def write_md(path, out):
@@ -324,7 +343,8 @@ def write_md(path, out):
                  f"particle-steps/s (median round), blocks serial/parallel {d['blocks']['serial']}/"
                  f"{d['blocks']['parallel']}; 1-min load {sc['load1_range'][0]:.1f}–{sc['load1_range'][1]:.1f}.")
     L += ["", "Each cell: wall time of the alternative / wall time of the default in the same round, median "
-          "of the rounds [min–max]; above 1 the default's side gains that much. `=` the final positions "
+          "of the rounds in bold [min–max], then the median ratio of the process CPU times; above 1 the "
+          "default's side gains that much. `=` the final positions "
           "equal the default's bit for bit, else the largest difference [m]. `s/p`: blocks on the serial / "
           "parallel path.", "",
           "| switch | default side | alternative | " + " | ".join(scenes) + " | verdict |",
@@ -338,14 +358,34 @@ def write_md(path, out):
             if r is None:
                 cells.append("–")
                 continue
-            dx, dv = r["max_dx_from_default_m"], r["max_dv_from_default_m_s"]
+            dx, dv = r["max_dx_from_default_m"], r.get("max_dv_from_default_m_s", float("nan"))
             bits = "=" if dx == 0.0 and dv == 0.0 else (f"Δx {dx:.0e}, Δv {dv:.0e}" if dx == dx else "other particles")
-            cells.append(f"{r['wall_ratio_median']:.2f} [{r['wall_ratio_min']:.2f}–{r['wall_ratio_max']:.2f}] "
-                         f"{bits}, s/p {r['blocks']['serial']}/{r['blocks']['parallel']}")
+            cells.append(f"**{r['wall_ratio_median']:.2f}** [{r['wall_ratio_min']:.2f}–{r['wall_ratio_max']:.2f}], "
+                         f"CPU {r['cpu_ratio_median']:.2f}; {bits}; s/p {r['blocks']['serial']}/{r['blocks']['parallel']}")
         L.append(f"| {sw} | {dside} | `{alt}` | " + " | ".join(cells) + f" | {_verdict(v, out['scenes'])} |")
     L.append("")
     with open(path, "w") as fh:
         fh.write("\n".join(L))
+
+
+def report(args):
+    """Several runs (e.g. one per scene, each with its own variants) in one table."""
+    out = None
+    for f in args.files:
+        with open(f) as fh:
+            d = json.load(fh)
+        if out is None:
+            out = d
+            out["command"] = [d["command"]]
+            out["total_wall_s"] = [d["total_wall_s"]]
+        else:
+            out["scenes"].update(d["scenes"])
+            out["command"].append(d["command"])
+            out["total_wall_s"].append(d["total_wall_s"])
+    out["scenes"] = {s: out["scenes"][s] for s in SCENES if s in out["scenes"]}
+    with open(args.out + ".json", "w") as fh:
+        json.dump(out, fh, indent=1)
+    write_md(args.out + ".md", out)
 
 
 def main():
@@ -367,6 +407,9 @@ def main():
     p.add_argument("--threads", type=int)
     p.add_argument("--start", type=int)
     p.add_argument("--warmup", type=int)
+    p = sub.add_parser("report", help="merge the scenes of several results files into --out (json + md)")
+    p.add_argument("files", nargs="+")
+    p.add_argument("--out", default=os.path.join(RESULTS, "paths"))
     p = sub.add_parser("state")
     p.add_argument("--scene")
     p.add_argument("--start", type=int)
@@ -376,6 +419,8 @@ def main():
         return worker(args)
     if args.cmd == "state":
         return make_state(args)
+    if args.cmd == "report":
+        return report(args)
     _quiet()
     steps_of = QUICK_STEPS if args.quick else SCENE_STEPS
     args.rounds = args.rounds or (3 if args.quick else 4)
