@@ -1,7 +1,8 @@
 """What each engine path buys: every code path and switch of the engine against the default, on three
 scenes, in alternated rounds (CPU).
 
-Run:  python benchmarks/bench_paths.py            # the table of benchmarks/README.md (~30-40 min here)
+Run:  python benchmarks/bench_paths.py            # the table of benchmarks/README.md (one worker per
+                                                  # variant and scene, each compiling: long on a loaded machine)
       python benchmarks/bench_paths.py --quick    # four variants, short chunks (smoke test, a few min)
       python benchmarks/bench_paths.py --scenes bed --variants default,f32 --rounds 5
 
@@ -307,7 +308,7 @@ def _verdict(v, res):
     every round of a scene says so; it is a removal candidate where every round of every scene says
     < 10 %; otherwise the rounds straddle 1.10 and the machine's noise does not resolve it."""
     rows = {s: r["rows"][v] for s, r in res.items() if v in r["rows"]}
-    if v == "fast_compile":
+    if v == "fast_compile" and all("worker" in r for r in rows.values()):
         # a compile-time switch: what it buys is the build (compile) time, not the run time
         return "build + warm-up [s], default / fast_compile: " + ", ".join(
             f"{s} {res[s]['rows']['default']['worker']['setup_s'] + res[s]['rows']['default']['worker']['warmup_s']:.0f}"
@@ -338,14 +339,16 @@ def write_md(path, out):
     for s in scenes:
         sc = out["scenes"][s]
         d = sc["rows"]["default"]
+        rate = (f"; default {d['pstep_s_median']:.3g} particle-steps/s (median round), blocks serial/parallel "
+                f"{d['blocks']['serial']}/{d['blocks']['parallel']}" if "blocks" in d else "")
         L.append(f"- **{s}**: {sc['n']} particles; window from step {sc['window_start']} (+{sc['warmup']} warm-up), "
-                 f"{sc['rounds']} rounds of {sc['steps_per_round']} steps; default {d['pstep_s_median']:.3g} "
-                 f"particle-steps/s (median round), blocks serial/parallel {d['blocks']['serial']}/"
-                 f"{d['blocks']['parallel']}; 1-min load {sc['load1_range'][0]:.1f}–{sc['load1_range'][1]:.1f}.")
+                 f"{sc['rounds']} rounds of {sc['steps_per_round']} steps{rate}; 1-min load "
+                 f"{sc['load1_range'][0]:.1f}–{sc['load1_range'][1]:.1f}" + (f" ({sc['note']})" if sc.get("note") else "")
+                 + ".")
     L += ["", "Each cell: wall time of the alternative / wall time of the default in the same round, median "
           "of the rounds in bold [min–max], then the median ratio of the process CPU times; above 1 the "
-          "default's side gains that much. `=` the final positions "
-          "equal the default's bit for bit, else the largest difference [m]. `s/p`: blocks on the serial / "
+          "default's side gains that much. `=` the final positions and velocities "
+          "equal the default's bit for bit, else the largest differences [m, m/s]. `s/p`: blocks on the serial / "
           "parallel path.", "",
           "| switch | default side | alternative | " + " | ".join(scenes) + " | verdict |",
           "|---|---|---|" + "---|" * len(scenes) + "---|"]
@@ -360,8 +363,10 @@ def write_md(path, out):
                 continue
             dx, dv = r["max_dx_from_default_m"], r.get("max_dv_from_default_m_s", float("nan"))
             bits = "=" if dx == 0.0 and dv == 0.0 else (f"Δx {dx:.0e}, Δv {dv:.0e}" if dx == dx else "other particles")
+            cpu = f"CPU {r['cpu_ratio_median']:.2f}" if "cpu_ratio_median" in r else "CPU –"
+            blk = f"; s/p {r['blocks']['serial']}/{r['blocks']['parallel']}" if "blocks" in r else ""
             cells.append(f"**{r['wall_ratio_median']:.2f}** [{r['wall_ratio_min']:.2f}–{r['wall_ratio_max']:.2f}], "
-                         f"CPU {r['cpu_ratio_median']:.2f}; {bits}; s/p {r['blocks']['serial']}/{r['blocks']['parallel']}")
+                         f"{cpu}; {bits}{blk}")
         L.append(f"| {sw} | {dside} | `{alt}` | " + " | ".join(cells) + f" | {_verdict(v, out['scenes'])} |")
     L.append("")
     with open(path, "w") as fh:
@@ -377,11 +382,11 @@ def report(args):
         if out is None:
             out = d
             out["command"] = [d["command"]]
-            out["total_wall_s"] = [d["total_wall_s"]]
+            out["total_wall_s"] = [d.get("total_wall_s")]
         else:
             out["scenes"].update(d["scenes"])
             out["command"].append(d["command"])
-            out["total_wall_s"].append(d["total_wall_s"])
+            out["total_wall_s"].append(d.get("total_wall_s"))
     out["scenes"] = {s: out["scenes"][s] for s in SCENES if s in out["scenes"]}
     with open(args.out + ".json", "w") as fh:
         json.dump(out, fh, indent=1)
