@@ -2,7 +2,10 @@
 STL mesh wall and with a body force: the rebuild test reads the mesh-motion bound of every step from the
 device, so the run must equal the per-step path to the bit (same rebuild steps, same trajectory, same wall
 reactions)."""
+import os
+
 import numpy as np
+import pytest
 import trimesh
 
 import taichidem as td
@@ -48,31 +51,67 @@ def _particles(seed=1):
     return x, r, v
 
 
-def _run(tmp_path, serial_below, body_forces=(), engine_options=None):
+def _run(tmp_path, serial_below, body_forces=(), engine_options=None, pose_block=None):
     x, r, v = _particles()
     model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
+    kw = {} if pose_block is None else {"pose_block": pose_block}
     sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=serial_below,
-                        body_forces=body_forces, engine_options=engine_options)
+                        body_forces=body_forces, engine_options=engine_options, **kw)
     assert sim.serial_steps is (serial_below > 0)
     sim.run(steps=700)                       # the roller (4 m/s) reaches the heap after ~200 steps
     sim.run(steps=301)                       # a second call: a block boundary in another place
     return sim
 
 
-def _assert_same(a, b):
-    sa, sb = a.snapshot(), b.snapshot()
+class _Done:
+    """What a finished run leaves to compare (numpy copies: valid after a ``taichidem.init``)."""
+
+    def __init__(self, sim):
+        s = sim.snapshot()
+        self.snap = {k: s[k] for k in ("position", "velocity", "angular_velocity", "force", "torque")}
+        self.n_rebuilds = sim.n_rebuilds
+        self.roller = [np.array(u) for u in sim.wall_reactions()["roller"]]
+        self.flags = (sim.engine.serialize_all, sim.engine.serialize_light)
+        self.step_paths = dict(sim.step_paths)
+        self.threads = td.runtime.cpu_threads()
+
+
+def _assert_same(a, b, reactions=True):
+    a, b = (x if isinstance(x, _Done) else _Done(x) for x in (a, b))
     assert a.n_rebuilds == b.n_rebuilds
     for k in ("position", "velocity", "angular_velocity", "force", "torque"):
-        np.testing.assert_array_equal(sa[k], sb[k], err_msg=k)
-    for u, w in zip(a.wall_reactions()["roller"], b.wall_reactions()["roller"]):
+        np.testing.assert_array_equal(a.snap[k], b.snap[k], err_msg=k)
+    for u, w in zip(a.roller, b.roller) if reactions else ():
         np.testing.assert_array_equal(u, w)
 
 
-def test_serial_path_with_a_moving_stl_roller_is_bit_identical(tmp_path, f64):
-    ser, par = _run(tmp_path, 10_000), _run(tmp_path, 0)
+# The moving-roller run on each path is compiled and run once per module and compared by several tests:
+# the serial one (blocks of 64 steps, which the switching test needs) against the parallel one, the
+# switching run and the inline-loop runs; the parallel one (default options, the default thread count)
+# is also the inline-loop test's two-thread run.
+def _f64():
+    if td.runtime.precision() != "f64":          # as conftest's f64 fixture (that one is per test)
+        td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision="f64")
+
+
+@pytest.fixture(scope="module")
+def serial_roller(tmp_path_factory):
+    _f64()
+    return _Done(_run(tmp_path_factory.mktemp("serial"), 10_000, pose_block=64))
+
+
+@pytest.fixture(scope="module")
+def parallel_roller(tmp_path_factory):
+    _f64()
+    return _Done(_run(tmp_path_factory.mktemp("parallel"), 0))
+
+
+def test_serial_path_with_a_moving_stl_roller_is_bit_identical(f64, serial_roller, parallel_roller):
+    ser, par = serial_roller, parallel_roller
     # the roller took part: it pushed spheres (a non-zero reaction) and its motion forced rebuilds
-    assert np.abs(par.wall_reactions()["roller"][0]).max() > 0
+    assert np.abs(par.roller[0]).max() > 0
     assert par.n_rebuilds > 5
+    assert ser.step_paths["parallel"] == 0 and par.step_paths["serial"] == 0
     _assert_same(ser, par)
 
 
@@ -83,29 +122,27 @@ def test_serial_path_with_a_body_force_is_bit_identical(tmp_path, f64):
     _assert_same(*runs)
 
 
-def test_switching_between_serial_and_parallel_blocks_is_bit_identical(tmp_path, f64):
+def test_switching_between_serial_and_parallel_blocks_is_bit_identical(tmp_path, f64, serial_roller):
     """The automatic path choice (several threads, default ``serial_below``) may change kernels at any
     block boundary: a run that alternates serial and parallel blocks (blocks of 64 steps) equals the
     serial run to the bit."""
     x, r, v = _particles()
     model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
-    runs = []
-    for alternate in (False, True):
-        sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=10_000,
-                            pose_block=64)
-        if alternate:
-            sim._auto_path = True
-            S, P = BlockPath.SERIAL, BlockPath.PARALLEL
-            order = iter([S, P, P, S] * 10)
-            sim._pick_path = lambda kk=None: next(order)
-        sim.run(steps=1000)
-        runs.append(sim)
-    assert runs[1].step_paths == {"serial": 8, "parallel": 8}
-    assert runs[1].n_rebuilds > 5
-    _assert_same(*runs)
+    sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=10_000,
+                        pose_block=64)
+    sim._auto_path = True
+    S, P = BlockPath.SERIAL, BlockPath.PARALLEL
+    order = iter([S, P, P, S] * 10)
+    sim._pick_path = lambda kk=None: next(order)
+    # the serial run's split: 700 steps (10 blocks of 64, one of 60) and 301 (4 of 64, one of 45)
+    sim.run(steps=700)
+    sim.run(steps=301)
+    assert sim.step_paths == {"serial": 8, "parallel": 8}
+    assert sim.n_rebuilds > 5
+    _assert_same(sim, serial_roller)
 
 
-def test_inline_loops_give_the_same_trajectory(tmp_path):
+def test_inline_loops_give_the_same_trajectory(tmp_path, parallel_roller):
     """On the CPU backend with one thread every loop runs inline (``Engine.serialize_all``); with more,
     the light loops do below ``EngineOptions.serial_light_below`` particles (``serialize_light``). Each particle's force
     is gathered in its own row (no atomics on the particle state), so the trajectory of the moving-roller
@@ -122,16 +159,17 @@ def test_inline_loops_give_the_same_trajectory(tmp_path):
     try:
         default = EngineOptions().serial_light_below
         for threads, light_below in ((1, default), (2, default), (2, 0)):
-            td.init(arch="cpu", precision="f64", cpu_threads=threads)
-            sim = _run(tmp_path, 0, engine_options=EngineOptions(serial_light_below=light_below))
-            flags.append((sim.engine.serialize_all, sim.engine.serialize_light))
-            assert sim.n_rebuilds > 5
-            snaps.append((sim.snapshot(), sim.n_rebuilds))
+            if (threads, light_below) == (2, default) and parallel_roller.threads == 2:
+                done = parallel_roller          # the same run: default options on two threads
+            else:
+                td.init(arch="cpu", precision="f64", cpu_threads=threads)
+                done = _Done(_run(tmp_path, 0, engine_options=EngineOptions(serial_light_below=light_below)))
+            flags.append(done.flags)
+            assert done.n_rebuilds > 5
+            snaps.append(done)
     finally:
         td.init(arch=arch, precision="f64")
         assert runtime.cpu_threads() == runtime.default_cpu_threads()
     assert flags == [(True, True), (False, True), (False, False)]
-    for s, nreb in snaps[1:]:
-        assert nreb == snaps[0][1]
-        for k in ("position", "velocity", "angular_velocity", "force", "torque"):
-            np.testing.assert_array_equal(s[k], snaps[0][0][k], err_msg=k)
+    for s in snaps[1:]:
+        _assert_same(s, snaps[0], reactions=False)
