@@ -85,10 +85,10 @@ def _assert_same(a, b, reactions=True):
         np.testing.assert_array_equal(u, w)
 
 
-# The moving-roller run on each path is compiled and run once per module and compared by several tests:
-# the serial one (blocks of 64 steps, which the switching test needs) against the parallel one, the
-# switching run and the inline-loop runs; the parallel one (default options, the default thread count)
-# is also the inline-loop test's two-thread run.
+# The moving-roller run on each path is compiled and run once per module and compared by several tests
+# (compiling is most of a run's time): the serial one (blocks of 64 steps, which the switching test needs)
+# with the parallel one and with the switching run; the parallel one (default options, the default thread
+# count) is also the inline-loop test's two-thread run. conftest puts these tests on one xdist worker.
 def _f64():
     if td.runtime.precision() != "f64":          # as conftest's f64 fixture (that one is per test)
         td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision="f64")
