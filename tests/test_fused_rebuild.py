@@ -57,49 +57,78 @@ def _shrink_store(sim):
     return tot
 
 
-def _run(tmp_path, fused, fixed):
+def _record(sim, cap0):
+    """What a finished run leaves to compare (numpy copies: the same engine runs again after it)."""
+    e, n = sim.engine, sim.n_particles
+    tot = int(e.total[None])
+    snap = sim.snapshot(contacts=True)
+    return {"cap0": cap0, "capacity": sim._store.capacity, "n_rebuilds": sim.n_rebuilds,
+            "n_removed": sim.n_removed, "n_particles": n, "total": tot,
+            "removed_ids": np.concatenate([d["ids"] for d in sim.removed]) if sim.removed else np.zeros(0),
+            "snap": {k: snap[k] for k in ("id", "position", "velocity", "angular_velocity", "force", "torque",
+                                          "contact_pairs", "contact_tangential_force")},
+            "nchunk": int(e.nchunk[None]), "span": int(e.span[None]), "n_rowless": int(e.n_rowless[None]),
+            "nb_start": e.nb_start.to_numpy()[: n + 1], "j": sim._store.j.to_numpy()[:tot],
+            "hist": sim._store.hist.to_numpy()[:tot],
+            "reactions": {k: np.stack(v) for k, v in sim.wall_reactions().items()}}
+
+
+def _runs(tmp_path, fixed):
+    """The same start state run with the one-launch rebuild and with the kernel-by-kernel one, in one
+    engine (compiling is most of a run's time): the engine is built with the one-launch rebuild (its
+    phase counters exist), runs, is put back to its start state with ``load_state_dict`` and runs again
+    with ``threaded_rebuild`` off, the switch ``Engine.rebuild`` reads at each rebuild. A wrapper counts
+    the one-launch kernel's launches, so each run is known to have taken its own path."""
     sc, r = _scene(tmp_path, fixed)
     model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
     # the packing overlaps on purpose (guards off: the spheres are shot apart): the lists are full from
     # the first step
     sim = td.Simulation(sc, model, dt=2e-8, skin=0.3 * r.min(), serial_below=0, guards="off",
-                        engine_options=EngineOptions(threaded_rebuild=fused))
-    assert sim.engine.threaded_blocks and sim.engine.threaded_rebuild is fused
-    cap0 = _shrink_store(sim)
-    sim.run(steps=600)
-    sim.run(steps=401)                        # a second call: a block boundary in another place
-    return sim, cap0
+                        engine_options=EngineOptions(threaded_rebuild=True))
+    e = sim.engine
+    assert e.threaded_blocks and e.threaded_rebuild
+    launches = []
+    one_launch = e.k_rebuild_threaded
+
+    def counted(store):
+        launches.append(1)
+        return one_launch(store)
+    e.k_rebuild_threaded = counted
+    start = sim.state_dict()
+    out = []
+    for fused in (True, False):
+        if not fused:
+            sim.load_state_dict(start)
+            e.threaded_rebuild = False
+        del launches[:]
+        cap0 = _shrink_store(sim)
+        sim.run(steps=600)
+        sim.run(steps=401)                    # a second call: a block boundary in another place
+        out.append(_record(sim, cap0))
+        assert (len(launches) > 5) if fused else not launches, (fused, len(launches))
+    return out
 
 
 @pytest.mark.parametrize("fixed", [False, True])
 def test_one_launch_rebuild_is_bit_identical(f64, tmp_path, fixed):
-    (a, cap_a), (b, cap_b) = (_run(tmp_path, f, fixed) for f in (True, False))
-    assert cap_a == cap_b
-    for sim in (a, b):
-        assert sim.n_rebuilds > 5
-        assert sim.n_removed > 0                             # the removal phase ran
-        assert sim._store.capacity > cap_a                  # the store was outgrown: the fallback ran
-    assert a.n_rebuilds == b.n_rebuilds and a.n_removed == b.n_removed
-    np.testing.assert_array_equal(np.concatenate([d["ids"] for d in a.removed]),
-                                  np.concatenate([d["ids"] for d in b.removed]))
-    sa, sb = a.snapshot(contacts=True), b.snapshot(contacts=True)
-    for k in ("id", "position", "velocity", "angular_velocity", "force", "torque", "contact_pairs",
-              "contact_tangential_force"):
-        np.testing.assert_array_equal(sa[k], sb[k], err_msg=k)
-    ea, eb = a.engine, b.engine
-    assert int(ea.nchunk[None]) == int(eb.nchunk[None]) and int(ea.span[None]) == int(eb.span[None])
-    n, tot = a.n_particles, int(ea.total[None])
-    assert tot == int(eb.total[None])
-    np.testing.assert_array_equal(ea.nb_start.to_numpy()[: n + 1], eb.nb_start.to_numpy()[: n + 1])
-    np.testing.assert_array_equal(a._store.j.to_numpy()[:tot], b._store.j.to_numpy()[:tot])
-    np.testing.assert_array_equal(a._store.hist.to_numpy()[:tot], b._store.hist.to_numpy()[:tot])
-    assert int(ea.n_rowless[None]) == int(eb.n_rowless[None]) == (25 if fixed else 0)
-    ra, rb = a.wall_reactions(), b.wall_reactions()
+    a, b = _runs(tmp_path, fixed)
+    assert a["cap0"] == b["cap0"]
+    for rec in (a, b):
+        assert rec["n_rebuilds"] > 5
+        assert rec["n_removed"] > 0                          # the removal phase ran
+        assert rec["capacity"] > rec["cap0"]                 # the store was outgrown: the fallback ran
+    for k in ("n_rebuilds", "n_removed", "n_particles", "total", "nchunk", "span"):
+        assert a[k] == b[k], k
+    for k in ("removed_ids", "nb_start", "j", "hist"):
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    for k in a["snap"]:
+        np.testing.assert_array_equal(a["snap"][k], b["snap"][k], err_msg=k)
+    assert a["n_rowless"] == b["n_rowless"] == (25 if fixed else 0)
+    ra, rb = a["reactions"], b["reactions"]
     assert ra.keys() == rb.keys()
     # the wall reactions are float atomics of several threads: the same terms summed in a thread-timing
     # order, so equal to round-off (a few hundred terms, relative 1e-16 each), not to the bit
     for k in ra:
-        scale = np.abs(np.stack(rb[k])).max(axis=1, keepdims=True) + 1e-300
-        np.testing.assert_allclose(np.stack(ra[k]) / scale, np.stack(rb[k]) / scale, rtol=0, atol=1e-12,
-                                   err_msg=k)
+        scale = np.abs(rb[k]).max(axis=1, keepdims=True) + 1e-300
+        np.testing.assert_allclose(ra[k] / scale, rb[k] / scale, rtol=0, atol=1e-12, err_msg=k)
     assert np.abs(ra["blade"][0]).max() > 0                  # the blade is pushing particles
