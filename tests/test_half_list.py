@@ -41,6 +41,28 @@ def _falling(half, seed=5, **kw):
     return td.Simulation(sc, _epsd(), dt=2e-8, half_list=half, **kw), r
 
 
+@pytest.fixture(scope="module")
+def falling_pair():
+    """``_falling(half, serial_below=0)`` in both layouts, built (compiled: most of a run's time) once for
+    the module, with their start states: the dynamic and the checkpoint tests start each from there
+    (``load_state_dict`` of the start state; a restored run continues bit for bit, tests/test_checkpoint.py).
+    conftest puts these tests on one xdist worker."""
+    if td.runtime.precision() != "f64":          # as conftest's f64 fixture (that one is per test)
+        td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision="f64")
+    pair = {}
+    for half in (True, False):
+        sim, r = _falling(half, serial_below=0)
+        pair[half] = (sim, r, sim.state_dict())
+    return pair
+
+
+def _from_start(pair, half):
+    sim, r, start = pair[half]
+    sim.load_state_dict(start)
+    assert sim.step == 0 and sim.engine.half is half
+    return sim, r
+
+
 def _owners(sim):
     """{(pid_i, pid_j) sorted: owner pid} for the pairs of the half list that hold a non-zero history."""
     e, s = sim.engine, sim._store
@@ -103,7 +125,7 @@ def test_static_forces_equal_brute_force(f64):
     assert np.abs(s["torque"]).max() == 0.0
 
 
-def test_dynamic_run_matches_the_full_list_and_carries_history_across_owners(f64):
+def test_dynamic_run_matches_the_full_list_and_carries_history_across_owners(f64, falling_pair):
     """600 steps with rebuilds: the half and the full list differ only in the order of the sums, so the
     runs agree to round-off (1e-9 r_min in position after 600 steps of this mildly chaotic flow; a lost history or a wrong reaction gives differences of order the
     overlap, ~1e-2 r). On the way, pairs with a live history change owner (the particle order changes
@@ -111,8 +133,7 @@ def test_dynamic_run_matches_the_full_list_and_carries_history_across_owners(f64
     sims = {}
     flips = 0
     for half in (True, False):
-        sim, r = _falling(half, serial_below=0)
-        assert sim.engine.half is half
+        sim, r = _from_start(falling_pair, half)
         prev = _owners(sim) if half else None
         for _ in range(30):
             sim.run(steps=20)
@@ -205,15 +226,15 @@ def test_atomics_path_matches_the_chunks(f64):
 
 
 @pytest.mark.parametrize("src_half", [True, False])
-def test_checkpoint_loads_into_the_other_layout(f64, src_half):
+def test_checkpoint_loads_into_the_other_layout(f64, src_half, falling_pair):
     """A state written with one layout continues in the other: the contact history moves with the
     pairs (the reported tangential forces right after loading equal those at saving, to the bit or to
     the sign convention of the reporting side), and the continued runs agree to round-off."""
-    a, r = _falling(src_half, serial_below=0)
+    a, r = _from_start(falling_pair, src_half)
     a.run(steps=200)
     st = a.state_dict()
     before = a.snapshot(contacts=True)
-    b, _ = _falling(not src_half, serial_below=0)
+    b = falling_pair[not src_half][0]                # whatever it ran before: the state is replaced
     b.load_state_dict(st)
     assert b.engine.half is (not src_half)
     after = b.snapshot(contacts=True)
