@@ -51,28 +51,33 @@ def _particles(seed=1):
     return x, r, v
 
 
-def _run(tmp_path, serial_below, body_forces=(), engine_options=None, pose_block=None):
+def _run(tmp_path, serial_below, body_forces=(), engine_options=None):
     x, r, v = _particles()
     model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
-    kw = {} if pose_block is None else {"pose_block": pose_block}
     sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=serial_below,
-                        body_forces=body_forces, engine_options=engine_options, **kw)
+                        body_forces=body_forces, engine_options=engine_options)
     assert sim.serial_steps is (serial_below > 0)
-    sim.run(steps=700)                       # the roller (4 m/s) reaches the heap after ~200 steps
-    sim.run(steps=301)                       # a second call: a block boundary in another place
+    _steps(sim)
     return sim
 
 
-class _Done:
-    """What a finished run leaves to compare (numpy copies: valid after a ``taichidem.init``)."""
+def _steps(sim):
+    sim.run(steps=700)                       # the roller (4 m/s) reaches the heap after ~200 steps
+    sim.run(steps=301)                       # a second call: a block boundary in another place
 
-    def __init__(self, sim):
+
+class _Done:
+    """What a finished run leaves to compare (numpy copies: valid after a ``taichidem.init`` and after
+    the same simulation runs again); ``paths``: the blocks of each path this run took."""
+
+    def __init__(self, sim, paths_before=None):
         s = sim.snapshot()
         self.snap = {k: s[k] for k in ("position", "velocity", "angular_velocity", "force", "torque")}
         self.n_rebuilds = sim.n_rebuilds
         self.roller = [np.array(u) for u in sim.wall_reactions()["roller"]]
         self.flags = (sim.engine.serialize_all, sim.engine.serialize_light)
-        self.step_paths = dict(sim.step_paths)
+        before = paths_before or {}
+        self.paths = {k: n - before.get(k, 0) for k, n in sim.step_paths.items()}
         self.threads = td.runtime.cpu_threads()
 
 
@@ -85,64 +90,78 @@ def _assert_same(a, b, reactions=True):
         np.testing.assert_array_equal(u, w)
 
 
-# The moving-roller run on each path is compiled and run once per module and compared by several tests
-# (compiling is most of a run's time): the serial one (blocks of 64 steps, which the switching test needs)
-# with the parallel one and with the switching run; the parallel one (default options, the default thread
-# count) is also the inline-loop test's two-thread run. conftest puts these tests on one xdist worker.
-def _f64():
+def _paths_from_one_start(tmp_path, modes, body_forces=()):
+    """The moving-roller run (blocks of 64 steps) on each path of ``modes`` from the same start state, in
+    one simulation (compiling is most of a run's time; the engine does not depend on the path, which
+    ``Simulation.serial_steps`` picks at every block): "serial" (the serial block kernel), "parallel"
+    (per-step kernels), "alternate" (blocks S, P, P, S, ... through the automatic path choice's hook).
+    Each run after the first starts from the start state again (``load_state_dict``: a restored run
+    continues bit for bit, tests/test_checkpoint.py)."""
+    x, r, v = _particles()
+    model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
+    sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=10_000,
+                        pose_block=64, body_forces=body_forces)
+    assert sim.serial_steps and not sim._auto_path
+    start = sim.state_dict()
+    out = {}
+    for mode in modes:
+        if out:
+            sim.load_state_dict(start)
+            # the drag's voidage grid is not part of the state (it is recomputed at each rebuild, and at
+            # the start from the start positions): recompute it for the restored ones
+            for bf in body_forces:
+                bf.update_voidage(sim)
+        sim.serial_steps = mode != "parallel"
+        if mode == "alternate":
+            sim._auto_path = True
+            S, P = BlockPath.SERIAL, BlockPath.PARALLEL
+            order = iter([S, P, P, S] * 10)
+            sim._pick_path = lambda kk=None: next(order)
+        before = dict(sim.step_paths)
+        _steps(sim)
+        out[mode] = _Done(sim, before)
+    return out
+
+
+# The moving-roller runs are compiled once per module and compared by several tests: the serial one with
+# the parallel one and with the switching run; the parallel one (default engine options, the default
+# thread count) is also the inline-loop test's two-thread run. conftest puts these tests on one xdist worker.
+@pytest.fixture(scope="module")
+def roller_runs(tmp_path_factory):
     if td.runtime.precision() != "f64":          # as conftest's f64 fixture (that one is per test)
         td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision="f64")
+    return _paths_from_one_start(tmp_path_factory.mktemp("roller"), ("serial", "parallel", "alternate"))
 
 
-@pytest.fixture(scope="module")
-def serial_roller(tmp_path_factory):
-    _f64()
-    return _Done(_run(tmp_path_factory.mktemp("serial"), 10_000, pose_block=64))
-
-
-@pytest.fixture(scope="module")
-def parallel_roller(tmp_path_factory):
-    _f64()
-    return _Done(_run(tmp_path_factory.mktemp("parallel"), 0))
-
-
-def test_serial_path_with_a_moving_stl_roller_is_bit_identical(f64, serial_roller, parallel_roller):
-    ser, par = serial_roller, parallel_roller
+def test_serial_path_with_a_moving_stl_roller_is_bit_identical(f64, roller_runs):
+    ser, par = roller_runs["serial"], roller_runs["parallel"]
     # the roller took part: it pushed spheres (a non-zero reaction) and its motion forced rebuilds
     assert np.abs(par.roller[0]).max() > 0
     assert par.n_rebuilds > 5
-    assert ser.step_paths["parallel"] == 0 and par.step_paths["serial"] == 0
+    # each run took its own path only (16 blocks: 700 steps are 10 of 64 and one of 60, 301 are 4 and 45)
+    assert ser.paths == {"serial": 16, "parallel": 0} and par.paths == {"serial": 0, "parallel": 16}
     _assert_same(ser, par)
 
 
 def test_serial_path_with_a_body_force_is_bit_identical(tmp_path, f64):
-    runs = [_run(tmp_path, sb, body_forces=[GasDrag.argon(velocity=(0.5, 0.0, 0.0), cell_size=2e-4)])
-            for sb in (10_000, 0)]
-    assert np.abs(runs[1].snapshot()["force"][:, 0]).max() > 0
-    _assert_same(*runs)
+    runs = _paths_from_one_start(tmp_path, ("serial", "parallel"),
+                                 body_forces=[GasDrag.argon(velocity=(0.5, 0.0, 0.0), cell_size=2e-4)])
+    assert runs["serial"].paths["parallel"] == 0 and runs["parallel"].paths["serial"] == 0
+    assert np.abs(runs["parallel"].snap["force"][:, 0]).max() > 0
+    _assert_same(runs["serial"], runs["parallel"])
 
 
-def test_switching_between_serial_and_parallel_blocks_is_bit_identical(tmp_path, f64, serial_roller):
+def test_switching_between_serial_and_parallel_blocks_is_bit_identical(f64, roller_runs):
     """The automatic path choice (several threads, default ``serial_below``) may change kernels at any
     block boundary: a run that alternates serial and parallel blocks (blocks of 64 steps) equals the
     serial run to the bit."""
-    x, r, v = _particles()
-    model = td.models.hertz_mindlin(rolling=td.models.RollingEPSD())
-    sim = td.Simulation(_scene(tmp_path, x, r, v), model, dt=2e-8, skin=0.3 * r.min(), serial_below=10_000,
-                        pose_block=64)
-    sim._auto_path = True
-    S, P = BlockPath.SERIAL, BlockPath.PARALLEL
-    order = iter([S, P, P, S] * 10)
-    sim._pick_path = lambda kk=None: next(order)
-    # the serial run's split: 700 steps (10 blocks of 64, one of 60) and 301 (4 of 64, one of 45)
-    sim.run(steps=700)
-    sim.run(steps=301)
-    assert sim.step_paths == {"serial": 8, "parallel": 8}
-    assert sim.n_rebuilds > 5
-    _assert_same(sim, serial_roller)
+    alt = roller_runs["alternate"]
+    assert alt.paths == {"serial": 8, "parallel": 8}
+    assert alt.n_rebuilds > 5
+    _assert_same(alt, roller_runs["serial"])
 
 
-def test_inline_loops_give_the_same_trajectory(tmp_path, parallel_roller):
+def test_inline_loops_give_the_same_trajectory(tmp_path, roller_runs):
     """On the CPU backend with one thread every loop runs inline (``Engine.serialize_all``); with more,
     the light loops do below ``EngineOptions.serial_light_below`` particles (``serialize_light``). Each particle's force
     is gathered in its own row (no atomics on the particle state), so the trajectory of the moving-roller
@@ -159,8 +178,8 @@ def test_inline_loops_give_the_same_trajectory(tmp_path, parallel_roller):
     try:
         default = EngineOptions().serial_light_below
         for threads, light_below in ((1, default), (2, default), (2, 0)):
-            if (threads, light_below) == (2, default) and parallel_roller.threads == 2:
-                done = parallel_roller          # the same run: default options on two threads
+            if (threads, light_below) == (2, default) and roller_runs["parallel"].threads == 2:
+                done = roller_runs["parallel"]  # the same run: default options on two threads
             else:
                 td.init(arch="cpu", precision="f64", cpu_threads=threads)
                 done = _Done(_run(tmp_path, 0, engine_options=EngineOptions(serial_light_below=light_below)))
