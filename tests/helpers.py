@@ -147,3 +147,26 @@ fill_height = "0.3 mm"
 volume_fraction = 0.25
 material = "steel"
 """
+
+
+def serial_then_parallel(sim, run):
+    """``run(sim)`` on the serial block kernel, then again from the same start state on the parallel
+    path, in one simulation (compiling is most of a test's time, and the engine does not depend on the
+    path: ``Simulation.serial_steps``, set from an explicit ``serial_below``, picks it at every block).
+    The second run starts from ``load_state_dict`` of the start state (a restored run continues bit for
+    bit, tests/test_checkpoint.py). Returns the two snapshots; asserts that each run took only its own
+    path."""
+    assert sim.serial_steps and not sim._auto_path, "build it with serial_below above its size"
+    start = sim.state_dict()
+    snaps = []
+    for serial in (True, False):
+        if not serial:
+            sim.load_state_dict(start)
+        sim.serial_steps = serial
+        before = dict(sim.step_paths)
+        run(sim)
+        took = {k: n - before.get(k, 0) for k, n in sim.step_paths.items()}
+        assert took.get("serial", 0) > 0 and took.get("parallel", 0) == 0 if serial else \
+            took.get("parallel", 0) > 0 and took.get("serial", 0) == 0, (serial, took)
+        snaps.append(sim.snapshot())
+    return snaps

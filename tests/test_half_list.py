@@ -14,7 +14,8 @@ import pytest
 
 import taichidem as td
 from taichidem.engine import EngineOptions
-from test_full_list import L, _box, _brute_hertz, _mat, _sim
+from helpers import serial_then_parallel
+from test_full_list import L, _box, _brute_hertz, _sim
 
 
 def _epsd():
@@ -166,15 +167,14 @@ def test_serial_multi_step_path_bit_identical(f64, threaded_blocks):
     300 steps (blocks of 128) with several rebuilds: the rebuild test of every step and the early stops
     of a block must fall on the same steps too."""
     opts = EngineOptions(threaded_blocks=threaded_blocks)
-    snaps = []
-    for serial_below in (10_000, 0):
-        sim, _ = _falling(True, seed=9, serial_below=serial_below, engine_options=opts)
-        assert sim.serial_steps is (serial_below > 0)
-        if serial_below == 0 and td.runtime.cpu_threads() > 1:
-            assert sim.engine.threaded_blocks is threaded_blocks
+    sim, _ = _falling(True, seed=9, serial_below=10_000, engine_options=opts)
+    if td.runtime.cpu_threads() > 1:
+        assert sim.engine.threaded_blocks is threaded_blocks
+
+    def run(sim):
         sim.run(steps=300)
-        assert sim.n_rebuilds > 1
-        snaps.append(sim.snapshot())
+        assert sim.n_rebuilds > 1                    # (the start state's count is restored)
+    snaps = serial_then_parallel(sim, run)
     for k in ("position", "velocity", "angular_velocity", "force", "torque"):
         np.testing.assert_array_equal(snaps[0][k], snaps[1][k], err_msg=k)
 

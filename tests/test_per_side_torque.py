@@ -12,6 +12,7 @@ import pytest
 import taichidem as td
 from taichidem import runtime
 from taichidem.engine import EngineOptions
+from helpers import serial_then_parallel
 from test_full_list import L, _box
 
 M = td.models
@@ -109,15 +110,14 @@ def test_threaded_and_serial_paths_give_the_same_bits(f64, threaded_blocks):
     k_step per step) visit the chunks in the same order and make the same per-side evaluations: the same
     trajectories bit for bit, through several rebuilds."""
     opts = EngineOptions(threaded_blocks=threaded_blocks)
-    snaps = []
-    for serial_below in (10_000, 0):
-        sim, _ = _falling(_ct(twist=True), seed=9, serial_below=serial_below, engine_options=opts)
-        assert sim.serial_steps is (serial_below > 0)
-        if serial_below == 0 and runtime.cpu_threads() > 1:
-            assert sim.engine.threaded_blocks is threaded_blocks
+    sim, _ = _falling(_ct(twist=True), seed=9, serial_below=10_000, engine_options=opts)
+    if runtime.cpu_threads() > 1:
+        assert sim.engine.threaded_blocks is threaded_blocks
+
+    def run(sim):
         sim.run(steps=300)
-        assert sim.n_rebuilds > 1
-        snaps.append(sim.snapshot())
+        assert sim.n_rebuilds > 1                    # (the start state's count is restored)
+    snaps = serial_then_parallel(sim, run)
     for k in ("position", "velocity", "angular_velocity", "force", "torque"):
         np.testing.assert_array_equal(snaps[0][k], snaps[1][k], err_msg=k)
 
