@@ -50,6 +50,9 @@ class CheckpointState:
         st["removed"] = [dict(r) for r in self.removed]
         st["operations"] = [op[0].state_dict() if hasattr(op[0], "state_dict") else None for op in self.operations]
         st["operation_next"] = [int(op[2]) for op in self.operations]
+        # body forces with state between rebuilds (GasDrag's voidage grid, computed at the last rebuild)
+        st["body_forces"] = [bf.state_dict() if hasattr(bf, "state_dict") else None
+                             for bf in getattr(self, "body_forces", ())]
         st["walls"] = self._wall_layout()                  # walls taken out or put in (scene_changes)
         st["wall_changes"] = [dict(c) for c in self.wall_changes]
         return st
@@ -99,6 +102,9 @@ class CheckpointState:
             if s_op is not None and hasattr(op[0], "load_state_dict"):
                 op[0].load_state_dict(s_op)
             op[2] = nxt
+        for bf, s_bf in zip(getattr(self, "body_forces", ()), st.get("body_forces") or ()):
+            if s_bf is not None and hasattr(bf, "load_state_dict"):
+                bf.load_state_dict(s_bf)
         self._guards.restart()
         # wall reactions of the last step are recomputed by the next step
 

@@ -99,3 +99,39 @@ def test_parameter_validation_and_profile():
         V = math.pi / 6 * d ** 3
         ref = V * gidaspow_beta(eps, d, 1e3 * z, ARGON_DENSITY, MU) / (1 - eps) * 1e3 * z
         assert f[k, 0] == pytest.approx(ref, rel=1e-12)
+
+
+def test_checkpoint_with_gas_drag_continues_bit_for_bit():
+    """The voidage grid is recomputed at neighbour rebuilds, so at a checkpoint between two rebuilds it
+    belongs to the positions of the last rebuild: the checkpoint carries it (GasDrag.state_dict). Spheres
+    drifting across cells of one diameter with the gas (a rebuild every ~250 steps) are checkpointed
+    between rebuilds; the restored run must end bit for bit where the uninterrupted one does, and a run
+    restored without the grid (the state before) must not, so the test can fail."""
+    r, L = 10e-6, 0.24e-3
+    xs = (np.arange(4) + 0.5) * (L / 4)
+    P = np.array(np.meshgrid(xs, xs, xs, indexing="ij")).reshape(3, -1).T
+    P += np.random.default_rng(3).uniform(-15e-6, 15e-6, P.shape)
+
+    def build():
+        sc = td.Scene(bounds=((0, 0, 0), (L, L, L)), gravity=(0, 0, 0), periodic=(True, True, True))
+        sc.add_particles(positions=P, radii=r, material=soft(), velocities=np.tile([1.0, 0.4, 0.0], (len(P), 1)))
+        drag = GasDrag(velocity=(3.0, 0.0, 0.0), gas_density=1.69, gas_viscosity=MU, cell_size=2 * r)
+        return td.Simulation(sc, td.models.ContactModel(normal=td.models.NormalHertz()), dt=2e-8,
+                             body_forces=[drag]), drag
+
+    a, da = build()
+    a.run(steps=700)
+    st = a.state_dict()
+    assert a.n_rebuilds > 1                         # the grid at the checkpoint is not the start's
+    grid = da.voidage_grid()
+    a.run(steps=150)
+    ref = a.snapshot()["position"]
+    b, db = build()
+    b.load_state_dict(st)
+    np.testing.assert_array_equal(db.voidage_grid(), grid)
+    b.run(steps=150)
+    np.testing.assert_array_equal(b.snapshot()["position"], ref)
+    c, _ = build()
+    c.load_state_dict(dict(st, body_forces=None))    # the start's grid: not the same trajectory
+    c.run(steps=150)
+    assert np.abs(c.snapshot()["position"] - ref).max() > 0

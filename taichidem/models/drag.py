@@ -128,6 +128,19 @@ class GasDrag:
         """Recompute the voidage grid now."""
         self._k_voidage(sim.engine)
 
+    def state_dict(self) -> dict:
+        """The voidage grid ε_f (-) as the last neighbour rebuild left it (part of a checkpoint: the grid
+        is recomputed at rebuilds, not from the positions at the checkpoint)."""
+        return {"voidage": self.voidage.to_numpy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Put back a grid saved by :meth:`state_dict` (same domain and cell size)."""
+        g = np.asarray(state["voidage"])
+        if g.shape != tuple(self.nc):
+            raise ValueError(f"GasDrag.load_state_dict: voidage grid of shape {g.shape}, expected {tuple(self.nc)} "
+                             f"(another domain or cell_size)")
+        self.voidage.from_numpy(np.ascontiguousarray(g.astype(self.voidage.to_numpy().dtype)))
+
     def voidage_grid(self) -> np.ndarray:
         """ε_f per cell, shape (nx, ny, nz)."""
         return self.voidage.to_numpy().astype(float)
