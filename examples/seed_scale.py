@@ -102,6 +102,18 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _autogroup_nice(nice: int) -> None:
+    """On Linux with scheduler autogroups (``/proc/sys/kernel/sched_autogroup_enabled`` = 1) the CPU is
+    shared between sessions first and ``nice`` only orders the processes of one session: a job started
+    with ``setsid``/``nohup`` from another shell would take a whole core from an interactive session. Give
+    this session's autogroup the same niceness (this process and its jobs), where the kernel has them."""
+    try:
+        with open("/proc/self/autogroup", "w") as fh:
+            fh.write(str(int(nice)))
+    except OSError:
+        pass
+
+
 def run(out: str, seeds, realisations: int, scale: str, nice: int = 19) -> int:
     """Run every job not done, one at a time (see the module docstring). Returns the failures."""
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
@@ -113,6 +125,7 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19) -> int:
             sys.exit(f"seed_scale run: another driver (pid {other}) runs on {out}; {lock}")
     with open(lock, "w") as fh:
         fh.write(str(os.getpid()))
+    _autogroup_nice(nice)
     status_path = os.path.join(out, "status.json")
     status = json.load(open(status_path)) if os.path.exists(status_path) else {}
     env = dict(os.environ, TAICHIDEM_THREADS="1", OMP_NUM_THREADS="1",
