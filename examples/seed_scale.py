@@ -106,7 +106,11 @@ def _autogroup_nice(nice: int) -> None:
     """On Linux with scheduler autogroups (``/proc/sys/kernel/sched_autogroup_enabled`` = 1) the CPU is
     shared between sessions first and ``nice`` only orders the processes of one session: a job started
     with ``setsid``/``nohup`` from another shell would take a whole core from an interactive session. Give
-    this session's autogroup the same niceness (this process and its jobs), where the kernel has them."""
+    this session's autogroup the same niceness (its processes and its jobs) where the kernel has them, and
+    only when the driver leads its own session (started with ``setsid``): an interactive shell's session
+    is left alone."""
+    if not hasattr(os, "getsid") or os.getsid(0) != os.getpid():
+        return
     try:
         with open("/proc/self/autogroup", "w") as fh:
             fh.write(str(int(nice)))
