@@ -104,11 +104,11 @@ def _alive(pid: int) -> bool:
 
 def _autogroup_nice(nice: int) -> None:
     """On Linux with scheduler autogroups (``/proc/sys/kernel/sched_autogroup_enabled`` = 1) the CPU is
-    shared between sessions first and ``nice`` only orders the processes of one session: a job started
-    with ``setsid``/``nohup`` from another shell would take a whole core from an interactive session. Give
-    this session's autogroup the same niceness (its processes and its jobs) where the kernel has them, and
-    only when the driver leads its own session (started with ``setsid``): an interactive shell's session
-    is left alone."""
+    shared first between the groups of processes each terminal (or ``setsid``) starts, and ``nice`` only
+    orders the processes inside one group: a job started with ``setsid``/``nohup`` would take a whole core
+    from the programs of an interactive terminal. Give this driver's autogroup (it and its jobs) the same
+    niceness where the kernel has autogroups, and only when the driver leads its own group (started with
+    ``setsid``): an interactive shell's group is left alone."""
     if not hasattr(os, "getsid") or os.getsid(0) != os.getpid():
         return
     try:
