@@ -51,11 +51,13 @@ GALLERY = {
 #: seed scale (a choice: the slides state no domain size or particle count): packed beds 20 D x 20 D
 #: periodic, filled 30 D high at 0.35 (~7,800 grains, about 4 x the gallery's box side); four passes on a
 #: plate 100 D long x 10 D wide (8 mm x 0.8 mm), each dose a heap of 3 mm x 1.2 mm at 0.33 (~3,500
-#: grains, about twice the powder of a 2 D layer at 0.5), so the heap does not run out along the plate
+#: grains, about twice the powder of a 2 D layer at 0.5), so the heap does not run out along the plate;
+#: a blade 3 mm high: the pushed heap climbs the blade face above the 1.2 mm heap (with the builder's
+#: 1 mm blade grains spilled onto the blade's top, and its fast return threw them over the layer)
 SEED = dict(GALLERY,
             box={"nx_d": 20, "fill_d": 30, "settle_time": 0.03, "fraction": 0.35},
             passes=dict(GALLERY["passes"], plate_length=8e-3, width=0.8e-3, heap_length=3e-3, heap_height=1.2e-3,
-                        settle_time=0.01, roller_diameter=3e-3))
+                        settle_time=0.01, roller_diameter=3e-3, blade_height=3e-3))
 SMOKE = {
     "E": 0.2e9, "dt_fraction": 0.3,
     "box": {"nx_d": 5, "fill_d": 8, "settle_time": 0.004, "fraction": 0.3},
@@ -162,7 +164,7 @@ def run_passes(cfg, recoater, seed, checkpoint=None, checkpoint_every=20000):
                   heap_length=pc["heap_length"], heap_height=pc["heap_height"], heap_fraction=pc["heap_fraction"],
                   layers=pc["layers"], wall_material=w, seed=seed)
     if recoater == "blade":
-        st = blade_study(blade_speed=pc["speed"], **common)
+        st = blade_study(blade_speed=pc["speed"], blade_height=pc.get("blade_height", 1e-3), **common)
     else:
         st = roller_study(roller_speed=pc["speed"], roller_diameter=pc["roller_diameter"],
                           angular_velocity=-2 * math.pi * pc["omega_rpm"] / 60, **common)

@@ -107,6 +107,31 @@ def test_a_speed_above_the_bound_stops_the_run_naming_the_particle_and_the_bound
     assert e.value == pytest.approx(5.0, rel=1e-4) and e.limit == pytest.approx(lim, rel=1e-12)
 
 
+def test_a_stroke_scheduled_during_the_run_raises_the_speed_scale():
+    # seed 000's four passes stopped on the way back: the study's return stroke (10 x the spreading
+    # speed, added to the motion after the guards were set up) threw a grain at 4.9 m/s against a bound
+    # of 10 x 0.48 m/s taken from the motions at the start. Here a plate under a sphere at rest is
+    # given a 3 m/s upward stroke mid-run and throws the sphere off at about 3 m/s or more.
+    from taichidem.spreading import RecoaterMotion
+    sc = td.Scene(bounds=([0, 0, 0], [20 * R, 20 * R, 40 * R]), gravity=(0, 0, 0))
+    mo = RecoaterMotion()
+    sc.add_wall(WallPlane(origin=[0, 0, 5 * R], normal=[0, 0, 1]), material=MAT, motion=mo, name="paddle")
+    sc.add_particles(positions=[[10 * R, 10 * R, 6 * R]], radii=R, material=MAT)
+    sim = _sim(sc)
+    sim.run(steps=10)
+    v_start = sim.guard_report()["speed_scale"]
+    # at the start: sqrt(2 g H) with g = 0 is 0, so the floor of 0.1 m/s; the bound 1 m/s
+    assert v_start == pytest.approx(0.1, rel=1e-12)
+    mo.add_stroke(start=sim.time, duration=R / 3.0, velocity=[0, 0, 3.0])      # 3 m/s over R
+    sim.run(until=sim.time + 4 * R / 3.0)                    # the sphere leaves the plate, which stops
+    vz = float(sim.snapshot()["velocity"][0, 2])
+    assert vz > 2.0                                          # above the start's bound of 10 x 0.1 m/s
+    rep = sim.guard_report()
+    # the scale is the plate's speed (a plane: no spin), and it stays there after the plate has stopped
+    assert rep["speed_scale"] == pytest.approx(3.0, rel=1e-12)
+    assert rep["speed_limit"] == pytest.approx(30.0, rel=1e-12)
+
+
 def test_a_pair_overlap_guard_set_to_warn_names_both_particles_and_the_run_goes_on():
     # two spheres started 40 % of R into each other (start check off); the speed guard off, so that the
     # overlap guard (set to warn) is what reports the pair

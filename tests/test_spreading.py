@@ -61,6 +61,8 @@ def test_roller_moves_as_prescribed_and_drags_powder_forward():
     assert len(moved) > 0 and moved.mean() > 0
 
 
+# a heap lower than the blade stays in front of it: the return finds no powder on or behind the blade
+@pytest.mark.filterwarnings("error:SpreadingStudy. at the end")
 def test_two_layers_platform_moves_by_layer_thickness():
     st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, layers=2, layer_thickness=60e-6,
                      **SMALL)
@@ -82,6 +84,25 @@ def test_two_layers_platform_moves_by_layer_thickness():
     assert new.any()
     # and nothing sank into the lowered platform (top at −60 µm) by more than a contact overlap
     assert (x[on, 2] - r[on]).min() > -60e-6 - 0.01 * r.min()
+
+
+def test_powder_on_top_of_or_behind_the_blade_is_reported_before_the_return():
+    # seed 000 at seed scale: a 1.2 mm heap climbed over the default 1 mm blade, and the return at
+    # 10 x the spreading speed threw the grains on its top over the layer
+    st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, **SMALL)
+    sim = st.build(td.models.hertz_mindlin())
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        st._warn_powder_over_blade()                       # the heap ahead of the blade: nothing to say
+    b = next(w.wall for w in st.scene.walls if w.name == "blade")
+    xc = 0.5 * (b.lo[0] + b.hi[0])
+    sim.insert_particles(positions=[[xc, 0.0, b.hi[2] + 25e-6],            # resting on the top face
+                                    [b.lo[0] - 40e-6, 0.05e-3, b.lo[2] + 0.4e-3]],   # behind, 0.4 mm up
+                         radii=25e-6, material=POWDER)
+    with pytest.warns(UserWarning, match=r"1 grain\(s\) lie on the blade's top and 1 behind it above its "
+                                         r"lower edge: the pushed heap climbed over a 1 mm high blade"):
+        st._warn_powder_over_blade()
 
 
 @pytest.mark.parametrize("kw,match", [(dict(gap=30e-6), "gap"), (dict(layer_thickness=0.0), "layer_thickness"),

@@ -132,19 +132,7 @@ class RunGuards:
         v0 = float(np.linalg.norm(P["velocity"], axis=1).max()) if n else 0.0
         H = float(np.max(sc.hi - sc.lo))
         vg = math.sqrt(2 * float(np.linalg.norm(sc.gravity)) * H)
-        vw = 0.0
-        for w in sc.walls:
-            if w.motion is None or not hasattr(w.motion, "pose"):
-                continue
-            ext = float(np.linalg.norm(sc.hi - sc.lo))
-            if isinstance(w.wall, WallCylinder):
-                ext = w.wall.radius
-            try:
-                for tt in np.linspace(0.0, 1.0, 11):
-                    p = w.motion.pose(float(tt))
-                    vw = max(vw, float(np.linalg.norm(p.v)) + float(np.linalg.norm(p.omega)) * ext)
-            except Exception:   # noqa: BLE001 -- a motion that cannot be sampled: no wall speed
-                pass
+        vw = self._wall_speed(np.linspace(0.0, 1.0, 11))
         self.v_scale = max(v0, vg, vw, 0.1, float(sim.dt_info.get("impact_velocity", 0.0)) if
                            sim.dt_info.get("mode") == "auto" else 0.0)
         self.v_scale_parts = {"initial": v0, "gravity": vg, "walls": vw}
@@ -173,6 +161,21 @@ class RunGuards:
         self.prev_time = float(sim.time)      # [s] the time of self.prev (the last check)
         self.big = 3e38 if nr == np.float32 else 1e300
 
+    def _wall_speed(self, times) -> float:
+        """Fastest point [m/s] of any moving wall at ``times`` [s]: ``|v| + |omega| * extent``, the extent a
+        cylinder's radius or the domain's diagonal (a motion that cannot be sampled counts 0)."""
+        sc = self.sim.scene
+        vw = 0.0
+        for w in sc.walls:
+            if w.motion is None or not hasattr(w.motion, "max_point_speed"):
+                continue
+            ext = w.wall.radius if isinstance(w.wall, WallCylinder) else float(np.linalg.norm(sc.hi - sc.lo))
+            try:
+                vw = max(vw, w.motion.max_point_speed(times, radius=ext))
+            except Exception:   # noqa: BLE001 -- a motion that cannot be sampled: no wall speed
+                pass
+        return vw
+
     # ---------------------------------------------------------------- hooks
     def note_speeds(self, v):
         """Particles inserted with velocities ``v`` (K,3) [m/s] raise the speed scale."""
@@ -195,6 +198,11 @@ class RunGuards:
         self.removed_speed.clear()
         self.prev = (sim.engine.x.to_numpy()[:n].astype(float), sim.engine.pid.to_numpy()[:n])
         self.prev_time = float(sim.time)
+        # the restored state passed the guards when it was written: its speeds (a grain a fast wall threw
+        # before the checkpoint) and the walls' speeds now are within the scale
+        v = sim.engine.v.to_numpy()[:n].astype(float)
+        vp = float(np.linalg.norm(v, axis=1).max()) if n else 0.0
+        self.v_scale = max(self.v_scale, vp, self._wall_speed(np.array([float(sim.time)])))
         # the energy budget of the resumed run: the restored state's energy plus the elastic energy in
         # its overlaps (guards.energy), or no budget (logged) where that cannot be estimated
         self.e0 = None
@@ -248,6 +256,13 @@ class RunGuards:
         if self.io[0] > 0 and s["nonfinite"] != "off":
             self._fire("nonfinite", int(self.io[1]), "non-finite position or velocity components (particles)",
                        int(self.io[0]), 0, "particle(s)")
+        # strokes scheduled after the start (a study's fast return, a motion changed mid-run) raise the
+        # scale: the walls' speeds since the last check; the scale never falls, since a particle a wall
+        # has hit keeps its speed after the wall stops
+        vw = self._wall_speed(np.linspace(float(self.prev_time), float(sim.time), 9))
+        if vw > self.v_scale:
+            self.v_scale = vw
+            self.v_scale_parts["walls"] = max(self.v_scale_parts["walls"], vw)
         lim_v = s["speed_factor"] * self.v_scale
         if s["speed"] != "off":
             # removed particles first: an explosion ejects them before anything else is seen

@@ -310,6 +310,7 @@ class SpreadingStudy:
         if _state is not None and _state["started"]:       # resumed on the way back: strokes scheduled
             sim.run(until=self.motion.end_time())
             return
+        self._warn_powder_over_blade()
         # lift, return and lower the recoater quickly (no powder contact), lower the platform
         back = self.plate_length - self.recoater_start + self._overtravel()
         vret = 10 * self.speed
@@ -324,6 +325,31 @@ class SpreadingStudy:
         if _state is not None:
             _state["started"] = True
         sim.run(until=self.motion.end_time())
+
+    def _warn_powder_over_blade(self):
+        """Before the fast return: warn if grains lie on the blade's top or behind it above its lower
+        edge (the pushed heap climbed over a blade too low for it); the return at 10 x the spreading
+        speed would throw them over the layer."""
+        from ..geometry import WallBox
+        ent = next((w for w in self.scene.walls if w.name == self.recoater), None)
+        if ent is None or not isinstance(ent.wall, WallBox) or self.sim is None:
+            return
+        s = self.sim.snapshot()
+        x, r = s["position"], s["radius"]
+        if not len(r):
+            return
+        t = np.asarray(self.motion.pose(float(self.sim.time)).t, float)
+        lo, hi = np.asarray(ent.wall.lo, float) + t, np.asarray(ent.wall.hi, float) + t
+        d = 2 * float(r.max())
+        on_top = (x[:, 0] > lo[0] - d) & (x[:, 0] < hi[0] + d) & (x[:, 2] - r > hi[2] - 0.5 * d)
+        behind = (x[:, 0] < lo[0]) & (x[:, 0] > lo[0] - 2 * d) & (x[:, 2] - r > lo[2] + d) & (x[:, 2] < hi[2])
+        n_top, n_behind = int(on_top.sum()), int(behind.sum())
+        if n_top or n_behind:
+            import warnings
+            warnings.warn(f"SpreadingStudy: at the end of layer {self._pos['layer'] + 1}'s stroke {n_top} grain(s) "
+                          f"lie on the {self.recoater}'s top and {n_behind} behind it above its lower edge: the "
+                          f"pushed heap climbed over a {(hi[2] - lo[2]) * 1e3:.3g} mm high {self.recoater} "
+                          f"(blade_height [m]); the fast return throws them over the layer", stacklevel=3)
 
     def dose(self):
         """Insert a fresh heap ahead of the recoater (between layers); with a feed piston nothing is
