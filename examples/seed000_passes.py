@@ -334,12 +334,28 @@ def main(argv=None) -> dict:
         with open(a.beds_from) as fh:
             beds = json.load(fh)["beds"]
         print(f"[{NAME}] packed beds read from {a.beds_from} ({len(beds)} points, not re-run)")
+    partial = os.path.join(a.out, "results_partial.json")
+    done = {}
+    if a.checkpoint and not a.beds_from and os.path.exists(partial):
+        # resumed (--checkpoint): the bed points of the same set-up already finished are kept; each point
+        # starts from the same unsettled state, so the rest do not depend on them
+        with open(partial) as fh:
+            old = json.load(fh)
+        def beds_setup(su):            # what the beds depend on (not the passes' geometry)
+            return {k: v for k, v in json.loads(json.dumps(su)).items() if k != "passes"}
+        if beds_setup(old.get("setup", {})) == beds_setup(setup):
+            done = {(b["seed"], b["params"]["mu"], b["params"]["gamma"]): b for b in old.get("beds", [])}
+            print(f"[{NAME}] {len(done)} packed bed point(s) read from {partial} (finished before the restart)")
     for k in ([] if (a.beds_from or a.skip_beds) else range(a.first_seed, a.first_seed + a.seeds)):
+        todo = [(mu, g) for mu, g in pts if (k, mu, g) not in done]
+        beds.extend(done[(k, mu, g)] for mu, g in pts if (k, mu, g) in done)
+        if not todo:
+            continue
         bs = BedStudy(cfg, seed=k)
-        for mu, g in pts:
+        for mu, g in todo:
             m = bs.run(mu, g)
             beds.append({"params": {"mu": mu, "gamma": g}, "seed": k, "metrics": m})
-            with open(os.path.join(a.out, "results_partial.json"), "w") as fh:
+            with open(partial, "w") as fh:
                 json.dump({"name": NAME, "setup": setup, "partial": True, "beds": beds}, fh)
             print(f"[{NAME}] bed mu={mu} gamma={g * 1e3:.1f} mJ/m2 seed={k}: phi={m['packing_fraction']:.4f} "
                   f"N={m['n_particles']} steps={m['steps']} wall={m['wall_time_s']:.0f} s", flush=True)
