@@ -395,9 +395,10 @@ def build_td(td, scene, size, variant="plain", steps=None, skin=SKIN, **sim_kw):
 
 def SLEEP_SETTINGS(size):
     """The Sleep settings ``SpreadingStudy.attach_sleep`` gives a blade scene by default [m, m/s]: speed
-    1 % of the blade's, 3 checks 100 steps apart, window 4 d_max, lookahead heap length + 2 d_max."""
+    1 % of the blade's, 3 checks 100 steps apart, window 4 d_max, lookahead heap length + 2 d_max, batch
+    0.1 (``BENCH_SLEEP_BATCH`` overrides it)."""
     return dict(speed=0.01 * SPEED, checks=3, window=4 * D_HI, lookahead=size["heap_length"] + 2 * D_HI,
-                every=100)
+                every=100, batch=float(os.environ.get("BENCH_SLEEP_BATCH", "0.1")))
 
 
 def attach_sleep(td, sim, scene, size):

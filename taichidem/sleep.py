@@ -134,13 +134,19 @@ class Sleep:
         velocity (default 0; e.g. the length of the heap a blade pushes).
     keep_history: keep the contact history of pairs whose rows vanish while both sleep (default True).
     every: [steps] optional default trigger (``Every(steps=every)``).
+    batch: share of the awake particles (0 ≤ batch < 1) that must be ready to sleep before any of
+        them is put to sleep (default 0: each check puts every ready particle to sleep). A transition
+        rebuilds the neighbour list; with a layer forming grain by grain behind a recoater, a few
+        particles come to rest at almost every check, and batching them saves those rebuilds. A ready
+        particle waits awake (simulated in full) while it stays at rest, its counter above ``checks``;
+        wakes are never delayed, and a check that wakes anything also puts the ready ones to sleep.
     reference: run each check's classification in numpy instead of the Taichi kernels of
         :mod:`taichidem.sleep_check` (the same rules and results, about 100 times slower; for tests).
     """
 
     def __init__(self, *, speed: float, checks: int = 3, wake_speed: float | None = None, wake_hops: int = 1,
                  recoater=None, window: float | None = None, lookahead: float = 0.0, keep_history: bool = True,
-                 every: int | None = None, reference: bool = False):
+                 every: int | None = None, reference: bool = False, batch: float = 0.0):
         self.speed = _pos("Sleep", "speed", speed, "m/s")
         if isinstance(checks, bool) or int(checks) != checks or checks < 1:
             raise ValueError(f"Sleep: checks={checks!r} must be an integer >= 1")
@@ -166,6 +172,9 @@ class Sleep:
             raise ValueError(f"Sleep: window={self.window} [m] needs recoater= (the wall(s) it follows)")
         self.keep_history = bool(keep_history)
         self.reference = bool(reference)
+        if isinstance(batch, bool) or not isinstance(batch, (int, float)) or not (0.0 <= float(batch) < 1.0):
+            raise ValueError(f"Sleep: batch={batch!r} (share of the awake particles, -) must be >= 0 and < 1")
+        self.batch = float(batch)
         self._kernels = SleepKernels()
         if every is not None:
             from .triggers import Every
@@ -178,6 +187,7 @@ class Sleep:
         self.count = np.zeros(0, np.int32)        # consecutive at-rest checks, indexed by particle id
         self.last_step = None                     # step of the previous check
         self.n_checks = 0
+        self.n_deferred = 0                       # checks whose ready particles waited (batch)
         self.history = []                         # per check: (step, awake, asleep, slept, woken)
         self._bank_key = np.zeros(0, np.int64)    # banked contact history (sorted keys)
         self._bank_hist = np.zeros((0, 1))
@@ -333,6 +343,9 @@ class Sleep:
         go, wake, counts, fixed, pid = self._classify(sim, self._wall_plan(sim), reference=self.reference)
         n_awake, n_asleep, n_go, n_wake = counts
         self.last_step = sim.step
+        if n_go and not n_wake and n_go < self.batch * n_awake:
+            n_go = 0                      # too few ready: they wait awake (their counters stay >= checks)
+            self.n_deferred += 1
         if n_go or n_wake:
             if fixed is None:
                 st = sim.engine_state("flag", "id")

@@ -247,6 +247,43 @@ def test_bad_input(kw, msg):
     assert "Sleep" in str(ei.value)
 
 
+def test_batch_defers_small_sleep_transitions_but_never_wakes(f64):
+    # the rule of Sleep(batch=...): ready particles sleep only when they are at least `batch` of the
+    # awake ones, or when the same check wakes something. The classification is the real one; the bed
+    # is at rest, so at the third check every sphere is ready, and the masks are then cut down to
+    # choose how many are ready.
+    sim = _bed()
+    n = sim.n_particles
+    op = sim.add_operation(td.Sleep(speed=1e-4, checks=3, batch=0.1), td.Every(steps=DT_CHECK))
+    real = op._classify
+    keep = {"go": 5}
+
+    def classify(sim_, plan, reference=False):
+        go, wake, counts, fixed, pid = real(sim_, plan, reference=reference)
+        sel = np.nonzero(go)[0][keep["go"]:]
+        go = go.copy()
+        go[sel] = False
+        return go, wake, (counts[0], counts[1], int(go.sum()), counts[3]), fixed, pid
+    op._classify = classify
+    r0 = sim.n_rebuilds
+    sim.run(steps=3 * DT_CHECK)
+    # third check: 5 of 192 awake ready, below 10 %: deferred, no rebuild for it, nobody asleep
+    assert [h[3] for h in op.history] == [0, 0, 0] and op.n_deferred == 1
+    assert not sim.snapshot()["sleeping"].any() and sim.n_rebuilds - r0 <= 1
+    keep["go"] = 20                               # 20 of 192: above 10 %, they sleep at the next check
+    sim.run(steps=DT_CHECK)
+    assert op.history[-1][3] == 20 and int(sim.snapshot()["sleeping"].sum()) == 20
+    # the deferred ones kept their counters (>= checks): they were ready again at once
+    keep["go"] = 3                                # 3 ready of 172 awake: deferred again
+    sim.run(steps=DT_CHECK)
+    assert op.history[-1][3] == 0 and op.n_deferred == 2 and int(sim.snapshot()["sleeping"].sum()) == 20
+
+
+def test_batch_share_is_checked():
+    with pytest.raises(ValueError, match=r"Sleep: batch=1.0 \(share of the awake particles, -\) must be >= 0 and < 1"):
+        td.Sleep(speed=1e-3, batch=1.0)
+
+
 def test_wake_hops_follow_frozen_contacts():
     # a chain of sleeper contacts 0-1-2-3-4 and an isolated sleeper 9: from 0, two extra hops reach 1, 2
     op = td.Sleep(speed=1e-3, wake_hops=3)
@@ -297,7 +334,7 @@ def test_spreading_study_attaches_sleep_with_the_recoater_window(f64):
     op = st.sleep
     assert any(o[0] is op for o in sim.operations)
     assert op.recoater == ("blade",) and op.window > 0 and op.lookahead > op.window
-    assert op.speed == pytest.approx(0.01 * 0.5)
+    assert op.speed == pytest.approx(0.01 * 0.5) and op.batch == 0.1
     n0 = sim.n_particles
     sim.run(steps=200)                           # the checks run with the blade, gate and platform walls
     assert op.n_checks == 4 and sim.n_particles == n0

@@ -129,7 +129,9 @@ class SpreadingStudy:
         ``every`` [steps] between checks, default 100), or a ready ``Sleep`` (its own ``trigger`` or
         every 100 steps). Defaults: ``speed`` 1 % of the recoater speed [m/s], ``checks`` 3,
         ``recoater`` this study's recoater, ``window`` 4 d_max [m], ``lookahead`` the heap length plus
-        2 d_max [m] (the heap the recoater pushes stays awake). Returns the operation."""
+        2 d_max [m] (the heap the recoater pushes stays awake), ``batch`` 0.1 (ready particles sleep
+        when they are a tenth of the awake ones: a layer forms grain by grain, and each transition
+        rebuilds the neighbour list). Returns the operation."""
         from ..sleep import Sleep
         from ..triggers import Every
         if self.sim is None:
@@ -145,6 +147,7 @@ class SpreadingStudy:
             kw.setdefault("recoater", self.recoater)
             kw.setdefault("window", 4 * dmax)
             kw.setdefault("lookahead", float(self.heap_hi[0] - self.heap_lo[0]) + 2 * dmax)
+            kw.setdefault("batch", 0.1)
             op, trig = Sleep(**kw), Every(steps=every)
         self.sleep = self.sim.add_operation(op, trig)
         return self.sleep
