@@ -285,9 +285,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--checkpoint", default=None, metavar="DIR",
                     help="write a checkpoint of each point every 20,000 steps into DIR/<point>_s<seed>/ and, "
                     "when one is there, continue from it (run the same command again after a kill)")
+    ap.add_argument("--bed-length", type=float, default=None, metavar="D",
+                    help="bed (plate) length in nominal diameters D = 90 um (default: the scale's; seed 600 D); "
+                    "the blade and the heap stay the scale's")
     ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
                     help="run only the sweep points with this parameter value (e.g. gap_D=4; repeatable)")
     a = ap.parse_args(argv)
+    if a.bed_length is not None and not (a.bed_length > 0 and math.isfinite(a.bed_length)):
+        ap.error(f"--bed-length={a.bed_length} [D] must be a positive number of diameters")
     G.CHECKPOINT_EVERY = a.checkpoint_every
     a.smoke = a.scale == "smoke"
     if a.from_results:
@@ -304,7 +309,9 @@ def main(argv=None) -> dict:
     if not runtime.is_initialized():
         td.init(arch="cpu", precision=a.precision)
     os.makedirs(a.out, exist_ok=True)
-    scale = SCALES[a.scale]
+    scale = dict(SCALES[a.scale])
+    if a.bed_length is not None:
+        scale["plate_length"] = a.bed_length * D
     mu = FRICTION_PRESETS[a.friction_preset]
     t0 = time.perf_counter()
     groups = {g for g in a.only.split(",") if g}

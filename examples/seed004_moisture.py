@@ -396,14 +396,22 @@ def main(argv=None) -> dict:
                     help="run only this relative humidity [-] of the sweep (0-1; repeatable)")
     ap.add_argument("--gas", choices=("on", "off"), default=None, help="run only with (on) or without (off) "
                     "the shield gas")
+    ap.add_argument("--length-fraction", type=float, default=1.0, metavar="F",
+                    help="plate and heap lengths times F (0 < F <= 1; the heap's height and the width kept): "
+                    "--scale seed --length-fraction 0.25 is a quarter of the seed's 350 D with ~8,000 grains")
     a = ap.parse_args(argv)
+    if not (0.0 < a.length_fraction <= 1.0):
+        ap.error(f"--length-fraction={a.length_fraction} [-] must be > 0 and <= 1")
     a.smoke = a.scale == "smoke"
     if a.reanalyse:
         return reanalyse(a.reanalyse, a.out, a.img_dir)
     from taichidem import runtime
     if not (runtime.is_initialized() and runtime.precision() == a.precision):
         runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
-    cfg = {"smoke": SMOKE, "gallery": GALLERY, "seed": SEED}[a.scale]
+    cfg = dict({"smoke": SMOKE, "gallery": GALLERY, "seed": SEED}[a.scale])
+    if a.length_fraction != 1.0:
+        cfg.update(plate_length=cfg["plate_length"] * a.length_fraction,
+                   heap_length=cfg["heap_length"] * a.length_fraction)
     os.makedirs(a.out, exist_ok=True)
     setup = {"seed_file": SEED_FILE, "mode": a.scale, "precision": a.precision, "arch": "cpu",
              "radius_um": R_P * 1e6, "E_Pa": 2.1e9, "density": 7980.0, "friction": 0.5, "rolling_friction": 0.01,
@@ -411,6 +419,7 @@ def main(argv=None) -> dict:
              "contact_angle_deg": math.degrees(CONTACT_ANGLE), "porosity_eq_2_36": 0.48, "temperature_K": 298.15,
              "gap_um": cfg["gap"] * 1e6, "blade_speed_m_s": cfg["speed"], "plate_mm": cfg["plate_length"] * 1e3,
              "width_mm": cfg["width"] * 1e3, "heap_mm": [cfg["heap_length"] * 1e3, cfg["heap_height"] * 1e3],
+             "length_fraction": a.length_fraction,
              "gas": f"argon, u_y(z) = {GAS_SPEED} m/s * min(1, z / {GAS_BL * 1e3} mm), Gidaspow one-way, cells 3 D",
              "dt_fraction_of_rayleigh": cfg["dt_fraction"], "seeds_per_point": a.seeds,
              "model": "hertz_mindlin + CohesionLiquidBridge + RollingConstantTorque"}

@@ -44,7 +44,7 @@ OUT = os.path.join(HERE, "out", "seed_scale")
 SCRIPTS = {"000": "seed000_passes.py", "001": "seed001_blade.py", "002": "seed002_roller.py",
            "003": "seed003_blade_adhesion.py", "004": "seed004_moisture.py"}
 #: seeds in the order ``run`` takes them: cheapest per point first (measured, see docs/gallery.md)
-ORDER = ("000", "002", "004", "001")
+ORDER = ("000", "004", "002", "001")
 #: scripts whose blade studies checkpoint and resume (``--checkpoint``)
 CHECKPOINTS = {"000", "001", "002", "003", "004"}
 
@@ -62,18 +62,32 @@ def jobs(scale: str = "seed") -> dict:
         # the seed's V_s sweep (phi-bar 0.51 -> 0.43, S 0.048 -> 0.084 over 40 -> 160 mm/s)
         "002": [(f"Vs{v * 1e3:.0f}", ["--only", "V_s", "--point", f"V_s={v}"]) for v in (0.04, 0.08, 0.16)],
         # RH 0 / 50 / 100 % without the gas, 0 / 100 % with it
-        "004": [(f"rh{rh * 100:.0f}_{g}", ["--gas", g, "--rh", f"{rh}"])
+        # on a quarter of the seed's 350 D (the issue's lower bound; ~8,000 grains instead of 32,213)
+        "004": [(f"rh{rh * 100:.0f}_{g}", ["--gas", g, "--rh", f"{rh}", "--length-fraction", "0.25"])
                 for g, rhs in (("off", (0.0, 0.5, 1.0)), ("on", (0.0, 1.0))) for rh in rhs],
         # packed beds (gamma 0 / 1 / 5 mJ/m2, mu 0 / 0.3 / 0.8) and four passes of each recoater
         "000": [("beds", ["--skip-passes"]), ("blade", ["--skip-beds", "--recoater", "blade"]),
                 ("roller", ["--skip-beds", "--recoater", "roller"])],
         # packing density against gap at 0.05 m/s, and against speed at 4 D
-        "001": [(f"gap{g:g}_v{v:g}", ["--only", "gap_speed", "--point", f"gap_D={g}", "--point", f"speed={v}"])
-                for g, v in ((1.5, 0.05), (2.5, 0.05), (4.0, 0.05), (4.0, 0.16))],
+        # on a 150 D bed (the seed's 600 D: the blade and heap kept), and the reference point on 300 and
+        # 600 D beds (one realisation each) for the dependence on the bed length
+        "001": [(f"gap{g:g}_v{v:g}", ["--only", "gap_speed", "--point", f"gap_D={g}", "--point", f"speed={v}",
+                                      "--bed-length", "150"])
+                for g, v in ((1.5, 0.05), (2.5, 0.05), (4.0, 0.05), (4.0, 0.16))]
+               + [(f"gap4_v0.05_L{n}", ["--only", "gap_speed", "--point", "gap_D=4.0", "--point", "speed=0.05",
+                                        "--bed-length", str(n)]) for n in (300, 600)],
         # seed 003's table is committed (docs/gallery/seed003_seed_scale.json, seed003_seed_scale_summary.py);
         # its reference point is here to compare ``measure`` with a measured whole run (k = 0.1 N/m)
         "003": [("ref_k0.1", ["--only", "reference", "--stiffness", "0.1"])],
     }
+
+
+#: jobs run for fewer realisations than the driver's ``--realisations`` (the bed-length check of 001)
+MAX_REALISATIONS = {("001", "gap4_v0.05_L300"): 1, ("001", "gap4_v0.05_L600"): 1}
+
+
+def n_realisations(seed: str, name: str, realisations: int) -> int:
+    return min(realisations, MAX_REALISATIONS.get((seed, name), realisations))
 
 
 def job_dir(out: str, seed: str, name: str, k: int) -> str:
@@ -147,6 +161,8 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19) -> int:
         for seed in [s for s in ORDER if s in seeds]:      # cheapest seed first, all its realisations
             for k in range(realisations):                    # realisation 1 of every point first
                 for name, args in todo[seed]:
+                    if k >= n_realisations(seed, name, realisations):
+                        continue
                     r = first_realisation(seed) + k
                     d = job_dir(out, seed, name, r)
                     key = f"{seed}/{name}_r{r}"
@@ -436,7 +452,7 @@ def table_001(res: dict) -> str:
     st = {}
     for name, _ in jobs("seed")["001"]:
         rows = [run for r in res.get(name, []) for p in r["points"] for run in p["runs"]]
-        g, v = name[3:].split("_v")
+        g, v = name[3:].split("_L")[0].split("_v")
         m = lambda k: _ms([run["metrics"].get(k) for run in rows])  # noqa: E731
         st[name] = m("packing_density")
         sc = res[name][0]["scale"] if res.get(name) else {}
@@ -448,6 +464,9 @@ def table_001(res: dict) -> str:
     lines += ["", "| trend (seed) | verdict |", "|---|---|",
               f"| packing density rises with the gap (1.5 → 4 D, 0.05 m/s) | {verdict(st['gap1.5_v0.05'], st['gap4_v0.05'], +1)} |",
               f"| packing density falls with blade speed (0.05 → 0.16 m/s, 4 D) | {verdict(st['gap4_v0.05'], st['gap4_v0.16'], -1)} |"]
+    pd_l = [(n, st.get(k)) for n, k in ((150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600"))]
+    lines += ["", "Packing density against the bed length (gap 4 D, 0.05 m/s): "
+              + ", ".join(f"{n} D {_fmt(*v) if v else '—'}" for n, v in pd_l) + "."]
     return "\n".join(lines)
 
 
@@ -512,7 +531,7 @@ def main(argv=None):
     if a.cmd == "list":
         for seed in [s for s in ORDER if s in seeds]:
             for name, args in jobs(a.scale)[seed]:
-                for k in range(3):
+                for k in range(n_realisations(seed, name, 3)):
                     r = first_realisation(seed) + k
                     d = job_dir(a.out, seed, name, r)
                     state = "done" if os.path.exists(os.path.join(d, "results.json")) else (

@@ -22,7 +22,7 @@ def _example(name):
     return importlib.import_module(name)
 
 
-def test_seed_scale_is_the_seeds_geometry():
+def test_seed_scale_is_the_seeds_geometry(tmp_path):
     # the seeds' domains (../shared/seeds/README.md): 002 a 10 mm x 2 mm platform; 003 a 4 mm x 300 um
     # periodic plate; 001 a bed 600 D x 10 D (D = 90 um); 004 350 D x 20 D (D = 120 um)
     s002 = _example("seed002_roller").SEED
@@ -40,6 +40,20 @@ def test_seed_scale_is_the_seeds_geometry():
     assert [n for n, _ in jobs["002"]] == ["Vs40", "Vs80", "Vs160"]
     assert [n for n, _ in jobs["004"]] == ["rh0_off", "rh50_off", "rh100_off", "rh0_on", "rh100_on"]
     assert set(S.ORDER) == {"000", "001", "002", "004"}
+    # 001 on a 150 D bed (the issue's lower bound) and the reference point also on 300 and 600 D, once
+    # each; 004 on a quarter of the seed's length
+    j001 = dict(jobs["001"])
+    assert all(a[a.index("--bed-length") + 1] == "150" for n, a in j001.items() if "_L" not in n)
+    assert [j001[f"gap4_v0.05_L{n}"][-1] for n in (300, 600)] == ["300", "600"]
+    assert [S.n_realisations("001", n, 3) for n in ("gap4_v0.05", "gap4_v0.05_L300")] == [3, 1]
+    assert all(a[a.index("--length-fraction") + 1] == "0.25" for _, a in jobs["004"])
+    # the scripts take the options and refuse bad values before any run (argparse: exit status 2)
+    for mod, argv in ((m001, ["--scale", "seed", "--bed-length", "-1", "--out", str(tmp_path / "a")]),
+                      (m004, ["--scale", "seed", "--length-fraction", "1.5", "--out", str(tmp_path / "b")])):
+        with pytest.raises(SystemExit) as ei:
+            mod.main(argv)
+        assert ei.value.code == 2
+    assert not any(tmp_path.iterdir())                  # nothing was written
 
 
 POWDER = td.Material("powder", density=7980.0, youngs_modulus=2e7, poisson_ratio=0.3, restitution=0.4,
