@@ -431,8 +431,8 @@ def table_000(res: dict) -> str:
         if len(ms) > 1:
             lines.append(f"| packing falls with friction (μ_s {ms[0]:g} → {ms[-1]:g}) | "
                          f"{verdict(st[(ms[0], 0.0)], st[(ms[-1], 0.0)], -1)} |")
-    lines += ["", "| recoater | pass | R_q [µm] | correlation length [µm] | on plate | particles inserted | wall/realisation |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["", "| recoater | pass | R_q [µm] | correlation length [µm] | mean H above the pass's floor [µm] | φ̄ (gap) | on plate | particles inserted | wall/realisation |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for rc in ("blade", "roller"):
         runs = [p for r in res.get(rc, []) for p in r["passes"]]
         for k in range(4):
@@ -441,6 +441,8 @@ def table_000(res: dict) -> str:
                 continue
             lines.append(f"| {rc} | {k + 1} | {_fmt(*_ms([p['Rq'] for p in rows]), scale=1e6, digits=1)} | "
                          f"{_fmt(*_ms([p['correlation_length'] for p in rows]), scale=1e6, digits=0)} | "
+                         f"{_fmt(*_ms([p['mean_height'] - p['floor'] for p in rows]), scale=1e6, digits=0)} | "
+                         f"{_fmt(*_ms([p['phi_mean'] for p in rows]))} | "
                          f"{_ms([p['n_on_plate'] for p in rows])[0]:.0f} | {_ms([p['n_inserted'] for p in rows])[0]:.0f} | "
                          f"{_wall_h(runs) if k == 0 else ''} |")
     return "\n".join(lines)
@@ -475,18 +477,86 @@ TITLES = {"002": "Seed 002 (roller, Al2O3): V_s sweep", "004": "Seed 004 (moistu
           "000": "Seed 000 (LAMMPS slides): packed beds and four passes", "001": "Seed 001 (blade, stainless steel)"}
 
 
-def summary(out: str, seeds, scale: str = "seed", md: str | None = None) -> str:
+def figure_000(res: dict, path: str) -> str | None:
+    """Seed 000 at seed scale: packing fraction against γ and μ_s, R_q after each pass; mean ± sample SD
+    over the realisations (error bars)."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    beds = [b for r in res.get("beds", []) for b in r["beds"]]
+    if not beds:
+        return None
+    fig, ax = plt.subplots(1, 3, figsize=(10, 3))
+
+    def series(sel, x):
+        pts = {}
+        for b in beds:
+            if sel(b["params"]):
+                pts.setdefault(x(b["params"]), []).append(b["metrics"]["packing_fraction"])
+        xs = sorted(pts)
+        ms = [_ms(pts[k]) for k in xs]
+        return xs, [m[0] for m in ms], [m[1] or 0.0 for m in ms], [m[2] for m in ms]
+    xs, ys, es, ns = series(lambda p: p["mu"] == 0.3, lambda p: p["gamma"] * 1e3)
+    ax[0].errorbar(xs, ys, yerr=es, fmt="-o", capsize=3)
+    ax[0].set_xlabel("JKR surface energy γ [mJ/m²] (μ_s 0.3)")
+    ax[0].set_ylabel("packing fraction of the bed")
+    xs, ys, es, ns = series(lambda p: p["gamma"] == 0.0, lambda p: p["mu"])
+    ax[1].errorbar(xs, ys, yerr=es, fmt="-o", capsize=3, color="C1")
+    ax[1].set_xlabel("sliding friction μ_s (γ 0)")
+    for i, rc in enumerate(("blade", "roller")):
+        runs = [r for x in res.get(rc, []) for r in x["passes"]]
+        if not runs:
+            continue
+        k = np.arange(1, max(len(r["passes"]) for r in runs) + 1)
+        m = [_ms([r["passes"][j - 1]["Rq"] for r in runs if len(r["passes"]) >= j]) for j in k]
+        ax[2].errorbar(k + 0.05 * (2 * i - 1), [v[0] * 1e6 for v in m], yerr=[(v[1] or 0.0) * 1e6 for v in m],
+                       fmt="-o", capsize=3, label=f"{rc} (n = {m[0][2]})")
+    ax[2].set_xlabel("pass")
+    ax[2].set_ylabel("R_q of H(x) [µm]")
+    ax[2].legend(fontsize=7)
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.suptitle(f"seed 000 at seed scale: mean ± SD over {max(ns) if ns else 0} powder realisations", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+FIGURES = {"000": figure_000}
+
+
+def summary(out: str, seeds, scale: str = "seed", md: str | None = None, json_path: str | None = None,
+            png_dir: str | None = None, from_json: str | None = None) -> str:
+    """The tables of ``seeds`` from the runs in ``out`` (or from a JSON written by ``json_path`` earlier:
+    ``from_json``); ``json_path``: write the finished runs' results there (one file, keyed by seed);
+    ``png_dir``: the seeds' figures (``seed<NNN>_seed_scale.png``) with error bars."""
     parts = []
+    saved = {}
+    if from_json:
+        with open(from_json) as fh:
+            loaded = json.load(fh)
     for seed in [s for s in ORDER if s in seeds]:
-        res = _load(out, seed, scale)
+        res = loaded.get(seed, {}) if from_json else _load(out, seed, scale)
+        saved[seed] = res
         done = sum(len(v) for v in res.values())
+        where = from_json if from_json else os.path.join(out, "seed" + seed)
         parts.append(f"## {TITLES[seed]}\n\n{done} finished runs (points × realisations) of "
-                     f"{len(jobs(scale)[seed])} points, in {os.path.join(out, 'seed' + seed)}.\n\n"
+                     f"{len(jobs(scale)[seed])} points, in {where}.\n\n"
                      + (TABLES[seed](res) if scale == "seed" else _smoke_table(seed, res)))
+        if png_dir and seed in FIGURES and scale == "seed":
+            os.makedirs(png_dir, exist_ok=True)
+            FIGURES[seed](res, os.path.join(png_dir, f"seed{seed}_seed_scale.png"))
     text = "\n\n".join(parts) + "\n"
     if md:
         with open(md, "w") as fh:
             fh.write(text)
+    if json_path:
+        with open(json_path, "w") as fh:
+            json.dump(saved, fh, indent=None, separators=(",", ":"))
     return text
 
 
@@ -517,6 +587,10 @@ def main(argv=None):
             p.add_argument("--nice", type=int, default=19, help="niceness of the jobs (default 19)")
         if name == "summary":
             p.add_argument("--md", default=None, help="also write the tables to this markdown file")
+            p.add_argument("--json", default=None, help="also write the finished runs' results to this JSON file")
+            p.add_argument("--png-dir", default=None, help="also draw the seeds' figures (error bars) into this folder")
+            p.add_argument("--from-json", default=None, help="tables and figures from a JSON written by --json "
+                           "(no run folder needed)")
     a = ap.parse_args(argv)
     if a.cmd == "measure":
         from taichidem import runtime
@@ -539,7 +613,7 @@ def main(argv=None):
                         else "to do")
                     print(f"{seed} {name}_r{r}: {state}")
         return 0
-    print(summary(a.out, seeds, a.scale, a.md))
+    print(summary(a.out, seeds, a.scale, a.md, a.json, a.png_dir, a.from_json))
     return 0
 
 

@@ -136,6 +136,10 @@ def test_summary_table_and_verdicts(tmp_path):
     assert "S rises (0.048 → 0.084) | reproduced" in text     # no scatter, SE 0: any rise counts
     assert "| 3000 | 10.0 × 2.0 | 2.00 h |" in text
     assert (tmp_path / "t.md").read_text() == text
+    # the committed form: the runs' results in one JSON give the same tables without the run folders
+    S.summary(str(tmp_path), ["002"], json_path=str(tmp_path / "r.json"))
+    again = S.summary(str(tmp_path / "nowhere"), ["002"], from_json=str(tmp_path / "r.json"))
+    assert again.split("\n")[3:] == text.split("\n")[3:]     # all but the line naming the source
     # the verdict rules
     assert S.verdict((0.5, 0.02, 3), (0.49, 0.02, 3), -1).startswith("within the scatter")
     assert S.verdict((0.5, 0.01, 3), (0.55, 0.01, 3), -1).startswith("opposite")
