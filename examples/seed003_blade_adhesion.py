@@ -18,7 +18,8 @@ Run ``python examples/seed003_blade_adhesion.py`` (``--scale gallery``, the defa
 (``--smoke``; CI, < 90 s) or ``--scale seed``: the seed's plate (4 mm x 300 um, periodic), its PSD (lower
 cut 15 um as above) on the 30 um rough plate, a blade edge 265 um above the substrate's mean level (the
 layer the seed's ~10,000 grains per layer imply at its > 60 % packing), a heap of ~14,000 grains, at the
-seed's two reported speeds 50 and 250 mm/s (``--only reference`` / ``--only speed``). Reduced at seed
+seed's speeds 50, 100 and 250 mm/s, plate roughness and adhesion (``--only reference``, ``--point speed=0.1``
+...; one point and realisation per output directory, hours for all on one core). Reduced at seed
 scale: the PSD's lower cut (15 um instead of 7 um) and, by default, k = 1 N/m (``--stiffness``; the
 seed's own 0.1 N/m runs 3.2 x faster with larger overlaps). Writes ``results.json`` and PNG figures into
 ``--out`` (default examples/out/seed003_blade_adhesion); ``seed003_seed_scale_summary.py`` collects seed-scale
@@ -207,8 +208,14 @@ def sweep_points(scale: str) -> list:
     ref = dict(speed=0.05, mu=0.3, gamma=0.0, rough=30e-6)
     if scale == "smoke":
         return [dict(ref, group="reference")]
-    if scale == "seed":          # the seed's two reported speeds: > 60 % at 50 mm/s, 40-50 % at 250 mm/s
-        return [dict(ref, group="reference"), dict(ref, speed=0.25, group="speed")]
+    if scale == "seed":
+        # the seed's speeds (> 60 % at 50 mm/s, 54 % at 100 mm/s on this plate, 40-50 % at 250 mm/s), its
+        # plate roughness (smooth / 7 / 50 um besides the reference's 30 um) and adhesion (1, 10 mJ/m2);
+        # one point at a time with --point (hours for all of them on one core)
+        return [dict(ref, group="reference"), dict(ref, speed=0.10, group="speed"), dict(ref, speed=0.25, group="speed"),
+                dict(ref, gamma=1e-3, group="adhesion"), dict(ref, gamma=10e-3, group="adhesion"),
+                dict(ref, rough=0.0, group="roughness"), dict(ref, rough=7e-6, group="roughness"),
+                dict(ref, rough=50e-6, group="roughness")]
     return [dict(ref, group="reference"),
             dict(ref, speed=0.10, group="speed"), dict(ref, speed=0.25, group="speed"),
             dict(ref, gamma=1e-3, group="adhesion"), dict(ref, gamma=10e-3, group="adhesion"),
@@ -322,6 +329,9 @@ def main(argv=None) -> dict:
                     "beyond 1 %% of R here)")
     ap.add_argument("--psd-lo", type=float, default=15e-6, help="lower PSD cut [m] (seed: 7e-6)")
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
+    ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
+                    help="run only the sweep points with this parameter value (speed, mu, gamma, rough in SI "
+                    "units, e.g. speed=0.1; repeatable)")
     ap.add_argument("--only", default="", help="comma-separated groups to run (reference, speed, adhesion, "
                     "friction, roughness); default: all")
     ap.add_argument("--checkpoint-every", type=int, default=20000, help="steps between checkpoints")
@@ -329,6 +339,15 @@ def main(argv=None) -> dict:
                     help="write a checkpoint of each point every 20,000 steps into DIR/<point>_s<seed>/ and, "
                     "when one is there, continue from it (run the same command again after a kill)")
     a = ap.parse_args(argv)
+    point_filter = []
+    for spec in a.point:
+        key, eq, val = spec.partition("=")
+        if not eq or key not in ("speed", "mu", "gamma", "rough"):
+            ap.error(f"--point {spec!r}: expected KEY=VALUE with KEY speed [m/s], mu [-], gamma [J/m^2] or rough [m]")
+        try:
+            point_filter.append((key, float(val)))
+        except ValueError:
+            ap.error(f"--point {spec!r}: {val!r} is not a number")
     G.CHECKPOINT_EVERY = a.checkpoint_every
     import taichidem as td
     from taichidem import runtime
@@ -345,6 +364,8 @@ def main(argv=None) -> dict:
     groups = {g for g in a.only.split(",") if g}
     for p in sweep_points(a.scale):
         if groups and p["group"] not in groups:
+            continue
+        if any(not math.isclose(p[k], v, rel_tol=1e-9, abs_tol=1e-15) for k, v in point_filter):
             continue
         rows = [run_point(p, scale, seed=a.first_seed + k, stiffness=a.stiffness, lo_cut=a.psd_lo,
                           checkpoint=a.checkpoint) for k in range(a.seeds)]
