@@ -18,7 +18,20 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _blade_gallery as G  # noqa: E402
 
-SEED_PHI = {0.05: "> 0.60", 0.25: "0.40-0.50"}     # the GranOO IN718 blade-spreading paper's reported packing fractions
+#: the reference point's parameters (runs summarised before the roughness and adhesion points carried no
+#: gamma / rough / mu: they are the reference's)
+REF = {"gamma": 0.0, "rough": 30e-6, "mu": 0.3}
+
+
+def seed_phi(r) -> str:
+    """The GranOO IN718 blade-spreading paper's packing fraction for a run's parameters (its speeds on
+    the 30 um plate; its roughness values are at 100 mm/s; its adhesion: a threshold near 1 mJ/m2)."""
+    if r["gamma"] == REF["gamma"] and r["rough"] == REF["rough"]:
+        return {0.05: "> 0.60", 0.10: "0.54", 0.25: "0.40-0.50"}.get(r["speed"], "–")
+    if r["gamma"] == REF["gamma"]:
+        v = {0.0: "0.496", 7e-6: "0.468", 50e-6: "0.631"}.get(r["rough"])
+        return f"{v} (at 100 mm/s)" if v else "–"
+    return "falls above ~1 mJ/m² (threshold)"
 
 
 def rows_of(dirs) -> list:
@@ -32,6 +45,8 @@ def rows_of(dirs) -> list:
             for r in p["runs"]:
                 m, a = r["metrics"], r["accounting"]
                 rows.append({"speed": r["params"]["speed"], "seed": r["params"]["seed"],
+                             "gamma": r["params"].get("gamma", REF["gamma"]), "rough": r["params"].get("rough", REF["rough"]),
+                             "mu": r["params"].get("mu", REF["mu"]),
                              "stiffness": r["params"]["stiffness"], "gap": r["params"]["gap"],
                              "phi_free_volume": m.get("packing_fraction"), "phi_mean_gap": m.get("phi_mean_gap"),
                              "layer_height": m.get("layer_height"), "phi_below_surface": m.get("phi_below_surface"),
@@ -46,18 +61,40 @@ def rows_of(dirs) -> list:
                              "steps": r["steps"], "dt_s": r["dt_s"], "wall_time_s": r["wall_time_s"],
                              "sim_time_s": r["sim_time_s"], "cells": r["cells"],
                              "git_revision": res["provenance"]["git_revision"]})
-    return sorted(rows, key=lambda r: (r["stiffness"], r["speed"], r["seed"]))
+    return sorted(rows, key=_order)
+
+
+def _key(r):
+    return (r["stiffness"], r["speed"], r["gamma"], r["rough"], r["mu"])
+
+
+def _order(r):
+    return _key(r) + (r["seed"],)
+
+
+def merged_rows(rows, old_json=None) -> list:
+    """``rows`` plus the runs of an earlier summary JSON (``--merge``) that ``rows`` does not hold again."""
+    if not old_json:
+        return rows
+    with open(old_json) as fh:
+        old = json.load(fh)["runs"]
+    for r in old:
+        for k, v in REF.items():
+            r.setdefault(k, v)
+    have = {_order(r) for r in rows}
+    return sorted(rows + [r for r in old if _order(r) not in have], key=_order)
 
 
 def groups_of(rows) -> list:
     """Mean and sample SD over the realisations of each (stiffness, speed)."""
     out = []
-    for key in sorted({(r["stiffness"], r["speed"]) for r in rows}):
-        sel = [r for r in rows if (r["stiffness"], r["speed"]) == key]
-        g = {"stiffness": key[0], "speed": key[1], "n_realisations": len(sel)}
+    for key in sorted({_key(r) for r in rows}):
+        sel = [r for r in rows if _key(r) == key]
+        g = {"stiffness": key[0], "speed": key[1], "gamma": key[2], "rough": key[3], "mu": key[4],
+             "n_realisations": len(sel)}
         for k in ("phi_free_volume", "phi_mean_gap", "layer_height", "phi_below_surface", "phi_paper",
                   "phi_paper_substrate", "phi_core", "coordination"):
-            v = np.array([r[k] for r in sel if r[k] is not None], float)
+            v = np.array([r[k] for r in sel if r.get(k) is not None], float)
             g[k] = float(v.mean()) if v.size else None
             g[k + "_sd"] = float(v.std(ddof=1)) if v.size > 1 else None
         out.append(g)
@@ -66,7 +103,8 @@ def groups_of(rows) -> list:
 
 def table(rows) -> str:
     cols = [("k [N/m]", lambda r: f"{r['stiffness']:g}"), ("v [mm/s]", lambda r: f"{r['speed'] * 1e3:.0f}"),
-            ("seed's φ̄", lambda r: SEED_PHI.get(r["speed"], "–")), ("powder seed", lambda r: str(r["seed"])),
+            ("γ [mJ/m²]", lambda r: f"{r['gamma'] * 1e3:g}"), ("plate roughness [µm]", lambda r: f"{r['rough'] * 1e6:g}"),
+            ("seed's φ", seed_phi), ("powder seed", lambda r: str(r["seed"])),
             ("φ̄ (gap) [-]", lambda r: f"{r['phi_mean_gap']:.3f}"),
             ("φ (free volume) [-]", lambda r: f"{r['phi_free_volume']:.3f}"),
             ("layer height [µm]", lambda r: f"{r['layer_height'] * 1e6:.0f}"),
@@ -80,7 +118,8 @@ def table(rows) -> str:
 
 
 def figure(rows, path) -> str:
-    lab = lambda r: f"{r['speed'] * 1e3:.0f} mm/s, k {r['stiffness']:g}, seed {r['seed']}"  # noqa: E731
+    lab = lambda r: (f"{r['speed'] * 1e3:.0f} mm/s, k {r['stiffness']:g}, γ {r['gamma'] * 1e3:g}, "  # noqa: E731
+                     f"rough {r['rough'] * 1e6:g} µm, seed {r['seed']}")
     panels = [{"xlabel": "x along the plate [mm]", "ylabel": yl,
                "series": [(lab(r), np.asarray(r["cells"]["x_center"]) * 1e3,
                            np.asarray([np.nan if v is None else v for v in r["cells"][k]], float)) for r in rows]}
@@ -90,13 +129,17 @@ def figure(rows, path) -> str:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("dirs", nargs="+", help="output directories of --scale seed runs")
+    ap.add_argument("dirs", nargs="*", help="output directories of --scale seed runs")
+    ap.add_argument("--merge", default=None, help="an earlier summary JSON whose runs are kept (a run in DIRS "
+                    "with the same parameters and powder seed replaces its row)")
     ap.add_argument("--json", required=True, help="summary JSON to write")
     ap.add_argument("--png", required=True, help="figure to write")
     a = ap.parse_args(argv)
-    rows = rows_of(a.dirs)
+    rows = merged_rows(rows_of(a.dirs), a.merge)
     summary = {"example": "seed003_blade_adhesion", "mode": "seed", "runs": rows, "groups": groups_of(rows),
-               "seed_reported": {"0.05 m/s": "> 0.60", "0.25 m/s": "0.40-0.50"},
+               "seed_reported": {"0.05 m/s": "> 0.60", "0.10 m/s": "0.54", "0.25 m/s": "0.40-0.50",
+                                 "roughness at 0.10 m/s": {"smooth": 0.496, "7 um": 0.468, "30 um": 0.540, "50 um": 0.631},
+                                 "adhesion": "a threshold near 1 mJ/m2 above which the packing falls"},
                "units": {"speed": "m/s", "stiffness": "N/m", "gap": "m", "layer_height": "m", "dt_s": "s",
                          "wall_time_s": "s", "sim_time_s": "s", "phi_*": "-", "coordination": "-"}}
     G.write_json(a.json, summary)
