@@ -210,12 +210,14 @@ def sweep_points(scale: str) -> list:
         return [dict(ref, group="reference")]
     if scale == "seed":
         # the seed's speeds (> 60 % at 50 mm/s, 54 % at 100 mm/s on this plate, 40-50 % at 250 mm/s), its
-        # plate roughness (smooth / 7 / 50 um besides the reference's 30 um) and adhesion (1, 10 mJ/m2);
-        # one point at a time with --point (hours for all of them on one core)
-        return [dict(ref, group="reference"), dict(ref, speed=0.10, group="speed"), dict(ref, speed=0.25, group="speed"),
+        # plate roughness at 100 mm/s, where it reports it (smooth / 7 / 50 um besides the 30 um of the
+        # 100 mm/s point) and adhesion (1, 10 mJ/m2) at the reference; one point at a time with --point
+        # (hours for all of them on one core)
+        v2 = dict(ref, speed=0.10)
+        return [dict(ref, group="reference"), dict(v2, group="speed"), dict(ref, speed=0.25, group="speed"),
                 dict(ref, gamma=1e-3, group="adhesion"), dict(ref, gamma=10e-3, group="adhesion"),
-                dict(ref, rough=0.0, group="roughness"), dict(ref, rough=7e-6, group="roughness"),
-                dict(ref, rough=50e-6, group="roughness")]
+                dict(v2, rough=0.0, group="roughness"), dict(v2, rough=7e-6, group="roughness"),
+                dict(v2, rough=50e-6, group="roughness")]
     return [dict(ref, group="reference"),
             dict(ref, speed=0.10, group="speed"), dict(ref, speed=0.25, group="speed"),
             dict(ref, gamma=1e-3, group="adhesion"), dict(ref, gamma=10e-3, group="adhesion"),
