@@ -195,3 +195,22 @@ def test_a_stopped_scripted_flow_continues_from_its_checkpoint(tmp_path, monkeyp
     assert step == ref[0]
     np.testing.assert_array_equal(pos, ref[1])
     assert values == ref[2]
+
+
+def test_seed003_summary_merges_an_earlier_summary_and_names_the_seeds_values(tmp_path):
+    # the committed seed-scale summary read back through --merge alone gives the same groups (the runs
+    # summarised before the adhesion and roughness points are the reference's: γ 0, 30 µm, μ 0.3)
+    M = _example("seed003_seed_scale_summary")
+    import json
+    from pathlib import Path
+    committed = Path(__file__).resolve().parents[1] / "docs" / "gallery" / "seed003_seed_scale.json"
+    out = M.main(["--merge", str(committed), "--json", str(tmp_path / "s.json"), "--png", str(tmp_path / "s.png")])
+    old = json.loads(committed.read_text())
+    key = lambda g: (g["stiffness"], g["speed"], g.get("gamma", 0.0), g.get("rough", 30e-6))  # noqa: E731
+    got = {key(g): (g["n_realisations"], g["phi_mean_gap"]) for g in out["groups"]}
+    want = {key(g): (g["n_realisations"], g["phi_mean_gap"]) for g in old["groups"]}
+    assert got == want
+    ref = dict(M.REF)
+    assert [M.seed_phi(dict(ref, speed=v)) for v in (0.05, 0.10, 0.25)] == ["> 0.60", "0.54", "0.40-0.50"]
+    assert M.seed_phi(dict(ref, speed=0.10, rough=0.0)) == "0.496 (at 100 mm/s)"
+    assert M.seed_phi(dict(ref, speed=0.05, gamma=1e-3)).startswith("falls above ~1 mJ/m²")
