@@ -12,6 +12,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 
 import numpy as np
 
@@ -117,14 +118,41 @@ def table(rows) -> str:
     return G.markdown_table(rows, cols)
 
 
-def figure(rows, path) -> str:
-    lab = lambda r: (f"{r['speed'] * 1e3:.0f} mm/s, k {r['stiffness']:g}, γ {r['gamma'] * 1e3:g}, "  # noqa: E731
-                     f"rough {r['rough'] * 1e6:g} µm, seed {r['seed']}")
-    panels = [{"xlabel": "x along the plate [mm]", "ylabel": yl,
-               "series": [(lab(r), np.asarray(r["cells"]["x_center"]) * 1e3,
-                           np.asarray([np.nan if v is None else v for v in r["cells"][k]], float)) for r in rows]}
-              for k, yl in (("phi", "packing fraction (free volume) [-]"), ("Z", "coordination number [-]"))]
-    return G.line_figure(path, panels, title="The GranOO IN718 blade-spreading paper, at seed scale: 4 mm x 0.3 mm plate, by cell")
+def figure(rows, path) -> str | None:
+    """Packing fraction and coordination number by cell along the plate: mean ± sample SD over the
+    powder realisations of each point (error bars)."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for i, key in enumerate(sorted({_key(r) for r in rows})):
+        sel = [r for r in rows if _key(r) == key]
+        x = np.asarray(sel[0]["cells"]["x_center"]) * 1e3
+        lab = (f"{key[1] * 1e3:.0f} mm/s, k {key[0]:g}, γ {key[2] * 1e3:g}, {key[3] * 1e6:g} µm "
+               f"(n = {len(sel)})")
+        for ax, k in zip(axes, ("phi", "Z")):
+            v = np.array([[np.nan if c is None else c for c in r["cells"][k]] for r in sel], float)
+            with warnings.catch_warnings():           # a cell without grains in every run stays NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                sd = np.nanstd(v, axis=0, ddof=1) if len(sel) > 1 else np.zeros(v.shape[1])
+                mean = np.nanmean(v, axis=0)
+            ax.errorbar(x + 0.015 * i, mean, yerr=sd, fmt="-o", ms=3, capsize=2, label=lab)
+    axes[0].set_ylabel("packing fraction (free volume) [-]")
+    axes[1].set_ylabel("coordination number [-]")
+    for ax in axes:
+        ax.set_xlabel("x along the plate [mm]")
+        ax.grid(alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.suptitle("The GranOO IN718 blade-spreading paper at seed scale (4 mm x 0.3 mm plate), by cell: "
+                 "mean ± SD over powder realisations", fontsize=9)
+    fig.tight_layout(rect=(0, 0.16, 1, 1))
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
 
 
 def main(argv=None) -> dict:
