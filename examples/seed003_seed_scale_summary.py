@@ -102,6 +102,38 @@ def groups_of(rows) -> list:
     return out
 
 
+def _pm(g, k, digits=3, scale=1.0):
+    v, sd = g.get(k), g.get(k + "_sd")
+    if v is None:
+        return "–"
+    return f"{v * scale:.{digits}f}" + (f" ± {sd * scale:.{digits}f}" if sd is not None else "")
+
+
+def group_tables(groups) -> str:
+    """One table per sweep of the seed (speed on the 30 um plate, roughness at 100 mm/s, adhesion at
+    50 mm/s), k = 0.1 N/m: the seed's packing fraction and taichidem's measures, mean ± SD (n)."""
+    k01 = [g for g in groups if g["stiffness"] == 0.1 and g["mu"] == REF["mu"]]
+    sweeps = [("speed [mm/s] (30 µm plate, γ 0)", lambda g: g["gamma"] == 0 and g["rough"] == REF["rough"],
+               lambda g: f"{g['speed'] * 1e3:.0f}", lambda g: g["speed"]),
+              ("plate roughness [µm] (100 mm/s, γ 0)", lambda g: g["gamma"] == 0 and g["speed"] == 0.10,
+               lambda g: f"{g['rough'] * 1e6:g}", lambda g: g["rough"]),
+              ("γ [mJ/m²] (50 mm/s, 30 µm plate)", lambda g: g["speed"] == 0.05 and g["rough"] == REF["rough"],
+               lambda g: f"{g['gamma'] * 1e3:g}", lambda g: g["gamma"])]
+    out = []
+    for head, sel, lab, order in sweeps:
+        gs = sorted((g for g in k01 if sel(g)), key=order)
+        if len(gs) < 2:
+            continue
+        lines = [f"| {head} | seed's φ | φ core | φ (free volume) | φ below the surface | φ̄ (gap) | Z | n |",
+                 "|---|---|---|---|---|---|---|---|"]
+        for g in gs:
+            lines.append(f"| {lab(g)} | {seed_phi(g)} | {_pm(g, 'phi_core')} | {_pm(g, 'phi_free_volume')} | "
+                         f"{_pm(g, 'phi_below_surface')} | {_pm(g, 'phi_mean_gap')} | {_pm(g, 'coordination', 2)} | "
+                         f"{g['n_realisations']} |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out) + "\n"
+
+
 def table(rows) -> str:
     cols = [("k [N/m]", lambda r: f"{r['stiffness']:g}"), ("v [mm/s]", lambda r: f"{r['speed'] * 1e3:.0f}"),
             ("γ [mJ/m²]", lambda r: f"{r['gamma'] * 1e3:g}"), ("plate roughness [µm]", lambda r: f"{r['rough'] * 1e6:g}"),
@@ -162,6 +194,7 @@ def main(argv=None) -> dict:
                     "with the same parameters and powder seed replaces its row)")
     ap.add_argument("--json", required=True, help="summary JSON to write")
     ap.add_argument("--png", required=True, help="figure to write")
+    ap.add_argument("--md", default=None, help="also write one table per sweep (speed, roughness, adhesion) here")
     a = ap.parse_args(argv)
     rows = merged_rows(rows_of(a.dirs), a.merge)
     summary = {"example": "seed003_blade_adhesion", "mode": "seed", "runs": rows, "groups": groups_of(rows),
@@ -172,6 +205,9 @@ def main(argv=None) -> dict:
                          "wall_time_s": "s", "sim_time_s": "s", "phi_*": "-", "coordination": "-"}}
     G.write_json(a.json, summary)
     figure(rows, a.png)
+    if a.md:
+        with open(a.md, "w") as fh:
+            fh.write(group_tables(summary["groups"]))
     print(table(rows))
     return summary
 
