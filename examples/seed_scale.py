@@ -419,7 +419,9 @@ def table_000(res: dict) -> str:
     for mu, g in sorted({key(b) for b in beds}):
         rows = [b["metrics"] for b in beds if key(b) == (mu, g)]
         st[(mu, g)] = _ms([m["packing_fraction"] for m in rows])
-        lines.append(f"| μ_s {mu:g}, γ {g * 1e3:g} mJ/m² | {_fmt(*st[(mu, g)])} | {rows[0]['n_particles']} | "
+        ns = sorted({int(m["n_particles"]) for m in rows})
+        lines.append(f"| μ_s {mu:g}, γ {g * 1e3:g} mJ/m² | {_fmt(*st[(mu, g)])} | "
+                     f"{ns[0] if len(ns) == 1 else f'{ns[0]}–{ns[-1]}'} | "
                      f"{_wall_h(rows)} |")
     if st:
         gs = sorted(g for mu, g in st if mu == 0.3)
