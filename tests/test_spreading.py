@@ -62,7 +62,7 @@ def test_roller_moves_as_prescribed_and_drags_powder_forward():
 
 
 # a heap lower than the blade stays in front of it: the return finds no powder on or behind the blade
-@pytest.mark.filterwarnings("error:SpreadingStudy. at the end")
+@pytest.mark.filterwarnings("error:SpreadingStudy. (at the end|before)")
 def test_two_layers_platform_moves_by_layer_thickness():
     st = blade_study(material=POWDER, psd=PSD, gap=110e-6, blade_speed=0.15, layers=2, layer_thickness=60e-6,
                      **SMALL)
@@ -103,6 +103,15 @@ def test_powder_on_top_of_or_behind_the_blade_is_reported_before_the_return():
     with pytest.warns(UserWarning, match=r"1 grain\(s\) lie on the blade's top and 1 behind it above its "
                                          r"lower edge: the pushed heap climbed over a 1 mm high blade"):
         st._warn_powder_over_blade()
+    # before a stroke: the heap (0.45 mm high) is below the 1 mm blade's top, then a grain is put 0.2 mm
+    # above that top, just ahead of the blade's face
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        st._warn_heap_above_blade()
+    sim.insert_particles(positions=[[b.hi[0] + 0.1e-3, -0.05e-3, b.hi[2] + 0.2e-3 - 25e-6]], radii=25e-6,
+                         material=POWDER)
+    with pytest.warns(UserWarning, match=r"heap ahead of the blade stands 0.2 mm above its top"):
+        st._warn_heap_above_blade()
 
 
 @pytest.mark.parametrize("kw,match", [(dict(gap=30e-6), "gap"), (dict(layer_thickness=0.0), "layer_thickness"),

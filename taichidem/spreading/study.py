@@ -298,7 +298,9 @@ class SpreadingStudy:
         sim = self.sim
         if _state is not None and _state["started"]:       # resumed mid-stroke: the stroke is scheduled
             sim.run(until=self.motion.end_time())
+            self._warn_powder_over_blade()
             return self.motion.strokes[-1][1] - self.motion.strokes[-1][0]
+        self._warn_heap_above_blade()
         self.open_gate()
         dist = self.plate_length - self.recoater_start + self._overtravel()
         dur = dist / self.speed
@@ -306,6 +308,7 @@ class SpreadingStudy:
         if _state is not None:
             _state["started"] = True
         sim.run(until=self.motion.end_time())
+        self._warn_powder_over_blade()
         return dur
 
     def _return_and_lower(self, _state: dict | None = None):
@@ -313,7 +316,6 @@ class SpreadingStudy:
         if _state is not None and _state["started"]:       # resumed on the way back: strokes scheduled
             sim.run(until=self.motion.end_time())
             return
-        self._warn_powder_over_blade()
         # lift, return and lower the recoater quickly (no powder contact), lower the platform
         back = self.plate_length - self.recoater_start + self._overtravel()
         vret = 10 * self.speed
@@ -329,20 +331,47 @@ class SpreadingStudy:
             _state["started"] = True
         sim.run(until=self.motion.end_time())
 
-    def _warn_powder_over_blade(self):
-        """Before the fast return: warn if grains lie on the blade's top or behind it above its lower
-        edge (the pushed heap climbed over a blade too low for it); the return at 10 x the spreading
-        speed would throw them over the layer."""
+    def _blade_box(self):
+        """The blade's box (lo, hi) [m] at its pose now, the free grains' positions and radii [m]; None
+        for a recoater that is not a box (a roller) or an empty scene."""
         from ..geometry import WallBox
         ent = next((w for w in self.scene.walls if w.name == self.recoater), None)
         if ent is None or not isinstance(ent.wall, WallBox) or self.sim is None:
-            return
+            return None
         s = self.sim.snapshot()
-        x, r = s["position"], s["radius"]
+        free = ~s["fixed"]
+        x, r = s["position"][free], s["radius"][free]
         if not len(r):
-            return
+            return None
         t = np.asarray(self.motion.pose(float(self.sim.time)).t, float)
-        lo, hi = np.asarray(ent.wall.lo, float) + t, np.asarray(ent.wall.hi, float) + t
+        return np.asarray(ent.wall.lo, float) + t, np.asarray(ent.wall.hi, float) + t, x, r
+
+    def _warn_heap_above_blade(self):
+        """Before the stroke: warn if the settled heap stands above the blade's top within a blade height
+        ahead of it: pushed, it will spill over the blade onto the layer behind (``blade_height`` [m])."""
+        got = self._blade_box()
+        if got is None:
+            return
+        lo, hi, x, r = got
+        near = (x[:, 0] > hi[0]) & (x[:, 0] < hi[0] + (hi[2] - lo[2]))
+        if not near.any():
+            return
+        top = float((x[near, 2] + r[near]).max())
+        if top > hi[2]:
+            import warnings
+            warnings.warn(f"SpreadingStudy: before layer {self._pos['layer'] + 1}'s stroke the heap ahead of the "
+                          f"{self.recoater} stands {(top - hi[2]) * 1e3:.3g} mm above its top (heap top "
+                          f"{top * 1e3:.4g} mm, {self.recoater} top {hi[2] * 1e3:.4g} mm): pushed, it will spill "
+                          f"over onto the layer; a taller {self.recoater} (blade_height [m]) or a lower heap",
+                          stacklevel=3)
+
+    def _warn_powder_over_blade(self):
+        """After the stroke: warn if grains lie on the blade's top or behind it above its lower edge (the
+        pushed heap climbed over a blade too low for it); a fast return would throw them over the layer."""
+        got = self._blade_box()
+        if got is None:
+            return
+        lo, hi, x, r = got
         d = 2 * float(r.max())
         on_top = (x[:, 0] > lo[0] - d) & (x[:, 0] < hi[0] + d) & (x[:, 2] - r > hi[2] - 0.5 * d)
         behind = (x[:, 0] < lo[0]) & (x[:, 0] > lo[0] - 2 * d) & (x[:, 2] - r > lo[2] + d) & (x[:, 2] < hi[2])
@@ -352,7 +381,7 @@ class SpreadingStudy:
             warnings.warn(f"SpreadingStudy: at the end of layer {self._pos['layer'] + 1}'s stroke {n_top} grain(s) "
                           f"lie on the {self.recoater}'s top and {n_behind} behind it above its lower edge: the "
                           f"pushed heap climbed over a {(hi[2] - lo[2]) * 1e3:.3g} mm high {self.recoater} "
-                          f"(blade_height [m]); the fast return throws them over the layer", stacklevel=3)
+                          f"(blade_height [m]); a fast return throws them over the layer", stacklevel=3)
 
     def dose(self):
         """Insert a fresh heap ahead of the recoater (between layers); with a feed piston nothing is
