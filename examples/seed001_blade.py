@@ -67,8 +67,10 @@ SCALES = {
                     heap_fraction=0.35, settle_time=0.004, sample_dt=1e-3),
     # the seed's bed, 600 D x 10 D periodic (54 mm x 0.9 mm); the heap (8 mm x 5 mm at 0.35, ~29,000
     # grains) holds ~1.3 x the powder of a 4 D layer at 0.55. Reduced: E (powder(): 0.05 GPa, seed 2.1 GPa)
+    # the seed's blade is 90 D high (8.1 mm): the 5 mm heap must not spill over it (the 1.5 mm blade of the
+    # smaller scales would let it)
     "seed": dict(plate_length=600 * D, width=10 * D, heap_length=8e-3, heap_height=5e-3,
-                 heap_fraction=0.35, settle_time=0.04, sample_dt=5e-3),
+                 heap_fraction=0.35, settle_time=0.04, sample_dt=5e-3, blade_height=90 * D),
     "smoke": dict(plate_length=6 * D, width=4 * D, heap_length=0.45e-3, heap_height=0.4e-3,
                   heap_fraction=0.33, settle_time=0.003, sample_dt=0.5e-3),
 }
@@ -85,7 +87,7 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
     dmin = P.support()[0]
     st = blade_study(material=mat, psd=P, gap=gap, blade_speed=p["speed"], plate_length=scale["plate_length"],
                      width=scale["width"], heap_length=scale["heap_length"], heap_height=scale["heap_height"],
-                     heap_fraction=scale["heap_fraction"], blade_height=1.5e-3,
+                     heap_fraction=scale["heap_fraction"], blade_height=scale.get("blade_height", 1.5e-3),
                      step_height=gap - 0.25 * dmin, seed=seed)
     G.fast_wall_motions(st.scene)      # workaround: pure-Python wall poses dominate small runs
     t0 = time.perf_counter()

@@ -47,7 +47,9 @@ GALLERY = {"plate_length": 1.5e-3, "width": 0.6e-3, "heap_length": 1.2e-3, "heap
            "rh": {False: [0.0, 0.1, 0.5, 0.9], True: [0.0, 0.9]}}
 # the seed's domain: 350 D long x 20 D wide (42 mm x 2.4 mm) and its ~31,600 grains (a heap of 8 mm x 5 mm at
 # 0.3: 8 x 5 x 2.4 mm^3 x 0.3 / (pi/6 (120 um)^3) = 31,800; fill_box inserts 32,213 with seed 0)
+# and a blade 10 mm high: the 5 mm heap must not spill over it (the builder's default blade is 1 mm)
 SEED = dict(GALLERY, plate_length=350 * D_P, width=20 * D_P, heap_length=8e-3, heap_height=5e-3, settle_time=0.02,
+            blade_height=10e-3,
             rh={False: [0.0, 0.5, 1.0], True: [0.0, 1.0]})      # the seed's RH 0 / 50 / 100 %
 SMOKE = {"plate_length": 0.6e-3, "width": 0.5e-3, "heap_length": 0.5e-3, "heap_height": 0.5e-3,
          "heap_fraction": 0.3, "gap": 2.5 * D_P, "speed": 0.2, "settle_time": 2e-3, "dt_fraction": 0.3,
@@ -187,7 +189,7 @@ class GasGroup:
         self.st = blade_study(material=self.ss, psd=psd.Monodisperse(D_P), gap=cfg["gap"], blade_speed=cfg["speed"],
                               plate_length=cfg["plate_length"], width=cfg["width"], heap_length=cfg["heap_length"],
                               heap_height=cfg["heap_height"], heap_fraction=cfg["heap_fraction"],
-                              wall_material=self.wall, seed=seed)
+                              blade_height=cfg.get("blade_height", 1e-3), wall_material=self.wall, seed=seed)
         self.st.scene.set_pair(self.ss, self.wall, liquid_volume=vpw)
         model = td.models.hertz_mindlin(cohesion=td.models.CohesionLiquidBridge(),
                                         rolling=td.models.RollingConstantTorque())
@@ -419,7 +421,7 @@ def main(argv=None) -> dict:
              "contact_angle_deg": math.degrees(CONTACT_ANGLE), "porosity_eq_2_36": 0.48, "temperature_K": 298.15,
              "gap_um": cfg["gap"] * 1e6, "blade_speed_m_s": cfg["speed"], "plate_mm": cfg["plate_length"] * 1e3,
              "width_mm": cfg["width"] * 1e3, "heap_mm": [cfg["heap_length"] * 1e3, cfg["heap_height"] * 1e3],
-             "length_fraction": a.length_fraction,
+             "length_fraction": a.length_fraction, "blade_height_mm": cfg.get("blade_height", 1e-3) * 1e3,
              "gas": f"argon, u_y(z) = {GAS_SPEED} m/s * min(1, z / {GAS_BL * 1e3} mm), Gidaspow one-way, cells 3 D",
              "dt_fraction_of_rayleigh": cfg["dt_fraction"], "seeds_per_point": a.seeds,
              "model": "hertz_mindlin + CohesionLiquidBridge + RollingConstantTorque"}
