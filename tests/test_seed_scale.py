@@ -36,7 +36,8 @@ def test_seed_scale_is_the_seeds_geometry(tmp_path):
     assert sorted(m004.SEED["rh"][False]) == [0.0, 0.5, 1.0]         # the seed's RH 0 / 50 / 100 %
     # the blades stand above the seed-scale heaps (a heap taller than its blade spills over it onto the
     # layer): 001 the seed's 90 D blade
-    assert m001.SCALES["seed"]["blade_height"] == pytest.approx(90 * 90e-6) > m001.SCALES["seed"]["heap_height"]
+    assert m001.SCALES["seed"]["blade_height"] == pytest.approx(90 * 90e-6)
+    assert m001.SCALES["seed"]["blade_height"] > m001.SCALES["seed"]["heap_height"]
     assert m004.SEED["blade_height"] >= 2 * m004.SEED["heap_height"]
     # the driver's headline jobs are the seeds' sweeps: V_s 40 / 80 / 160 mm/s; RH with and without gas
     S = _example("seed_scale")
