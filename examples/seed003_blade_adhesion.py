@@ -144,7 +144,7 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     gap = scale.get("layer", LAYER) + base
     st = blade_study(material=mat, psd=P, gap=gap, blade_speed=p["speed"], plate_length=L, width=W,
                      heap_length=scale["heap_length"], heap_height=scale["heap_height"],
-                     heap_fraction=scale["heap_fraction"], blade_height=1.0e-3, step_height=gap - 0.25 * P.support()[0],
+                     heap_fraction=scale["heap_fraction"], blade_height=scale.get("blade_height", 1.0e-3), step_height=gap - 0.25 * P.support()[0],
                      substrate=sub, seed=seed, overtravel=scale.get("overtravel"))
     dt = hooke_dt(P, mat.density, stiffness)
     G.fast_wall_motions(st.scene)      # workaround: pure-Python wall poses dominate small runs
@@ -331,6 +331,8 @@ def main(argv=None) -> dict:
                     "beyond 1 %% of R here)")
     ap.add_argument("--psd-lo", type=float, default=15e-6, help="lower PSD cut [m] (seed: 7e-6)")
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
+    ap.add_argument("--blade-height", type=float, default=None, metavar="M",
+                    help="blade height [m] (default 1 mm; a heap that climbs above it spills over onto the layer)")
     ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
                     help="run only the sweep points with this parameter value (speed, mu, gamma, rough in SI "
                     "units, e.g. speed=0.1; repeatable)")
@@ -356,7 +358,11 @@ def main(argv=None) -> dict:
     if not runtime.is_initialized():
         td.init(arch="cpu", precision=a.precision)
     os.makedirs(a.out, exist_ok=True)
-    scale = SCALES[a.scale]
+    scale = dict(SCALES[a.scale])
+    if a.blade_height is not None:
+        if not (a.blade_height > 0 and math.isfinite(a.blade_height)):
+            ap.error(f"--blade-height={a.blade_height} [m] must be > 0")
+        scale["blade_height"] = a.blade_height
     if a.stiffness is None:
         # seed scale: k = 1 N/m (10 x the seed's 0.1 N/m, 10 x softer than the gallery's 10 N/m: the
         # 15,000-grain runs at 10 N/m would take about 3 x longer, ~45 min per 50 mm/s pass on one core)
