@@ -83,8 +83,11 @@ SCALES = {
                     heap_fraction=0.35, settle_time=0.002, sample_dt=0.4e-3, cells=5),
     # the seed's plate (4 mm x 300 um, periodic) and layer (LAYER_SEED); the heap holds ~1.4 x the layer's
     # powder (~13,000 grains)
+    # a 3 mm blade: the pushed 1.6 mm heap climbed over the 1 mm blade of the smaller scales and spilled
+    # onto the layer behind it (at 100 mm/s the layer's φ came out 0.05 higher)
     "seed": dict(plate_length=4e-3, width=0.3e-3, heap_length=1.6e-3, heap_height=1.6e-3, heap_fraction=0.35,
-                 settle_time=0.012, sample_dt=2e-3, cells=8, layer=LAYER_SEED, overtravel=0.2e-3 + 2 * 70e-6),
+                 settle_time=0.012, sample_dt=2e-3, cells=8, layer=LAYER_SEED, overtravel=0.2e-3 + 2 * 70e-6,
+                 blade_height=3e-3),
     "smoke": dict(plate_length=0.25e-3, width=0.15e-3, heap_length=0.25e-3, heap_height=0.18e-3,
                   heap_fraction=0.33, settle_time=0.001, sample_dt=0.4e-3, cells=3),
 }
@@ -332,7 +335,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--psd-lo", type=float, default=15e-6, help="lower PSD cut [m] (seed: 7e-6)")
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
     ap.add_argument("--blade-height", type=float, default=None, metavar="M",
-                    help="blade height [m] (default 1 mm; a heap that climbs above it spills over onto the layer)")
+                    help="blade height [m] (default: the scale's, 3 mm at seed scale, 1 mm below; a heap that climbs above it spills over onto the layer)")
     ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
                     help="run only the sweep points with this parameter value (speed, mu, gamma, rough in SI "
                     "units, e.g. speed=0.1; repeatable)")
