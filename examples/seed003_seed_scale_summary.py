@@ -48,6 +48,7 @@ def rows_of(dirs) -> list:
                 rows.append({"speed": r["params"]["speed"], "seed": r["params"]["seed"],
                              "gamma": r["params"].get("gamma", REF["gamma"]), "rough": r["params"].get("rough", REF["rough"]),
                              "mu": r["params"].get("mu", REF["mu"]),
+                             "blade_height": res.get("scale", {}).get("blade_height", 1e-3),
                              "stiffness": r["params"]["stiffness"], "gap": r["params"]["gap"],
                              "phi_free_volume": m.get("packing_fraction"), "phi_mean_gap": m.get("phi_mean_gap"),
                              "layer_height": m.get("layer_height"), "phi_below_surface": m.get("phi_below_surface"),
@@ -66,7 +67,7 @@ def rows_of(dirs) -> list:
 
 
 def _key(r):
-    return (r["stiffness"], r["speed"], r["gamma"], r["rough"], r["mu"])
+    return (r["stiffness"], r["speed"], r["gamma"], r["rough"], r["mu"], r.get("blade_height", 1e-3))
 
 
 def _order(r):
@@ -92,7 +93,7 @@ def groups_of(rows) -> list:
     for key in sorted({_key(r) for r in rows}):
         sel = [r for r in rows if _key(r) == key]
         g = {"stiffness": key[0], "speed": key[1], "gamma": key[2], "rough": key[3], "mu": key[4],
-             "n_realisations": len(sel)}
+             "blade_height": key[5], "n_realisations": len(sel)}
         for k in ("phi_free_volume", "phi_mean_gap", "layer_height", "phi_below_surface", "phi_paper",
                   "phi_paper_substrate", "phi_core", "coordination"):
             v = np.array([r[k] for r in sel if r.get(k) is not None], float)
@@ -112,7 +113,8 @@ def _pm(g, k, digits=3, scale=1.0):
 def group_tables(groups) -> str:
     """One table per sweep of the seed (speed on the 30 um plate, roughness at 100 mm/s, adhesion at
     50 mm/s), k = 0.1 N/m: the seed's packing fraction and taichidem's measures, mean ± SD (n)."""
-    k01 = [g for g in groups if g["stiffness"] == 0.1 and g["mu"] == REF["mu"]]
+    k01 = [g for g in groups if g["stiffness"] == 0.1 and g["mu"] == REF["mu"]
+           and g.get("blade_height", 1e-3) == max(x.get("blade_height", 1e-3) for x in groups)]
     sweeps = [("speed [mm/s] (30 µm plate, γ 0)", lambda g: g["gamma"] == 0 and g["rough"] == REF["rough"],
                lambda g: f"{g['speed'] * 1e3:.0f}", lambda g: g["speed"]),
               ("plate roughness [µm] (100 mm/s, γ 0)", lambda g: g["gamma"] == 0 and g["speed"] == 0.10,
@@ -135,7 +137,8 @@ def group_tables(groups) -> str:
 
 
 def table(rows) -> str:
-    cols = [("k [N/m]", lambda r: f"{r['stiffness']:g}"), ("v [mm/s]", lambda r: f"{r['speed'] * 1e3:.0f}"),
+    cols = [("k [N/m]", lambda r: f"{r['stiffness']:g}"), ("blade [mm]", lambda r: f"{r.get('blade_height', 1e-3) * 1e3:g}"),
+            ("v [mm/s]", lambda r: f"{r['speed'] * 1e3:.0f}"),
             ("γ [mJ/m²]", lambda r: f"{r['gamma'] * 1e3:g}"), ("plate roughness [µm]", lambda r: f"{r['rough'] * 1e6:g}"),
             ("seed's φ", seed_phi), ("powder seed", lambda r: str(r["seed"])),
             ("φ̄ (gap) [-]", lambda r: f"{r['phi_mean_gap']:.3f}"),
@@ -163,8 +166,8 @@ def figure(rows, path) -> str | None:
     for i, key in enumerate(sorted({_key(r) for r in rows})):
         sel = [r for r in rows if _key(r) == key]
         x = np.asarray(sel[0]["cells"]["x_center"]) * 1e3
-        lab = (f"{key[1] * 1e3:.0f} mm/s, k {key[0]:g}, γ {key[2] * 1e3:g}, {key[3] * 1e6:g} µm "
-               f"(n = {len(sel)})")
+        lab = (f"{key[1] * 1e3:.0f} mm/s, k {key[0]:g}, γ {key[2] * 1e3:g}, {key[3] * 1e6:g} µm, "
+               f"blade {key[5] * 1e3:g} mm (n = {len(sel)})")
         for ax, k in zip(axes, ("phi", "Z")):
             v = np.array([[np.nan if c is None else c for c in r["cells"][k]] for r in sel], float)
             with warnings.catch_warnings():           # a cell without grains in every run stays NaN
