@@ -62,7 +62,7 @@ def jobs(scale: str = "seed") -> dict:
         # the seed's V_s sweep (phi-bar 0.51 -> 0.43, S 0.048 -> 0.084 over 40 -> 160 mm/s)
         "002": [(f"Vs{v * 1e3:.0f}", ["--only", "V_s", "--point", f"V_s={v}"]) for v in (0.04, 0.08, 0.16)],
         # RH 0 / 50 / 100 % without the gas, 0 / 100 % with it
-        # on a quarter of the seed's 350 D (the lower bound; ~8,000 grains instead of 32,213)
+        # on a quarter of the seed's 350 D (~8,000 grains instead of 32,213; docs/gallery.md, seed-scale runs)
         "004": [(f"rh{rh * 100:.0f}_{g}", ["--gas", g, "--rh", f"{rh}", "--length-fraction", "0.25"])
                 for g, rhs in (("off", (0.0, 0.5, 1.0)), ("on", (0.0, 1.0))) for rh in rhs],
         # packed beds (gamma 0 / 1 / 5 mJ/m2, mu 0 / 0.3 / 0.8) and four passes of each recoater

@@ -259,7 +259,8 @@ class RunGuards:
         # strokes scheduled after the start (a study's fast return, a motion changed mid-run) raise the
         # scale: the walls' speeds since the last check; the scale never falls, since a particle a wall
         # has hit keeps its speed after the wall stops
-        vw = self._wall_speed(np.linspace(float(self.prev_time), float(sim.time), 9))
+        vw = (self._wall_speed(np.linspace(float(self.prev_time), float(sim.time), 9)) if s["speed"] != "off"
+              else 0.0)
         if vw > self.v_scale:
             self.v_scale = vw
             self.v_scale_parts["walls"] = max(self.v_scale_parts["walls"], vw)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+import warnings
 
 import numpy as np
 
@@ -358,7 +359,6 @@ class SpreadingStudy:
             return
         top = float((x[near, 2] + r[near]).max())
         if top > hi[2]:
-            import warnings
             warnings.warn(f"SpreadingStudy: before layer {self._pos['layer'] + 1}'s stroke the heap ahead of the "
                           f"{self.recoater} stands {(top - hi[2]) * 1e3:.3g} mm above its top (heap top "
                           f"{top * 1e3:.4g} mm, {self.recoater} top {hi[2] * 1e3:.4g} mm): pushed, it will spill "
@@ -377,7 +377,6 @@ class SpreadingStudy:
         behind = (x[:, 0] < lo[0]) & (x[:, 0] > lo[0] - 2 * d) & (x[:, 2] - r > lo[2] + d) & (x[:, 2] < hi[2])
         n_top, n_behind = int(on_top.sum()), int(behind.sum())
         if n_top or n_behind:
-            import warnings
             warnings.warn(f"SpreadingStudy: at the end of layer {self._pos['layer'] + 1}'s stroke {n_top} grain(s) "
                           f"lie on the {self.recoater}'s top and {n_behind} behind it above its lower edge: the "
                           f"pushed heap climbed over a {(hi[2] - lo[2]) * 1e3:.3g} mm high {self.recoater} "
@@ -405,7 +404,6 @@ class SpreadingStudy:
                 if attempt == 3:
                     raise
                 frac *= 0.7
-                import warnings
                 warnings.warn(f"SpreadingStudy.dose: the heap region still holds powder; dosing at volume "
                               f"fraction {frac:.3g} instead of {self.heap_fraction:.3g}", stacklevel=2)
         self._doses = getattr(self, "_doses", []) + [len(pr)]
