@@ -54,7 +54,9 @@ SlurmctldPort={_free_port()}
 SlurmdPort={_free_port()}
 AuthType=auth/munge
 CredType=cred/munge
-AuthInfo=socket={self.socket}
+# cred_expire: a requeued job waits this long (default 120 s) before it may start again; its old
+# credential is revoked until then, and a job started within that window is killed ('credential revoked')
+AuthInfo=socket={self.socket},cred_expire=10
 StateSaveLocation={r}/state
 SlurmdSpoolDir={r}/spool
 SlurmctldPidFile={r}/slurmctld.pid

@@ -7,7 +7,6 @@ import os
 import re
 import glob
 import subprocess
-import threading
 import time
 
 import pytest
@@ -139,24 +138,10 @@ def test_six_case_sweep_on_slurm_skips_finished_and_resumes_a_cancelled_case(clu
     jid = jobs5[0][1].job_id
     jobs5[0][1]._interrupt(timeout=True)
 
-    # Slurm makes a requeued job eligible again only after a delay (about two minutes, and it may set the
-    # begin time again once the old run's step has finished): while the job is queued, release it whenever
-    # it waits for its begin time (what an administrator would do with the same command)
-    stop = threading.Event()
-
-    def release():
-        while not stop.is_set():
-            r = subprocess.run(["squeue", "-h", "-j", jid, "-o", "%r"], capture_output=True, text=True)
-            if "BeginTime" in r.stdout:
-                subprocess.run(["scontrol", "update", f"JobId={jid}", "StartTime=now"], capture_output=True)
-            stop.wait(0.5)
-    th = threading.Thread(target=release, daemon=True)
-    th.start()
-    try:
-        rep5 = wait_slurm(jobs5, timeout=400, echo=msgs.append)
-    finally:
-        stop.set()
-        th.join()
+    # Slurm makes a requeued job eligible again only after the cluster's credential lifetime (cred_expire,
+    # 10 s in the test cluster's slurm.conf); forcing an earlier start gets the job killed for a revoked
+    # credential, so the test waits as a user would
+    rep5 = wait_slurm(jobs5, timeout=400, echo=msgs.append)
     log = open(os.path.join(c5.dir, "log.txt")).read()
     assert rep5.done == [c5.id], _diagnose(cluster, jid, c5.dir, log)
     assert "SIGTERM received" in log and re.search(r"resumed from \S+ at step [1-9]\d*", log), log[-3000:]
