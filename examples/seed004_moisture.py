@@ -378,6 +378,53 @@ def reanalyse(path: str, out_dir: str, img_dir=None) -> dict:
     return summary
 
 
+# the seed's own check (§2.6, fig 2.8): dry grains of the powder settled in a box, the porosity of a sample
+# bin inside it, 0.48 in the seed; eq 2.36 turns RH into moisture with that porosity
+POROSITY_BOX = {"seed": {"side_d": 12, "fill_d": 30, "fraction": 0.3, "settle_time": 0.03},
+                "gallery": {"side_d": 8, "fill_d": 20, "fraction": 0.3, "settle_time": 0.02},
+                "smoke": {"side_d": 6, "fill_d": 12, "fraction": 0.3, "settle_time": 0.012}}
+
+
+def porosity_check(scale: str, seed: int) -> dict:
+    """Porosity of dry grains (RH 0, the seed's 316L, r = 60 µm) poured into a box periodic in x and y onto
+    a floor plane and settled under gravity: ``1 − φ`` of the slab from 2 D above the floor to 2 D below the
+    mean top surface (the box is periodic sideways, so only the floor and the free top are excluded).
+    Returns the porosity [-], the slab [µm], the particle count and the wall time [s]."""
+    import taichidem as td
+    from taichidem import metrics
+    from taichidem.insertion import fill_box
+    b = POROSITY_BOX[scale]
+    t0 = time.perf_counter()
+    L, H = b["side_d"] * D_P, b["fill_d"] * D_P
+    ss, wall, _ = materials(0.0)
+    x, r = fill_box([0, 0, 0], [L, L, H], D_P, volume_fraction=b["fraction"], rng=seed,
+                    periodic=(True, True, False))
+    sc = td.Scene(bounds=([0, 0, 0], [L, L, H + 2 * D_P]), periodic=(True, True, False))
+    sc.add_particles(positions=x, radii=r, material=ss)
+    sc.add_wall(td.geometry.WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=wall, name="floor")
+    sim = td.Simulation(sc, td.models.hertz_mindlin(rolling=td.models.RollingConstantTorque()),
+                        dt_fraction=SEED["dt_fraction"], impact_velocity=0.5)
+    n0 = sim.n_particles
+    ke = []
+    while sim.time < b["settle_time"] - 1e-12:
+        sim.run(until=min(b["settle_time"], sim.time + 1e-3))
+        ke.append(sim.kinetic_energy())
+    s = sim.snapshot()
+    x, r = s["position"], s["radius"]
+    edges = np.linspace(0, L, 4)
+    top = float(np.mean(metrics.surface_height_map(x, r, x_edges=edges, y_edges=edges, floor=0.0, periodic_y=L)))
+    z0, z1 = 2 * D_P, top - 2 * D_P
+    phi = metrics.packing_fraction_box(x, r, lo=[0, 0, z0], hi=[L, L, z1], periodic_y=L)
+    # kinetic energy per grain at the end against one grain's weight times 1 % of its diameter: at rest
+    m_p = 7980.0 * math.pi / 6 * D_P ** 3
+    out = {"porosity": 1.0 - float(phi), "seed_porosity": 0.48, "slab_z_um": [z0 * 1e6, z1 * 1e6],
+           "top_um": top * 1e6, "box_mm": [L * 1e3, L * 1e3], "n_particles": int(n0),
+           "n_in_domain": int(sim.n_particles), "ke_end_per_grain_over_mgd": float(ke[-1] / n0 / (m_p * 9.81 * 0.01 * D_P)),
+           "steps": int(sim.step), "dt": float(sim.dt), "seed": seed, "wall_time_s": time.perf_counter() - t0}
+    sim.close()
+    return out
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scale", choices=("smoke", "gallery", "seed"), default="gallery",
@@ -401,6 +448,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--length-fraction", type=float, default=1.0, metavar="F",
                     help="plate and heap lengths times F (0 < F <= 1; the heap's height and the width kept): "
                     "--scale seed --length-fraction 0.25 is a quarter of the seed's 350 D with ~8,000 grains")
+    ap.add_argument("--porosity-check", action="store_true",
+                    help="only the seed's check (§2.6): the porosity of dry grains settled in a box (seed 0.48), "
+                    "one per --seeds realisation, written to OUT/porosity.json")
     a = ap.parse_args(argv)
     if not (0.0 < a.length_fraction <= 1.0):
         ap.error(f"--length-fraction={a.length_fraction} [-] must be > 0 and <= 1")
@@ -410,6 +460,18 @@ def main(argv=None) -> dict:
     from taichidem import runtime
     if not (runtime.is_initialized() and runtime.precision() == a.precision):
         runtime.init(arch="cpu", precision=a.precision)     # reuse a live runtime (tests) if it matches
+    if a.porosity_check:
+        os.makedirs(a.out, exist_ok=True)
+        rows = []
+        for k in range(a.first_seed, a.first_seed + a.seeds):
+            rows.append(porosity_check(a.scale, k))
+            print(f"[{NAME}] settled dry porosity (seed {k}): {rows[-1]['porosity']:.3f} (the seed's check: 0.48), "
+                  f"{rows[-1]['n_particles']} grains, {rows[-1]['wall_time_s']:.0f} s", flush=True)
+        summary = {"name": NAME, "check": "porosity", "scale": a.scale, "box": POROSITY_BOX[a.scale], "runs": rows,
+                   "porosity_mean": float(np.mean([r["porosity"] for r in rows]))}
+        with open(os.path.join(a.out, "porosity.json"), "w") as fh:
+            json.dump(summary, fh, indent=1)
+        return summary
     cfg = dict({"smoke": SMOKE, "gallery": GALLERY, "seed": SEED}[a.scale])
     if a.length_fraction != 1.0:
         cfg.update(plate_length=cfg["plate_length"] * a.length_fraction,

@@ -63,8 +63,10 @@ def jobs(scale: str = "seed") -> dict:
         "002": [(f"Vs{v * 1e3:.0f}", ["--only", "V_s", "--point", f"V_s={v}"]) for v in (0.04, 0.08, 0.16)],
         # RH 0 / 50 / 100 % without the gas, 0 / 100 % with it
         # on a quarter of the seed's 350 D (~8,000 grains instead of 32,213; docs/gallery.md, seed-scale runs)
+        # and the seed's own check: the porosity of dry grains settled in a box (0.48 in the seed)
         "004": [(f"rh{rh * 100:.0f}_{g}", ["--gas", g, "--rh", f"{rh}", "--length-fraction", "0.25"])
-                for g, rhs in (("off", (0.0, 0.5, 1.0)), ("on", (0.0, 1.0))) for rh in rhs],
+                for g, rhs in (("off", (0.0, 0.5, 1.0)), ("on", (0.0, 1.0))) for rh in rhs]
+               + [("porosity", ["--porosity-check"])],
         # packed beds (gamma 0 / 1 / 5 mJ/m2, mu 0 / 0.3 / 0.8) and four passes of each recoater
         "000": [("beds", ["--skip-passes"]), ("blade", ["--skip-beds", "--recoater", "blade"]),
                 ("roller", ["--skip-beds", "--recoater", "roller"])],
@@ -84,6 +86,14 @@ def jobs(scale: str = "seed") -> dict:
 
 #: jobs run for fewer realisations than the driver's ``--realisations`` (the bed-length check of 001)
 MAX_REALISATIONS = {("001", "gap4_v0.05_L300"): 1, ("001", "gap4_v0.05_L600"): 1}
+
+
+#: jobs whose script writes another file than ``results.json`` when it has finished
+RESULT_FILES = {("004", "porosity"): "porosity.json"}
+
+
+def result_file(seed: str, name: str) -> str:
+    return RESULT_FILES.get((seed, name), "results.json")
 
 
 def n_realisations(seed: str, name: str, realisations: int) -> int:
@@ -166,7 +176,7 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19) -> int:
                     r = first_realisation(seed) + k
                     d = job_dir(out, seed, name, r)
                     key = f"{seed}/{name}_r{r}"
-                    if os.path.exists(os.path.join(d, "results.json")):
+                    if os.path.exists(os.path.join(d, result_file(seed, name))):
                         continue
                     os.makedirs(d, exist_ok=True)
                     log = os.path.join(out, "logs", f"seed{seed}_{name}_r{r}.log")
@@ -182,7 +192,7 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19) -> int:
                         child["p"] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
                         rc = child["p"].wait()
                         child["p"] = None
-                    ok = rc == 0 and os.path.exists(os.path.join(d, "results.json"))
+                    ok = rc == 0 and os.path.exists(os.path.join(d, result_file(seed, name)))
                     failures += not ok
                     if ok:                            # a finished job's checkpoints are not needed
                         shutil.rmtree(os.path.join(d, "ckpt"), ignore_errors=True)
@@ -302,11 +312,11 @@ def planned_time(seed: str, mod, scale: str, st, job: str = "") -> float:
 
 # -------------------------------------------------------------------------------------------- summary
 def _load(out: str, seed: str, scale: str) -> dict:
-    """``{job name: [results.json of each finished realisation]}``."""
+    """``{job name: [results.json (or the job's ``result_file``) of each finished realisation]}``."""
     res = {}
     for name, _ in jobs(scale)[seed]:
         for k in range(first_realisation(seed), first_realisation(seed) + 20):
-            p = os.path.join(job_dir(out, seed, name, k), "results.json")
+            p = os.path.join(job_dir(out, seed, name, k), result_file(seed, name))
             if os.path.exists(p):
                 with open(p) as fh:
                     res.setdefault(name, []).append(json.load(fh))
@@ -384,31 +394,99 @@ def table_002(res: dict) -> str:
     return "\n".join(lines)
 
 
-def table_004(res: dict) -> str:
-    lines = ["| RH [%] | gas | void fraction | R_q [µm] | R_ku | agglomerated [%] | particles | plate [mm] | wall/realisation |",
-             "|---|---|---|---|---|---|---|---|---|"]
+RH_JOBS_004 = ("rh0_off", "rh50_off", "rh100_off", "rh0_on", "rh100_on")
+
+
+def _stats_004(res: dict) -> dict:
+    """{job: {metric: (mean, SD, n)}} over the realisations of seed 004's RH points."""
+    keys = ("void_fraction", "Rq", "Rku", "agglomerated_pct", "in_clusters_pct", "mass_flow_rate", "T_x_V1",
+            "n_bed", "n_particles")
     st = {}
-    for name, _ in jobs("seed")["004"]:
-        rows = [p for r in res.get(name, []) for p in r["points"]]
+    for name in RH_JOBS_004:
+        rows = [p["metrics"] for r in res.get(name, []) for p in r["points"]]
+        st[name] = {k: _ms([m.get(k) for m in rows]) for k in keys}
+        st[name]["rows"] = rows
+    return st
+
+
+def table_004(res: dict) -> str:
+    st = _stats_004(res)
+    lines = ["| RH [%] | gas | void fraction | R_q [µm] | R_ku | agglomerated [%] (seed's rule) | in clusters [%] "
+             "| mass flow [mg/s] | T_x V1 [Pa] | grains on the bed | particles | plate [mm] | wall/realisation |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name in RH_JOBS_004:
+        m = st[name]
         setup = res[name][0]["setup"] if res.get(name) else {}
-        m = lambda k: _ms([p["metrics"].get(k) for p in rows])  # noqa: E731
-        st[name] = {k: m(k) for k in ("void_fraction", "Rq", "Rku", "agglomerated_pct")}
         rh, gas = name[2:].split("_")
-        npart = m("n_particles")[0]
-        lines.append(f"| {rh} | {gas} | {_fmt(*st[name]['void_fraction'])} | {_fmt(*st[name]['Rq'], scale=1e6, digits=1)} | "
-                     f"{_fmt(*st[name]['Rku'], digits=2)} | {_fmt(*st[name]['agglomerated_pct'], digits=0)} | "
-                     f"{'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
-                     f"{setup.get('plate_mm', '—')} × {setup.get('width_mm', '—')} | "
-                     f"{_wall_h([p['metrics'] for p in rows])} |")
-    g = lambda n, k: st.get(n, {}).get(k, (float("nan"), None, 0))  # noqa: E731
+        npart = m["n_particles"][0]
+        plate = (f"{setup['plate_mm']:.1f} × {setup['width_mm']:.1f}" if "plate_mm" in setup else "—")
+        lines.append(f"| {rh} | {gas} | {_fmt(*m['void_fraction'])} | {_fmt(*m['Rq'], scale=1e6, digits=1)} | "
+                     f"{_fmt(*m['Rku'], digits=2)} | {_fmt(*m['agglomerated_pct'], digits=0)} | "
+                     f"{_fmt(*m['in_clusters_pct'], digits=0)} | {_fmt(*m['mass_flow_rate'], scale=1e6, digits=0)} | "
+                     f"{_fmt(*m['T_x_V1'], digits=0)} | {_fmt(*m['n_bed'], digits=0)} | "
+                     f"{'—' if not math.isfinite(npart) else f'{npart:.0f}'} | {plate} | {_wall_h(m['rows'])} |")
+    g = lambda n, k: st[n][k]  # noqa: E731
+    a50, a100, a0 = g("rh50_off", "agglomerated_pct"), g("rh100_off", "agglomerated_pct"), g("rh0_off", "agglomerated_pct")
+    c50 = g("rh50_off", "in_clusters_pct")
     lines += ["", "| trend (seed) | verdict |", "|---|---|",
+              f"| void fraction rises with humidity (RH 0 → 50 %, no gas) | {verdict(g('rh0_off', 'void_fraction'), g('rh50_off', 'void_fraction'), +1)} |",
               f"| void fraction rises with humidity (RH 0 → 100 %, no gas) | {verdict(g('rh0_off', 'void_fraction'), g('rh100_off', 'void_fraction'), +1)} |",
-              f"| roughness R_q rises with humidity | {verdict(g('rh0_off', 'Rq'), g('rh100_off', 'Rq'), +1, 1e6, ' µm')} |",
-              f"| shield gas lowers the void fraction a little (RH 100 %) | {verdict(g('rh100_off', 'void_fraction'), g('rh100_on', 'void_fraction'), -1)} |"]
-    a = g("rh50_off", "agglomerated_pct")
-    lines.append(f"| about half of the particles agglomerate once moisture is present (RH 50 %) | "
-                 f"{'not run' if not a[2] else f'{a[0]:.0f} % (seed: about 50 %)'} |")
+              f"| R_q rises with humidity, the largest jump at low RH (RH 0 → 50 %) | {verdict(g('rh0_off', 'Rq'), g('rh50_off', 'Rq'), +1, 1e6, ' µm')} |",
+              f"| R_q rises little above that (RH 50 → 100 %) | {verdict(g('rh50_off', 'Rq'), g('rh100_off', 'Rq'), +1, 1e6, ' µm')} |",
+              f"| shield gas lowers the void fraction, more when dry (RH 0) | {verdict(g('rh0_off', 'void_fraction'), g('rh0_on', 'void_fraction'), -1)} |",
+              f"| shield gas lowers the void fraction a little (RH 100 %) | {verdict(g('rh100_off', 'void_fraction'), g('rh100_on', 'void_fraction'), -1)} |",
+              f"| moisture raises the mass flow rate through the blade's sensor (RH 0 → 100 %) | {verdict(g('rh0_off', 'mass_flow_rate'), g('rh100_off', 'mass_flow_rate'), +1, 1e6, ' mg/s')} |",
+              f"| moisture raises the bin stress T_x in V1 (RH 0 → 100 %) | {verdict(g('rh0_off', 'T_x_V1'), g('rh100_off', 'T_x_V1'), +1, 1.0, ' Pa')} |",
+              f"| no agglomeration when dry | {'not run' if not a0[2] else ('reproduced' if a0[0] == 0 else 'not reproduced') + f': {a0[0]:.0f} %'} |",
+              f"| about half of the particles agglomerate once moist (RH 50 / 100 %) | "
+              + ("not run" if not a50[2] else f"seed's rule {a50[0]:.0f} / {'—' if not a100[2] else f'{a100[0]:.0f}'} % "
+                 f"(not reproduced unless 25–75 %); "
+                 f"in clusters of enduring contacts {c50[0]:.0f} % at RH 50 %") + " |"]
+    por = [r for r in res.get("porosity", [])]
+    if por:
+        p = _ms([run["porosity"] for r in por for run in r["runs"]])
+        ns = sorted({run["n_particles"] for r in por for run in r["runs"]})
+        lines += ["", f"The seed's check, dry grains settled in a box (seed §2.6: porosity 0.48, the value eq 2.36 "
+                  f"is given): porosity {_fmt(*p)}, {ns[0]}–{ns[-1]} grains, box {por[0]['box']['side_d']} D × "
+                  f"{por[0]['box']['side_d']} D periodic, the slab from 2 D above the floor to 2 D below the top."]
     return "\n".join(lines)
+
+
+def figure_004(res: dict, path: str) -> str | None:
+    """Seed 004 at seed scale: void fraction, R_q and agglomeration against RH, without and with the gas;
+    mean ± sample SD over the realisations."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    st = _stats_004(res)
+    if not any(st[n]["void_fraction"][2] for n in RH_JOBS_004):
+        return None
+    fig, ax = plt.subplots(1, 3, figsize=(10, 3))
+    nmax = 0
+    for gas, fmt, off in (("off", "-o", -1.0), ("on", "--s", 1.0)):
+        names = [n for n in RH_JOBS_004 if n.endswith("_" + gas) and st[n]["void_fraction"][2]]
+        rh = [float(n[2:].split("_")[0]) + off for n in names]
+        for a, k, sc in ((ax[0], "void_fraction", 1.0), (ax[1], "Rq", 1e6), (ax[2], "agglomerated_pct", 1.0)):
+            a.errorbar(rh, [st[n][k][0] * sc for n in names], yerr=[(st[n][k][1] or 0.0) * sc for n in names],
+                       fmt=fmt, capsize=3, label=f"gas {gas}")
+        nmax = max([nmax] + [st[n]["void_fraction"][2] for n in names])
+    ax[0].set_ylabel("void fraction of the layer")
+    ax[1].set_ylabel("R_q of H(x) [µm]")
+    ax[2].set_ylabel("agglomerated [%] (seed's rule)")
+    ax[2].axhline(50, color="0.6", lw=0.8, ls=":")
+    for a in ax:
+        a.set_xlabel("relative humidity [%]")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    fig.suptitle(f"seed 004 at seed scale (a quarter of 350 D): mean ± SD over up to {nmax} powder realisations",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
 
 
 def table_000(res: dict) -> str:
@@ -528,7 +606,78 @@ def figure_000(res: dict, path: str) -> str | None:
     return path
 
 
-FIGURES = {"000": figure_000}
+def _plt():
+    try:
+        import matplotlib
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    return plt
+
+
+def figure_002(res: dict, path: str) -> str | None:
+    """Seed 002 at seed scale: φ̄ and S against V_s, mean ± sample SD over the realisations, with the
+    seed's values at 40 and 160 mm/s."""
+    plt = _plt()
+    names = [n for n in ("Vs40", "Vs80", "Vs160") if res.get(n)]
+    if plt is None or not names:
+        return None
+    fig, ax = plt.subplots(1, 2, figsize=(7, 3))
+    nmax = 0
+    for a, key, seed_vals, label in ((ax[0], "phi_mean", (0.51, 0.43), "φ̄ of the 4 × 20 cells"),
+                                     (ax[1], "phi_std", (0.048, 0.084), "S (SD of the cells' φ)")):
+        ms = [_ms([p["metrics"][key] for r in res[n] for p in r["points"] if p["metrics"].get("valid", True)])
+              for n in names]
+        v = [float(n[2:]) for n in names]
+        a.errorbar(v, [m[0] for m in ms], yerr=[m[1] or 0.0 for m in ms], fmt="-o", capsize=3, label="taichidem")
+        a.plot([40, 160], seed_vals, "k^", label="seed 002")
+        a.set_xlabel("roller traverse speed V_s [mm/s]")
+        a.set_ylabel(label)
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+        nmax = max([nmax] + [m[2] for m in ms])
+    fig.suptitle(f"seed 002 at seed scale: mean ± SD over up to {nmax} powder realisations", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def figure_001(res: dict, path: str) -> str | None:
+    """Seed 001 at seed scale: packing density against the gap (0.05 m/s), the blade speed (4 D) and the
+    bed length; mean ± sample SD over the realisations."""
+    plt = _plt()
+    if plt is None or not res:
+        return None
+
+    def pd(name):
+        return _ms([run["metrics"].get("packing_density") for r in res.get(name, []) for p in r["points"]
+                    for run in p["runs"]])
+    fig, ax = plt.subplots(1, 3, figsize=(10, 3))
+    series = ((ax[0], [(g, f"gap{g:g}_v0.05") for g in (1.5, 2.5, 4.0)], "gap [D] (0.05 m/s, 150 D bed)"),
+              (ax[1], [(v, f"gap4_v{v:g}") for v in (0.05, 0.16)], "blade speed [m/s] (4 D, 150 D bed)"),
+              (ax[2], [(150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600")],
+               "bed length [D] (4 D, 0.05 m/s)"))
+    nmax = 0
+    for a, pts, xl in series:
+        pts = [(x, pd(n)) for x, n in pts]
+        pts = [(x, m) for x, m in pts if m[2]]
+        if pts:
+            a.errorbar([x for x, _ in pts], [m[0] for _, m in pts], yerr=[m[1] or 0.0 for _, m in pts],
+                       fmt="-o", capsize=3)
+            nmax = max([nmax] + [m[2] for _, m in pts])
+        a.set_xlabel(xl)
+        a.set_ylabel("packing density")
+        a.grid(alpha=0.3)
+    fig.suptitle(f"seed 001 at seed scale: mean ± SD over up to {nmax} powder realisations", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+FIGURES = {"000": figure_000, "004": figure_004, "002": figure_002, "001": figure_001}
 
 
 def summary(out: str, seeds, scale: str = "seed", md: str | None = None, json_path: str | None = None,
@@ -610,7 +759,7 @@ def main(argv=None):
                 for k in range(n_realisations(seed, name, 3)):
                     r = first_realisation(seed) + k
                     d = job_dir(a.out, seed, name, r)
-                    state = "done" if os.path.exists(os.path.join(d, "results.json")) else (
+                    state = "done" if os.path.exists(os.path.join(d, result_file(seed, name))) else (
                         "checkpointed" if os.path.isdir(os.path.join(d, "ckpt")) and os.listdir(os.path.join(d, "ckpt"))
                         else "to do")
                     print(f"{seed} {name}_r{r}: {state}")

@@ -43,7 +43,8 @@ def test_seed_scale_is_the_seeds_geometry(tmp_path):
     S = _example("seed_scale")
     jobs = S.jobs("seed")
     assert [n for n, _ in jobs["002"]] == ["Vs40", "Vs80", "Vs160"]
-    assert [n for n, _ in jobs["004"]] == ["rh0_off", "rh50_off", "rh100_off", "rh0_on", "rh100_on"]
+    assert [n for n, _ in jobs["004"]] == ["rh0_off", "rh50_off", "rh100_off", "rh0_on", "rh100_on", "porosity"]
+    assert S.result_file("004", "porosity") == "porosity.json" and S.result_file("004", "rh0_off") == "results.json"
     assert set(S.ORDER) == {"000", "001", "002", "004"}
     # 001 on a 150 D bed (the lower bound) and the reference point also on 300 and 600 D, once
     # each; 004 on a quarter of the seed's length
@@ -51,7 +52,7 @@ def test_seed_scale_is_the_seeds_geometry(tmp_path):
     assert all(a[a.index("--bed-length") + 1] == "150" for n, a in j001.items() if "_L" not in n)
     assert [j001[f"gap4_v0.05_L{n}"][-1] for n in (300, 600)] == ["300", "600"]
     assert [S.n_realisations("001", n, 3) for n in ("gap4_v0.05", "gap4_v0.05_L300")] == [3, 1]
-    assert all(a[a.index("--length-fraction") + 1] == "0.25" for _, a in jobs["004"])
+    assert all(a[a.index("--length-fraction") + 1] == "0.25" for n, a in jobs["004"] if n != "porosity")
     # the scripts take the options and refuse bad values before any run (argparse: exit status 2)
     for mod, argv in ((m001, ["--scale", "seed", "--bed-length", "-1", "--out", str(tmp_path / "a")]),
                       (m004, ["--scale", "seed", "--length-fraction", "1.5", "--out", str(tmp_path / "b")])):
@@ -145,6 +146,9 @@ def test_summary_table_and_verdicts(tmp_path):
     S.summary(str(tmp_path), ["002"], json_path=str(tmp_path / "r.json"))
     again = S.summary(str(tmp_path / "nowhere"), ["002"], from_json=str(tmp_path / "r.json"))
     assert again.split("\n")[3:] == text.split("\n")[3:]     # all but the line naming the source
+    # the figure: drawn from the same results, one PNG per seed
+    S.summary(str(tmp_path), ["002"], png_dir=str(tmp_path / "img"))
+    assert (tmp_path / "img" / "seed002_seed_scale.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the verdict rules
     assert S.verdict((0.5, 0.02, 3), (0.49, 0.02, 3), -1).startswith("within the scatter")
     assert S.verdict((0.5, 0.01, 3), (0.55, 0.01, 3), -1).startswith("opposite")
@@ -152,6 +156,33 @@ def test_summary_table_and_verdicts(tmp_path):
                                                              "(one realisation: scatter unknown)")
     assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm") == "reproduced: Δ = +10.000 µm (> 2 SE = 1.633 µm)"
     assert S.verdict((math.nan, None, 0), (0.4, None, 1), -1) == "not run"
+
+
+def test_summary_of_seed004_names_each_trend_and_the_seeds_porosity_check(tmp_path):
+    S = _example("seed_scale")
+    # void fraction 0.85 / 0.86 / 0.84 dry and 0.95 / 0.96 / 0.97 at RH 100 %: +0.110 against 2 SE
+    # = 2 sqrt(2 * 0.01**2 / 3) = 0.016; no grain agglomerated when dry, 40 % at RH 100 %
+    for k, (dry, wet) in enumerate([(0.85, 0.95), (0.86, 0.96), (0.84, 0.97)]):
+        for name, v, agg in (("rh0_off", dry, 0.0), ("rh100_off", wet, 40.0)):
+            d = S.job_dir(str(tmp_path), "004", name, k)
+            os.makedirs(d)
+            m = {"void_fraction": v, "Rq": 50e-6, "Rku": 2.0, "agglomerated_pct": agg, "in_clusters_pct": agg,
+                 "mass_flow_rate": 1e-4, "T_x_V1": 50.0, "n_bed": 900, "n_particles": 8000, "wall_time_s": 1800.0}
+            with open(os.path.join(d, "results.json"), "w") as fh:
+                json.dump({"setup": {"plate_mm": 10.5, "width_mm": 2.4000000000000004}, "points": [{"metrics": m}]}, fh)
+        d = S.job_dir(str(tmp_path), "004", "porosity", k)
+        os.makedirs(d)
+        with open(os.path.join(d, "porosity.json"), "w") as fh:
+            json.dump({"box": {"side_d": 12}, "runs": [{"porosity": 0.44 + 0.01 * (k - 1) * (-1) ** k,
+                                                        "n_particles": 2500}]}, fh)
+    text = S.summary(str(tmp_path), ["004"], png_dir=str(tmp_path / "img"))
+    assert "| 0 | off | 0.850 ± 0.010 (n=3) |" in text and "| 10.5 × 2.4 | 0.50 h |" in text
+    assert "| 50 | off | — |" in text                                   # not run: said
+    assert "(RH 0 → 100 %, no gas) | reproduced: Δ = +0.110 (> 2 SE = 0.016) |" in text
+    assert "| no agglomeration when dry | reproduced: 0 % |" in text
+    assert "| moisture raises the mass flow rate through the blade's sensor (RH 0 → 100 %) | within the scatter" in text
+    assert "porosity 0.440 ± 0.010 (n=3), 2500–2500 grains, box 12 D × 12 D" in text
+    assert (tmp_path / "img" / "seed004_seed_scale.png").exists()
 
 
 def _flow_point(tmp, monkeypatch, stop=None):
