@@ -185,6 +185,21 @@ def test_summary_of_seed004_names_each_trend_and_the_seeds_porosity_check(tmp_pa
     assert (tmp_path / "img" / "seed004_seed_scale.png").exists()
 
 
+def test_seed004_porosity_check_settles_a_random_packing(tmp_path, f64):
+    # the seed's check (§2.6): dry grains poured into a box and settled. A random packing of equal
+    # frictional spheres lies between random close packing (φ 0.64, porosity 0.36) and random loose
+    # packing (φ ≈ 0.55 at μ 0.5, porosity 0.45); the smoke box's slab is only ~2 D thick above the
+    # floor's layering, so the upper bound is taken a little looser, 0.50. Grains left unsettled (no
+    # gravity, too short a fall) leave the fill's 0.70.
+    m = _example("seed004_moisture")
+    out = m.main(["--scale", "smoke", "--porosity-check", "--out", str(tmp_path)])
+    (run,) = out["runs"]
+    assert 0.36 < run["porosity"] < 0.50, run
+    assert run["n_in_domain"] == run["n_particles"] > 200
+    assert run["ke_end_per_grain_over_mgd"] < 10.0        # near rest: kinetic energy below 10 m g (D/100)
+    assert json.load(open(tmp_path / "porosity.json"))["runs"][0]["porosity"] == run["porosity"]
+
+
 def _flow_point(tmp, monkeypatch, stop=None):
     """A settle-stroke-rest flow written step by step, as seed004_moisture's RH point, through
     examples/_resume.Flow (checkpoints every 300 steps into ``tmp``); ``stop``: the run stops there."""
