@@ -455,14 +455,9 @@ def table_004(res: dict) -> str:
 def figure_004(res: dict, path: str) -> str | None:
     """Seed 004 at seed scale: void fraction, R_q and agglomeration against RH, without and with the gas;
     mean ± sample SD over the realisations."""
-    try:
-        import matplotlib
-        matplotlib.use("Agg", force=True)
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
+    plt = _plt()
     st = _stats_004(res)
-    if not any(st[n]["void_fraction"][2] for n in RH_JOBS_004):
+    if plt is None or not any(st[n]["void_fraction"][2] for n in RH_JOBS_004):
         return None
     fig, ax = plt.subplots(1, 3, figsize=(10, 3))
     nmax = 0
@@ -557,14 +552,21 @@ TITLES = {"002": "Seed 002 (roller, Al2O3): V_s sweep", "004": "Seed 004 (moistu
           "000": "Seed 000 (LAMMPS slides): packed beds and four passes", "001": "Seed 001 (blade, stainless steel)"}
 
 
-def figure_000(res: dict, path: str) -> str | None:
-    """Seed 000 at seed scale: packing fraction against γ and μ_s, R_q after each pass; mean ± sample SD
-    over the realisations (error bars)."""
+def _plt():
     try:
         import matplotlib
         matplotlib.use("Agg", force=True)
         import matplotlib.pyplot as plt
     except ImportError:
+        return None
+    return plt
+
+
+def figure_000(res: dict, path: str) -> str | None:
+    """Seed 000 at seed scale: packing fraction against γ and μ_s, R_q after each pass; mean ± sample SD
+    over the realisations (error bars)."""
+    plt = _plt()
+    if plt is None:
         return None
     beds = [b for r in res.get("beds", []) for b in r["beds"]]
     if not beds:
@@ -604,16 +606,6 @@ def figure_000(res: dict, path: str) -> str | None:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
-
-
-def _plt():
-    try:
-        import matplotlib
-        matplotlib.use("Agg", force=True)
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
-    return plt
 
 
 def figure_002(res: dict, path: str) -> str | None:
