@@ -214,11 +214,14 @@ def sweep_points(scale: str) -> list:
     if scale == "seed":
         # the seed's speeds (> 60 % at 50 mm/s, 54 % at 100 mm/s on this plate, 40-50 % at 250 mm/s), its
         # plate roughness at 100 mm/s, where it reports it (smooth / 7 / 50 um besides the 30 um of the
-        # 100 mm/s point) and adhesion (1, 10 mJ/m2) at the reference; one point at a time with --point
-        # (hours for all of them on one core)
+        # 100 mm/s point) and adhesion (1, 10 mJ/m2) at the reference and (0.5, 1, 10 mJ/m2) at 100 mm/s,
+        # the speed of the seed's parametric studies; one point at a time with --point (hours for all of
+        # them on one core)
         v2 = dict(ref, speed=0.10)
         return [dict(ref, group="reference"), dict(v2, group="speed"), dict(ref, speed=0.25, group="speed"),
                 dict(ref, gamma=1e-3, group="adhesion"), dict(ref, gamma=10e-3, group="adhesion"),
+                dict(v2, gamma=0.5e-3, group="adhesion"), dict(v2, gamma=1e-3, group="adhesion"),
+                dict(v2, gamma=10e-3, group="adhesion"),
                 dict(v2, rough=0.0, group="roughness"), dict(v2, rough=7e-6, group="roughness"),
                 dict(v2, rough=50e-6, group="roughness")]
     return [dict(ref, group="reference"),
