@@ -32,6 +32,8 @@ def seed_phi(r) -> str:
     if r["gamma"] == REF["gamma"]:
         v = {0.0: "0.496", 7e-6: "0.468", 50e-6: "0.631"}.get(r["rough"])
         return f"{v} (at 100 mm/s)" if v else "–"
+    if r["speed"] == 0.10 and r["rough"] == REF["rough"]:      # the seed's adhesion study is at 100 mm/s
+        return {5e-4: "≈ γ 0's, Z much higher", 1e-3: "≈ γ 0's, Z much higher"}.get(r["gamma"], "lower (cavities)")
     return "falls above ~1 mJ/m² (threshold)"
 
 
@@ -112,7 +114,7 @@ def _pm(g, k, digits=3, scale=1.0):
 
 def group_tables(groups) -> str:
     """One table per sweep of the seed (speed on the 30 um plate, roughness at 100 mm/s, adhesion at
-    50 mm/s), k = 0.1 N/m: the seed's packing fraction and taichidem's measures, mean ± SD (n)."""
+    50 and at 100 mm/s), k = 0.1 N/m: the seed's packing fraction and taichidem's measures, mean ± SD (n)."""
     k01 = [g for g in groups if g["stiffness"] == 0.1 and g["mu"] == REF["mu"]
            and g.get("blade_height", 1e-3) == max(x.get("blade_height", 1e-3) for x in groups)]
     sweeps = [("speed [mm/s] (30 µm plate, γ 0)", lambda g: g["gamma"] == 0 and g["rough"] == REF["rough"],
@@ -120,6 +122,8 @@ def group_tables(groups) -> str:
               ("plate roughness [µm] (100 mm/s, γ 0)", lambda g: g["gamma"] == 0 and g["speed"] == 0.10,
                lambda g: f"{g['rough'] * 1e6:g}", lambda g: g["rough"]),
               ("γ [mJ/m²] (50 mm/s, 30 µm plate)", lambda g: g["speed"] == 0.05 and g["rough"] == REF["rough"],
+               lambda g: f"{g['gamma'] * 1e3:g}", lambda g: g["gamma"]),
+              ("γ [mJ/m²] (100 mm/s, 30 µm plate)", lambda g: g["speed"] == 0.10 and g["rough"] == REF["rough"],
                lambda g: f"{g['gamma'] * 1e3:g}", lambda g: g["gamma"])]
     out = []
     for head, sel, lab, order in sweeps:

@@ -265,3 +265,5 @@ def test_seed003_summary_merges_an_earlier_summary_and_names_the_seeds_values(tm
     assert [M.seed_phi(dict(ref, speed=v)) for v in (0.05, 0.10, 0.25)] == ["> 0.60", "0.54", "0.40-0.50"]
     assert M.seed_phi(dict(ref, speed=0.10, rough=0.0)) == "0.496 (at 100 mm/s)"
     assert M.seed_phi(dict(ref, speed=0.05, gamma=1e-3)).startswith("falls above ~1 mJ/m²")
+    assert M.seed_phi(dict(ref, speed=0.10, gamma=5e-4)).startswith("≈ γ 0")        # the seed: 0.5 and 1 like 0
+    assert M.seed_phi(dict(ref, speed=0.10, gamma=10e-3)).startswith("lower")
