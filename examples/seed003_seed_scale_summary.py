@@ -65,7 +65,12 @@ def rows_of(dirs) -> list:
                              "steps": r["steps"], "dt_s": r["dt_s"], "wall_time_s": r["wall_time_s"],
                              "sim_time_s": r["sim_time_s"], "cells": r["cells"],
                              "git_revision": res["provenance"]["git_revision"]})
-    return sorted(rows, key=_order)
+    # a point and realisation run twice (two output folders whose --point filters both matched it) is the
+    # same realisation: counted once
+    once = {}
+    for r in rows:
+        once.setdefault(_order(r), r)
+    return sorted(once.values(), key=_order)
 
 
 def _key(r):
