@@ -183,7 +183,8 @@ def figure(rows, path) -> str | None:
                 warnings.simplefilter("ignore", RuntimeWarning)
                 sd = np.nanstd(v, axis=0, ddof=1) if len(sel) > 1 else np.zeros(v.shape[1])
                 mean = np.nanmean(v, axis=0)
-            ax.errorbar(x + 0.015 * i, mean, yerr=sd, fmt="-o", ms=3, capsize=2, label=lab)
+            ax.errorbar(x + 0.015 * i, mean, yerr=sd, fmt="-o", ms=3, capsize=2, label=lab,
+                        color=plt.cm.tab20(i % 20))      # more points than the default cycle's 10 colours
     axes[0].set_ylabel("packing fraction (free volume) [-]")
     axes[1].set_ylabel("coordination number [-]")
     for ax in axes:
