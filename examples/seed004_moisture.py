@@ -448,12 +448,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--length-fraction", type=float, default=1.0, metavar="F",
                     help="plate and heap lengths times F (0 < F <= 1; the heap's height and the width kept): "
                     "--scale seed --length-fraction 0.25 is a quarter of the seed's 350 D with ~8,000 grains")
+    ap.add_argument("--blade-speed", type=float, default=None, metavar="V",
+                    help="blade speed [m/s] (default 0.2; the seed states none, its capillary-number estimate "
+                    "for the liquid bridges takes a characteristic velocity of 0.05 m/s)")
     ap.add_argument("--porosity-check", action="store_true",
                     help="only the seed's check (§2.6): the porosity of dry grains settled in a box (seed 0.48), "
                     "one per --seeds realisation, written to OUT/porosity.json")
     a = ap.parse_args(argv)
     if not (0.0 < a.length_fraction <= 1.0):
         ap.error(f"--length-fraction={a.length_fraction} [-] must be > 0 and <= 1")
+    if a.blade_speed is not None and not (a.blade_speed > 0 and math.isfinite(a.blade_speed)):
+        ap.error(f"--blade-speed={a.blade_speed} [m/s] must be > 0")
     a.smoke = a.scale == "smoke"
     if a.reanalyse:
         return reanalyse(a.reanalyse, a.out, a.img_dir)
@@ -473,6 +478,8 @@ def main(argv=None) -> dict:
             json.dump(summary, fh, indent=1)
         return summary
     cfg = dict({"smoke": SMOKE, "gallery": GALLERY, "seed": SEED}[a.scale])
+    if a.blade_speed is not None:
+        cfg["speed"] = a.blade_speed
     if a.length_fraction != 1.0:
         cfg.update(plate_length=cfg["plate_length"] * a.length_fraction,
                    heap_length=cfg["heap_length"] * a.length_fraction)
