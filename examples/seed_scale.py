@@ -476,12 +476,8 @@ def figure_004(res: dict, path: str) -> str | None:
         a.set_xlabel("relative humidity [%]")
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
-    fig.suptitle(f"seed 004 at seed scale (a quarter of 350 D): mean ± SD over up to {nmax} powder realisations",
-                 fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, plt, path, f"seed 004 at seed scale (a quarter of 350 D): mean ± SD over up to {nmax} "
+                 "powder realisations")
 
 
 def table_000(res: dict) -> str:
@@ -562,6 +558,14 @@ def _plt():
     return plt
 
 
+def _save(fig, plt, path: str, title: str) -> str:
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def figure_000(res: dict, path: str) -> str | None:
     """Seed 000 at seed scale: packing fraction against γ and μ_s, R_q after each pass; mean ± sample SD
     over the realisations (error bars)."""
@@ -601,11 +605,8 @@ def figure_000(res: dict, path: str) -> str | None:
     ax[2].legend(fontsize=7)
     for a in ax:
         a.grid(alpha=0.3)
-    fig.suptitle(f"seed 000 at seed scale: mean ± SD over {max(ns) if ns else 0} powder realisations", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, plt, path, f"seed 000 at seed scale: mean ± SD over {max(ns) if ns else 0} powder "
+                 "realisations")
 
 
 def figure_002(res: dict, path: str) -> str | None:
@@ -629,11 +630,7 @@ def figure_002(res: dict, path: str) -> str | None:
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
         nmax = max([nmax] + [m[2] for m in ms])
-    fig.suptitle(f"seed 002 at seed scale: mean ± SD over up to {nmax} powder realisations", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, plt, path, f"seed 002 at seed scale: mean ± SD over up to {nmax} powder realisations")
 
 
 def figure_001(res: dict, path: str) -> str | None:
@@ -662,11 +659,7 @@ def figure_001(res: dict, path: str) -> str | None:
         a.set_xlabel(xl)
         a.set_ylabel("packing density")
         a.grid(alpha=0.3)
-    fig.suptitle(f"seed 001 at seed scale: mean ± SD over up to {nmax} powder realisations", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, plt, path, f"seed 001 at seed scale: mean ± SD over up to {nmax} powder realisations")
 
 
 FIGURES = {"000": figure_000, "004": figure_004, "002": figure_002, "001": figure_001}
