@@ -442,7 +442,7 @@ def table_004(res: dict) -> str:
               + ("not run" if not a50[2] else f"seed's rule {a50[0]:.0f} / {'—' if not a100[2] else f'{a100[0]:.0f}'} % "
                  f"(not reproduced unless 25–75 %); "
                  f"in clusters of enduring contacts {c50[0]:.0f} % at RH 50 %") + " |"]
-    por = [r for r in res.get("porosity", [])]
+    por = res.get("porosity", [])
     if por:
         p = _ms([run["porosity"] for r in por for run in r["runs"]])
         ns = sorted({run["n_particles"] for r in por for run in r["runs"]})
