@@ -405,10 +405,8 @@ def porosity_check(scale: str, seed: int) -> dict:
     sim = td.Simulation(sc, td.models.hertz_mindlin(rolling=td.models.RollingConstantTorque()),
                         dt_fraction=SEED["dt_fraction"], impact_velocity=0.5)
     n0 = sim.n_particles
-    ke = []
-    while sim.time < b["settle_time"] - 1e-12:
-        sim.run(until=min(b["settle_time"], sim.time + 1e-3))
-        ke.append(sim.kinetic_energy())
+    sim.run(until=b["settle_time"])
+    ke_end = sim.kinetic_energy()
     s = sim.snapshot()
     x, r = s["position"], s["radius"]
     edges = np.linspace(0, L, 4)
@@ -419,7 +417,7 @@ def porosity_check(scale: str, seed: int) -> dict:
     m_p = 7980.0 * math.pi / 6 * D_P ** 3
     out = {"porosity": 1.0 - float(phi), "seed_porosity": 0.48, "slab_z_um": [z0 * 1e6, z1 * 1e6],
            "top_um": top * 1e6, "box_mm": [L * 1e3, L * 1e3], "n_particles": int(n0),
-           "n_in_domain": int(sim.n_particles), "ke_end_per_grain_over_mgd": float(ke[-1] / n0 / (m_p * 9.81 * 0.01 * D_P)),
+           "n_in_domain": int(sim.n_particles), "ke_end_per_grain_over_mgd": float(ke_end / n0 / (m_p * 9.81 * 0.01 * D_P)),
            "steps": int(sim.step), "dt": float(sim.dt), "seed": seed, "wall_time_s": time.perf_counter() - t0}
     sim.close()
     return out
