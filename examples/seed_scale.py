@@ -340,23 +340,23 @@ def _fmt(m, sd, n, scale=1.0, digits=3):
     return s + f" (n={n})"
 
 
-def verdict(lo, hi, sign: int, scale: float = 1.0, unit: str = "") -> str:
+def verdict(lo, hi, sign: int, scale: float = 1.0, unit: str = "", digits: int = 3) -> str:
     """Trend verdict from two (mean, SD, n): the change hi − lo against twice its standard error
     (SD/√n of each end). ``sign`` +1 the seed's trend rises, −1 falls, 0 the seed says it barely
     changes (|Δ| < 0.05 taken as flat). With one realisation at an end the scatter is unknown and only
-    the direction is said. ``scale``, ``unit``: how Δ is printed (e.g. 1e6, " µm")."""
+    the direction is said. ``scale``, ``unit``, ``digits``: how Δ is printed (e.g. 1e6, " µm", 1)."""
     (a, sa, na), (b, sb, nb) = lo, hi
     if na == 0 or nb == 0:
         return "not run"
     d = b - a
-    ds = f"Δ = {d * scale:+.3f}{unit}"
+    ds = f"Δ = {d * scale:+.{digits}f}{unit}"
     if sign == 0:
         return ("reproduced" if abs(d) < 0.05 else "not reproduced") + f": {ds}"
     if sa is None or sb is None:
         return (f"{'same direction as' if d * sign > 0 else 'opposite to'} the seed: {ds} "
                 "(one realisation: scatter unknown)")
     se = math.sqrt(sa ** 2 / na + sb ** 2 / nb)
-    tail = f"2 SE = {2 * se * scale:.3f}{unit}"
+    tail = f"2 SE = {2 * se * scale:.{digits}f}{unit}"
     if d * sign > 2 * se:
         return f"reproduced: {ds} (> {tail})"
     if d * sign < -2 * se:
@@ -431,12 +431,12 @@ def table_004(res: dict) -> str:
     lines += ["", "| trend (seed) | verdict |", "|---|---|",
               f"| void fraction rises with humidity (RH 0 → 50 %, no gas) | {verdict(g('rh0_off', 'void_fraction'), g('rh50_off', 'void_fraction'), +1)} |",
               f"| void fraction rises with humidity (RH 0 → 100 %, no gas) | {verdict(g('rh0_off', 'void_fraction'), g('rh100_off', 'void_fraction'), +1)} |",
-              f"| R_q rises with humidity, the largest jump at low RH (RH 0 → 50 %) | {verdict(g('rh0_off', 'Rq'), g('rh50_off', 'Rq'), +1, 1e6, ' µm')} |",
-              f"| R_q rises little above that (RH 50 → 100 %) | {verdict(g('rh50_off', 'Rq'), g('rh100_off', 'Rq'), +1, 1e6, ' µm')} |",
+              f"| R_q rises with humidity, the largest jump at low RH (RH 0 → 50 %) | {verdict(g('rh0_off', 'Rq'), g('rh50_off', 'Rq'), +1, 1e6, ' µm', 1)} |",
+              f"| R_q rises little above that (RH 50 → 100 %) | {verdict(g('rh50_off', 'Rq'), g('rh100_off', 'Rq'), +1, 1e6, ' µm', 1)} |",
               f"| shield gas lowers the void fraction, more when dry (RH 0) | {verdict(g('rh0_off', 'void_fraction'), g('rh0_on', 'void_fraction'), -1)} |",
               f"| shield gas lowers the void fraction a little (RH 100 %) | {verdict(g('rh100_off', 'void_fraction'), g('rh100_on', 'void_fraction'), -1)} |",
-              f"| moisture raises the mass flow rate through the blade's sensor (RH 0 → 100 %) | {verdict(g('rh0_off', 'mass_flow_rate'), g('rh100_off', 'mass_flow_rate'), +1, 1e6, ' mg/s')} |",
-              f"| moisture raises the bin stress T_x in V1 (RH 0 → 100 %) | {verdict(g('rh0_off', 'T_x_V1'), g('rh100_off', 'T_x_V1'), +1, 1.0, ' Pa')} |",
+              f"| moisture raises the mass flow rate through the blade's sensor (RH 0 → 100 %) | {verdict(g('rh0_off', 'mass_flow_rate'), g('rh100_off', 'mass_flow_rate'), +1, 1e6, ' mg/s', 0)} |",
+              f"| moisture raises the bin stress T_x in V1 (RH 0 → 100 %) | {verdict(g('rh0_off', 'T_x_V1'), g('rh100_off', 'T_x_V1'), +1, 1.0, ' Pa', 0)} |",
               f"| no agglomeration when dry | {'not run' if not a0[2] else ('reproduced' if a0[0] == 0 else 'not reproduced') + f': {a0[0]:.0f} %'} |",
               f"| about half of the particles agglomerate once moist (RH 50 / 100 %) | "
               + ("not run" if not a50[2] else f"seed's rule {a50[0]:.0f} / {'—' if not a100[2] else f'{a100[0]:.0f}'} % "
@@ -447,7 +447,7 @@ def table_004(res: dict) -> str:
         p = _ms([run["porosity"] for r in por for run in r["runs"]])
         ns = sorted({run["n_particles"] for r in por for run in r["runs"]})
         lines += ["", f"The seed's check, dry grains settled in a box (seed §2.6: porosity 0.48, the value eq 2.36 "
-                  f"is given): porosity {_fmt(*p)}, {ns[0]}–{ns[-1]} grains, box {por[0]['box']['side_d']} D × "
+                  f"is given): porosity {_fmt(*p)}, {ns[0] if ns[0] == ns[-1] else f'{ns[0]}–{ns[-1]}'} grains, box {por[0]['box']['side_d']} D × "
                   f"{por[0]['box']['side_d']} D periodic, the slab from 2 D above the floor to 2 D below the top."]
     return "\n".join(lines)
 

@@ -155,6 +155,7 @@ def test_summary_table_and_verdicts(tmp_path):
     assert S.verdict((0.5, None, 1), (0.4, None, 1), -1) == ("same direction as the seed: Δ = -0.100 "
                                                              "(one realisation: scatter unknown)")
     assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm") == "reproduced: Δ = +10.000 µm (> 2 SE = 1.633 µm)"
+    assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm", 1) == "reproduced: Δ = +10.0 µm (> 2 SE = 1.6 µm)"
     assert S.verdict((math.nan, None, 0), (0.4, None, 1), -1) == "not run"
 
 
@@ -181,7 +182,7 @@ def test_summary_of_seed004_names_each_trend_and_the_seeds_porosity_check(tmp_pa
     assert "(RH 0 → 100 %, no gas) | reproduced: Δ = +0.110 (> 2 SE = 0.016) |" in text
     assert "| no agglomeration when dry | reproduced: 0 % |" in text
     assert "| moisture raises the mass flow rate through the blade's sensor (RH 0 → 100 %) | within the scatter" in text
-    assert "porosity 0.440 ± 0.010 (n=3), 2500–2500 grains, box 12 D × 12 D" in text
+    assert "porosity 0.440 ± 0.010 (n=3), 2500 grains, box 12 D × 12 D" in text
     assert (tmp_path / "img" / "seed004_seed_scale.png").exists()
 
 
