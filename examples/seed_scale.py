@@ -372,8 +372,9 @@ def _wall_h(rows, key="wall_time_s"):
 def table_002(res: dict) -> str:
     seed_phi = {"Vs40": 0.51, "Vs160": 0.43}
     seed_S = {"Vs40": 0.048, "Vs160": 0.084}
-    lines = ["| V_s [mm/s] | seed φ̄ | taichidem φ̄ | Δφ̄ | seed S | taichidem S | particles | plate [mm] | wall/realisation |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| V_s [mm/s] | seed φ̄ | taichidem φ̄ | Δφ̄ | seed S | taichidem S | mean F_z over the plate [µN] | "
+             "max F_z [µN] | grains in the layer zone | particles | plate [mm] | wall/realisation |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     stats = {}
     for name in ("Vs40", "Vs80", "Vs160"):
         rows = [p for r in res.get(name, []) for p in r["points"]]
@@ -382,9 +383,13 @@ def table_002(res: dict) -> str:
         stats[name] = (phi, S)
         setup = res[name][0]["setup"] if res.get(name) else {}
         npart = _ms([p["metrics"]["n_particles"] for p in rows])[0]
+        fz = _ms([p["metrics"].get("Fz_mean_over_plate", math.nan) for p in rows])
+        fzmax = _ms([p["metrics"].get("Fz_max", math.nan) for p in rows])
+        nlay = _ms([p["metrics"].get("n_layer_zone", math.nan) for p in rows])
         d = phi[0] - seed_phi[name] if name in seed_phi and phi[2] else float("nan")
         lines.append(f"| {name[2:]} | {seed_phi.get(name, '—')} | {_fmt(*phi)} | "
                      f"{'—' if not math.isfinite(d) else f'{d:+.3f}'} | {seed_S.get(name, '—')} | {_fmt(*S)} | "
+                     f"{_fmt(*fz, scale=1e6, digits=1)} | {_fmt(*fzmax, scale=1e6, digits=1)} | {_fmt(*nlay, digits=0)} | "
                      f"{'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
                      f"{setup.get('plate_length_mm', '—')} × {setup.get('width_mm', '—')} | "
                      f"{_wall_h([p['metrics'] for p in rows])} |")
@@ -611,12 +616,13 @@ def figure_000(res: dict, path: str) -> str | None:
 
 def figure_002(res: dict, path: str) -> str | None:
     """Seed 002 at seed scale: φ̄ and S against V_s, mean ± sample SD over the realisations, with the
-    seed's values at 40 and 160 mm/s."""
+    seed's values at 40 and 160 mm/s; and the roller's vertical force F_z [µN] against the roller axis
+    position for the first realisation of each speed."""
     plt = _plt()
     names = [n for n in ("Vs40", "Vs80", "Vs160") if res.get(n)]
     if plt is None or not names:
         return None
-    fig, ax = plt.subplots(1, 2, figsize=(7, 3))
+    fig, ax = plt.subplots(1, 3, figsize=(10.5, 3))
     nmax = 0
     for a, key, seed_vals, label in ((ax[0], "phi_mean", (0.51, 0.43), "φ̄ of the 4 × 20 cells"),
                                      (ax[1], "phi_std", (0.048, 0.084), "S (SD of the cells' φ)")):
@@ -630,6 +636,15 @@ def figure_002(res: dict, path: str) -> str | None:
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
         nmax = max([nmax] + [m[2] for m in ms])
+    for n in names:
+        series = res[n][0]["points"][0]["metrics"].get("Fz_series") or {}
+        if series.get("x_axis"):
+            ax[2].plot(np.asarray(series["x_axis"]) * 1e3, np.asarray(series["Fz"]) * 1e6, lw=0.7,
+                       label=f"{n[2:]} mm/s")
+    ax[2].set_xlabel("roller axis x [mm] (plate from 0)")
+    ax[2].set_ylabel("F_z on the roller [µN]")
+    ax[2].grid(alpha=0.3)
+    ax[2].legend(fontsize=7)
     return _save(fig, plt, path, f"seed 002 at seed scale: mean ± SD over up to {nmax} powder realisations")
 
 

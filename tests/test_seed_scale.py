@@ -122,8 +122,13 @@ def test_a_killed_blade_point_continues_from_its_checkpoint(tmp_path, f64):
 
 def _fake_002(d, vs, k, phi, S, n=3000):
     os.makedirs(d, exist_ok=True)
+    # the roller's force: mean over the plate (1 + k) µN, max 10 µN; 500 grains in the layer zone
     pt = {"params": {"V_s": vs}, "seed": k, "metrics": {"phi_mean": phi, "phi_std": S, "valid": True,
-                                                        "n_particles": n, "wall_time_s": 7200.0}}
+                                                        "n_particles": n, "wall_time_s": 7200.0,
+                                                        "Fz_mean_over_plate": (1 + k) * 1e-6, "Fz_max": 1e-5,
+                                                        "n_layer_zone": 500,
+                                                        "Fz_series": {"x_axis": [-1e-3, 0.0, 5e-3],
+                                                                      "Fz": [1e-5, 2e-6, 1e-6]}}}
     with open(os.path.join(d, "results.json"), "w") as fh:
         json.dump({"setup": {"plate_length_mm": 10.0, "width_mm": 2.0}, "points": [pt]}, fh)
 
@@ -140,7 +145,7 @@ def test_summary_table_and_verdicts(tmp_path):
     assert "| 80 | — | — |" in text                         # not run: said, not invented
     assert "φ̄ falls (0.51 → 0.43) | reproduced: Δ = -0.080 (> 2 SE = 0.016)" in text
     assert "S rises (0.048 → 0.084) | reproduced" in text     # no scatter, SE 0: any rise counts
-    assert "| 3000 | 10.0 × 2.0 | 2.00 h |" in text
+    assert "| 2.0 ± 1.0 (n=3) | 10.0 ± 0.0 (n=3) | 500 ± 0 (n=3) | 3000 | 10.0 × 2.0 | 2.00 h |" in text
     assert (tmp_path / "t.md").read_text() == text
     # the committed form: the runs' results in one JSON give the same tables without the run folders
     S.summary(str(tmp_path), ["002"], json_path=str(tmp_path / "r.json"))
