@@ -56,6 +56,8 @@ class _WallClock:
 
 #: steps between the checkpoints of run_study in the example scripts (their --checkpoint-every)
 CHECKPOINT_EVERY = 20000
+#: ``--sleep``: put the powder at rest behind the blade to sleep (``SpreadingStudy.attach_sleep``; None: off)
+SLEEP = None
 
 
 def point_tag(p: dict, seed: int) -> str:
@@ -82,7 +84,10 @@ def run_study(study, *, settle_time: float, checkpoint: str | None = None, check
     computes its own from the snapshot."""
     import time
     sim = study.sim
-    info = {"resumed_from_step": None, "checkpoint_dir": checkpoint}
+    info = {"resumed_from_step": None, "checkpoint_dir": checkpoint, "sleep": bool(SLEEP)}
+    if SLEEP and study.sleep is None:
+        # before the checkpointer: a resumed run adds its operations in the same order
+        study.attach_sleep(SLEEP)
     clock = None
     if checkpoint is not None:
         import os
@@ -110,6 +115,12 @@ def run_study(study, *, settle_time: float, checkpoint: str | None = None, check
             raise
     if clock is not None:
         info["wall_time_s"] = clock.elapsed()
+    if study.sleep is not None and study.sleep.history:
+        # per check (step, awake, asleep, slept, woken): the share of particle-checks asleep
+        h = np.asarray(study.sleep.history, float)
+        info["sleep"] = {"checks": int(study.sleep.n_checks),
+                         "asleep_share": float(h[:, 2].sum() / max(1.0, (h[:, 1] + h[:, 2]).sum())),
+                         "asleep_max": int(h[:, 2].max())}
     return out
 
 

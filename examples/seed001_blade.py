@@ -116,7 +116,7 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
     out = {"params": dict(p, gap=gap, seed=seed, friction=friction, youngs_modulus=mat.youngs_modulus),
            "metrics": good, "unmeasured": bad, "accounting": acc,
            "samples": {"n": s["n_samples"], "repose": s["repose_samples"]},
-           "wall_time_s": wall, "resumed_from_step": st.resume_info["resumed_from_step"], "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt),
+           "wall_time_s": wall, "resumed_from_step": st.resume_info["resumed_from_step"], "sleep": st.resume_info.get("sleep", False), "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt),
            "n_particles": acc["inserted"], "sim_time_s": float(sim.time)}
     print(f"  gap {p['gap_D']:.1f}D v {p['speed']:.3f} m/s e {p['cor']:.2f} gamma {p['gamma']*1e3:.1f} mJ/m2 "
           f"psd {p['psd']:6s}: PD {m['packing_density']:.3f} MFR {m['mfr_abs']*1e3:.3g} g/s "
@@ -279,6 +279,10 @@ def main(argv=None) -> dict:
                     help="mu_s: 'table' = 0.5 (seed table 4.1, default), 'text' = 0.05 (seed section 4.1)")
     ap.add_argument("--dt-fraction", type=float, default=0.3, help="dt as a fraction of the Rayleigh time")
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
+    ap.add_argument("--sleep", action="store_true",
+                    help="put the powder at rest behind the blade to sleep (SpreadingStudy.attach_sleep defaults: "
+                    "at rest below 1 %% of the blade speed for 3 checks 100 steps apart, nothing within 4 d_max of "
+                    "the blade or in the heap ahead of it)")
     ap.add_argument("--only", default="", help="comma-separated groups to run (gap_speed, cor, cohesion, psd; "
                     "'reference' = the gap 4 D, 0.05 m/s point alone); default: all")
     ap.add_argument("--from-results", action="store_true",
@@ -296,6 +300,7 @@ def main(argv=None) -> dict:
     if a.bed_length is not None and not (a.bed_length > 0 and math.isfinite(a.bed_length)):
         ap.error(f"--bed-length={a.bed_length} [D] must be a positive number of diameters")
     G.CHECKPOINT_EVERY = a.checkpoint_every
+    G.SLEEP = True if a.sleep else None
     a.smoke = a.scale == "smoke"
     if a.from_results:
         import json

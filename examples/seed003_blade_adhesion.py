@@ -195,7 +195,7 @@ def run_point(p: dict, scale: dict, *, seed: int, stiffness: float, lo_cut: floa
     good, bad = G.finite_metrics(m)
     out = {"params": dict(p, gap=gap, seed=seed, stiffness=stiffness, psd_lo=lo_cut), "metrics": good, "unmeasured": bad,
            "cells": {k: v for k, v in cm.items()}, "accounting": acc,
-           "wall_time_s": wall, "resumed_from_step": st.resume_info["resumed_from_step"], "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt), "n_particles": acc["inserted"],
+           "wall_time_s": wall, "resumed_from_step": st.resume_info["resumed_from_step"], "sleep": st.resume_info.get("sleep", False), "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt), "n_particles": acc["inserted"],
            "n_substrate": acc["fixed"], "sim_time_s": float(sim.time)}
     print(f"  v {p['speed']*1e3:.0f} mm/s mu {p['mu']:.2f} gamma {p['gamma']*1e3:.1f} mJ/m2 rough {ds*1e6:.0f} um: "
           f"phi {m['packing_fraction']:.3f} Z {m['coordination']:.2f} d {m['mean_diameter']*1e6:.1f} um "
@@ -337,6 +337,10 @@ def main(argv=None) -> dict:
                     "beyond 1 %% of R here)")
     ap.add_argument("--psd-lo", type=float, default=15e-6, help="lower PSD cut [m] (seed: 7e-6)")
     ap.add_argument("--precision", choices=("f32", "f64"), default="f64")
+    ap.add_argument("--sleep", action="store_true",
+                    help="put the powder at rest behind the blade to sleep (SpreadingStudy.attach_sleep defaults: "
+                    "at rest below 1 %% of the blade speed for 3 checks 100 steps apart, nothing within 4 d_max of "
+                    "the blade or in the heap ahead of it)")
     ap.add_argument("--blade-height", type=float, default=None, metavar="M",
                     help="blade height [m] (default: the scale's, 3 mm at seed scale, 1 mm below; a heap that climbs above it spills over onto the layer)")
     ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
@@ -359,6 +363,7 @@ def main(argv=None) -> dict:
         except ValueError:
             ap.error(f"--point {spec!r}: {val!r} is not a number")
     G.CHECKPOINT_EVERY = a.checkpoint_every
+    G.SLEEP = True if a.sleep else None
     import taichidem as td
     from taichidem import runtime
     if not runtime.is_initialized():
