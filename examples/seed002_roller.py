@@ -15,7 +15,7 @@ Reductions (all stated in results.json["setup"] and docs/gallery/seed002_roller.
 * build platform 1.0 mm × 0.4 mm (periodic in y) instead of 10 mm × 2 mm, feed box (``feed="piston"``)
   0.7 mm long; the grid has 4 × 2 cells of 0.2 mm × 0.2 mm (seed: 20 × 4 cells of 0.5 mm) over
   x ∈ [0.1, 0.9] mm;
-* the ω, H and D sweeps run at V_s = 120 mm/s instead of the seed's 80 mm/s (half the cost);
+* the ω and H sweeps run (the D sweep is not run) at V_s = 120 mm/s instead of the seed's 80 mm/s (half the cost);
 * a few hundred particles instead of 10,000;
 * one compiled Simulation per roller diameter: the feed is settled and the piston raised once, the
   state saved, and every (V_s, ω, H) point restarts from it (the roller is parked at the smallest gap
@@ -212,7 +212,7 @@ class Group:
     recoater motions are reset), so the V_s and ω sweeps share one compile and one settle."""
 
     def __init__(self, p: dict, cfg: dict, seed: int, h_max: float | None = None, checkpoint: str | None = None,
-                 checkpoint_every: int = 20000):
+                 checkpoint_every: int = 20000, sleep: bool = False):
         """``p``: the point that sets the geometry: roller diameter and the smallest layer thickness of
         the group (the roller is parked at that gap; larger layers raise it by a jump before the stroke).
         ``h_max`` [m]: the largest model layer of the group (sets the feed mound height, 3.2 h_max)."""
@@ -222,6 +222,8 @@ class Group:
         self.gap0 = self.st.gap
         # dt is fixed by the Rayleigh time (dt_fraction); impact_velocity only caps it (same for all V_s)
         self.sim = self.st.build(contact_model(), dt_fraction=cfg["dt_fraction"], impact_velocity=0.25)
+        if sleep:     # powder at rest away from the roller and its heap sleeps (SpreadingStudy.attach_sleep)
+            self.st.attach_sleep(True)
         self.rec = RollerRecorder(every=2000, x_snap=0.5 * self.st.plate_length, center=self.st.motion.center)
         self.sim.add_operation(self.rec)
         # checkpoint: one point per group; a killed run started again continues from the newest one
@@ -324,6 +326,11 @@ class Group:
         out["Fz_series"] = {"x_axis": [round(float(v), 7) for v in xs], "Fz": [float(v) for v in fz]}
         # accounting: every inserted particle is in the domain or was removed (fell off the plate end)
         out["conserved"] = bool(st.n_inserted == sim.n_particles + sim.n_removed)
+        if st.sleep is not None and st.sleep.history:
+            # per check (step, awake, asleep, slept, woken): the share of particle-checks asleep
+            h = np.asarray(st.sleep.history, float)
+            out["sleep"] = {"checks": int(st.sleep.n_checks), "asleep_max": int(h[:, 2].max()),
+                            "asleep_share": float(h[:, 2].sum() / max(1.0, (h[:, 1] + h[:, 2]).sum()))}
         out["steps"] = int(sim.step - step0)
         out["dt"] = float(sim.dt)
         out["n_particles"] = int(st.n_inserted)
@@ -495,6 +502,10 @@ def main(argv=None) -> dict:
                     "from it (one point per run: --point V_s=... --seeds 1)")
     ap.add_argument("--point", action="append", default=[], metavar="KEY=VALUE",
                     help="run only the sweep points with this parameter value (e.g. V_s=0.04; repeatable)")
+    ap.add_argument("--sleep", action="store_true",
+                    help="put the powder at rest away from the roller to sleep (SpreadingStudy.attach_sleep defaults: "
+                    "at rest below 1 %% of the roller speed for 3 checks 100 steps apart, nothing within 4 d_max of "
+                    "the roller or in the heap ahead of it)")
     a = ap.parse_args(argv)
     a.smoke = a.scale == "smoke"
     if a.reanalyse:
@@ -515,7 +526,8 @@ def main(argv=None) -> dict:
              "cell_mm": cfg["cell"] * 1e3, "grid_x_mm": [v * 1e3 for v in cfg["grid_x"]],
              "heap_mm": [cfg["heap_length"] * 1e3, cfg["heap_height"] * 1e3], "heap_fraction": cfg["heap_fraction"],
              "model": "NormalJKR + DampingRestitution + TangentialMindlin + RollingConstantTorque",
-             "base": cfg.get("base", BASE), "seeds_per_point": a.seeds, "feed": cfg.get("feed", "heap")}
+             "base": cfg.get("base", BASE), "seeds_per_point": a.seeds, "feed": cfg.get("feed", "heap"),
+             "sleep": bool(a.sleep)}
     results = []
     t_all = time.perf_counter()
     pts = sweep_points(cfg)
@@ -539,7 +551,8 @@ def main(argv=None) -> dict:
             if a.checkpoint and len(todo) > 1:
                 ap.error("--checkpoint: one point per run (e.g. --point V_s=0.04 --seeds 1)")
             ck = os.path.join(a.checkpoint, f"Vs{p['V_s']:g}_s{k}") if a.checkpoint else None
-            group = Group(dict(p, H_seed=hmin), cfg, seed=k, h_max=hmax, checkpoint=ck, checkpoint_every=a.checkpoint_every)
+            group = Group(dict(p, H_seed=hmin), cfg, seed=k, h_max=hmax, checkpoint=ck, checkpoint_every=a.checkpoint_every,
+                          sleep=a.sleep)
             group.key = gkey
         m = group.run(p)
         row = {"params": p, "seed": k, "metrics": m, "setup": setup}

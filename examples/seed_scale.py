@@ -336,15 +336,39 @@ def _fmt(m, sd, n, scale=1.0, digits=3):
         return "—"
     s = f"{m * scale:.{digits}f}"
     if sd is not None:
-        s += f" ± {sd * scale:.{digits}f}"
+        # a scatter below the last digit gets the digits it needs (0.568 ± 0.0004, not ± 0.000)
+        sdd = digits
+        while sd > 0 and round(sd * scale, sdd) == 0 and sdd < digits + 3:
+            sdd += 1
+        s += f" ± {sd * scale:.{sdd}f}"
     return s + f" (n={n})"
 
 
+#: two-sided 95 % quantiles of Student's t by degrees of freedom (a smaller df is taken between rows)
+_T975 = ((1, 12.706), (2, 4.303), (3, 3.182), (4, 2.776), (5, 2.571), (6, 2.447), (7, 2.365), (8, 2.306),
+         (9, 2.262), (10, 2.228), (12, 2.179), (15, 2.131), (20, 2.086), (30, 2.042), (60, 2.000))
+
+
+def t975(df: float) -> float:
+    """Two-sided 95 % quantile of Student's t for ``df`` degrees of freedom (rounded down to the
+    table's next row, so never below the exact value; 1.96 above 60)."""
+    if not df >= 1:
+        raise ValueError(f"t975: df={df!r} must be >= 1")
+    q = 1.96
+    for d, t in reversed(_T975):
+        if df >= d:
+            return t if df < 60 or d < 60 else q
+    return _T975[0][1]
+
+
 def verdict(lo, hi, sign: int, scale: float = 1.0, unit: str = "", digits: int = 3) -> str:
-    """Trend verdict from two (mean, SD, n): the change hi − lo against twice its standard error
-    (SD/√n of each end). ``sign`` +1 the seed's trend rises, −1 falls, 0 the seed says it barely
-    changes (|Δ| < 0.05 taken as flat). With one realisation at an end the scatter is unknown and only
-    the direction is said. ``scale``, ``unit``, ``digits``: how Δ is printed (e.g. 1e6, " µm", 1)."""
+    """Trend verdict from two (mean, SD, n): the change Δ = hi − lo against the half-width of its 95 %
+    interval, t₀.₉₇₅(ν) · SE with SE = √(SD_lo²/n_lo + SD_hi²/n_hi) and Welch's ν (the Welch–
+    Satterthwaite degrees of freedom; n_lo + n_hi − 2 where both SDs are 0). With two realisations
+    at each end ν is 1–2 and t 4.3–12.7: few changes are resolved at n = 2. ``sign`` +1 the seed's
+    trend rises, −1 falls, 0 the seed says it barely changes (|Δ| < 0.05 taken as flat). With one
+    realisation at an end the scatter is unknown and only the direction is said. ``scale``, ``unit``,
+    ``digits``: how Δ is printed (e.g. 1e6, " µm", 1)."""
     (a, sa, na), (b, sb, nb) = lo, hi
     if na == 0 or nb == 0:
         return "not run"
@@ -355,11 +379,15 @@ def verdict(lo, hi, sign: int, scale: float = 1.0, unit: str = "", digits: int =
     if sa is None or sb is None:
         return (f"{'same direction as' if d * sign > 0 else 'opposite to'} the seed: {ds} "
                 "(one realisation: scatter unknown)")
-    se = math.sqrt(sa ** 2 / na + sb ** 2 / nb)
-    tail = f"2 SE = {2 * se * scale:.{digits}f}{unit}"
-    if d * sign > 2 * se:
-        return f"reproduced: {ds} (> {tail})"
-    if d * sign < -2 * se:
+    va, vb = sa ** 2 / na, sb ** 2 / nb
+    se = math.sqrt(va + vb)
+    den = va ** 2 / (na - 1) + vb ** 2 / (nb - 1)
+    df = (va + vb) ** 2 / den if den > 0 else float(na + nb - 2)
+    h = t975(max(1.0, df)) * se
+    tail = f"95 % interval ± {h * scale:.{digits}f}{unit}, n = {na} + {nb}"
+    if d * sign > h:
+        return f"reproduced: {ds} ({tail})"
+    if d * sign < -h:
         return f"opposite: {ds} ({tail})"
     return f"within the scatter: {ds} ({tail})"
 

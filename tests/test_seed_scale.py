@@ -136,14 +136,15 @@ def _fake_002(d, vs, k, phi, S, n=3000):
 def test_summary_table_and_verdicts(tmp_path):
     S = _example("seed_scale")
     # three realisations at 40 mm/s (phi 0.50, 0.52, 0.51) and at 160 mm/s (0.44, 0.42, 0.43): the
-    # change -0.08 is far beyond twice its standard error (0.01 / sqrt 3 each end: 2 SE = 0.0163)
+    # change -0.08 is far beyond its 95 % interval (SE = 0.01 sqrt(2/3) = 0.00816, Welch df = 4,
+    # t = 2.776: +- 0.0227)
     for k, (a, b) in enumerate([(0.50, 0.44), (0.52, 0.42), (0.51, 0.43)]):
         _fake_002(S.job_dir(str(tmp_path), "002", "Vs40", k), 0.04, k, a, 0.05)
         _fake_002(S.job_dir(str(tmp_path), "002", "Vs160", k), 0.16, k, b, 0.08)
     text = S.summary(str(tmp_path), ["002"], md=str(tmp_path / "t.md"))
     assert "| 40 | 0.51 | 0.510 ± 0.010 (n=3) | +0.000 |" in text
     assert "| 80 | — | — |" in text                         # not run: said, not invented
-    assert "φ̄ falls (0.51 → 0.43) | reproduced: Δ = -0.080 (> 2 SE = 0.016)" in text
+    assert "φ̄ falls (0.51 → 0.43) | reproduced: Δ = -0.080 (95 % interval ± 0.023, n = 3 + 3)" in text
     assert "S rises (0.048 → 0.084) | reproduced" in text     # no scatter, SE 0: any rise counts
     assert "| 2.0 ± 1.0 (n=3) | 10.0 ± 0.0 (n=3) | 500 ± 0 (n=3) | 3000 | 10.0 × 2.0 | 2.00 h |" in text
     assert (tmp_path / "t.md").read_text() == text
@@ -159,14 +160,29 @@ def test_summary_table_and_verdicts(tmp_path):
     assert S.verdict((0.5, 0.01, 3), (0.55, 0.01, 3), -1).startswith("opposite")
     assert S.verdict((0.5, None, 1), (0.4, None, 1), -1) == ("same direction as the seed: Δ = -0.100 "
                                                              "(one realisation: scatter unknown)")
-    assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm") == "reproduced: Δ = +10.000 µm (> 2 SE = 1.633 µm)"
-    assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm", 1) == "reproduced: Δ = +10.0 µm (> 2 SE = 1.6 µm)"
+    assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm") == ("reproduced: Δ = +10.000 µm "
+                                                                             "(95 % interval ± 2.267 µm, n = 3 + 3)")
+    assert S.verdict((50e-6, 1e-6, 3), (60e-6, 1e-6, 3), +1, 1e6, " µm", 1) == ("reproduced: Δ = +10.0 µm "
+                                                                                "(95 % interval ± 2.3 µm, n = 3 + 3)")
+    # two realisations a side: SE = 0.01, Welch df = 2, t = 4.303: a change of 0.03 (3 SE) is within the
+    # scatter
+    assert S.verdict((0.50, 0.01, 2), (0.53, 0.01, 2), +1) == ("within the scatter: Δ = +0.030 "
+                                                              "(95 % interval ± 0.043, n = 2 + 2)")
+    # both SDs zero: df = n_lo + n_hi - 2 (here 4), and any change is resolved
+    assert S.verdict((0.0, 0.0, 3), (0.01, 0.0, 3), +1).startswith("reproduced: Δ = +0.010 (95 % interval ± 0.000")
+    # a scatter below the printed digits is shown with the digits it needs; an exact 0 stays 0
+    assert S._fmt(0.5682, 0.00042, 3) == "0.568 ± 0.0004 (n=3)"
+    assert S._fmt(0.0, 0.0, 2, digits=0) == "0 ± 0 (n=2)"
+    # the t quantiles (two-sided 95 %): exact at tabulated df, the next lower row between them
+    assert [S.t975(d) for d in (1, 2, 4, 11, 100)] == [12.706, 4.303, 2.776, 2.228, 1.96]
+    with pytest.raises(ValueError):
+        S.t975(0.5)
     assert S.verdict((math.nan, None, 0), (0.4, None, 1), -1) == "not run"
 
 
 def test_summary_of_seed004_names_each_trend_and_the_seeds_porosity_check(tmp_path):
     S = _example("seed_scale")
-    # void fraction 0.85 / 0.86 / 0.84 dry and 0.95 / 0.96 / 0.97 at RH 100 %: +0.110 against 2 SE
+    # void fraction 0.85 / 0.86 / 0.84 dry and 0.95 / 0.96 / 0.97 at RH 100 %: +0.110 against the 95 % interval ± 0.023
     # = 2 sqrt(2 * 0.01**2 / 3) = 0.016; no grain agglomerated when dry, 40 % at RH 100 %
     for k, (dry, wet) in enumerate([(0.85, 0.95), (0.86, 0.96), (0.84, 0.97)]):
         for name, v, agg in (("rh0_off", dry, 0.0), ("rh100_off", wet, 40.0)):
@@ -184,7 +200,7 @@ def test_summary_of_seed004_names_each_trend_and_the_seeds_porosity_check(tmp_pa
     text = S.summary(str(tmp_path), ["004"], png_dir=str(tmp_path / "img"))
     assert "| 0 | off | 0.850 ± 0.010 (n=3) |" in text and "| 10.5 × 2.4 | 0.50 h |" in text
     assert "| 50 | off | — |" in text                                   # not run: said
-    assert "(RH 0 → 100 %, no gas) | reproduced: Δ = +0.110 (> 2 SE = 0.016) |" in text
+    assert "(RH 0 → 100 %, no gas) | reproduced: Δ = +0.110 (95 % interval ± 0.023, n = 3 + 3) |" in text
     assert "| no agglomeration when dry | reproduced: 0 % |" in text
     assert "| moisture raises the mass flow rate through the blade's sensor (RH 0 → 100 %) | within the scatter" in text
     assert "porosity 0.440 ± 0.010 (n=3), 2500 grains, box 12 D × 12 D" in text
