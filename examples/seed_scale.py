@@ -464,7 +464,7 @@ def table_004(res: dict) -> str:
     lines += ["", "| trend (seed) | verdict |", "|---|---|",
               f"| void fraction rises with humidity (RH 0 → 50 %, no gas) | {verdict(g('rh0_off', 'void_fraction'), g('rh50_off', 'void_fraction'), +1)} |",
               f"| void fraction rises with humidity (RH 0 → 100 %, no gas) | {verdict(g('rh0_off', 'void_fraction'), g('rh100_off', 'void_fraction'), +1)} |",
-              f"| R_q rises with humidity, the largest jump at low RH (RH 0 → 50 %) | {verdict(g('rh0_off', 'Rq'), g('rh50_off', 'Rq'), +1, 1e6, ' µm', 1)} |",
+              f"| R_q rises with humidity (RH 0 → 50 %; the seed's largest jump is at ~10 %, not run at this scale) | {verdict(g('rh0_off', 'Rq'), g('rh50_off', 'Rq'), +1, 1e6, ' µm', 1)} |",
               f"| R_q rises little above that (RH 50 → 100 %) | {verdict(g('rh50_off', 'Rq'), g('rh100_off', 'Rq'), +1, 1e6, ' µm', 1)} |",
               f"| shield gas lowers the void fraction, more when dry (RH 0) | {verdict(g('rh0_off', 'void_fraction'), g('rh0_on', 'void_fraction'), -1)} |",
               f"| shield gas lowers the void fraction a little (RH 100 %) | {verdict(g('rh100_off', 'void_fraction'), g('rh100_on', 'void_fraction'), -1)} |",
