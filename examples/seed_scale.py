@@ -472,15 +472,17 @@ def table_004(res: dict) -> str:
               f"| moisture raises the bin stress T_x in V1 (RH 0 → 100 %) | {verdict(g('rh0_off', 'T_x_V1'), g('rh100_off', 'T_x_V1'), +1, 1.0, ' Pa', 0)} |",
               f"| no agglomeration when dry | {'not run' if not a0[2] else ('reproduced' if a0[0] == 0 else 'not reproduced') + f': {a0[0]:.0f} %'} |",
               f"| about half of the particles agglomerate once moist (RH 50 / 100 %) | "
-              + ("not run" if not a50[2] else f"seed's rule {a50[0]:.0f} / {'—' if not a100[2] else f'{a100[0]:.0f}'} % "
-                 f"(not reproduced unless 25–75 %); "
+              + ("not run" if not a50[2] else
+                 f"{'reproduced' if all(25 <= v[0] <= 75 for v in (a50, a100) if v[2]) else 'not reproduced'} by "
+                 f"the seed's rule (more than two enduring contacts; about half read as 25–75 %): "
+                 f"{a50[0]:.0f} / {'—' if not a100[2] else f'{a100[0]:.0f}'} %; "
                  f"in clusters of enduring contacts {c50[0]:.0f} % at RH 50 %") + " |"]
     por = res.get("porosity", [])
     if por:
         p = _ms([run["porosity"] for r in por for run in r["runs"]])
         ns = sorted({run["n_particles"] for r in por for run in r["runs"]})
-        lines += ["", f"The seed's check, dry grains settled in a box (seed §2.6: porosity 0.48, the value eq 2.36 "
-                  f"is given): porosity {_fmt(*p)}, {ns[0] if ns[0] == ns[-1] else f'{ns[0]}–{ns[-1]}'} grains, box {por[0]['box']['side_d']} D × "
+        lines += ["", f"The seed's check, dry grains settled in a box (seed §2.6: porosity 0.48, the value it puts "
+                  f"in eq 2.36): porosity {_fmt(*p)}, {ns[0] if ns[0] == ns[-1] else f'{ns[0]}–{ns[-1]}'} grains, box {por[0]['box']['side_d']} D × "
                   f"{por[0]['box']['side_d']} D periodic, the slab from 2 D above the floor to 2 D below the top."]
     return "\n".join(lines)
 

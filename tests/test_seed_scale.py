@@ -182,8 +182,9 @@ def test_summary_table_and_verdicts(tmp_path):
 
 def test_summary_of_seed004_names_each_trend_and_the_seeds_porosity_check(tmp_path):
     S = _example("seed_scale")
-    # void fraction 0.85 / 0.86 / 0.84 dry and 0.95 / 0.96 / 0.97 at RH 100 %: +0.110 against the 95 % interval ± 0.023
-    # = 2 sqrt(2 * 0.01**2 / 3) = 0.016; no grain agglomerated when dry, 40 % at RH 100 %
+    # void fraction 0.85 / 0.86 / 0.84 dry and 0.95 / 0.96 / 0.97 at RH 100 %: +0.110 against the 95 %
+    # interval t(4) sqrt(2 * 0.01**2 / 3) = 2.776 * 0.00816 = 0.023; no grain agglomerated when dry, 40 %
+    # at RH 100 %
     for k, (dry, wet) in enumerate([(0.85, 0.95), (0.86, 0.96), (0.84, 0.97)]):
         for name, v, agg in (("rh0_off", dry, 0.0), ("rh100_off", wet, 40.0)):
             d = S.job_dir(str(tmp_path), "004", name, k)
@@ -202,6 +203,7 @@ def test_summary_of_seed004_names_each_trend_and_the_seeds_porosity_check(tmp_pa
     assert "| 50 | off | — |" in text                                   # not run: said
     assert "(RH 0 → 100 %, no gas) | reproduced: Δ = +0.110 (95 % interval ± 0.023, n = 3 + 3) |" in text
     assert "| no agglomeration when dry | reproduced: 0 % |" in text
+    assert "| about half of the particles agglomerate once moist (RH 50 / 100 %) | not run |" in text  # no RH 50 %
     assert "| moisture raises the mass flow rate through the blade's sensor (RH 0 → 100 %) | within the scatter" in text
     assert "porosity 0.440 ± 0.010 (n=3), 2500 grains, box 12 D × 12 D" in text
     assert (tmp_path / "img" / "seed004_seed_scale.png").exists()
