@@ -91,7 +91,12 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
                      step_height=gap - 0.25 * dmin, seed=seed)
     G.fast_wall_motions(st.scene)      # workaround: pure-Python wall poses dominate small runs
     t0 = time.perf_counter()
-    sim = st.build(model(), dt_fraction=dt_fraction)
+    # a gap below the largest grain (1.5 D against d_max = 1.8 D) jams grains between the blade edge and
+    # the plate, squeezed to overlaps of 0.27-0.32 R at gallery scale, as the seed's rigid EDEM blade would
+    # too: there the overlap guard (0.25 R) warns instead of stopping the run, and the sampler's
+    # max_overlap_rel reports the overlaps with the point's results
+    guards = {"overlap": "warn"} if gap < P.support()[1] else None
+    sim = st.build(model(), dt_fraction=dt_fraction, guards=guards)
     L = st.plate_length
     sampler = G.StrokeSampler(st, x_lo=0.15 * L, x_hi=0.85 * L + 0.2e-3, floor=0.0, toe_height=0.0)
     sim.add_operation(sampler, Every(time=scale["sample_dt"]))
