@@ -120,6 +120,25 @@ def test_a_killed_blade_point_continues_from_its_checkpoint(tmp_path, f64):
     assert info["wall_time_s"] > 0
 
 
+def test_a_sleeping_blade_point_says_so_and_continues_from_its_checkpoint(tmp_path, f64, monkeypatch):
+    # --sleep (the scripts set _blade_gallery.SLEEP): the study's Sleep operation is attached before
+    # the checkpointer, its checks are counted in the run's info, and a killed run continues as the
+    # uninterrupted one does (the Sleep state travels in the checkpoint)
+    G = _example("_blade_gallery")
+    monkeypatch.setattr(G, "SLEEP", True)
+    ref = _point(tmp_path / "ref", checkpoint=False)
+    info = ref[5]
+    assert info["sleep"]["checks"] >= ref[1] // 100 - 1        # a check every 100 steps
+    assert 0.0 <= info["sleep"]["asleep_share"] < 1.0
+    with pytest.raises(_Kill):
+        _point(tmp_path / "ck", kill_at=1000)
+    lm, steps, pos, samp, n, info2 = _point(tmp_path / "ck")
+    assert info2["resumed_from_step"] == 900 and info2["sleep"]["checks"] == info["sleep"]["checks"]
+    assert steps == ref[1]
+    np.testing.assert_array_equal(pos, ref[2])
+    assert _same(lm, ref[0])
+
+
 def _fake_002(d, vs, k, phi, S, n=3000):
     os.makedirs(d, exist_ok=True)
     # the roller's force: mean over the plate (1 + k) µN, max 10 µN; 500 grains in the layer zone
