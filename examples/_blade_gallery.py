@@ -116,12 +116,16 @@ def run_study(study, *, settle_time: float, checkpoint: str | None = None, check
     if clock is not None:
         info["wall_time_s"] = clock.elapsed()
     if study.sleep is not None and study.sleep.history:
-        # per check (step, awake, asleep, slept, woken): the share of particle-checks asleep
-        h = np.asarray(study.sleep.history, float)
-        info["sleep"] = {"checks": int(study.sleep.n_checks),
-                         "asleep_share": float(h[:, 2].sum() / max(1.0, (h[:, 1] + h[:, 2]).sum())),
-                         "asleep_max": int(h[:, 2].max())}
+        info["sleep"] = sleep_summary(study.sleep)
     return out
+
+
+def sleep_summary(sleep) -> dict:
+    """What a :class:`taichidem.Sleep` operation did: its checks, the share of particle-checks asleep
+    and the most particles asleep at once (from its history: step, awake, asleep, slept, woken)."""
+    h = np.asarray(sleep.history, float).reshape(-1, 5)
+    return {"checks": int(sleep.n_checks), "asleep_max": int(h[:, 2].max()) if len(h) else 0,
+            "asleep_share": float(h[:, 2].sum() / max(1.0, (h[:, 1] + h[:, 2]).sum()))}
 
 
 def blade_front(study, sim) -> float:

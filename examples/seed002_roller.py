@@ -327,10 +327,8 @@ class Group:
         # accounting: every inserted particle is in the domain or was removed (fell off the plate end)
         out["conserved"] = bool(st.n_inserted == sim.n_particles + sim.n_removed)
         if st.sleep is not None and st.sleep.history:
-            # per check (step, awake, asleep, slept, woken): the share of particle-checks asleep
-            h = np.asarray(st.sleep.history, float)
-            out["sleep"] = {"checks": int(st.sleep.n_checks), "asleep_max": int(h[:, 2].max()),
-                            "asleep_share": float(h[:, 2].sum() / max(1.0, (h[:, 1] + h[:, 2]).sum()))}
+            from _blade_gallery import sleep_summary
+            out["sleep"] = sleep_summary(st.sleep)
         out["steps"] = int(sim.step - step0)
         out["dt"] = float(sim.dt)
         out["n_particles"] = int(st.n_inserted)
