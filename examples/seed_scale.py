@@ -346,7 +346,7 @@ def _fmt(m, sd, n, scale=1.0, digits=3):
 
 #: two-sided 95 % quantiles of Student's t by degrees of freedom (a smaller df is taken between rows)
 _T975 = ((1, 12.706), (2, 4.303), (3, 3.182), (4, 2.776), (5, 2.571), (6, 2.447), (7, 2.365), (8, 2.306),
-         (9, 2.262), (10, 2.228), (12, 2.179), (15, 2.131), (20, 2.086), (30, 2.042), (60, 2.000))
+         (9, 2.262), (10, 2.228), (12, 2.179), (15, 2.131), (20, 2.086), (30, 2.042))
 
 
 def t975(df: float) -> float:
@@ -354,11 +354,9 @@ def t975(df: float) -> float:
     table's next row, so never below the exact value; 1.96 above 60)."""
     if not df >= 1:
         raise ValueError(f"t975: df={df!r} must be >= 1")
-    q = 1.96
-    for d, t in reversed(_T975):
-        if df >= d:
-            return t if df < 60 or d < 60 else q
-    return _T975[0][1]
+    if df >= 60:
+        return 1.96
+    return next(t for d, t in reversed(_T975) if df >= d)
 
 
 def verdict(lo, hi, sign: int, scale: float = 1.0, unit: str = "", digits: int = 3) -> str:
