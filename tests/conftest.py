@@ -29,6 +29,11 @@ def _fresh_runtime_before_the_field_trees_run_out():
     if prog is not None and prog.get_snode_tree_size() > FIELD_TREE_BUDGET:
         td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision="f64")
     yield
+    # a module that switched to float32 (a parametrised f32 case) hands the next module float64 again:
+    # under xdist the next module on this worker is any module, and most assume the float64 default
+    from taichidem import runtime
+    if runtime.precision() != "f64":
+        td.init(arch=os.environ.get("TAICHIDEM_ARCH", "cpu"), precision="f64")
 
 
 @pytest.fixture
