@@ -10,10 +10,10 @@ writing ``OUT/seed00N/<job>_r<k>/results.json`` (``OUT`` = ``examples/out/seed_s
     python examples/seed_scale.py run                        # every job not yet done, cheapest seed first
     python examples/seed_scale.py summary --md tables.md     # the gallery tables from the finished jobs
 
-``run`` takes the jobs one at a time (``nice -n 19``, one thread: ``TAICHIDEM_THREADS=1``), cheapest
-seed first (all of its realisations before the next seed), three realisations per point
-(``--realisations``), logs in ``OUT/logs/``, the state of each
-job in ``OUT/status.json``. It is resumable by running the same command again: a finished job (its
+``run`` takes the jobs one at a time (``--workers N``: N at a time, on N free cores; ``nice -n 19``,
+one thread each: ``TAICHIDEM_THREADS=1``), cheapest seed first, realisation 1 of every point of a seed
+before realisation 2 (``--realisations``, default three), logs in ``OUT/logs/``, the state of each job
+in ``OUT/status.json``. It is resumable by running the same command again: a finished job (its
 ``results.json`` exists) is skipped, and a job that was killed continues from the checkpoint it
 writes every 20,000 steps into its ``ckpt/`` (the scripts' ``--checkpoint``; seed 000's packed beds,
 about 5 CPU-minutes, start again). One driver at a time (``OUT/driver.pid``).
@@ -142,8 +142,27 @@ def _autogroup_nice(nice: int) -> None:
         pass
 
 
-def run(out: str, seeds, realisations: int, scale: str, nice: int = 19) -> int:
-    """Run every job not done, one at a time (see the module docstring). Returns the failures."""
+def pending(out: str, seeds, realisations: int, scale: str) -> list:
+    """``[(seed, job name, script arguments, realisation)]`` not yet done, in the order ``run`` takes
+    them: cheapest seed first, realisation 1 of every point of a seed before realisation 2."""
+    todo = jobs(scale)
+    left = []
+    for seed in [s for s in ORDER if s in seeds]:
+        for k in range(realisations):
+            for name, args in todo[seed]:
+                if k >= n_realisations(seed, name, realisations):
+                    continue
+                r = first_realisation(seed) + k
+                if not os.path.exists(os.path.join(job_dir(out, seed, name, r), result_file(seed, name))):
+                    left.append((seed, name, args, r))
+    return left
+
+
+def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers: int = 1,
+        poll_s: float = 5.0) -> int:
+    """Run every job not done, ``workers`` at a time (see the module docstring). Returns the failures."""
+    if int(workers) < 1:
+        raise ValueError(f"seed_scale run: workers = {workers!r} jobs at a time; needs 1 or more")
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
     lock = os.path.join(out, "driver.pid")
     if os.path.exists(lock):
@@ -159,46 +178,54 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19) -> int:
     env = dict(os.environ, TAICHIDEM_THREADS="1", OMP_NUM_THREADS="1",
                PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     failures = 0
-    child = {"p": None}
+    running = {}                          # key -> (Popen, seed, name, job folder, start time, log handle)
 
-    def stop(signum, frame):              # a kill of the driver ends its job too (resumed next time)
-        if child["p"] is not None and child["p"].poll() is None:
-            child["p"].send_signal(signal.SIGTERM)
+    def save():
+        json.dump(status, open(status_path, "w"), indent=1)
+
+    def stop(signum, frame):              # a kill of the driver ends its jobs too (resumed next time)
+        for p, *_ in running.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
         sys.exit(128 + signum)
     signal.signal(signal.SIGTERM, stop)
+
+    def finish(key):
+        nonlocal failures
+        p, seed, name, d, t0, fh = running.pop(key)
+        fh.close()
+        ok = p.returncode == 0 and os.path.exists(os.path.join(d, result_file(seed, name)))
+        failures += not ok
+        if ok:                            # a finished job's checkpoints are not needed
+            shutil.rmtree(os.path.join(d, "ckpt"), ignore_errors=True)
+        status[key].update(state="done" if ok else f"failed (rc {p.returncode})", wall_s=time.time() - t0)
+        save()
+        print(f"[seed_scale] {key}: {status[key]['state']} after {time.time() - t0:.0f} s", flush=True)
+
     try:
-        todo = jobs(scale)
-        for seed in [s for s in ORDER if s in seeds]:      # cheapest seed first, all its realisations
-            for k in range(realisations):                    # realisation 1 of every point first
-                for name, args in todo[seed]:
-                    if k >= n_realisations(seed, name, realisations):
-                        continue
-                    r = first_realisation(seed) + k
-                    d = job_dir(out, seed, name, r)
-                    key = f"{seed}/{name}_r{r}"
-                    if os.path.exists(os.path.join(d, result_file(seed, name))):
-                        continue
-                    os.makedirs(d, exist_ok=True)
-                    log = os.path.join(out, "logs", f"seed{seed}_{name}_r{r}.log")
-                    cmd = command(seed, args, r, d, scale, nice)
-                    t0 = time.time()
-                    status[key] = {"state": "running", "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                                   "log": log, "command": cmd}
-                    json.dump(status, open(status_path, "w"), indent=1)
-                    print(f"[seed_scale] {key}: started, log {log}", flush=True)
-                    with open(log, "a") as fh:
-                        fh.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
-                        fh.flush()
-                        child["p"] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
-                        rc = child["p"].wait()
-                        child["p"] = None
-                    ok = rc == 0 and os.path.exists(os.path.join(d, result_file(seed, name)))
-                    failures += not ok
-                    if ok:                            # a finished job's checkpoints are not needed
-                        shutil.rmtree(os.path.join(d, "ckpt"), ignore_errors=True)
-                    status[key].update(state="done" if ok else f"failed (rc {rc})", wall_s=time.time() - t0)
-                    json.dump(status, open(status_path, "w"), indent=1)
-                    print(f"[seed_scale] {key}: {status[key]['state']} after {time.time() - t0:.0f} s", flush=True)
+        queue = pending(out, seeds, realisations, scale)
+        while queue or running:
+            while queue and len(running) < workers:
+                seed, name, args, r = queue.pop(0)
+                d = job_dir(out, seed, name, r)
+                key = f"{seed}/{name}_r{r}"
+                os.makedirs(d, exist_ok=True)
+                log = os.path.join(out, "logs", f"seed{seed}_{name}_r{r}.log")
+                cmd = command(seed, args, r, d, scale, nice)
+                status[key] = {"state": "running", "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                               "log": log, "command": cmd}
+                save()
+                print(f"[seed_scale] {key}: started, log {log}", flush=True)
+                fh = open(log, "a")
+                fh.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
+                fh.flush()
+                p = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+                running[key] = (p, seed, name, d, time.time(), fh)
+            done = [k for k, (p, *_) in running.items() if p.poll() is not None]
+            for key in done:
+                finish(key)
+            if not done and running:
+                time.sleep(poll_s)
     finally:
         if os.path.exists(lock):
             os.remove(lock)
@@ -764,6 +791,8 @@ def main(argv=None):
         if name == "run":
             p.add_argument("--realisations", type=int, default=3)
             p.add_argument("--nice", type=int, default=19, help="niceness of the jobs (default 19)")
+            p.add_argument("--workers", type=int, default=1,
+                           help="jobs at a time, one thread each (default 1; at most the free cores)")
         if name == "summary":
             p.add_argument("--md", default=None, help="also write the tables to this markdown file")
             p.add_argument("--json", default=None, help="also write the finished runs' results to this JSON file")
@@ -780,7 +809,9 @@ def main(argv=None):
     if bad:
         ap.error(f"--seeds: {bad} not among {sorted(SCRIPTS)}")
     if a.cmd == "run":
-        return run(a.out, seeds, a.realisations, a.scale, a.nice)
+        if a.workers < 1:
+            ap.error(f"--workers: {a.workers} jobs at a time; needs 1 or more")
+        return run(a.out, seeds, a.realisations, a.scale, a.nice, a.workers)
     if a.cmd == "list":
         for seed in [s for s in ORDER if s in seeds]:
             for name, args in jobs(a.scale)[seed]:

@@ -310,3 +310,41 @@ def test_seed003_summary_merges_an_earlier_summary_and_names_the_seeds_values(tm
     assert M.seed_phi(dict(ref, speed=0.05, gamma=1e-3)).startswith("falls above ~1 mJ/m²")
     assert M.seed_phi(dict(ref, speed=0.10, gamma=5e-4)).startswith("≈ γ 0")        # the seed: 0.5 and 1 like 0
     assert M.seed_phi(dict(ref, speed=0.10, gamma=10e-3)).startswith("lower")
+
+
+def test_driver_runs_the_pending_jobs_two_at_a_time_and_skips_the_finished(tmp_path, monkeypatch):
+    # the driver's scheduling with a stand-in for the seed scripts: each "job" records when it ran, sleeps
+    # 2 s (far above a loaded machine's interpreter start, so two started together overlap) and writes its
+    # result file; seed 004's realisation 1 fails (exit status 3, no result)
+    S = _example("seed_scale")
+    out = tmp_path / "out"
+    stamps = tmp_path / "stamps"
+    stamps.mkdir()
+    fake = ("import json, os, sys, time; d = sys.argv[1]; t0 = time.time(); time.sleep(2.0); "
+            "open(os.path.join(sys.argv[2], os.path.basename(d)), 'w').write(f'{t0} {time.time()}'); "
+            "sys.exit(3) if 'fail' in d else json.dump({}, open(os.path.join(d, sys.argv[3]), 'w'))")
+
+    def command(seed, args, k, d, scale, nice=19):
+        name = os.path.basename(d).rsplit("_r", 1)[0]
+        return [sys.executable, "-c", fake, d + ("_fail" if (seed, k) == ("004", 1) else ""), str(stamps),
+                S.result_file(seed, name)]
+    monkeypatch.setattr(S, "command", command)
+    done = out / "seed002" / "Vs250_r0"
+    done.mkdir(parents=True)
+    (done / "results.json").write_text("{}")                 # finished before: skipped
+    left = S.pending(str(out), ["002", "004"], 2, "smoke")
+    assert [(s, n, r) for s, n, _, r in left] == [("004", "dry", 0), ("004", "dry", 1), ("002", "Vs250", 1)]
+    failures = S.run(str(out), ["002", "004"], 2, "smoke", workers=2, poll_s=0.05)
+    assert failures == 1                                      # the one that exited 3
+    ran = {p.name: tuple(map(float, p.read_text().split())) for p in stamps.iterdir()}
+    assert sorted(ran) == ["Vs250_r1", "dry_r0", "dry_r1_fail"]
+    # the first two ran side by side, the third started only when one of them had ended
+    (a0, a1), (b0, b1), (c0, _) = ran["dry_r0"], ran["dry_r1_fail"], ran["Vs250_r1"]
+    assert max(a0, b0) < min(a1, b1)
+    assert c0 >= min(a1, b1)
+    status = json.load(open(out / "status.json"))
+    assert status["004/dry_r0"]["state"] == "done" and status["004/dry_r1"]["state"] == "failed (rc 3)"
+    assert not (out / "driver.pid").exists()
+    assert [r for *_, r in S.pending(str(out), ["002", "004"], 2, "smoke")] == [1]    # only the failed one
+    with pytest.raises(ValueError, match="workers = 0"):
+        S.run(str(out), ["004"], 1, "smoke", workers=0)
