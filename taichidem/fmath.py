@@ -5,14 +5,14 @@ compile to, defines ``exp``, ``log``, ``pow`` and ``tanh`` for 16- and 32-bit fl
 that calls them does not compile there ("Instruction Log does not 64bits operation"). These wrappers
 compile to the plain Taichi call on the CPU and CUDA (float64 exact) and, on a gfx backend in float64,
 evaluate the function in float32 and widen the result (relative error ~1e-7, far below the fits they
-serve: Mikami's bridge fit, the Gidaspow drag, JKR's length scale and Newton bounds). The choice is
-made at compile time.
+serve: Mikami's bridge fit, the Gidaspow drag). The choice is made at compile time. :func:`cbrt` is
+accurate to a few ulps on every backend (JKR's length scale and its closed-form solve need it per pair).
 """
 import taichi as ti
 
 from . import runtime
 
-__all__ = ["exp", "log", "pow", "tanh"]
+__all__ = ["exp", "log", "pow", "tanh", "cbrt"]
 
 
 def _narrow() -> bool:
@@ -61,3 +61,34 @@ def tanh(x):
     else:
         r = ti.tanh(x)
     return r
+
+
+@ti.func
+def _halley_cbrt(y, x):
+    """One Halley step towards x**(1/3) from y > 0 (cubic convergence)."""
+    y3 = y * y * y
+    return y * ((y3 + 2.0 * x) / (2.0 * y3 + x))        # the ratio first: no x^(4/3) to overflow
+
+
+@ti.func
+def cbrt(x):
+    """Cube root of a positive normal number x (float64: x ≥ 1e-300; float32: x ≥ 1e-37) [-].
+
+    On the CPU and CUDA a first guess from the bits (the exponent divided by three: within 3.2 %) and
+    Halley steps: three in float64 (≤ 7e-16 relative), two in float32 (≤ 2.1e-7); about half the time
+    of ``pow(x, 1/3)`` on the CPU. On a gfx backend ``pow`` (float32 there, see above) and, in float64,
+    one Halley step (1e-7 → round-off)."""
+    y = x * 0.0
+    if ti.static(runtime.is_gfx()):
+        y = pow(x, 1.0 / 3.0)
+        if ti.static(runtime.precision() == "f64"):
+            y = _halley_cbrt(y, x)
+    elif ti.static(runtime.precision() == "f64"):
+        y = ti.bit_cast(ti.bit_cast(x, ti.u64) // ti.u64(3) + ti.u64(0x2A9F7893782DA1CE), ti.f64)
+        for _ in ti.static(range(3)):
+            y = _halley_cbrt(y, x)
+    else:
+        y = ti.bit_cast(ti.bit_cast(x, ti.u32) // ti.u32(3) + ti.u32(0x2A51067F), ti.f32)
+        for _ in ti.static(range(2)):
+            y = _halley_cbrt(y, x)
+    return y

@@ -3,7 +3,7 @@ new term must have (compiles alone, nothing beyond its reach, finite at tiny ove
 
 References are analytic (physics-notes §4): with δ_s = (πγR*²/E*)^{2/3}/R* and s = sqrt(a/a_s) the JKR
 law is δ/δ_s = s⁴ - 2s, F/(πγR*) = (4/3)s⁶ - 4s³. Tolerances: the implementation solves for a by
-Newton iteration to ~1e-15 relative in float64, so 1e-9 relative on forces at hand-set overlaps
+closed form plus a Newton step to ~5e-16 relative in float64, so 1e-9 relative on forces at hand-set overlaps
 leaves a wide margin for round-off; the engine-driven curve uses positions (|x| ~ 1e-3 m, overlap
 error ~1e-19 m), hence 1e-6 relative plus a 1e-9 πγR* floor where the force crosses zero.
 """
@@ -98,7 +98,9 @@ def test_jkr_characteristic_points(jkr_probe):
 
 def test_jkr_branch_against_bracketing_solver(jkr_probe):
     p, R, Es, a_s, d_s, Fs, g = jkr_probe
-    for dh in np.concatenate([np.linspace(JKR_CRITICAL_DELTA, 0, 50), np.geomspace(1e-6, 1e4, 60)]):
+    # from just inside the critical gap: exactly at it, whether the force acts turns on the last bit of
+    # δ/δ_s (δ_s is a cube root, a few ulps); both sides of it are checked at 1e-9 in the test above
+    for dh in np.concatenate([np.linspace(JKR_CRITICAL_DELTA * (1 - 1e-12), 0, 50), np.geomspace(1e-6, 1e4, 60)]):
         s = stable_s(dh)
         r = p(dh * d_s, R)
         assert r["fn"] == pytest.approx(Fs * (4 / 3 * s ** 6 - 4 * s ** 3), rel=1e-9, abs=1e-12 * Fs)

@@ -68,9 +68,8 @@ class NormalJKR(Term):
 
     ``F(a) = 4E*a³/(3R*) - 4 sqrt(πγE*) a^{3/2}`` [N] (positive repulsive) with the contact radius a [m]
     solved from the overlap ``δ = a²/R* - 2 sqrt(πγa/E*)`` on the stable branch a > a_fg
-    (Newton iteration from a guaranteed upper bound: g(s) = s⁴ - 2s - δ/δ_s is convex and increasing
-    there, so the iterates decrease monotonically to the root; converged to ~1e-15 relative in f64;
-    δ is clamped at δ_fg so nothing can turn NaN). γ is the pair ``surface_energy`` [J/m²] with the
+    (in closed form, the quartic s⁴ - 2s = δ/δ_s by Ferrari and Cardano, then one Newton step: ~5e-16
+    relative in f64, no loop; δ is clamped at δ_fg so nothing can turn NaN). γ is the pair ``surface_energy`` [J/m²] with the
     convention of this module (pull-off 3πγR*); ``effective_modulus`` E* [Pa]. A pair with γ = 0 is
     plain Hertz.
 
@@ -103,15 +102,10 @@ class NormalJKR(Term):
     def __init__(self, *, hysteretic: bool = False):
         self.hysteretic = bool(hysteretic)
         self.history_size = 1 if self.hysteretic else 0
-        self._tol = 1e-15
 
     @classmethod
     def examples(cls):
         return (cls(), cls(hysteretic=True))
-
-    def _allocate(self, n_mat, real, table):
-        self._tol = 1e-15 if real == ti.f64 else 1e-7
-        super()._allocate(n_mat, real, table)
 
     def coefficients(self, pair):
         return (pair["effective_modulus"], pair["surface_energy"])
@@ -124,22 +118,26 @@ class NormalJKR(Term):
 
     @ti.func
     def _solve(self, dh):
-        """s = sqrt(a/a_s) on the stable branch for the dimensionless overlap dh = δ/δ_s."""
+        """s = sqrt(a/a_s) on the stable branch for the dimensionless overlap dh = δ/δ_s: the largest
+        real root of s⁴ - 2s - d = 0 (d = max(dh, δ_fg/δ_s)) in closed form (Ferrari: s⁴ - 2s - d =
+        (s² + m)² - 2m (s + 1/(2m))² when m solves the resolvent cubic m³ + d m - 1/2 = 0, whose
+        discriminant 1/16 + d³/27 is ≥ 0 on the whole stable branch, so Cardano gives its one real root
+        m > 0; then s = (√(2m) + √(4/√(2m) - 2m))/2), polished by a Newton step. With
+        u = ∛(1/4 + √(1/16 + d³/27)) and w = d/(3u), Cardano's m = u - w is taken as the equal
+        1/(2X), X = u² + d/3 + w² (u³ - w³ = 1/2), which subtracts no nearly equal numbers for either
+        sign of d (X ≥ (u² + w²)/2) and gives 4/√(2m) = 4√(2m) X without a division."""
         d = ti.max(dh, ti.static(JKR_FIXED_GRIP_DELTA))
-        su = fmath.pow(2.0 + ti.max(d, 0.0), 1.0 / 3.0)       # su (su³ - 2) ≥ d: an upper bound
-        s = ti.max(fmath.pow(ti.max(d + 2.0 * su, 0.0), 0.25), ti.static(_S_FG))   # tighter bound
-        it = 0
-        while it < 80:
-            s3 = s * s * s
-            g = s3 * s - 2.0 * s - d
-            gp = 4.0 * s3 - 2.0
-            if g <= 0.0 or gp <= 0.0:
-                break
-            ds = g / gp
-            s -= ds
-            if ds <= ti.static(self._tol) * s:
-                break
-            it += 1
+        u = fmath.cbrt(0.25 + ti.sqrt(ti.max(1.0 / 16.0 + d * d * d * (1.0 / 27.0), 0.0)))
+        w = d / (3.0 * u)
+        X = u * u + d * (1.0 / 3.0) + w * w
+        m = 0.5 / X
+        r = ti.sqrt(2.0 * m)
+        s = 0.5 * (r + ti.sqrt(ti.max(4.0 * r * X - 2.0 * m, 0.0)))
+        # one Newton step takes the closed form's ~4e-15 (relative) to round-off
+        s3 = s * s * s
+        gp = 4.0 * s3 - 2.0
+        if gp > 0.0:
+            s -= (s3 * s - 2.0 * s - d) / gp
         return ti.max(s, ti.static(_S_FG))
 
     @ti.func
@@ -148,7 +146,7 @@ class NormalJKR(Term):
         g = self.table[c.mi, c.mj, 1]
         R = c.Rs
         if g > 0:
-            a_s = fmath.pow(ti.math.pi * g * R * R / E, 1.0 / 3.0)
+            a_s = fmath.cbrt(ti.math.pi * g * R * R / E)
             d_s = a_s * a_s / R
             dh = c.delta / d_s
             act = 0

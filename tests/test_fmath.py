@@ -1,0 +1,37 @@
+"""taichidem.fmath: the backend-safe transcendental helpers, against numpy on the runtime's backend.
+
+The cube root (a bit-level first guess and Halley steps on the CPU, float32 ``pow`` plus a Halley step on
+gfx backends in float64) is checked over 600 decades of positive normal numbers: it feeds JKR's length
+scale and its closed-form solve on every pair, so a wrong guess constant or a missing step would show as
+a relative error far above round-off."""
+import numpy as np
+import pytest
+import taichi as ti
+
+import taichidem as td  # noqa: F401  (the runtime comes from conftest)
+from taichidem import fmath, runtime
+
+
+@pytest.mark.gpu_path
+def test_cbrt_to_round_off_over_the_normal_range():
+    f64 = runtime.precision() == "f64"
+    cubes = np.array([0.125, 1.0, 8.0, 27.0, 1000.0])
+    wide = np.geomspace(1e-300, 1e300, 6001) if f64 else np.geomspace(1e-37, 1e37, 6001)
+    x = np.concatenate([wide, cubes]).astype(np.float64 if f64 else np.float32)
+    n = len(x)
+    xi = ti.field(runtime.real(), n)
+    yo = ti.field(runtime.real(), n)
+    xi.from_numpy(x)
+
+    @ti.kernel
+    def k():
+        for i in range(n):
+            yo[i] = fmath.cbrt(xi[i])
+    k()
+    y = yo.to_numpy().astype(np.float64)
+    err = np.abs(y / np.cbrt(x.astype(np.float64)) - 1.0)
+    # float64: three Halley steps from a guess within 3.2 % leave ≤ 7e-16 (a few ulps; measured 6.7e-16),
+    # float32: two steps ≤ 2.1e-7; bound at about twice that
+    assert err.max() < (1.5e-15 if f64 else 4e-7)
+    # exact cubes: their roots to within two ulps
+    np.testing.assert_allclose(y[-len(cubes):], [0.5, 1.0, 2.0, 3.0, 10.0], rtol=4.5e-16 if f64 else 2.4e-7)
