@@ -100,6 +100,13 @@ def main():
     base = rows[0][1]
     out = Path(__file__).resolve().parent / "results" / "terms.md"
     lines = ["# Contact-term cost on a settled bed", "",
+             "**What is measured.** The cost of cohesion, rolling and liquid-bridge terms relative to plain",
+             "Hertz–Mindlin: each model is built on the same settled positions, warmed up (compilation excluded) and",
+             "timed over a fixed number of steps; particle-steps per second and neighbour-list size per model.", "",
+             f"- Command: `python benchmarks/bench_terms.py --steps {args.steps}` (writes this file).",
+             f"- Date: {time.strftime('%Y-%m-%d')}.",
+             f"- Machine: {platform.machine()}, {os.cpu_count()} CPUs visible, Python {platform.python_version()}, "
+             f"Taichi {args.arch} backend, float64.", "",
              f"{n} spheres, r = {R * 1e6:.0f} µm, E = 1e6 Pa, periodic x/y, floor; {args.steps} timed steps of "
              f"dt = {dt:g} s after a 20-step warm-up (compilation excluded). float64, arch={args.arch}, "
              f"{os.cpu_count()} CPU cores visible, {platform.processor() or platform.machine()}, "
