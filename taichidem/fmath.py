@@ -72,7 +72,8 @@ def _halley_cbrt(y, x):
 
 @ti.func
 def cbrt(x):
-    """Cube root of a positive normal number x (float64: x ≥ 1e-300; float32: x ≥ 1e-37) [-].
+    """Cube root of a positive normal number x (float64: 1e-300 ≤ x ≤ 1e300, on a gfx backend
+    1e-37 ≤ x ≤ 1e37, float32's range; float32: 1e-37 ≤ x ≤ 1e37) [-].
 
     On the CPU and CUDA a first guess from the bits (the exponent divided by three: within 3.2 %) and
     Halley steps: three in float64 (≤ 7e-16 relative), two in float32 (≤ 2.1e-7); about half the time

@@ -1,7 +1,8 @@
 """taichidem.fmath: the backend-safe transcendental helpers, against numpy on the runtime's backend.
 
 The cube root (a bit-level first guess and Halley steps on the CPU, float32 ``pow`` plus a Halley step on
-gfx backends in float64) is checked over 600 decades of positive normal numbers: it feeds JKR's length
+gfx backends in float64) is checked over 600 decades of positive normal numbers (74 where float32's
+range bounds it): it feeds JKR's length
 scale and its closed-form solve on every pair, so a wrong guess constant or a missing step would show as
 a relative error far above round-off."""
 import numpy as np
@@ -16,7 +17,8 @@ from taichidem import fmath, runtime
 def test_cbrt_to_round_off_over_the_normal_range():
     f64 = runtime.precision() == "f64"
     cubes = np.array([0.125, 1.0, 8.0, 27.0, 1000.0])
-    wide = np.geomspace(1e-300, 1e300, 6001) if f64 else np.geomspace(1e-37, 1e37, 6001)
+    # float64 over 600 decades; float32, and float64 on a gfx backend (float32 ``pow`` first), over 74
+    wide = np.geomspace(1e-300, 1e300, 6001) if f64 and not runtime.is_gfx() else np.geomspace(1e-37, 1e37, 6001)
     x = np.concatenate([wide, cubes]).astype(np.float64 if f64 else np.float32)
     n = len(x)
     xi = ti.field(runtime.real(), n)
