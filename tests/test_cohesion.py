@@ -96,6 +96,7 @@ def test_jkr_characteristic_points(jkr_probe):
                                           rel=1e-5)
 
 
+@pytest.mark.gpu_path      # the closed-form solve and its cube roots take other code on gfx backends (fmath)
 def test_jkr_branch_against_bracketing_solver(jkr_probe):
     p, R, Es, a_s, d_s, Fs, g = jkr_probe
     # from just inside the critical gap: exactly at it, whether the force acts turns on the last bit of
