@@ -6,7 +6,7 @@ that calls them does not compile there ("Instruction Log does not 64bits operati
 compile to the plain Taichi call on the CPU and CUDA (float64 exact) and, on a gfx backend in float64,
 evaluate the function in float32 and widen the result (relative error ~1e-7, far below the fits they
 serve: Mikami's bridge fit, the Gidaspow drag). The choice is made at compile time. :func:`cbrt` is
-accurate to a few ulps on every backend (JKR's length scale and its closed-form solve need it per pair).
+accurate to ~1e-14 on every backend (JKR's length scale and its closed-form solve need it per pair).
 """
 import taichi as ti
 
@@ -76,9 +76,11 @@ def cbrt(x):
     1e-37 ≤ x ≤ 1e37, float32's range; float32: 1e-37 ≤ x ≤ 1e37) [-].
 
     On the CPU and CUDA a first guess from the bits (the exponent divided by three: within 3.2 %) and
-    Halley steps: three in float64 (≤ 7e-16 relative), two in float32 (≤ 2.1e-7); about half the time
-    of ``pow(x, 1/3)`` on the CPU. On a gfx backend ``pow`` (float32 there, see above) and, in float64,
-    one Halley step (1e-7 → round-off)."""
+    two Halley steps (cubic convergence): ≤ 6.5e-15 relative in float64 (about 30 ulps: far below any
+    contact law's accuracy; JKR's solve polishes its root with a Newton step anyway), ≤ 2.1e-7 in
+    float32. Each step is on the critical path of a contact's force, so the count is the least that
+    leaves float64 error at this level (a third step: 7e-16, and 8 % more time per step on a JKR bed).
+    On a gfx backend ``pow`` (float32 there, see above) and, in float64, one Halley step (1e-7 → ~1e-15)."""
     y = x * 0.0
     if ti.static(runtime.is_gfx()):
         y = pow(x, 1.0 / 3.0)
@@ -86,7 +88,7 @@ def cbrt(x):
             y = _halley_cbrt(y, x)
     elif ti.static(runtime.precision() == "f64"):
         y = ti.bit_cast(ti.bit_cast(x, ti.u64) // ti.u64(3) + ti.u64(0x2A9F7893782DA1CE), ti.f64)
-        for _ in ti.static(range(3)):
+        for _ in ti.static(range(2)):
             y = _halley_cbrt(y, x)
     else:
         y = ti.bit_cast(ti.bit_cast(x, ti.u32) // ti.u32(3) + ti.u32(0x2A51067F), ti.f32)

@@ -3,7 +3,7 @@ new term must have (compiles alone, nothing beyond its reach, finite at tiny ove
 
 References are analytic (physics-notes §4): with δ_s = (πγR*²/E*)^{2/3}/R* and s = sqrt(a/a_s) the JKR
 law is δ/δ_s = s⁴ - 2s, F/(πγR*) = (4/3)s⁶ - 4s³. Tolerances: the implementation solves for a by
-closed form plus a Newton step to ~5e-16 relative in float64, so 1e-9 relative on forces at hand-set overlaps
+closed form plus a Newton step, ~1e-14 relative in float64 (a cube root), so 1e-9 relative on forces at hand-set overlaps
 leaves a wide margin for round-off; the engine-driven curve uses positions (|x| ~ 1e-3 m, overlap
 error ~1e-19 m), hence 1e-6 relative plus a 1e-9 πγR* floor where the force crosses zero.
 """

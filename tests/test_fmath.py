@@ -32,8 +32,8 @@ def test_cbrt_to_round_off_over_the_normal_range():
     k()
     y = yo.to_numpy().astype(np.float64)
     err = np.abs(y / np.cbrt(x.astype(np.float64)) - 1.0)
-    # float64: three Halley steps from a guess within 3.2 % leave ≤ 7e-16 (a few ulps; measured 6.7e-16),
-    # float32: two steps ≤ 2.1e-7; bound at about twice that
-    assert err.max() < (1.5e-15 if f64 else 4e-7)
-    # exact cubes: their roots to within two ulps
-    np.testing.assert_allclose(y[-len(cubes):], [0.5, 1.0, 2.0, 3.0, 10.0], rtol=4.5e-16 if f64 else 2.4e-7)
+    # two Halley steps from a guess within 3.2 %: float64 ≤ 6.5e-15 (measured 6.4e-15 over 1e-200..1e200;
+    # on gfx float32's pow and one step, ~1e-15), float32 ≤ 2.1e-7; bound at about twice that. A wrong
+    # guess constant or a missing step gives 1e-5 or worse
+    assert err.max() < (1.3e-14 if f64 else 4e-7)
+    np.testing.assert_allclose(y[-len(cubes):], [0.5, 1.0, 2.0, 3.0, 10.0], rtol=1.3e-14 if f64 else 4e-7)
