@@ -69,9 +69,9 @@ class NormalJKR(Term):
     ``F(a) = 4E*a³/(3R*) - 4 sqrt(πγE*) a^{3/2}`` [N] (positive repulsive) with the contact radius a [m]
     solved from the overlap ``δ = a²/R* - 2 sqrt(πγa/E*)`` on the stable branch a > a_fg
     (in closed form, the quartic s⁴ - 2s = δ/δ_s by Ferrari and Cardano, then one Newton step, no loop:
-    ~1e-14 relative in f64, the length scale's cube root; δ is clamped at δ_fg so nothing can turn NaN). γ is the pair ``surface_energy`` [J/m²] with the
-    convention of this module (pull-off 3πγR*); ``effective_modulus`` E* [Pa]. A pair with γ = 0 is
-    plain Hertz.
+    ~1e-14 relative in f64, the length scale's cube root; δ is clamped at δ_fg so nothing can turn
+    NaN). γ is the pair ``surface_energy`` [J/m²] with the convention of this module (pull-off
+    3πγR*); ``effective_modulus`` E* [Pa]. A pair with γ = 0 is plain Hertz.
 
     Modes:
 
