@@ -144,17 +144,21 @@ def _autogroup_nice(nice: int) -> None:
 
 def pending(out: str, seeds, realisations: int, scale: str) -> list:
     """``[(seed, job name, script arguments, realisation)]`` not yet done, in the order ``run`` takes
-    them: cheapest seed first, realisation 1 of every point of a seed before realisation 2."""
+    them: cheapest seed first, realisation 1 of every point of a seed before realisation 2, and a
+    seed's checks run fewer times (``MAX_REALISATIONS``: 001's longer beds) after its headline points."""
     todo = jobs(scale)
     left = []
     for seed in [s for s in ORDER if s in seeds]:
+        checks = []
         for k in range(realisations):
             for name, args in todo[seed]:
                 if k >= n_realisations(seed, name, realisations):
                     continue
                 r = first_realisation(seed) + k
                 if not os.path.exists(os.path.join(job_dir(out, seed, name, r), result_file(seed, name))):
-                    left.append((seed, name, args, r))
+                    few = n_realisations(seed, name, realisations) < realisations
+                    (checks if few else left).append((seed, name, args, r))
+        left += checks
     return left
 
 

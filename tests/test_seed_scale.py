@@ -346,5 +346,9 @@ def test_driver_runs_the_pending_jobs_two_at_a_time_and_skips_the_finished(tmp_p
     assert status["004/dry_r0"]["state"] == "done" and status["004/dry_r1"]["state"] == "failed (rc 3)"
     assert not (out / "driver.pid").exists()
     assert [r for *_, r in S.pending(str(out), ["002", "004"], 2, "smoke")] == [1]    # only the failed one
+    # seed 001's longer beds (one realisation each) come after its headline points' three realisations
+    order = [(n, r) for s, n, _, r in S.pending(str(tmp_path / "none"), ["001"], 3, "seed")]
+    assert order[-2:] == [("gap4_v0.05_L300", 1), ("gap4_v0.05_L600", 1)] and len(order) == 14
+    assert order[:4] == [("gap1.5_v0.05", 1), ("gap2.5_v0.05", 1), ("gap4_v0.05", 1), ("gap4_v0.16", 1)]
     with pytest.raises(ValueError, match="workers = 0"):
         S.run(str(out), ["004"], 1, "smoke", workers=0)
