@@ -117,9 +117,10 @@ class NormalJKR(Term):
         return abs(JKR_CRITICAL_DELTA) * _delta_scale(radius_max, E, g) * (1.0 + 1e-6)
 
     @ti.func
-    def _solve(self, dh):
-        """s = sqrt(a/a_s) on the stable branch for the dimensionless overlap dh = δ/δ_s: the largest
-        real root of s⁴ - 2s - d = 0 (d = max(dh, δ_fg/δ_s)) in closed form (Ferrari: s⁴ - 2s - d =
+    def _solve(self, dh, dh3):
+        """s = sqrt(a/a_s) on the stable branch for the dimensionless overlap dh = δ/δ_s (and its cube
+        dh3, computed without a cube root, so that Cardano's root below does not wait for δ_s's): the
+        largest real root of s⁴ - 2s - d = 0 (d = max(dh, δ_fg/δ_s)) in closed form (Ferrari: s⁴ - 2s - d =
         (s² + m)² - 2m (s + 1/(2m))² when m solves the resolvent cubic m³ + d m - 1/2 = 0, whose
         discriminant 1/16 + d³/27 is ≥ 0 on the whole stable branch, so Cardano gives its one real root
         m > 0; then s = (√(2m) + √(4/√(2m) - 2m))/2), polished by a Newton step. With
@@ -127,7 +128,8 @@ class NormalJKR(Term):
         1/(2X), X = u² + d/3 + w² (u³ - w³ = 1/2), which subtracts no nearly equal numbers for either
         sign of d (X ≥ (u² + w²)/2) and gives 4/√(2m) = 4√(2m) X without a division."""
         d = ti.max(dh, ti.static(JKR_FIXED_GRIP_DELTA))
-        u = fmath.cbrt(0.25 + ti.sqrt(ti.max(1.0 / 16.0 + d * d * d * (1.0 / 27.0), 0.0)))
+        d3 = ti.max(dh3, ti.static(JKR_FIXED_GRIP_DELTA ** 3))
+        u = fmath.cbrt(0.25 + ti.sqrt(ti.max(1.0 / 16.0 + d3 * (1.0 / 27.0), 0.0)))
         w = d / (3.0 * u)
         X = u * u + d * (1.0 / 3.0) + w * w
         m = 0.5 / X
@@ -146,27 +148,29 @@ class NormalJKR(Term):
         g = self.table[c.mi, c.mj, 1]
         R = c.Rs
         if g > 0:
-            a_s = fmath.cbrt(ti.math.pi * g * R * R / E)
-            d_s = a_s * a_s / R
-            dh = c.delta / d_s
+            # a_s³ = πγR*²/E* = R*²/k and (δ/δ_s)³ = δ³k²/R* with k = E*/(πγ): the critical-gap test and
+            # the solve's own cube root need no cube root of a_s first
+            Fs = ti.math.pi * g * R
+            k = E / (ti.math.pi * g)
+            dh3 = c.delta * c.delta * c.delta * (k * k / R)
             act = 0
             if ti.static(self.hysteretic):
                 o = ti.static(self.hoff)
                 flag = h[o]
                 if c.delta >= 0:
                     flag = 1.0
-                if dh < ti.static(JKR_CRITICAL_DELTA):
+                if dh3 < ti.static(JKR_CRITICAL_DELTA ** 3):
                     flag = 0.0
                 if c.dt > 0:
                     h[o] = flag
                 act = 1 if flag > 0.5 else 0
             else:
-                act = 1 if dh >= ti.static(JKR_CRITICAL_DELTA) else 0
+                act = 1 if dh3 >= ti.static(JKR_CRITICAL_DELTA ** 3) else 0
             if act:
-                s = self._solve(dh)
+                a_s = fmath.cbrt(R * R / k)
+                s = self._solve(c.delta * R / (a_s * a_s), dh3)
                 s3 = s * s * s
                 a = a_s * s * s
-                Fs = ti.math.pi * g * R
                 c.fn = Fs * (4.0 / 3.0 * s3 * s3 - 4.0 * s3)
                 c.a = a
                 c.kn = 2.0 * E * a
