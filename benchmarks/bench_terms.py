@@ -103,7 +103,9 @@ def main():
              "**What is measured.** The cost of cohesion, rolling and liquid-bridge terms relative to plain",
              "Hertz–Mindlin: each model is built on the same settled positions, warmed up (compilation excluded) and",
              "timed over a fixed number of steps; particle-steps per second and neighbour-list size per model.", "",
-             f"- Command: `python benchmarks/bench_terms.py --steps {args.steps}` (writes this file).",
+             f"- Command: `TAICHIDEM_THREADS={td.runtime.cpu_threads()} python benchmarks/bench_terms.py "
+             f"--steps {args.steps}` (writes this file; one thread runs the serial block path, the same for "
+             "every model, where two let the engine pick a path by timing, which the machine's noise sways).",
              f"- Date: {time.strftime('%Y-%m-%d')}.",
              f"- Machine: {platform.machine()}, {os.cpu_count()} CPUs visible, Python {platform.python_version()}, "
              f"Taichi {args.arch} backend, float64.", "",
