@@ -185,7 +185,8 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers:
     running = {}                          # key -> (Popen, seed, name, job folder, start time, log handle)
 
     def save():
-        json.dump(status, open(status_path, "w"), indent=1)
+        with open(status_path, "w") as fh:
+            json.dump(status, fh, indent=1)
 
     def stop(signum, frame):              # a kill of the driver ends its jobs too (resumed next time)
         for p, *_ in running.values():
