@@ -100,6 +100,16 @@ def n_realisations(seed: str, name: str, realisations: int) -> int:
     return min(realisations, MAX_REALISATIONS.get((seed, name), realisations))
 
 
+def checkpoint_step(ckpt: str):
+    """The step of the newest checkpoint under a job's ``ckpt/`` folder (``checkpoint_<step>.h5`` files,
+    one folder level deep or directly), or None when there is none."""
+    import glob
+    steps = [int(os.path.basename(f)[len("checkpoint_"):-len(".h5")])
+             for f in glob.glob(os.path.join(ckpt, "checkpoint_*.h5")) + glob.glob(os.path.join(ckpt, "*", "checkpoint_*.h5"))
+             if os.path.basename(f)[len("checkpoint_"):-len(".h5")].isdigit()]
+    return max(steps) if steps else None
+
+
 def job_dir(out: str, seed: str, name: str, k: int) -> str:
     return os.path.join(out, f"seed{seed}", f"{name}_r{k}")
 
@@ -823,9 +833,11 @@ def main(argv=None):
                 for k in range(n_realisations(seed, name, 3)):
                     r = first_realisation(seed) + k
                     d = job_dir(a.out, seed, name, r)
-                    state = "done" if os.path.exists(os.path.join(d, result_file(seed, name))) else (
-                        "checkpointed" if os.path.isdir(os.path.join(d, "ckpt")) and os.listdir(os.path.join(d, "ckpt"))
-                        else "to do")
+                    state = "done" if os.path.exists(os.path.join(d, result_file(seed, name))) else "to do"
+                    if state != "done":
+                        step = checkpoint_step(os.path.join(d, "ckpt"))
+                        if step is not None:
+                            state = f"checkpointed at step {step:,}"
                     print(f"{seed} {name}_r{r}: {state}")
         return 0
     print(summary(a.out, seeds, a.scale, a.md, a.json, a.png_dir, a.from_json))

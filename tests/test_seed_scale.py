@@ -350,5 +350,12 @@ def test_driver_runs_the_pending_jobs_two_at_a_time_and_skips_the_finished(tmp_p
     order = [(n, r) for s, n, _, r in S.pending(str(tmp_path / "none"), ["001"], 3, "seed")]
     assert order[-2:] == [("gap4_v0.05_L300", 1), ("gap4_v0.05_L600", 1)] and len(order) == 14
     assert order[:4] == [("gap1.5_v0.05", 1), ("gap2.5_v0.05", 1), ("gap4_v0.05", 1), ("gap4_v0.16", 1)]
+    # ``list`` reports a killed job's newest checkpoint (the scripts keep one per point folder)
+    ck = tmp_path / "ck" / "Vs0.04_s0"
+    ck.mkdir(parents=True)
+    assert S.checkpoint_step(str(tmp_path / "ck")) is None
+    for step in (20000, 920000, 140000):
+        (ck / f"checkpoint_{step:012d}.h5").write_text("")
+    assert S.checkpoint_step(str(tmp_path / "ck")) == 920000
     with pytest.raises(ValueError, match="workers = 0"):
         S.run(str(out), ["004"], 1, "smoke", workers=0)
