@@ -111,6 +111,23 @@ def test_jkr_branch_against_bracketing_solver(jkr_probe):
         assert r["fn"] + r["fn_off"] > 0           # the limits' force stays repulsive
 
 
+@pytest.mark.gpu_path
+def test_jkr_branch_table_edges(jkr_probe):
+    # the CPU's branch table (cohesion._TAB_*) has bins by the exponent and top mantissa bits of
+    # y = δ/δ_s + 2: overlaps at and next to bin edges, at the table's end (δ/δ_s = 2^24 - 2) and beyond
+    # it (the closed form again) give the analytic branch to the same tolerances as elsewhere
+    from taichidem.models.cohesion import _TAB_BINS, _TAB_D_MAX
+    p, R, Es, a_s, d_s, Fs, g = jkr_probe
+    edges = [2.0 ** e * (1 + b / _TAB_BINS) - 2.0 for e in (1, 2, 5, 13, 23) for b in range(_TAB_BINS)]
+    dhs = [x * f for x in edges for f in (1 - 1e-12, 1.0, 1 + 1e-12) if x * f >= 0]
+    dhs += [_TAB_D_MAX * (1 - 1e-12), _TAB_D_MAX, 1e8]
+    for dh in dhs:
+        s = stable_s(dh)
+        r = p(dh * d_s, R)
+        assert r["a"] == pytest.approx(a_s * s * s, rel=1e-12), dh
+        assert r["fn"] == pytest.approx(Fs * (4 / 3 * s ** 6 - 4 * s ** 3), rel=1e-9, abs=1e-12 * Fs), dh
+
+
 def test_jkr_no_nan_near_fixed_grip():
     E, nu, R, g = PARAMS[0]
     p = TermProbe(td.models.ContactModel(normal=NormalJKR(hysteretic=True)), scene_of(material(E, nu, g)))

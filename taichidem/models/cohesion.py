@@ -47,6 +47,50 @@ JKR_CRITICAL_XI = (4.5 * (0.75 - 1.0 / math.sqrt(2.0))) ** (1.0 / 3.0)   # EDEM 
 JKR_CRITICAL_DELTA = JKR_CRITICAL_XI ** 2 - 2.0 * math.sqrt(JKR_CRITICAL_XI)  # δ_c/δ_s ≈ -1.18643
 
 
+# The stable branch s(d) of s⁴ - 2s = d for 0 ≤ d < 2^24 - 2 as a table of degree-4 polynomials, one per
+# eighth of an octave of y = d + 2 (a bin is found from y's float64 exponent and its three top mantissa
+# bits); one Newton step takes the table's error (≤ 1e-8 relative) to round-off. 184 rows of
+# (y_lo, 1/width, c0..c4), 10 kB.
+_TAB_BINS, _TAB_DEG, _TAB_EMAX = 8, 4, 24
+_TAB_SHIFT = 52 - (_TAB_BINS.bit_length() - 1)     # y's top mantissa bits that number its bin
+_TAB_D_MAX = 2.0 ** _TAB_EMAX - 2.0
+_TAB = {}
+
+
+def _branch_root(d):
+    """s on the stable branch for an array of d ≥ δ_fg/δ_s (numpy, float64): the closed form of
+    :meth:`NormalJKR._solve` and two Newton steps (round-off)."""
+    import numpy as np
+    d = np.maximum(np.asarray(d, dtype=float), JKR_FIXED_GRIP_DELTA)
+    u = np.cbrt(0.25 + np.sqrt(np.maximum(1.0 / 16.0 + d ** 3 / 27.0, 0.0)))
+    w = d / (3.0 * u)
+    X = u * u + d / 3.0 + w * w
+    r = np.sqrt(1.0 / X)
+    s = 0.5 * (r + np.sqrt(np.maximum(4.0 * r * X - r * r, 0.0)))
+    for _ in range(2):
+        s3 = s ** 3
+        s = s - (s3 * s - 2.0 * s - d) / (4.0 * s3 - 2.0)
+    return np.maximum(s, _S_FG)
+
+
+def branch_table():
+    """The table of the stable branch (see above): a ``(184, 7)`` float64 array, built once per process
+    from :func:`_branch_root` at each bin's Chebyshev nodes."""
+    import numpy as np
+    if "t" not in _TAB:
+        k = _TAB_DEG + 1
+        tn = 0.5 - 0.5 * np.cos(np.pi * (np.arange(k) + 0.5) / k)       # Chebyshev nodes in [0, 1]
+        V = np.vander(tn, k, increasing=True)
+        rows = []
+        for e in range(1, _TAB_EMAX):
+            for b in range(_TAB_BINS):
+                lo, hi = 2.0 ** e * (1 + b / _TAB_BINS), 2.0 ** e * (1 + (b + 1) / _TAB_BINS)
+                c = np.linalg.solve(V, _branch_root(lo + tn * (hi - lo) - 2.0))
+                rows.append([lo, 1.0 / (hi - lo), *c])
+        _TAB["t"] = np.array(rows)
+    return _TAB["t"]
+
+
 def jkr_curve(a, R, E, gamma):
     """Analytic JKR law: ``(delta [m], force [N])`` at contact radius ``a`` [m] (numpy arrays work) for
     R* [m], E* [Pa], γ [J/m²] (taichidem's convention, pull-off 3πγR*)."""
@@ -107,6 +151,17 @@ class NormalJKR(Term):
     def examples(cls):
         return (cls(), cls(hysteretic=True))
 
+    def _allocate(self, n_mat, real, table):
+        super()._allocate(n_mat, real, table)
+        # the branch table (CPU and CUDA in float64: its bin is read from the float64 bits); elsewhere
+        # the closed form alone
+        from .. import runtime
+        self._use_table = real == ti.f64 and not runtime.is_gfx()
+        if self._use_table:
+            t = branch_table()
+            self._tab = ti.field(real, t.shape)
+            self._tab.from_numpy(t)
+
     def coefficients(self, pair):
         return (pair["effective_modulus"], pair["surface_energy"])
 
@@ -128,19 +183,45 @@ class NormalJKR(Term):
         1/(2X), X = u² + d/3 + w² (u³ - w³ = 1/2), which subtracts no nearly equal numbers for either
         sign of d (X ≥ (u² + w²)/2) and gives 4/√(2m) = 4√(2m) X without a division."""
         d = ti.max(dh, ti.static(JKR_FIXED_GRIP_DELTA))
+        s = d * 0.0
+        if ti.static(self._use_table):
+            if d >= 0.0 and d < ti.static(_TAB_D_MAX):
+                s = self._from_table(d)
+            else:
+                s = self._closed_form(d, dh3)
+        else:
+            s = self._closed_form(d, dh3)
+        # one Newton step takes the closed form's ~4e-15 or the table's ≤ 1e-8 (relative) to round-off
+        s3 = s * s * s
+        gp = 4.0 * s3 - 2.0
+        if gp > 0.0:
+            s -= (s3 * s - 2.0 * s - d) / gp
+        return ti.max(s, ti.static(_S_FG))
+
+    @ti.func
+    def _closed_form(self, d, dh3):
+        """Ferrari/Cardano (see :meth:`_solve`) for d ≥ δ_fg/δ_s, without the Newton step."""
         d3 = ti.max(dh3, ti.static(JKR_FIXED_GRIP_DELTA ** 3))
         u = fmath.cbrt(0.25 + ti.sqrt(ti.max(1.0 / 16.0 + d3 * (1.0 / 27.0), 0.0)))
         w = d / (3.0 * u)
         X = u * u + d * (1.0 / 3.0) + w * w
         m = 0.5 / X
         r = ti.sqrt(2.0 * m)
-        s = 0.5 * (r + ti.sqrt(ti.max(4.0 * r * X - 2.0 * m, 0.0)))
-        # one Newton step takes the closed form's ~4e-15 (relative) to round-off
-        s3 = s * s * s
-        gp = 4.0 * s3 - 2.0
-        if gp > 0.0:
-            s -= (s3 * s - 2.0 * s - d) / gp
-        return ti.max(s, ti.static(_S_FG))
+        return 0.5 * (r + ti.sqrt(ti.max(4.0 * r * X - 2.0 * m, 0.0)))
+
+    @ti.func
+    def _from_table(self, d):
+        """The branch table's polynomial for 0 ≤ d < 2^24 - 2 (float64): bin from y = d + 2's exponent
+        (≥ 1) and its top three mantissa bits."""
+        y = d + 2.0
+        b = ti.bit_cast(y, ti.u64)
+        i = ti.cast((b >> ti.u64(52)) - ti.u64(1024), ti.i32) * ti.static(_TAB_BINS) \
+            + ti.cast((b >> ti.u64(_TAB_SHIFT)) & ti.u64(_TAB_BINS - 1), ti.i32)
+        t = (y - self._tab[i, 0]) * self._tab[i, 1]
+        p = self._tab[i, 2 + _TAB_DEG]
+        for k in ti.static(range(_TAB_DEG - 1, -1, -1)):
+            p = self._tab[i, 2 + k] + t * p
+        return p
 
     @ti.func
     def apply(self, c, h):
