@@ -112,9 +112,9 @@ class NormalJKR(Term):
 
     ``F(a) = 4E*a³/(3R*) - 4 sqrt(πγE*) a^{3/2}`` [N] (positive repulsive) with the contact radius a [m]
     solved from the overlap ``δ = a²/R* - 2 sqrt(πγa/E*)`` on the stable branch a > a_fg
-    (in closed form, the quartic s⁴ - 2s = δ/δ_s by Ferrari and Cardano, then one Newton step, no loop:
-    ~1e-14 relative in f64, the length scale's cube root; δ is clamped at δ_fg so nothing can turn
-    NaN). γ is the pair ``surface_energy`` [J/m²] with the convention of this module (pull-off
+    (s⁴ - 2s = δ/δ_s from a table of the branch on the CPU and CUDA in f64, else in closed form by
+    Ferrari and Cardano, then one Newton step, no loop: ~1e-14 relative in f64, the length scale's cube
+    root; δ is clamped at δ_fg so nothing can turn NaN). γ is the pair ``surface_energy`` [J/m²] with the convention of this module (pull-off
     3πγR*); ``effective_modulus`` E* [Pa]. A pair with γ = 0 is plain Hertz.
 
     Modes:
@@ -175,7 +175,8 @@ class NormalJKR(Term):
     def _solve(self, dh, dh3):
         """s = sqrt(a/a_s) on the stable branch for the dimensionless overlap dh = δ/δ_s (and its cube
         dh3, computed without a cube root, so that Cardano's root below does not wait for δ_s's): the
-        largest real root of s⁴ - 2s - d = 0 (d = max(dh, δ_fg/δ_s)) in closed form (Ferrari: s⁴ - 2s - d =
+        largest real root of s⁴ - 2s - d = 0 (d = max(dh, δ_fg/δ_s)), from the branch table where it
+        covers d (:func:`branch_table`), else in closed form (Ferrari: s⁴ - 2s - d =
         (s² + m)² - 2m (s + 1/(2m))² when m solves the resolvent cubic m³ + d m - 1/2 = 0, whose
         discriminant 1/16 + d³/27 is ≥ 0 on the whole stable branch, so Cardano gives its one real root
         m > 0; then s = (√(2m) + √(4/√(2m) - 2m))/2), polished by a Newton step. With
