@@ -9,6 +9,7 @@ writing ``OUT/seed00N/<job>_r<k>/results.json`` (``OUT`` = ``examples/out/seed_s
     python examples/seed_scale.py list                       # the jobs and which are done
     python examples/seed_scale.py run                        # every job not yet done, cheapest seed first
     python examples/seed_scale.py summary --md tables.md     # the gallery tables from the finished jobs
+    python examples/seed_scale.py restore --from-json docs/gallery/seed002_seed_scale.json   # on a new machine
 
 ``run`` takes the jobs one at a time (``--workers N``: N at a time, on N free cores; ``nice -n 19``,
 one thread each: ``TAICHIDEM_THREADS=1``), cheapest seed first, realisation 1 of every point of a seed
@@ -16,7 +17,13 @@ before realisation 2 (``--realisations``, default three), logs in ``OUT/logs/``,
 in ``OUT/status.json``. It is resumable by running the same command again: a finished job (its
 ``results.json`` exists) is skipped, and a job that was killed continues from the checkpoint it
 writes every 20,000 steps into its ``ckpt/`` (the scripts' ``--checkpoint``; seed 000's packed beds,
-about 5 CPU-minutes, start again). One driver at a time (``OUT/driver.pid``).
+about 5 CPU-minutes, start again). One driver at a time (``OUT/driver.pid``). ``run --json FILE``
+rewrites ``FILE`` (the results of every finished job of the seeds run, as ``summary --json``) each time
+a job finishes, so that a file kept in the repository holds every finished job at once.
+
+A checkpoint lives only as long as the machine that wrote it. On a new machine, ``restore`` writes the
+finished jobs of a committed results JSON back into ``OUT`` (each into its realisation's folder, found
+from the realisation number the results carry), and ``run`` then takes only the jobs not in it.
 
 ``measure`` runs the first ``--steps`` steps (after ``--warm`` steps that include compiling) of a
 job in this process and extrapolates to the whole point: simulated time planned (settling at its cap)
@@ -172,9 +179,49 @@ def pending(out: str, seeds, realisations: int, scale: str) -> list:
     return left
 
 
+def _realisation(seed: str, name: str, result: dict) -> int:
+    """The realisation number a finished job's results carry: the ``seed`` of the point (or bed) records
+    in it; every record must agree."""
+    ks = {int(rec["seed"]) for key in ("points", "beds", "passes", "runs") for rec in (result.get(key) or [])
+          if isinstance(rec, dict) and "seed" in rec}
+    if len(ks) != 1:
+        raise ValueError(f"seed_scale restore: the results of {seed}/{name} carry realisation numbers {sorted(ks)}; "
+                         "needs exactly one (the 'seed' of its points)")
+    return ks.pop()
+
+
+def restore(out: str, from_json: str, scale: str = "seed") -> list:
+    """Write each finished job of ``from_json`` (a file of ``summary --json``) into its folder under ``out``
+    unless a result is there already. Returns ``[(seed, job name, realisation)]`` written."""
+    with open(from_json) as fh:
+        loaded = json.load(fh)
+    known = jobs(scale)
+    written = []
+    for seed, res in loaded.items():
+        if seed not in known:
+            raise ValueError(f"seed_scale restore: {from_json} holds seed {seed!r}; not among {sorted(known)}")
+        names = {n for n, _ in known[seed]}
+        for name, results in res.items():
+            if name not in names:
+                raise ValueError(f"seed_scale restore: {from_json}: seed {seed} has no job {name!r} at scale "
+                                 f"{scale!r} (jobs: {sorted(names)})")
+            for result in results:
+                k = _realisation(seed, name, result)
+                d = job_dir(out, seed, name, k)
+                path = os.path.join(d, result_file(seed, name))
+                if os.path.exists(path):
+                    continue
+                os.makedirs(d, exist_ok=True)
+                with open(path, "w") as fh:
+                    json.dump(result, fh)
+                written.append((seed, name, k))
+    return written
+
+
 def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers: int = 1,
-        poll_s: float = 5.0) -> int:
-    """Run every job not done, ``workers`` at a time (see the module docstring). Returns the failures."""
+        poll_s: float = 5.0, json_path: str | None = None) -> int:
+    """Run every job not done, ``workers`` at a time (see the module docstring); ``json_path``: rewrite the
+    finished jobs' results there each time one finishes. Returns the failures."""
     if int(workers) < 1:
         raise ValueError(f"seed_scale run: workers = {workers!r} jobs at a time; needs 1 or more")
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
@@ -216,6 +263,12 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers:
         status[key].update(state="done" if ok else f"failed (rc {p.returncode})", wall_s=time.time() - t0)
         save()
         print(f"[seed_scale] {key}: {status[key]['state']} after {time.time() - t0:.0f} s", flush=True)
+        if ok and json_path:
+            tmp = json_path + ".tmp"
+            with open(tmp, "w") as fh:
+                json.dump({s: _load(out, s, scale) for s in ORDER if s in seeds}, fh, indent=None,
+                          separators=(",", ":"))
+            os.replace(tmp, json_path)
 
     try:
         queue = pending(out, seeds, realisations, scale)
@@ -792,7 +845,7 @@ def _smoke_table(seed, res):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for name in ("run", "list", "summary", "measure"):
+    for name in ("run", "list", "summary", "measure", "restore"):
         p = sub.add_parser(name)
         p.add_argument("--out", default=OUT, help="results folder (default examples/out/seed_scale)")
         p.add_argument("--scale", choices=("seed", "smoke"), default="seed")
@@ -801,6 +854,8 @@ def main(argv=None):
             p.add_argument("--steps", type=int, default=3000)
             p.add_argument("--warm", type=int, default=500, help="steps before the timing starts (compiling)")
             p.add_argument("--job", default=None, help="which headline job (default the seed's first; see list)")
+        elif name == "restore":
+            p.add_argument("--from-json", required=True, help="a results JSON of summary --json (or run --json)")
         else:
             p.add_argument("--seeds", default=",".join(ORDER), help="comma-separated seeds (default all)")
         if name == "run":
@@ -808,6 +863,8 @@ def main(argv=None):
             p.add_argument("--nice", type=int, default=19, help="niceness of the jobs (default 19)")
             p.add_argument("--workers", type=int, default=1,
                            help="jobs at a time, one thread each (default 1; at most the free cores)")
+            p.add_argument("--json", default=None, help="rewrite this results JSON (as summary --json) each "
+                           "time a job finishes")
         if name == "summary":
             p.add_argument("--md", default=None, help="also write the tables to this markdown file")
             p.add_argument("--json", default=None, help="also write the finished runs' results to this JSON file")
@@ -819,6 +876,10 @@ def main(argv=None):
         from taichidem import runtime
         runtime.init(arch="cpu", precision="f64", cpu_threads=1)
         return measure(a.seed, a.steps, a.warm, a.scale, a.job)
+    if a.cmd == "restore":
+        for seed, name, k in restore(a.out, a.from_json, a.scale):
+            print(f"{seed} {name}_r{k}: restored from {a.from_json}")
+        return 0
     seeds = [s.strip() for s in a.seeds.split(",") if s.strip()]
     bad = [s for s in seeds if s not in SCRIPTS]
     if bad:
@@ -826,7 +887,7 @@ def main(argv=None):
     if a.cmd == "run":
         if a.workers < 1:
             ap.error(f"--workers: {a.workers} jobs at a time; needs 1 or more")
-        return run(a.out, seeds, a.realisations, a.scale, a.nice, a.workers)
+        return run(a.out, seeds, a.realisations, a.scale, a.nice, a.workers, json_path=a.json)
     if a.cmd == "list":
         for seed in [s for s in ORDER if s in seeds]:
             for name, args in jobs(a.scale)[seed]:

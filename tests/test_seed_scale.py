@@ -359,3 +359,41 @@ def test_driver_runs_the_pending_jobs_two_at_a_time_and_skips_the_finished(tmp_p
     assert S.checkpoint_step(str(tmp_path / "ck")) == 920000
     with pytest.raises(ValueError, match="workers = 0"):
         S.run(str(out), ["004"], 1, "smoke", workers=0)
+
+
+def test_restore_puts_committed_results_back_and_run_keeps_the_json_current(tmp_path, monkeypatch):
+    # a new machine: the finished jobs of a committed results JSON go back into their realisation's folder
+    # (from the realisation number the results carry, not from their order in the file), the driver then
+    # takes only the others, and ``run --json`` rewrites the file as each job finishes
+    S = _example("seed_scale")
+    old = tmp_path / "old"
+    _fake_002(S.job_dir(str(old), "002", "Vs160", 2), 0.16, 2, 0.43, 0.08)
+    _fake_002(S.job_dir(str(old), "002", "Vs40", 0), 0.04, 0, 0.50, 0.05)
+    committed = tmp_path / "seed002.json"
+    S.summary(str(old), ["002"], json_path=str(committed))
+    new = tmp_path / "new"
+    assert sorted(S.restore(str(new), str(committed))) == [("002", "Vs160", 2), ("002", "Vs40", 0)]
+    assert json.load(open(S.job_dir(str(new), "002", "Vs160", 2) + "/results.json"))["points"][0]["seed"] == 2
+    left = [(n, r) for _, n, _, r in S.pending(str(new), ["002"], 3, "seed")]
+    assert len(left) == 7 and ("Vs40", 0) not in left and ("Vs160", 2) not in left and ("Vs160", 0) in left
+    assert S.restore(str(new), str(committed)) == []           # already there: not written twice
+    # the same tables from the restored folder as from the old one (all but the line naming the folder)
+    assert S.summary(str(new), ["002"]).split("\n")[3:] == S.summary(str(old), ["002"]).split("\n")[3:]
+    # results that do not say which realisation they are, or a job the seed does not have: refused
+    bad = json.load(open(committed))
+    bad["002"]["Vs40"][0]["points"][0].pop("seed")
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match="002/Vs40 carry realisation numbers"):
+        S.restore(str(tmp_path / "x"), str(tmp_path / "bad.json"))
+    (tmp_path / "bad2.json").write_text(json.dumps({"002": {"Vs999": []}}))
+    with pytest.raises(ValueError, match="no job 'Vs999'"):
+        S.restore(str(tmp_path / "x"), str(tmp_path / "bad2.json"))
+    # run --json: a stand-in job writes a result; the file then holds it beside the restored ones
+    fake = "import json, os, sys; json.dump(json.load(open(sys.argv[2])), open(os.path.join(sys.argv[1], 'results.json'), 'w'))"
+    src = tmp_path / "one.json"
+    src.write_text(open(S.job_dir(str(old), "002", "Vs40", 0) + "/results.json").read().replace('"seed": 0', '"seed": 1'))
+    monkeypatch.setattr(S, "command", lambda seed, args, k, d, scale, nice=19: [sys.executable, "-c", fake, d, str(src)])
+    monkeypatch.setattr(S, "pending", lambda out, seeds, realisations, scale: [("002", "Vs40", [], 1)])
+    assert S.run(str(new), ["002"], 3, "seed", poll_s=0.05, json_path=str(committed)) == 0
+    now = json.load(open(committed))["002"]
+    assert sorted(p["points"][0]["seed"] for p in now["Vs40"]) == [0, 1] and len(now["Vs160"]) == 1
