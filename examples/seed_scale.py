@@ -192,7 +192,11 @@ def _realisation(seed: str, name: str, result: dict) -> int:
 
 def restore(out: str, from_json: str, scale: str = "seed") -> list:
     """Write each finished job of ``from_json`` (a file of ``summary --json``) into its folder under ``out``
-    unless a result is there already. Returns ``[(seed, job name, realisation)]`` written."""
+    unless a result is there already (none when the file does not exist yet: no job has finished). Returns
+    ``[(seed, job name, realisation)]`` written."""
+    if not os.path.exists(from_json):
+        print(f"seed_scale restore: {from_json} does not exist yet: no finished job to restore")
+        return []
     with open(from_json) as fh:
         loaded = json.load(fh)
     known = jobs(scale)

@@ -377,6 +377,7 @@ def test_restore_puts_committed_results_back_and_run_keeps_the_json_current(tmp_
     left = [(n, r) for _, n, _, r in S.pending(str(new), ["002"], 3, "seed")]
     assert len(left) == 7 and ("Vs40", 0) not in left and ("Vs160", 2) not in left and ("Vs160", 0) in left
     assert S.restore(str(new), str(committed)) == []           # already there: not written twice
+    assert S.restore(str(new), str(tmp_path / "none.json")) == []   # no file yet: nothing finished
     # the same tables from the restored folder as from the old one (all but the line naming the folder)
     assert S.summary(str(new), ["002"]).split("\n")[3:] == S.summary(str(old), ["002"]).split("\n")[3:]
     # results that do not say which realisation they are, or a job the seed does not have: refused
