@@ -19,7 +19,8 @@ in ``OUT/status.json``. It is resumable by running the same command again: a fin
 writes every 20,000 steps into its ``ckpt/`` (the scripts' ``--checkpoint``; seed 000's packed beds,
 about 5 CPU-minutes, start again). One driver at a time (``OUT/driver.pid``). ``run --json FILE``
 rewrites ``FILE`` (the results of every finished job of the seeds run, as ``summary --json``) each time
-a job finishes, so that a file kept in the repository holds every finished job at once.
+a job finishes, so that a file kept in the repository holds every finished job at once; ``run --jobs
+Vs80,Vs160`` takes only the jobs named (to fit what is left of a machine's time).
 
 A checkpoint lives only as long as the machine that wrote it. On a new machine, ``restore`` writes the
 finished jobs of a committed results JSON back into ``OUT`` (each into its realisation's folder, found
@@ -223,11 +224,18 @@ def restore(out: str, from_json: str, scale: str = "seed") -> list:
 
 
 def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers: int = 1,
-        poll_s: float = 5.0, json_path: str | None = None) -> int:
+        poll_s: float = 5.0, json_path: str | None = None, names=None) -> int:
     """Run every job not done, ``workers`` at a time (see the module docstring); ``json_path``: rewrite the
-    finished jobs' results there each time one finishes. Returns the failures."""
+    finished jobs' results there each time one finishes; ``names``: only these jobs (names as ``list``
+    gives them, without the realisation). Returns the failures."""
     if int(workers) < 1:
         raise ValueError(f"seed_scale run: workers = {workers!r} jobs at a time; needs 1 or more")
+    if names is not None:
+        known = {n for s in seeds for n, _ in jobs(scale)[s]}
+        unknown = sorted(set(names) - known)
+        if unknown:
+            raise ValueError(f"seed_scale run: jobs {unknown} are not among seeds {list(seeds)}'s jobs at scale "
+                             f"{scale!r}: {sorted(known)}")
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
     lock = os.path.join(out, "driver.pid")
     if os.path.exists(lock):
@@ -275,7 +283,7 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers:
             os.replace(tmp, json_path)
 
     try:
-        queue = pending(out, seeds, realisations, scale)
+        queue = [q for q in pending(out, seeds, realisations, scale) if names is None or q[1] in names]
         while queue or running:
             while queue and len(running) < workers:
                 seed, name, args, r = queue.pop(0)
@@ -869,6 +877,8 @@ def main(argv=None):
                            help="jobs at a time, one thread each (default 1; at most the free cores)")
             p.add_argument("--json", default=None, help="rewrite this results JSON (as summary --json) each "
                            "time a job finishes")
+            p.add_argument("--jobs", default=None, help="comma-separated job names (as list gives them, without "
+                           "_r<k>): only these, all their realisations not done")
         if name == "summary":
             p.add_argument("--md", default=None, help="also write the tables to this markdown file")
             p.add_argument("--json", default=None, help="also write the finished runs' results to this JSON file")
@@ -891,7 +901,11 @@ def main(argv=None):
     if a.cmd == "run":
         if a.workers < 1:
             ap.error(f"--workers: {a.workers} jobs at a time; needs 1 or more")
-        return run(a.out, seeds, a.realisations, a.scale, a.nice, a.workers, json_path=a.json)
+        names = [n.strip() for n in a.jobs.split(",") if n.strip()] if a.jobs else None
+        try:
+            return run(a.out, seeds, a.realisations, a.scale, a.nice, a.workers, json_path=a.json, names=names)
+        except ValueError as e:
+            ap.error(str(e))
     if a.cmd == "list":
         for seed in [s for s in ORDER if s in seeds]:
             for name, args in jobs(a.scale)[seed]:

@@ -359,6 +359,13 @@ def test_driver_runs_the_pending_jobs_two_at_a_time_and_skips_the_finished(tmp_p
     assert S.checkpoint_step(str(tmp_path / "ck")) == 920000
     with pytest.raises(ValueError, match="workers = 0"):
         S.run(str(out), ["004"], 1, "smoke", workers=0)
+    # ``names``: only the jobs named (here the failed one again, now passing), and a name no seed has refused
+    monkeypatch.setattr(S, "command", lambda seed, args, k, d, scale, nice=19: [
+        sys.executable, "-c", f"import json; json.dump({{}}, open({os.path.join(d, S.result_file(seed, 'dry'))!r}, 'w'))"])
+    assert S.run(str(out), ["002", "004"], 2, "smoke", poll_s=0.05, names=["Vs250"]) == 0
+    assert [(n, r) for _, n, _, r in S.pending(str(out), ["002", "004"], 2, "smoke")] == [("dry", 1)]
+    with pytest.raises(ValueError, match=r"jobs \['Vs40'\] are not among"):
+        S.run(str(out), ["004"], 1, "smoke", names=["Vs40"])
 
 
 def test_restore_puts_committed_results_back_and_run_keeps_the_json_current(tmp_path, monkeypatch):
