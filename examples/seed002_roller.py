@@ -322,6 +322,7 @@ class Group:
         over = (xs >= 0) & (xs <= L)
         out["Fz_mean_over_plate"] = float(fz[over].mean()) if over.any() else float("nan")
         out["Fz_max"] = float(fz.max()) if fz.size else float("nan")
+        out["roller_width_m"] = float(st.width)
         out["valid"] = point_valid(out)
         out["Fz_series"] = {"x_axis": [round(float(v), 7) for v in xs], "Fz": [float(v) for v in fz]}
         # accounting: every inserted particle is in the domain or was removed (fell off the plate end)
@@ -343,15 +344,22 @@ class Group:
         self.sim.close()
 
 
-#: a roller force above this [N] (≈ the weight of 1e5 of these particles) means particles were jammed
-#: between the rigid roller and the plate at a gap near D50 and squeezed to overlaps of order R: the
-#: point blew up numerically (the Al2O3 roller-spreading paper reports jamming at H = 50 µm; a soft-sphere DEM with a rigid
-#: roller cannot represent it) and is excluded from the trends
-FZ_BLOWUP = 1e-3
+#: a roller line load (force over the roller's width, the periodic width of the plate) above this [N/m]
+#: means particles were jammed between the rigid roller and the plate at a gap near D50 and squeezed to
+#: overlaps of order R: the point blew up numerically (the Al2O3 roller-spreading paper reports jamming at
+#: H = 50 µm; a soft-sphere DEM with a rigid roller cannot represent it) and is excluded from the trends.
+#: 2.5 N/m is 1 mN over the gallery's 0.4 mm roller, where the one jammed point reached 0.36 N (900 N/m)
+#: and the others stayed below 0.55 mN (1.4 N/m). A per-width bound, since the roller's load grows with its
+#: width: the seed's 2 mm roller bears 5 times the powder of the gallery's.
+FZ_BLOWUP_PER_WIDTH = 2.5
 
 
-def point_valid(m: dict) -> bool:
-    return bool(abs(m.get("Fz_max", 0.0)) < FZ_BLOWUP and math.isfinite(m.get("phi_mean", float("nan"))))
+def point_valid(m: dict, width: float | None = None) -> bool:
+    """The point did not blow up: its largest roller force F_z [N] is below ``FZ_BLOWUP_PER_WIDTH`` times
+    the roller width [m] (the metrics' ``roller_width_m``, else ``width``, else the gallery's 0.4 mm), and
+    its φ̄ is finite."""
+    w = m.get("roller_width_m", width if width is not None else GALLERY["width"])
+    return bool(abs(m.get("Fz_max", 0.0)) < FZ_BLOWUP_PER_WIDTH * w and math.isfinite(m.get("phi_mean", float("nan"))))
 
 
 # ---------------------------------------------------------------------------------------------- sweep
@@ -462,8 +470,9 @@ def reanalyse(path: str, out_dir: str, img_dir=None) -> dict:
         summary = json.load(fh)
     base = summary["setup"]["base"]
     results = []
+    width = summary["setup"].get("width_mm")
     for r in summary["points"]:
-        r["metrics"]["valid"] = point_valid(r["metrics"])
+        r["metrics"]["valid"] = point_valid(r["metrics"], None if width is None else width * 1e-3)
         results.append(dict(r, setup=summary["setup"]))
     trends = [t for t in (_trend(results, base, *tr) for tr in TRENDS) if t is not None]
     for t in trends:

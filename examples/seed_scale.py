@@ -509,10 +509,17 @@ def table_002(res: dict) -> str:
              "max F_z [µN] | grains in the layer zone | particles | plate [mm] | wall/realisation |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     stats = {}
+    flagged = []
     for name in ("Vs40", "Vs80", "Vs160"):
-        rows = [p for r in res.get(name, []) for p in r["points"]]
-        phi = _ms([p["metrics"]["phi_mean"] for p in rows if p["metrics"].get("valid", True)])
-        S = _ms([p["metrics"]["phi_std"] for p in rows if p["metrics"].get("valid", True)])
+        # validity from the script's rule and the run's roller width, not the flag stored with the result
+        # (written before the rule was a force per width)
+        rows, ok = [], []
+        for r in res.get(name, []):
+            for p in r["points"]:
+                rows.append(p)
+                ok.append(p) if _valid_002(r, p) else flagged.append((name, p))
+        phi = _ms([p["metrics"]["phi_mean"] for p in ok])
+        S = _ms([p["metrics"]["phi_std"] for p in ok])
         stats[name] = (phi, S)
         setup = res[name][0]["setup"] if res.get(name) else {}
         npart = _ms([p["metrics"]["n_particles"] for p in rows])[0]
@@ -526,10 +533,23 @@ def table_002(res: dict) -> str:
                      f"{'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
                      f"{setup.get('plate_length_mm', '—')} × {setup.get('width_mm', '—')} | "
                      f"{_wall_h([p['metrics'] for p in rows])} |")
+    if flagged:
+        lines += ["", "Left out as blown up (roller force above the script's jam bound): " + "; ".join(
+            f"{n[2:]} mm/s realisation {p.get('seed')} (max F_z {p['metrics'].get('Fz_max', math.nan) * 1e6:.0f} µN)"
+            for n, p in flagged) + "."]
     lines += ["", "| trend (seed, 40 → 160 mm/s) | verdict |", "|---|---|",
               f"| φ̄ falls (0.51 → 0.43) | {verdict(stats['Vs40'][0], stats['Vs160'][0], -1)} |",
               f"| S rises (0.048 → 0.084) | {verdict(stats['Vs40'][1], stats['Vs160'][1], +1)} |"]
     return "\n".join(lines)
+
+
+def _valid_002(result: dict, point: dict) -> bool:
+    """seed002_roller's validity rule for one point of a finished job, with the job's roller width."""
+    if HERE not in sys.path:
+        sys.path.insert(0, HERE)
+    import seed002_roller
+    w = result.get("setup", {}).get("width_mm")
+    return seed002_roller.point_valid(point["metrics"], None if w is None else w * 1e-3)
 
 
 RH_JOBS_004 = ("rh0_off", "rh50_off", "rh100_off", "rh0_on", "rh100_on")
@@ -761,7 +781,7 @@ def figure_002(res: dict, path: str) -> str | None:
     nmax = 0
     for a, key, seed_vals, label in ((ax[0], "phi_mean", (0.51, 0.43), "φ̄ of the 4 × 20 cells"),
                                      (ax[1], "phi_std", (0.048, 0.084), "S (SD of the cells' φ)")):
-        ms = [_ms([p["metrics"][key] for r in res[n] for p in r["points"] if p["metrics"].get("valid", True)])
+        ms = [_ms([p["metrics"][key] for r in res[n] for p in r["points"] if _valid_002(r, p)])
               for n in names]
         v = [float(n[2:]) for n in names]
         a.errorbar(v, [m[0] for m in ms], yerr=[m[1] or 0.0 for m in ms], fmt="-o", capsize=3, label="taichidem")

@@ -405,3 +405,27 @@ def test_restore_puts_committed_results_back_and_run_keeps_the_json_current(tmp_
     assert S.run(str(new), ["002"], 3, "seed", poll_s=0.05, json_path=str(committed)) == 0
     now = json.load(open(committed))["002"]
     assert sorted(p["points"][0]["seed"] for p in now["Vs40"]) == [0, 1] and len(now["Vs160"]) == 1
+
+
+def test_seed002_jam_bound_is_a_force_per_roller_width(tmp_path):
+    # the roller's load grows with its width: 2.5 N/m is 1 mN on the gallery's 0.4 mm roller and 5 mN on
+    # the seed's 2 mm one; the table judges a finished job with its own width, not the flag stored with it
+    R = _example("seed002_roller")
+    S = _example("seed_scale")
+    m = {"phi_mean": 0.3, "Fz_max": 1.35e-3}
+    assert not R.point_valid(m)                               # no width given: the gallery's 0.4 mm
+    assert not R.point_valid(m, 0.4e-3) and R.point_valid(m, 2e-3)
+    assert R.point_valid(dict(m, Fz_max=0.99e-3), 0.4e-3) and not R.point_valid(dict(m, Fz_max=5.01e-3), 2e-3)
+    assert R.point_valid(dict(m, roller_width_m=2e-3), 0.4e-3)    # the run's own width comes first
+    assert not R.point_valid(dict(m, Fz_max=1e-6, phi_mean=float("nan")), 2e-3)
+    for k in range(2):
+        _fake_002(S.job_dir(str(tmp_path), "002", "Vs40", k), 0.04, k, 0.50 + 0.02 * k, 0.05)
+        _fake_002(S.job_dir(str(tmp_path), "002", "Vs160", k), 0.16, k, 0.40 + 0.02 * k, 0.08)
+    for k, fz in ((0, 1.35e-3), (1, 6e-3)):                  # on the 2 mm roller: kept, left out
+        p = S.job_dir(str(tmp_path), "002", "Vs160", k) + "/results.json"
+        r = json.load(open(p))
+        r["points"][0]["metrics"].update(Fz_max=fz, valid=False)
+        json.dump(r, open(p, "w"))
+    text = S.summary(str(tmp_path), ["002"])
+    assert "| 160 | 0.43 | 0.400 (n=1) |" in text
+    assert "Left out as blown up (roller force above the script's jam bound): 160 mm/s realisation 1 (max F_z 6000 µN)." in text
