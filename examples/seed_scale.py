@@ -517,7 +517,10 @@ def table_002(res: dict) -> str:
         for r in res.get(name, []):
             for p in r["points"]:
                 rows.append(p)
-                ok.append(p) if _valid_002(r, p) else flagged.append((name, p))
+                if _valid_002(r, p):
+                    ok.append(p)
+                else:
+                    flagged.append((name, p))
         phi = _ms([p["metrics"]["phi_mean"] for p in ok])
         S = _ms([p["metrics"]["phi_std"] for p in ok])
         stats[name] = (phi, S)
