@@ -276,11 +276,7 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers:
         save()
         print(f"[seed_scale] {key}: {status[key]['state']} after {time.time() - t0:.0f} s", flush=True)
         if ok and json_path:
-            tmp = json_path + ".tmp"
-            with open(tmp, "w") as fh:
-                json.dump({s: _load(out, s, scale) for s in ORDER if s in seeds}, fh, indent=None,
-                          separators=(",", ":"))
-            os.replace(tmp, json_path)
+            _write_results(json_path, {s: _load(out, s, scale) for s in ORDER if s in seeds})
 
     try:
         queue = [q for q in pending(out, seeds, realisations, scale) if names is None or q[1] in names]
@@ -864,9 +860,16 @@ def summary(out: str, seeds, scale: str = "seed", md: str | None = None, json_pa
         with open(md, "w") as fh:
             fh.write(text)
     if json_path:
-        with open(json_path, "w") as fh:
-            json.dump(saved, fh, indent=None, separators=(",", ":"))
+        _write_results(json_path, saved)
     return text
+
+
+def _write_results(path: str, saved: dict) -> None:
+    """The finished jobs' results ``{seed: {job: [results]}}`` into one compact JSON, replaced at once."""
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(saved, fh, indent=None, separators=(",", ":"))
+    os.replace(tmp, path)
 
 
 def _smoke_table(seed, res):
