@@ -27,6 +27,9 @@ import _blade_gallery as G  # noqa: E402
 NAME = "seed001_blade"
 D = 90e-6                     # nominal particle diameter [m] (seed: M 90 um)
 REF_GAP, REF_SPEED = 4.0, 0.05   # reference point of the COR / cohesion / PSD comparisons
+#: windows of the packing-density profile along the bed: 8 × 0.1 L over the box's 0.1-0.9 L (15 D each on a
+#: 150 D bed, ~600 grains of a 4 D layer: enough that a window's PD is not dominated by single grains)
+PROFILE_WINDOWS = 8
 FRICTION_PRESETS = {"table": 0.5, "text": 0.05}   # Amrapurkar's thesis table 4.1 vs the text of section 4.1
 
 
@@ -107,6 +110,13 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
     wall = st.resume_info.get("wall_time_s", time.perf_counter() - t0)
     snap = sim.snapshot(contacts=True)
     box = G.layer_box_packing(snap, x_range=(0.1 * L, 0.9 * L), width=st.width, z_range=(0.0, gap))
+    # the same box in PROFILE_WINDOWS equal windows along the bed: how the packing density depends on
+    # where it is measured, i.e. on how far the blade had travelled (the bed length a shorter bed stops at)
+    edges = np.linspace(0.1 * L, 0.9 * L, PROFILE_WINDOWS + 1)
+    profile = {"x_m": [float(0.5 * (a + b)) for a, b in zip(edges[:-1], edges[1:])],
+               "window_m": float(edges[1] - edges[0]),
+               "pd": [float(G.layer_box_packing(snap, x_range=(a, b), width=st.width, z_range=(0.0, gap))["phi_box"])
+                      for a, b in zip(edges[:-1], edges[1:])]}
     acc = G.accounting(st, sim)
     nan = float("nan")
     m = {"packing_density": box["phi_box"], "phi_mean": lm.get("phi_mean", 0.0 if lm.get("layer_empty") else nan),
@@ -122,7 +132,7 @@ def run_point(p: dict, scale: dict, *, seed: int, friction: float, dt_fraction: 
            "metrics": good, "unmeasured": bad, "accounting": acc,
            "samples": {"n": s["n_samples"], "repose": s["repose_samples"]},
            "wall_time_s": wall, "resumed_from_step": st.resume_info["resumed_from_step"], "sleep": st.resume_info.get("sleep", False), "steps": steps, "layer_empty": bool(lm.get("layer_empty", False)), "dt_s": float(sim.dt),
-           "n_particles": acc["inserted"], "sim_time_s": float(sim.time)}
+           "n_particles": acc["inserted"], "sim_time_s": float(sim.time), "pd_profile": profile}
     print(f"  gap {p['gap_D']:.1f}D v {p['speed']:.3f} m/s e {p['cor']:.2f} gamma {p['gamma']*1e3:.1f} mJ/m2 "
           f"psd {p['psd']:6s}: PD {m['packing_density']:.3f} MFR {m['mfr_abs']*1e3:.3g} g/s "
           f"AOR {m['repose_deg']:.1f} deg  N {acc['inserted']} steps {steps} {wall:.0f} s", flush=True)

@@ -691,7 +691,7 @@ def table_001(res: dict) -> str:
         npart = _ms([run["n_particles"] for run in rows])[0]
         lines.append(f"| {g} | {v} | {_fmt(*st[name])} | {_fmt(*m('mfr_abs'), scale=1e3, digits=2)} | "
                      f"{_fmt(*m('repose_deg'), digits=1)} | {'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
-                     f"{sc.get('plate_length', float('nan')) * 1e3:.1f} × {sc.get('width', float('nan')) * 1e3:.2f} | "
+                     f"{_bed_001(sc)} | "
                      f"{_wall_h(rows)} |")
     lines += ["", "| trend (seed) | verdict |", "|---|---|",
               f"| packing density rises with the gap (1.5 → 4 D, 0.05 m/s) | {verdict(st['gap1.5_v0.05'], st['gap4_v0.05'], +1)} |",
@@ -699,7 +699,44 @@ def table_001(res: dict) -> str:
     pd_l = [(n, st.get(k)) for n, k in ((150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600"))]
     lines += ["", "Packing density against the bed length (gap 4 D, 0.05 m/s): "
               + ", ".join(f"{n} D {_fmt(*v) if v else '—'}" for n, v in pd_l) + "."]
+    for name, label in (("gap4_v0.05", "150 D bed, 4 D, 0.05 m/s"), ("gap4_v0.16", "150 D bed, 4 D, 0.16 m/s"),
+                        ("gap4_v0.05_L300", "300 D bed"), ("gap4_v0.05_L600", "600 D bed")):
+        prof = profile_001(res, name)
+        if prof is None:
+            continue
+        x, mean, sd, n, slopes = prof
+        cells = ", ".join(f"{xi:.1f} D {m:.3f}" + (f" ± {e:.3f}" if n > 1 else "") for xi, m, e in zip(x, mean, sd))
+        sl = _ms(slopes)
+        if sl[2] > 1:
+            h = t975(sl[2] - 1) * sl[1] / math.sqrt(sl[2])
+            trend = (f"{sl[0] * 100:+.4f} per 100 D (95 % interval ± {h * 100:.4f}, n = {sl[2]}: "
+                     + ("resolved" if abs(sl[0]) > h else "not resolved from 0") + ")")
+        else:
+            trend = f"{sl[0] * 100:+.4f} per 100 D (one realisation: scatter unknown)"
+        lines += ["", f"Packing density along the bed ({label}; window centres from the bed's start, mean ± SD "
+                      f"over {n} realisation{'s' if n > 1 else ''}): {cells}; least-squares slope {trend}."]
     return "\n".join(lines)
+
+
+def _bed_001(scale: dict) -> str:
+    """``length × width`` [mm] of a seed-001 job's bed, or — when it has not run."""
+    if "plate_length" not in scale:
+        return "—"
+    return f"{scale['plate_length'] * 1e3:.1f} × {scale['width'] * 1e3:.2f}"
+
+
+def profile_001(res: dict, name: str):
+    """Seed 001's packing density in equal windows along the bed for job ``name``: (window centres [D],
+    mean, SD (0 with one realisation), realisations, least-squares slope of each realisation [1/D]), or
+    None when no finished run of it has a profile. D is the run's own (gap / gap_D)."""
+    rows = [run for r in res.get(name, []) for p in r["points"] for run in p["runs"] if run.get("pd_profile")]
+    if not rows:
+        return None
+    x = np.array(rows[0]["pd_profile"]["x_m"]) / (rows[0]["params"]["gap"] / rows[0]["params"]["gap_D"])
+    pd = np.array([run["pd_profile"]["pd"] for run in rows])
+    slopes = [float(np.polyfit(x, row, 1)[0]) for row in pd]
+    sd = pd.std(axis=0, ddof=1) if len(rows) > 1 else np.zeros(len(x))
+    return x, pd.mean(axis=0), sd, len(rows), slopes
 
 
 TABLES = {"002": table_002, "004": table_004, "000": table_000, "001": table_001}
@@ -812,7 +849,18 @@ def figure_001(res: dict, path: str) -> str | None:
     def pd(name):
         return _ms([run["metrics"].get("packing_density") for r in res.get(name, []) for p in r["points"]
                     for run in p["runs"]])
-    fig, ax = plt.subplots(1, 3, figsize=(10, 3))
+    fig, ax = plt.subplots(1, 4, figsize=(13, 3))
+    for name, label in (("gap4_v0.05", "4 D, 0.05 m/s"), ("gap4_v0.16", "4 D, 0.16 m/s"),
+                        ("gap4_v0.05_L300", "300 D bed"), ("gap4_v0.05_L600", "600 D bed")):
+        prof = profile_001(res, name)
+        if prof is not None:
+            x, mean, sd, n, _ = prof
+            ax[3].errorbar(x, mean, yerr=sd if n > 1 else None, fmt="-o", ms=3, capsize=2, label=f"{label} (n={n})")
+    ax[3].set_xlabel("position along the bed [D]")
+    ax[3].set_ylabel("packing density")
+    ax[3].grid(alpha=0.3)
+    if ax[3].lines:
+        ax[3].legend(fontsize=7)
     series = ((ax[0], [(g, f"gap{g:g}_v0.05") for g in (1.5, 2.5, 4.0)], "gap [D] (0.05 m/s, 150 D bed)"),
               (ax[1], [(v, f"gap4_v{v:g}") for v in (0.05, 0.16)], "blade speed [m/s] (4 D, 150 D bed)"),
               (ax[2], [(150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600")],

@@ -9,6 +9,7 @@ import json
 import math
 import os
 
+import numpy as np
 import pytest
 from helpers import load_example
 
@@ -92,6 +93,12 @@ def check_seed001_blade(data, res, out):
             a = run["accounting"]
             assert a["balanced"], a
             assert a["removed"] > 0 or a["on_plate"] > 0   # the blade moved powder
+            # the along-bed profile's equal windows tile the PD box exactly and the sphere-box volumes are
+            # exact, so their mean is the box's PD (to rounding: 1e-9 relative, far below any grain's share)
+            prof = run["pd_profile"]
+            assert len(prof["pd"]) == len(prof["x_m"]) == 8
+            assert np.mean(prof["pd"]) == pytest.approx(run["metrics"]["packing_density"], rel=1e-9, abs=1e-12)
+            assert np.all(np.diff(prof["x_m"]) > 0) and prof["window_m"] > 0
 
 
 def check_seed002_roller(data, res, out):

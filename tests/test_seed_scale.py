@@ -429,3 +429,44 @@ def test_seed002_jam_bound_is_a_force_per_roller_width(tmp_path):
     text = S.summary(str(tmp_path), ["002"])
     assert "| 160 | 0.43 | 0.400 (n=1) |" in text
     assert "Left out as blown up (roller force above the script's jam bound): 160 mm/s realisation 1 (max F_z 6000 µN)." in text
+
+
+def _run_001(pd_box, profile, seed, D=90e-6, L=150 * 90e-6):
+    """A stand-in for one finished run of seed001_blade at 4 D (what the table reads of it)."""
+    x = list(np.linspace(0.15 * L, 0.85 * L, len(profile)))
+    return {"params": {"gap_D": 4.0, "gap": 4.0 * D, "speed": 0.05, "seed": seed},
+            "metrics": {"packing_density": pd_box, "mfr_abs": 1e-3, "repose_deg": 30.0},
+            "n_particles": 29854, "wall_time_s": 7200.0,
+            "pd_profile": {"x_m": x, "window_m": 0.1 * L, "pd": list(profile)}}
+
+
+def test_seed001_table_gives_the_packing_density_along_the_bed_and_its_slope(tmp_path):
+    S = _example("seed_scale")
+    # window centres 22.5, 37.5, ..., 127.5 D; realisation k's profile rises linearly by (1 + k) 0.01 per
+    # 100 D from 0.50 at 22.5 D: least-squares slopes exactly 0.01, 0.02, 0.03 per 100 D, mean 0.02,
+    # SD 0.01, 95 % interval t(2) 0.01 / sqrt(3) = 4.303 * 0.005774 = 0.0248 per 100 D: not resolved
+    xd = 22.5 + 15.0 * np.arange(8)
+    res = {"gap4_v0.05": [{"scale": {"plate_length": 150 * 90e-6, "width": 10 * 90e-6},
+                           "points": [{"runs": [_run_001(0.5, 0.5 + (1 + k) * 1e-4 * (xd - 22.5), k + 1)]}]}
+                          for k in range(3)]}
+    prof = S.profile_001(res, "gap4_v0.05")
+    assert np.allclose(prof[0], xd, rtol=1e-12)
+    assert np.allclose(prof[4], [1e-4, 2e-4, 3e-4], rtol=1e-9)
+    assert prof[3] == 3
+    # the last window: 0.5 + (1, 2, 3) 0.0105 -> mean 0.521, SD 0.0105
+    assert prof[1][-1] == pytest.approx(0.521) and prof[2][-1] == pytest.approx(0.0105)
+    text = S.table_001(res)
+    assert ("least-squares slope +0.0200 per 100 D (95 % interval ± 0.0248, n = 3: not resolved from 0)"
+            in text), text
+    assert "22.5 D 0.500 ± 0.000, 37.5 D 0.503 ± 0.002," in text and "127.5 D 0.521 ± 0.011;" in text
+    assert "| 4 | 0.05 | 0.500 ± 0.000 (n=3) |" in text and "| 13.5 × 0.90 | 2.00 h |" in text
+    assert "| 1.5 | 0.05 | — | — | — | — | — | — |" in text   # not run: said, not invented
+    # one realisation: the slope without an interval; a job without profiles adds no line
+    one = {"gap4_v0.16": [res["gap4_v0.05"][0]]}
+    assert "slope +0.0100 per 100 D (one realisation: scatter unknown)" in S.table_001(one)
+    assert S.profile_001(one, "gap4_v0.05") is None
+    assert S.profile_001({"gap4_v0.05": [{"points": [{"runs": [{"metrics": {}}]}]}]}, "gap4_v0.05") is None
+    # the figure draws the profile beside the gap, speed and bed-length panels
+    png = tmp_path / "seed001_seed_scale.png"
+    S.figure_001(res, str(png))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
