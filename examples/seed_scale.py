@@ -699,8 +699,7 @@ def table_001(res: dict) -> str:
     pd_l = [(n, st.get(k)) for n, k in ((150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600"))]
     lines += ["", "Packing density against the bed length (gap 4 D, 0.05 m/s): "
               + ", ".join(f"{n} D {_fmt(*v) if v else '—'}" for n, v in pd_l) + "."]
-    for name, label in (("gap4_v0.05", "150 D bed, 4 D, 0.05 m/s"), ("gap4_v0.16", "150 D bed, 4 D, 0.16 m/s"),
-                        ("gap4_v0.05_L300", "300 D bed"), ("gap4_v0.05_L600", "600 D bed")):
+    for name, label in PROFILE_JOBS_001:
         prof = profile_001(res, name)
         if prof is None:
             continue
@@ -716,6 +715,11 @@ def table_001(res: dict) -> str:
         lines += ["", f"Packing density along the bed ({label}; window centres from the bed's start, mean ± SD "
                       f"over {n} realisation{'s' if n > 1 else ''}): {cells}; least-squares slope {trend}."]
     return "\n".join(lines)
+
+
+#: seed 001's jobs whose packing density along the bed the table and the figure give, with their labels
+PROFILE_JOBS_001 = (("gap4_v0.05", "150 D bed, 4 D, 0.05 m/s"), ("gap4_v0.16", "150 D bed, 4 D, 0.16 m/s"),
+                    ("gap4_v0.05_L300", "300 D bed, 4 D, 0.05 m/s"), ("gap4_v0.05_L600", "600 D bed, 4 D, 0.05 m/s"))
 
 
 def _bed_001(scale: dict) -> str:
@@ -850,8 +854,7 @@ def figure_001(res: dict, path: str) -> str | None:
         return _ms([run["metrics"].get("packing_density") for r in res.get(name, []) for p in r["points"]
                     for run in p["runs"]])
     fig, ax = plt.subplots(1, 4, figsize=(13, 3))
-    for name, label in (("gap4_v0.05", "4 D, 0.05 m/s"), ("gap4_v0.16", "4 D, 0.16 m/s"),
-                        ("gap4_v0.05_L300", "300 D bed"), ("gap4_v0.05_L600", "600 D bed")):
+    for name, label in PROFILE_JOBS_001:
         prof = profile_001(res, name)
         if prof is not None:
             x, mean, sd, n, _ = prof
