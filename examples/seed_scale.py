@@ -12,7 +12,7 @@ writing ``OUT/seed00N/<job>_r<k>/results.json`` (``OUT`` = ``examples/out/seed_s
     python examples/seed_scale.py restore --from-json docs/gallery/seed002_seed_scale.json   # on a new machine
 
 ``run`` takes the jobs one at a time (``--workers N``: N at a time, on N free cores; ``nice -n 19``,
-one thread each: ``TAICHIDEM_THREADS=1``), cheapest seed first, realisation 1 of every point of a seed
+one thread each: ``TAICHIDEM_THREADS=1``; ``--threads N``: N each), cheapest seed first, realisation 1 of every point of a seed
 before realisation 2 (``--realisations``, default three), logs in ``OUT/logs/``, the state of each job
 in ``OUT/status.json``. It is resumable by running the same command again: a finished job (its
 ``results.json`` exists) is skipped, and a job that was killed continues from the checkpoint it
@@ -224,12 +224,15 @@ def restore(out: str, from_json: str, scale: str = "seed") -> list:
 
 
 def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers: int = 1,
-        poll_s: float = 5.0, json_path: str | None = None, names=None) -> int:
+        poll_s: float = 5.0, json_path: str | None = None, names=None, threads: int = 1) -> int:
     """Run every job not done, ``workers`` at a time (see the module docstring); ``json_path``: rewrite the
     finished jobs' results there each time one finishes; ``names``: only these jobs (names as ``list``
-    gives them, without the realisation). Returns the failures."""
+    gives them, without the realisation); ``threads``: CPU threads of each job (``TAICHIDEM_THREADS``),
+    so that a long job fits a machine's life (e.g. one job on two threads). Returns the failures."""
     if int(workers) < 1:
         raise ValueError(f"seed_scale run: workers = {workers!r} jobs at a time; needs 1 or more")
+    if int(threads) < 1:
+        raise ValueError(f"seed_scale run: threads = {threads!r} CPU threads per job; needs 1 or more")
     if names is not None:
         known = {n for s in seeds for n, _ in jobs(scale)[s]}
         unknown = sorted(set(names) - known)
@@ -248,7 +251,7 @@ def run(out: str, seeds, realisations: int, scale: str, nice: int = 19, workers:
     _autogroup_nice(nice)
     status_path = os.path.join(out, "status.json")
     status = json.load(open(status_path)) if os.path.exists(status_path) else {}
-    env = dict(os.environ, TAICHIDEM_THREADS="1", OMP_NUM_THREADS="1",
+    env = dict(os.environ, TAICHIDEM_THREADS=str(int(threads)), OMP_NUM_THREADS=str(int(threads)),
                PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     failures = 0
     running = {}                          # key -> (Popen, seed, name, job folder, start time, log handle)
@@ -952,6 +955,8 @@ def main(argv=None):
             p.add_argument("--nice", type=int, default=19, help="niceness of the jobs (default 19)")
             p.add_argument("--workers", type=int, default=1,
                            help="jobs at a time, one thread each (default 1; at most the free cores)")
+            p.add_argument("--threads", type=int, default=1,
+                           help="CPU threads per job (default 1; workers x threads at most the free cores)")
             p.add_argument("--json", default=None, help="rewrite this results JSON (as summary --json) each "
                            "time a job finishes")
             p.add_argument("--jobs", default=None, help="comma-separated job names (as list gives them, without "
@@ -980,7 +985,8 @@ def main(argv=None):
             ap.error(f"--workers: {a.workers} jobs at a time; needs 1 or more")
         names = [n.strip() for n in a.jobs.split(",") if n.strip()] if a.jobs else None
         try:
-            return run(a.out, seeds, a.realisations, a.scale, a.nice, a.workers, json_path=a.json, names=names)
+            return run(a.out, seeds, a.realisations, a.scale, a.nice, a.workers, json_path=a.json, names=names,
+                       threads=a.threads)
         except ValueError as e:
             ap.error(str(e))
     if a.cmd == "list":

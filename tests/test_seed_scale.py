@@ -359,6 +359,15 @@ def test_driver_runs_the_pending_jobs_two_at_a_time_and_skips_the_finished(tmp_p
     assert S.checkpoint_step(str(tmp_path / "ck")) == 920000
     with pytest.raises(ValueError, match="workers = 0"):
         S.run(str(out), ["004"], 1, "smoke", workers=0)
+    with pytest.raises(ValueError, match="threads = 0 CPU threads per job"):
+        S.run(str(out), ["004"], 1, "smoke", threads=0)
+    # ``threads``: each job gets that many CPU threads through TAICHIDEM_THREADS (here it writes what it got)
+    seen = tmp_path / "threads.txt"
+    monkeypatch.setattr(S, "command", lambda seed, args, k, d, scale, nice=19: [
+        sys.executable, "-c", f"import json, os; open({str(seen)!r}, 'w').write(os.environ['TAICHIDEM_THREADS']); "
+        f"json.dump({{}}, open({os.path.join(d, S.result_file(seed, 'dry'))!r}, 'w'))"])
+    assert S.run(str(tmp_path / "out2"), ["004"], 1, "smoke", poll_s=0.05, threads=2) == 0
+    assert seen.read_text() == "2"
     # ``names``: only the jobs named (here the failed one again, now passing), and a name no seed has refused
     monkeypatch.setattr(S, "command", lambda seed, args, k, d, scale, nice=19: [
         sys.executable, "-c", f"import json; json.dump({{}}, open({os.path.join(d, S.result_file(seed, 'dry'))!r}, 'w'))"])
