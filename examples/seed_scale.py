@@ -84,6 +84,8 @@ def jobs(scale: str = "seed") -> dict:
         "001": [(f"gap{g:g}_v{v:g}", ["--only", "gap_speed", "--point", f"gap_D={g}", "--point", f"speed={v}",
                                       "--bed-length", "150"])
                 for g, v in ((1.5, 0.05), (2.5, 0.05), (4.0, 0.05), (4.0, 0.16))]
+               # the capped PSD (60-120 um, seed section 5.2.5) at the reference point
+               + [("gap4_v0.05_capped", ["--only", "psd", "--bed-length", "150"])]
                + [(f"gap4_v0.05_L{n}", ["--only", "gap_speed", "--point", "gap_D=4.0", "--point", "speed=0.05",
                                         "--bed-length", str(n)]) for n in (300, 600)],
         # seed 003's table is committed (docs/gallery/seed003_seed_scale.json, seed003_seed_scale_summary.py);
@@ -681,24 +683,41 @@ def table_000(res: dict) -> str:
     return "\n".join(lines)
 
 
+#: seed 001's jobs at seed scale: name -> (gap [D], blade speed [m/s], bed length [D], PSD)
+POINTS_001 = {"gap1.5_v0.05": (1.5, 0.05, 150, "normal"), "gap2.5_v0.05": (2.5, 0.05, 150, "normal"),
+              "gap4_v0.05": (4.0, 0.05, 150, "normal"), "gap4_v0.16": (4.0, 0.16, 150, "normal"),
+              "gap4_v0.05_capped": (4.0, 0.05, 150, "capped"), "gap4_v0.05_L300": (4.0, 0.05, 300, "normal"),
+              "gap4_v0.05_L600": (4.0, 0.05, 600, "normal")}
+PSD_LABELS_001 = {"normal": "N(90, 18) µm, 36–162", "capped": "N(90, 18) µm, 60–120"}
+
+
 def table_001(res: dict) -> str:
-    lines = ["| gap [D] | speed [m/s] | packing density | MFR [g/s] | repose [deg] | particles | bed [mm] | wall/realisation |",
-             "|---|---|---|---|---|---|---|---|"]
-    st = {}
+    """Seed 001's table: one row per job (mean ± SD over its realisations) and the verdicts on the seed's
+    trends. The thesis gives its packing densities and mass flow rates only as plots (its figures 5.2 and
+    5.7), so the verdicts compare directions, and the level with the thesis's "around 50 %"."""
+    lines = ["| gap [D] | speed [m/s] | PSD | packing density | MFR [g/s] | repose [deg] | particles | bed | wall/realisation |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    st, mfr = {}, {}
     for name, _ in jobs("seed")["001"]:
         rows = [run for r in res.get(name, []) for p in r["points"] for run in p["runs"]]
-        g, v = name[3:].split("_L")[0].split("_v")
+        g, v, bed, psd = POINTS_001[name]
         m = lambda k: _ms([run["metrics"].get(k) for run in rows])  # noqa: E731
-        st[name] = m("packing_density")
+        st[name], mfr[name] = m("packing_density"), m("mfr_abs")
         sc = res[name][0]["scale"] if res.get(name) else {}
         npart = _ms([run["n_particles"] for run in rows])[0]
-        lines.append(f"| {g} | {v} | {_fmt(*st[name])} | {_fmt(*m('mfr_abs'), scale=1e3, digits=2)} | "
+        lines.append(f"| {g:g} | {v:g} | {PSD_LABELS_001[psd]} | {_fmt(*st[name])} | {_fmt(*mfr[name], scale=1e3, digits=2)} | "
                      f"{_fmt(*m('repose_deg'), digits=1)} | {'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
-                     f"{_bed_001(sc)} | "
+                     f"{_bed_001(sc, bed)} | "
                      f"{_wall_h(rows)} |")
     lines += ["", "| trend (seed) | verdict |", "|---|---|",
               f"| packing density rises with the gap (1.5 → 4 D, 0.05 m/s) | {verdict(st['gap1.5_v0.05'], st['gap4_v0.05'], +1)} |",
-              f"| packing density falls with blade speed (0.05 → 0.16 m/s, 4 D) | {verdict(st['gap4_v0.05'], st['gap4_v0.16'], -1)} |"]
+              f"| packing density falls with blade speed (0.05 → 0.16 m/s, 4 D) | {verdict(st['gap4_v0.05'], st['gap4_v0.16'], -1)} |",
+              f"| capping the PSD at 60–120 µm raises packing density (4 D, 0.05 m/s) | "
+              f"{verdict(st['gap4_v0.05'], st['gap4_v0.05_capped'], +1)} |",
+              f"| mass flow rate rises with blade speed (0.05 → 0.16 m/s, 4 D) | "
+              f"{verdict(mfr['gap4_v0.05'], mfr['gap4_v0.16'], +1, scale=1e3, unit=' g/s', digits=3)} |",
+              f"| mass flow rate rises with the gap (1.5 → 4 D, 0.05 m/s; §5.1.1, the abstract says the gap has "
+              f"no impact) | {verdict(mfr['gap1.5_v0.05'], mfr['gap4_v0.05'], +1, scale=1e3, unit=' g/s', digits=3)} |"]
     pd_l = [(n, st.get(k)) for n, k in ((150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600"))]
     lines += ["", "Packing density against the bed length (gap 4 D, 0.05 m/s): "
               + ", ".join(f"{n} D {_fmt(*v) if v else '—'}" for n, v in pd_l) + "."]
@@ -722,14 +741,15 @@ def table_001(res: dict) -> str:
 
 #: seed 001's jobs whose packing density along the bed the table and the figure give, with their labels
 PROFILE_JOBS_001 = (("gap4_v0.05", "150 D bed, 4 D, 0.05 m/s"), ("gap4_v0.16", "150 D bed, 4 D, 0.16 m/s"),
+                    ("gap4_v0.05_capped", "150 D bed, 4 D, 0.05 m/s, capped PSD"),
                     ("gap4_v0.05_L300", "300 D bed, 4 D, 0.05 m/s"), ("gap4_v0.05_L600", "600 D bed, 4 D, 0.05 m/s"))
 
 
-def _bed_001(scale: dict) -> str:
-    """``length × width`` [mm] of a seed-001 job's bed, or — when it has not run."""
+def _bed_001(scale: dict, bed_D) -> str:
+    """A seed-001 job's bed: its length in D, and ``length × width`` [mm] once it has run."""
     if "plate_length" not in scale:
-        return "—"
-    return f"{scale['plate_length'] * 1e3:.1f} × {scale['width'] * 1e3:.2f}"
+        return f"{bed_D} D"
+    return f"{bed_D} D: {scale['plate_length'] * 1e3:.1f} × {scale['width'] * 1e3:.2f} mm"
 
 
 def profile_001(res: dict, name: str):
@@ -879,6 +899,13 @@ def figure_001(res: dict, path: str) -> str | None:
             a.errorbar([x for x, _ in pts], [m[0] for _, m in pts], yerr=[m[1] or 0.0 for _, m in pts],
                        fmt="-o", capsize=3)
             nmax = max([nmax] + [m[2] for _, m in pts])
+        if a is ax[0]:
+            c = pd("gap4_v0.05_capped")
+            if c[2]:
+                a.errorbar([4.0], [c[0]], yerr=[c[1] or 0.0], fmt="s", color="C3", capsize=3,
+                           label=f"capped PSD 60–120 µm (n={c[2]})")
+                a.legend(fontsize=7)
+                nmax = max(nmax, c[2])
         a.set_xlabel(xl)
         a.set_ylabel("packing density")
         a.grid(alpha=0.3)

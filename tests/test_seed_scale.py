@@ -348,7 +348,7 @@ def test_driver_runs_the_pending_jobs_two_at_a_time_and_skips_the_finished(tmp_p
     assert [r for *_, r in S.pending(str(out), ["002", "004"], 2, "smoke")] == [1]    # only the failed one
     # seed 001's longer beds (one realisation each) come after its headline points' three realisations
     order = [(n, r) for s, n, _, r in S.pending(str(tmp_path / "none"), ["001"], 3, "seed")]
-    assert order[-2:] == [("gap4_v0.05_L300", 1), ("gap4_v0.05_L600", 1)] and len(order) == 14
+    assert order[-2:] == [("gap4_v0.05_L300", 1), ("gap4_v0.05_L600", 1)] and len(order) == 17
     assert order[:4] == [("gap1.5_v0.05", 1), ("gap2.5_v0.05", 1), ("gap4_v0.05", 1), ("gap4_v0.16", 1)]
     # ``list`` reports a killed job's newest checkpoint (the scripts keep one per point folder)
     ck = tmp_path / "ck" / "Vs0.04_s0"
@@ -468,8 +468,22 @@ def test_seed001_table_gives_the_packing_density_along_the_bed_and_its_slope(tmp
     assert ("least-squares slope +0.0200 per 100 D (95 % interval ± 0.0248, n = 3: not resolved from 0)"
             in text), text
     assert "22.5 D 0.500 ± 0.000, 37.5 D 0.503 ± 0.002," in text and "127.5 D 0.521 ± 0.011;" in text
-    assert "| 4 | 0.05 | 0.500 ± 0.000 (n=3) |" in text and "| 13.5 × 0.90 | 2.00 h |" in text
-    assert "| 1.5 | 0.05 | — | — | — | — | — | — |" in text   # not run: said, not invented
+    assert "| 4 | 0.05 | N(90, 18) µm, 36–162 | 0.500 ± 0.000 (n=3) |" in text and "| 150 D: 13.5 × 0.90 mm | 2.00 h |" in text
+    assert "| 1.5 | 0.05 | N(90, 18) µm, 36–162 | — | — | — | — | 150 D | — |" in text   # not run: said, not invented
+    assert "| 4 | 0.05 | N(90, 18) µm, 60–120 | — |" in text
+    assert "| capping the PSD at 60–120 µm raises packing density (4 D, 0.05 m/s) | not run |" in text
+    # the capped PSD against the normal one: PD 0.52, 0.53, 0.54 (mean 0.53, SD 0.01) against 0.5 (SD 0,
+    # n = 3): Δ = +0.030, SE = 0.01 / sqrt(3) = 0.005774, Welch ν = n - 1 = 2, t 4.303: ± 0.0248, resolved;
+    # MFR 1 g/s at 0.05 against 2, 3, 4 g/s at 0.16 m/s: Δ = +2 g/s, SE 1 / sqrt(3), ± 4.303 * 0.5774 = 2.484
+    capped = [{"scale": {}, "points": [{"runs": [dict(_run_001(0.52 + 0.01 * k, [0.5] * 8, k + 1))]}]} for k in range(3)]
+    fast = [{"scale": {}, "points": [{"runs": [dict(_run_001(0.3, [0.3] * 8, k + 1),
+                                                    metrics={"packing_density": 0.3, "mfr_abs": (2 + k) * 1e-3})]}]}
+            for k in range(3)]
+    text = S.table_001({**res, "gap4_v0.05_capped": capped, "gap4_v0.16": fast})
+    assert ("| capping the PSD at 60–120 µm raises packing density (4 D, 0.05 m/s) | reproduced: Δ = +0.030 "
+            "(95 % interval ± 0.025, n = 3 + 3) |") in text, text
+    assert ("| mass flow rate rises with blade speed (0.05 → 0.16 m/s, 4 D) | within the scatter: Δ = +2.000 g/s "
+            "(95 % interval ± 2.484 g/s, n = 3 + 3) |") in text, text
     # one realisation: the slope without an interval; a job without profiles adds no line
     one = {"gap4_v0.16": [res["gap4_v0.05"][0]]}
     assert "slope +0.0100 per 100 D (one realisation: scatter unknown)" in S.table_001(one)
