@@ -15,8 +15,8 @@ writing ``OUT/seed00N/<job>_r<k>/results.json`` (``OUT`` = ``examples/out/seed_s
 one thread each: ``TAICHIDEM_THREADS=1``; ``--threads N``: N each), cheapest seed first, realisation 1 of every point of a seed
 before realisation 2 (``--realisations``, default three), logs in ``OUT/logs/``, the state of each job
 in ``OUT/status.json``. It is resumable by running the same command again: a finished job (its
-``results.json`` exists) is skipped, and a job that was killed continues from the checkpoint it
-writes every 20,000 steps into its ``ckpt/`` (the scripts' ``--checkpoint``; seed 000's packed beds,
+``results.json`` exists) is skipped, and a job that was killed continues (before any new one starts)
+from the checkpoint it writes every 20,000 steps into its ``ckpt/`` (the scripts' ``--checkpoint``; seed 000's packed beds,
 about 5 CPU-minutes, start again). One driver at a time (``OUT/driver.pid``). ``run --json FILE``
 rewrites ``FILE`` (the results of every finished job of the seeds run, as ``summary --json``) each time
 a job finishes, so that a file kept in the repository holds every finished job at once; ``run --jobs
@@ -164,8 +164,10 @@ def _autogroup_nice(nice: int) -> None:
 
 def pending(out: str, seeds, realisations: int, scale: str) -> list:
     """``[(seed, job name, script arguments, realisation)]`` not yet done, in the order ``run`` takes
-    them: cheapest seed first, realisation 1 of every point of a seed before realisation 2, and a
-    seed's checks run fewer times (``MAX_REALISATIONS``: 001's longer beds) after its headline points."""
+    them: jobs already started (a checkpoint in their ``ckpt/``) first, so that a driver started again
+    finishes what it had begun before it begins anything new; then cheapest seed first, realisation 1
+    of every point of a seed before realisation 2, and a seed's checks run fewer times
+    (``MAX_REALISATIONS``: 001's longer beds) after its headline points."""
     todo = jobs(scale)
     left = []
     for seed in [s for s in ORDER if s in seeds]:
@@ -179,7 +181,8 @@ def pending(out: str, seeds, realisations: int, scale: str) -> list:
                     few = n_realisations(seed, name, realisations) < realisations
                     (checks if few else left).append((seed, name, args, r))
         left += checks
-    return left
+    started = [q for q in left if checkpoint_step(os.path.join(job_dir(out, q[0], q[1], q[3]), "ckpt")) is not None]
+    return started + [q for q in left if q not in started]
 
 
 def _realisation(seed: str, name: str, result: dict) -> int:

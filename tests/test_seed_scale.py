@@ -350,6 +350,12 @@ def test_driver_runs_the_pending_jobs_two_at_a_time_and_skips_the_finished(tmp_p
     order = [(n, r) for s, n, _, r in S.pending(str(tmp_path / "none"), ["001"], 3, "seed")]
     assert order[-2:] == [("gap4_v0.05_L300", 1), ("gap4_v0.05_L600", 1)] and len(order) == 17
     assert order[:4] == [("gap1.5_v0.05", 1), ("gap2.5_v0.05", 1), ("gap4_v0.05", 1), ("gap4_v0.16", 1)]
+    # a job already started (a checkpoint in its ckpt/) goes first, the rest keep their order
+    ck = tmp_path / "started" / "seed001" / "gap4_v0.16_r3" / "ckpt" / "point_s3"
+    ck.mkdir(parents=True)
+    (ck / "checkpoint_000000060000.h5").write_text("")
+    again = [(n, r) for s, n, _, r in S.pending(str(tmp_path / "started"), ["001"], 3, "seed")]
+    assert again == [("gap4_v0.16", 3)] + [q for q in order if q != ("gap4_v0.16", 3)]
     # ``list`` reports a killed job's newest checkpoint (the scripts keep one per point folder)
     ck = tmp_path / "ck" / "Vs0.04_s0"
     ck.mkdir(parents=True)
