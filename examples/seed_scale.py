@@ -57,6 +57,20 @@ ORDER = ("000", "004", "002", "001")
 CHECKPOINTS = {"000", "001", "002", "003", "004"}
 
 
+#: seed 001's seed-scale points: (gap [D], blade speed [m/s], bed length [D], PSD): PD against the gap at
+#: 0.05 m/s and against the speed at 4 D on a 150 D bed (the seed's 600 D: its blade and heap kept), the
+#: capped PSD (60-120 um, the seed's section 5.2.5) at 4 D and 0.05 m/s, and that reference point on 300 D
+#: and 600 D beds (one realisation each) for the dependence on the bed length
+POINTS_001 = ((1.5, 0.05, 150, "normal"), (2.5, 0.05, 150, "normal"), (4.0, 0.05, 150, "normal"),
+              (4.0, 0.16, 150, "normal"), (4.0, 0.05, 150, "capped"), (4.0, 0.05, 300, "normal"),
+              (4.0, 0.05, 600, "normal"))
+
+
+def name_001(gap, speed, bed, psd) -> str:
+    """The job name of a seed-001 point (``gap4_v0.05``, ``gap4_v0.05_capped``, ``gap4_v0.05_L300``)."""
+    return f"gap{gap:g}_v{speed:g}" + ("_capped" if psd == "capped" else "") + (f"_L{bed}" if bed != 150 else "")
+
+
 def jobs(scale: str = "seed") -> dict:
     """``{seed: [(job name, script arguments)]}``, the headline points of each seed at ``scale``
     (``seed``, or ``smoke`` to try the driver in a few minutes)."""
@@ -78,16 +92,8 @@ def jobs(scale: str = "seed") -> dict:
         # packed beds (gamma 0 / 1 / 5 mJ/m2, mu 0 / 0.3 / 0.8) and four passes of each recoater
         "000": [("beds", ["--skip-passes"]), ("blade", ["--skip-beds", "--recoater", "blade"]),
                 ("roller", ["--skip-beds", "--recoater", "roller"])],
-        # packing density against gap at 0.05 m/s, and against speed at 4 D
-        # on a 150 D bed (the seed's 600 D: the blade and heap kept), and the reference point on 300 and
-        # 600 D beds (one realisation each) for the dependence on the bed length
-        "001": [(f"gap{g:g}_v{v:g}", ["--only", "gap_speed", "--point", f"gap_D={g}", "--point", f"speed={v}",
-                                      "--bed-length", "150"])
-                for g, v in ((1.5, 0.05), (2.5, 0.05), (4.0, 0.05), (4.0, 0.16))]
-               # the capped PSD (60-120 um, seed section 5.2.5) at the reference point
-               + [("gap4_v0.05_capped", ["--only", "psd", "--bed-length", "150"])]
-               + [(f"gap4_v0.05_L{n}", ["--only", "gap_speed", "--point", "gap_D=4.0", "--point", "speed=0.05",
-                                        "--bed-length", str(n)]) for n in (300, 600)],
+        "001": [(name_001(*pt), ["--only", "psd" if pt[3] == "capped" else "gap_speed", "--point", f"gap_D={pt[0]}",
+                                 "--point", f"speed={pt[1]}", "--bed-length", str(pt[2])]) for pt in POINTS_001],
         # seed 003's table is committed (docs/gallery/seed003_seed_scale.json, seed003_seed_scale_summary.py);
         # its reference point is here to compare ``measure`` with a measured whole run (k = 0.1 N/m)
         "003": [("ref_k0.1", ["--only", "reference", "--stiffness", "0.1"])],
@@ -686,11 +692,6 @@ def table_000(res: dict) -> str:
     return "\n".join(lines)
 
 
-#: seed 001's jobs at seed scale: name -> (gap [D], blade speed [m/s], bed length [D], PSD)
-POINTS_001 = {"gap1.5_v0.05": (1.5, 0.05, 150, "normal"), "gap2.5_v0.05": (2.5, 0.05, 150, "normal"),
-              "gap4_v0.05": (4.0, 0.05, 150, "normal"), "gap4_v0.16": (4.0, 0.16, 150, "normal"),
-              "gap4_v0.05_capped": (4.0, 0.05, 150, "capped"), "gap4_v0.05_L300": (4.0, 0.05, 300, "normal"),
-              "gap4_v0.05_L600": (4.0, 0.05, 600, "normal")}
 PSD_LABELS_001 = {"normal": "N(90, 18) µm, 36–162", "capped": "N(90, 18) µm, 60–120"}
 
 
@@ -701,9 +702,9 @@ def table_001(res: dict) -> str:
     lines = ["| gap [D] | speed [m/s] | PSD | packing density | MFR [g/s] | repose [deg] | particles | bed | wall/realisation |",
              "|---|---|---|---|---|---|---|---|---|"]
     st, mfr = {}, {}
-    for name, _ in jobs("seed")["001"]:
+    for g, v, bed, psd in POINTS_001:
+        name = name_001(g, v, bed, psd)
         rows = [run for r in res.get(name, []) for p in r["points"] for run in p["runs"]]
-        g, v, bed, psd = POINTS_001[name]
         m = lambda k: _ms([run["metrics"].get(k) for run in rows])  # noqa: E731
         st[name], mfr[name] = m("packing_density"), m("mfr_abs")
         sc = res[name][0]["scale"] if res.get(name) else {}
