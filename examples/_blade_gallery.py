@@ -58,6 +58,10 @@ class _WallClock:
 CHECKPOINT_EVERY = 20000
 #: ``--sleep``: put the powder at rest behind the blade to sleep (``SpreadingStudy.attach_sleep``; None: off)
 SLEEP = None
+#: progress lines of run_study (``taichidem.progress.Progress`` keywords, e.g. ``{"interval": 600.0,
+#: "percent": 5.0}``: a timestamped line on stderr every 10 minutes or 5 % of the schedule, whichever
+#: comes first); None: none (the scripts set it at seed scale, where one run takes hours)
+PROGRESS = None
 
 
 def point_tag(p: dict, seed: int) -> str:
@@ -104,8 +108,12 @@ def run_study(study, *, settle_time: float, checkpoint: str | None = None, check
         else:
             clock.t0 = time.perf_counter()
     study.resume_info = info
+    progress = None
+    if PROGRESS:
+        from taichidem.progress import Progress
+        progress = Progress(1.0, mode="plain", desc="stroke", **PROGRESS)   # run sets total and start
     try:
-        res = study.run(settle_time=settle_time)
+        res = study.run(settle_time=settle_time, progress=progress)
         out = dict(res.metrics), int(res.steps)
     except ValueError as e:
         snap = study.sim.snapshot()

@@ -316,6 +316,8 @@ def main(argv=None) -> dict:
         ap.error(f"--bed-length={a.bed_length} [D] must be a positive number of diameters")
     G.CHECKPOINT_EVERY = a.checkpoint_every
     G.SLEEP = True if a.sleep else None
+    # a seed-scale point runs for hours: its log gets a progress line every 10 minutes or 5 %
+    G.PROGRESS = {"interval": 600.0, "percent": 5.0} if a.scale == "seed" else None
     a.smoke = a.scale == "smoke"
     if a.from_results:
         import json

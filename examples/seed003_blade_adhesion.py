@@ -364,6 +364,8 @@ def main(argv=None) -> dict:
             ap.error(f"--point {spec!r}: {val!r} is not a number")
     G.CHECKPOINT_EVERY = a.checkpoint_every
     G.SLEEP = True if a.sleep else None
+    # a seed-scale point runs for hours: its log gets a progress line every 10 minutes or 5 %
+    G.PROGRESS = {"interval": 600.0, "percent": 5.0} if a.scale == "seed" else None
     import taichidem as td
     from taichidem import runtime
     if not runtime.is_initialized():

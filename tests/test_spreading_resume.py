@@ -10,6 +10,7 @@ import pytest
 from taichidem.app import cli
 from taichidem.app.config import load_config
 from taichidem.io import Checkpointer, read_checkpoint
+from taichidem.progress import Progress
 
 BLADE = """
 [materials.powder]
@@ -65,12 +66,14 @@ def reference(tmp_path_factory):
     cfg.write_text(BLADE)
     spread, sim, settle = _study(cfg)
     ck = sim.add_operation(Checkpointer(str(d / "ck" / "checkpoint_{step:012d}.h5"), every=EVERY, keep=1000))
-    res = spread.run(settle_time=settle)
+    infos = []
+    res = spread.run(settle_time=settle, progress=Progress(1.0, mode="off", callback=infos.append))
     snap = sim.snapshot()
     phases = {p: _phase(p) for p in ck.written}
     sim.close()
     return {"dir": d, "cfg": cfg, "x": snap["position"], "v": snap["velocity"], "step": res.steps,
-            "layers": [dict(m) for m in res.layers], "phases": phases}
+            "layers": [dict(m) for m in res.layers], "phases": phases,
+            "progress": [(i.time, i.total_time) for i in infos]}
 
 
 def _same(a, b) -> bool:
@@ -108,3 +111,23 @@ def test_cli_resume_from_the_settling_gives_the_same_metrics(reference, tmp_path
     assert cli.main(["run", str(reference["cfg"]), "--resume", path, "--out", str(tmp_path), "--plain"]) == 0
     again = json.load(open(tmp_path / "metrics.json"))
     assert _same(again["layers"], reference["layers"]) and again["steps"] == reference["step"]
+
+
+def test_a_resumed_study_reports_progress_against_the_whole_schedule(reference):
+    # the planned end of the schedule travels in the checkpoint: a run continued mid-stroke reports the
+    # same total simulated time as the uninterrupted run did at the same point (not its restart time
+    # plus a whole new schedule), so its fraction done and ETA go on where they stood
+    spreads = [p for p, (ph, _) in sorted(reference["phases"].items()) if ph == "spread"]
+    path = spreads[0]                 # the first checkpoint of the stroke: most of the schedule still to run
+    spread, sim, settle = _study(reference["cfg"])
+    sim.restore(path)
+    t_resume = sim.time
+    infos = []
+    spread.run(settle_time=settle, progress=Progress(1.0, mode="off", callback=infos.append))
+    sim.close()
+    # after the settling the uninterrupted run's total is fixed: every report of it is that one number
+    ref_after = {tot for t, tot in reference["progress"] if t >= t_resume}
+    assert len(ref_after) == 1, ref_after
+    assert {i.total_time for i in infos} == ref_after
+    assert infos[0].total_time < t_resume + spread._planned_time(settle)     # the old report's total
+    assert len(infos) >= 2 and 0.0 < infos[0].fraction < 1.0 and infos[-1].fraction == 1.0

@@ -33,7 +33,9 @@ def _fresh_position() -> dict:
     """Where a study's schedule stands: ``phase`` (settle, piston, spread, return, done) of layer
     ``layer``, whether its motion was already scheduled (``started``), the settling's start time ``t0``
     [s], kinetic-energy threshold ``ke`` [J], minimum time ``tmin`` [s] and next check step ``s_next``
-    (-1: none yet), and the metrics of the layers spread so far."""
+    (-1: none yet), the metrics of the layers spread so far, and the schedule's start and planned end
+    times ``t_start``, ``t_plan`` [s] (set when it starts: a resumed run reports progress against the
+    whole schedule)."""
     return {"phase": "settle", "layer": 0, "started": False, "t0": 0.0, "ke": 0.0, "tmin": 0.0, "s_next": -1,
             "layers": []}
 
@@ -453,10 +455,14 @@ class SpreadingStudy:
         if self._pos["phase"] == "done":      # a finished schedule runs again from its start
             self._pos = _fresh_position()
         from ..progress import resolve
-        plan = self.sim.time + self._planned_time(settle_time)
-        prog, owned = resolve(progress, total_time=plan, start_time=self.sim.time, desc="spreading")
+        pos = self._pos
+        if "t_plan" not in pos:           # the schedule starts here (or a checkpoint from before it was kept)
+            pos["t_start"] = self.sim.time
+            pos["t_plan"] = self.sim.time + self._planned_time(settle_time)
+        plan, start = float(pos["t_plan"]), float(pos["t_start"])
+        prog, owned = resolve(progress, total_time=plan, start_time=start, desc="spreading")
         if prog is not None:             # a reporter handed in follows this schedule
-            prog.total_time, prog.start_time = plan, self.sim.time
+            prog.total_time, prog.start_time = plan, start
         self.sim.progress_hook = prog
         try:
             layers = self._schedule(settle_time, callback, prog)
@@ -507,8 +513,10 @@ class SpreadingStudy:
             elif pos["phase"] == "settle":
                 phase(f"layer {k + 1}/{self.layers} settle")
                 took = self.settle(max_time=settle_time, _state=pos)
-                if prog is not None:             # it ended before its cap: the schedule is shorter
-                    prog.total_time -= max(settle_time - took, 0.0)
+                # it ended before its cap: the schedule is shorter
+                pos["t_plan"] = pos.get("t_plan", 0.0) - max(settle_time - took, 0.0)
+                if prog is not None:
+                    prog.total_time = pos["t_plan"]
                 advance("piston")
             elif pos["phase"] == "piston":
                 if self.piston is not None:
