@@ -903,6 +903,8 @@ def figure_001(res: dict, path: str) -> str | None:
             a.errorbar([x for x, _ in pts], [m[0] for _, m in pts], yerr=[m[1] or 0.0 for _, m in pts],
                        fmt="-o", capsize=3)
             nmax = max([nmax] + [m[2] for _, m in pts])
+        else:
+            a.text(0.5, 0.5, "not run yet", ha="center", va="center", transform=a.transAxes, color="0.5")
         if a is ax[0]:
             c = pd("gap4_v0.05_capped")
             if c[2]:
