@@ -699,7 +699,7 @@ def table_001(res: dict) -> str:
     """Seed 001's table: one row per job (mean ± SD over its realisations) and the verdicts on the seed's
     trends. The thesis gives its packing densities and mass flow rates only as plots (its figures 5.2 and
     5.7), so the verdicts compare directions, and the level with the thesis's "around 50 %"."""
-    lines = ["| gap [D] | speed [m/s] | PSD | packing density | MFR [g/s] | repose [deg] | particles | bed | wall/realisation |",
+    lines = ["| gap [D] | speed [m/s] | PSD | packing density | MFR [mg/s] | repose [deg] | particles | bed | wall/realisation |",
              "|---|---|---|---|---|---|---|---|---|"]
     st, mfr = {}, {}
     for g, v, bed, psd in POINTS_001:
@@ -709,7 +709,7 @@ def table_001(res: dict) -> str:
         st[name], mfr[name] = m("packing_density"), m("mfr_abs")
         sc = res[name][0]["scale"] if res.get(name) else {}
         npart = _ms([run["n_particles"] for run in rows])[0]
-        lines.append(f"| {g:g} | {v:g} | {PSD_LABELS_001[psd]} | {_fmt(*st[name])} | {_fmt(*mfr[name], scale=1e3, digits=2)} | "
+        lines.append(f"| {g:g} | {v:g} | {PSD_LABELS_001[psd]} | {_fmt(*st[name])} | {_fmt(*mfr[name], scale=1e6, digits=1)} | "
                      f"{_fmt(*m('repose_deg'), digits=1)} | {'—' if not math.isfinite(npart) else f'{npart:.0f}'} | "
                      f"{_bed_001(sc, bed)} | "
                      f"{_wall_h(rows)} |")
@@ -719,9 +719,9 @@ def table_001(res: dict) -> str:
               f"| capping the PSD at 60–120 µm raises packing density (4 D, 0.05 m/s) | "
               f"{verdict(st['gap4_v0.05'], st['gap4_v0.05_capped'], +1)} |",
               f"| mass flow rate rises with blade speed (0.05 → 0.16 m/s, 4 D) | "
-              f"{verdict(mfr['gap4_v0.05'], mfr['gap4_v0.16'], +1, scale=1e3, unit=' g/s', digits=3)} |",
+              f"{verdict(mfr['gap4_v0.05'], mfr['gap4_v0.16'], +1, scale=1e6, unit=' mg/s', digits=1)} |",
               f"| mass flow rate rises with the gap (1.5 → 4 D, 0.05 m/s; §5.1.1, the abstract says the gap has "
-              f"no impact) | {verdict(mfr['gap1.5_v0.05'], mfr['gap4_v0.05'], +1, scale=1e3, unit=' g/s', digits=3)} |"]
+              f"no impact) | {verdict(mfr['gap1.5_v0.05'], mfr['gap4_v0.05'], +1, scale=1e6, unit=' mg/s', digits=1)} |"]
     pd_l = [(n, st.get(k)) for n, k in ((150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600"))]
     lines += ["", "Packing density against the bed length (gap 4 D, 0.05 m/s): "
               + ", ".join(f"{n} D {_fmt(*v) if v else '—'}" for n, v in pd_l) + "."]

@@ -450,7 +450,7 @@ def _run_001(pd_box, profile, seed, D=90e-6, L=150 * 90e-6):
     """A stand-in for one finished run of seed001_blade at 4 D (what the table reads of it)."""
     x = list(np.linspace(0.15 * L, 0.85 * L, len(profile)))
     return {"params": {"gap_D": 4.0, "gap": 4.0 * D, "speed": 0.05, "seed": seed},
-            "metrics": {"packing_density": pd_box, "mfr_abs": 1e-3, "repose_deg": 30.0},
+            "metrics": {"packing_density": pd_box, "mfr_abs": 1e-6, "repose_deg": 30.0},
             "n_particles": 29854, "wall_time_s": 7200.0,
             "pd_profile": {"x_m": x, "window_m": 0.1 * L, "pd": list(profile)}}
 
@@ -480,16 +480,18 @@ def test_seed001_table_gives_the_packing_density_along_the_bed_and_its_slope(tmp
     assert "| capping the PSD at 60–120 µm raises packing density (4 D, 0.05 m/s) | not run |" in text
     # the capped PSD against the normal one: PD 0.52, 0.53, 0.54 (mean 0.53, SD 0.01) against 0.5 (SD 0,
     # n = 3): Δ = +0.030, SE = 0.01 / sqrt(3) = 0.005774, Welch ν = n - 1 = 2, t 4.303: ± 0.0248, resolved;
-    # MFR 1 g/s at 0.05 against 2, 3, 4 g/s at 0.16 m/s: Δ = +2 g/s, SE 1 / sqrt(3), ± 4.303 * 0.5774 = 2.484
+    # MFR 1 mg/s at 0.05 against 20, 30, 40 mg/s at 0.16 m/s: Δ = +29 mg/s, SE 10 / sqrt(3) = 5.774 mg/s,
+    # ν = 2: ± 4.303 * 5.774 = 24.8 mg/s, resolved
     capped = [{"scale": {}, "points": [{"runs": [dict(_run_001(0.52 + 0.01 * k, [0.5] * 8, k + 1))]}]} for k in range(3)]
     fast = [{"scale": {}, "points": [{"runs": [dict(_run_001(0.3, [0.3] * 8, k + 1),
-                                                    metrics={"packing_density": 0.3, "mfr_abs": (2 + k) * 1e-3})]}]}
+                                                    metrics={"packing_density": 0.3, "mfr_abs": (2 + k) * 1e-5})]}]}
             for k in range(3)]
     text = S.table_001({**res, "gap4_v0.05_capped": capped, "gap4_v0.16": fast})
     assert ("| capping the PSD at 60–120 µm raises packing density (4 D, 0.05 m/s) | reproduced: Δ = +0.030 "
             "(95 % interval ± 0.025, n = 3 + 3) |") in text, text
-    assert ("| mass flow rate rises with blade speed (0.05 → 0.16 m/s, 4 D) | within the scatter: Δ = +2.000 g/s "
-            "(95 % interval ± 2.484 g/s, n = 3 + 3) |") in text, text
+    assert ("| mass flow rate rises with blade speed (0.05 → 0.16 m/s, 4 D) | reproduced: Δ = +29.0 mg/s "
+            "(95 % interval ± 24.8 mg/s, n = 3 + 3) |") in text, text
+    assert "| 1.0 ± 0.0 (n=3) | 30.0 ± 0.0 (n=3) |" in text      # MFR [mg/s] and repose [deg] columns
     # one realisation: the slope without an interval; a job without profiles adds no line
     one = {"gap4_v0.16": [res["gap4_v0.05"][0]]}
     assert "slope +0.0100 per 100 D (one realisation: scatter unknown)" in S.table_001(one)
