@@ -722,7 +722,8 @@ def table_001(res: dict) -> str:
               f"{verdict(mfr['gap4_v0.05'], mfr['gap4_v0.16'], +1, scale=1e6, unit=' mg/s', digits=1)} |",
               f"| mass flow rate rises with the gap (1.5 → 4 D, 0.05 m/s; §5.1.1, the abstract says the gap has "
               f"no impact) | {verdict(mfr['gap1.5_v0.05'], mfr['gap4_v0.05'], +1, scale=1e6, unit=' mg/s', digits=1)} |"]
-    pd_l = [(n, st.get(k)) for n, k in ((150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600"))]
+    pd_l = [(bed, st[name_001(g, v, bed, psd)]) for g, v, bed, psd in POINTS_001
+            if (g, v, psd) == (4.0, 0.05, "normal")]
     lines += ["", "Packing density against the bed length (gap 4 D, 0.05 m/s): "
               + ", ".join(f"{n} D {_fmt(*v) if v else '—'}" for n, v in pd_l) + "."]
     for name, label in PROFILE_JOBS_001:
@@ -743,10 +744,10 @@ def table_001(res: dict) -> str:
     return "\n".join(lines)
 
 
-#: seed 001's jobs whose packing density along the bed the table and the figure give, with their labels
-PROFILE_JOBS_001 = (("gap4_v0.05", "150 D bed, 4 D, 0.05 m/s"), ("gap4_v0.16", "150 D bed, 4 D, 0.16 m/s"),
-                    ("gap4_v0.05_capped", "150 D bed, 4 D, 0.05 m/s, capped PSD"),
-                    ("gap4_v0.05_L300", "300 D bed, 4 D, 0.05 m/s"), ("gap4_v0.05_L600", "600 D bed, 4 D, 0.05 m/s"))
+#: seed 001's jobs whose packing density along the bed the table and the figure give (those at 4 D), with
+#: their labels
+PROFILE_JOBS_001 = tuple((name_001(*pt), f"{pt[2]} D bed, {pt[0]:g} D, {pt[1]:g} m/s"
+                          + (", capped PSD" if pt[3] == "capped" else "")) for pt in POINTS_001 if pt[0] == 4.0)
 
 
 def _bed_001(scale: dict, bed_D) -> str:

@@ -514,7 +514,7 @@ class SpreadingStudy:
                 phase(f"layer {k + 1}/{self.layers} settle")
                 took = self.settle(max_time=settle_time, _state=pos)
                 # it ended before its cap: the schedule is shorter
-                pos["t_plan"] = pos.get("t_plan", 0.0) - max(settle_time - took, 0.0)
+                pos["t_plan"] -= max(settle_time - took, 0.0)
                 if prog is not None:
                     prog.total_time = pos["t_plan"]
                 advance("piston")
