@@ -193,9 +193,16 @@ def pending(out: str, seeds, realisations: int, scale: str) -> list:
 
 def _realisation(seed: str, name: str, result: dict) -> int:
     """The realisation number a finished job's results carry: the ``seed`` of the point (or bed) records
-    in it; every record must agree."""
-    ks = {int(rec["seed"]) for key in ("points", "beds", "passes", "runs") for rec in (result.get(key) or [])
-          if isinstance(rec, dict) and "seed" in rec}
+    in it, or of their ``params`` (a list of one where a gallery point runs over seeds, as seed 001's
+    do); every record must agree."""
+    ks = set()
+    for key in ("points", "beds", "passes", "runs"):
+        for rec in (result.get(key) or []):
+            if not isinstance(rec, dict):
+                continue
+            got = rec["seed"] if "seed" in rec else (rec.get("params") or {}).get("seed")
+            if got is not None:
+                ks.update(int(v) for v in (got if isinstance(got, (list, tuple)) else [got]))
     if len(ks) != 1:
         raise ValueError(f"seed_scale restore: the results of {seed}/{name} carry realisation numbers {sorted(ks)}; "
                          "needs exactly one (the 'seed' of its points)")

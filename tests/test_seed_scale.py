@@ -408,6 +408,14 @@ def test_restore_puts_committed_results_back_and_run_keeps_the_json_current(tmp_
     (tmp_path / "bad.json").write_text(json.dumps(bad))
     with pytest.raises(ValueError, match="002/Vs40 carry realisation numbers"):
         S.restore(str(tmp_path / "x"), str(tmp_path / "bad.json"))
+    # seed 001's results say it in the point's params, as the gallery's list of one seed per point
+    one = {"001": {"gap4_v0.05": [{"points": [{"params": {"gap_D": 4.0, "seed": [2]}, "runs": [{}]}]}]}}
+    (tmp_path / "s001.json").write_text(json.dumps(one))
+    assert S.restore(str(tmp_path / "y"), str(tmp_path / "s001.json")) == [("001", "gap4_v0.05", 2)]
+    one["001"]["gap4_v0.05"][0]["points"].append({"params": {"seed": [3]}})      # two realisations in one: refused
+    (tmp_path / "s001b.json").write_text(json.dumps(one))
+    with pytest.raises(ValueError, match=r"001/gap4_v0.05 carry realisation numbers \[2, 3\]"):
+        S.restore(str(tmp_path / "z"), str(tmp_path / "s001b.json"))
     (tmp_path / "bad2.json").write_text(json.dumps({"002": {"Vs999": []}}))
     with pytest.raises(ValueError, match="no job 'Vs999'"):
         S.restore(str(tmp_path / "x"), str(tmp_path / "bad2.json"))
