@@ -483,6 +483,38 @@ def t975(df: float) -> float:
     return next(t for d, t in reversed(_T975) if df >= d)
 
 
+def welch_h(lo, hi) -> float:
+    """Half-width of the 95 % interval of hi − lo from two (mean, SD, n) with n ≥ 2 at both ends:
+    t₀.₉₇₅(ν) · √(SD_lo²/n_lo + SD_hi²/n_hi) with Welch's ν (n_lo + n_hi − 2 where both SDs are 0)."""
+    (_, sa, na), (_, sb, nb) = lo, hi
+    va, vb = sa ** 2 / na, sb ** 2 / nb
+    den = va ** 2 / (na - 1) + vb ** 2 / (nb - 1)
+    df = (va + vb) ** 2 / den if den > 0 else float(na + nb - 2)
+    return t975(max(1.0, df)) * math.sqrt(va + vb)
+
+
+def same_verdict(lo, hi, margin: float, scale: float = 1.0, unit: str = "", digits: int = 1) -> str:
+    """Verdict on a seed's "does not change" (an equivalence test at ``margin``, in the quantity's units):
+    reproduced where the whole 95 % interval of Δ = hi − lo lies inside ±margin, not reproduced where
+    the change is resolved (|Δ| above its half-width h) and larger than the margin, else within the
+    scatter. With one realisation at an end only the size of Δ against the margin is said."""
+    (a, sa, na), (b, sb, nb) = lo, hi
+    if na == 0 or nb == 0:
+        return "not run"
+    d = b - a
+    ds = f"Δ = {d * scale:+.{digits}f}{unit}"
+    m = f"±{margin * scale:g}{unit}"
+    if sa is None or sb is None:
+        return f"{'inside' if abs(d) < margin else 'outside'} {m}: {ds} (one realisation: scatter unknown)"
+    h = welch_h(lo, hi)
+    tail = f"95 % interval ± {h * scale:.{digits}f}{unit}, n = {na} + {nb}"
+    if abs(d) + h < margin:
+        return f"reproduced (inside {m}): {ds} ({tail})"
+    if abs(d) > h and abs(d) > margin:
+        return f"not reproduced (changes by more than {m}): {ds} ({tail})"
+    return f"within the scatter of {m}: {ds} ({tail})"
+
+
 def verdict(lo, hi, sign: int, scale: float = 1.0, unit: str = "", digits: int = 3) -> str:
     """Trend verdict from two (mean, SD, n): the change Δ = hi − lo against the half-width of its 95 %
     interval, t₀.₉₇₅(ν) · SE with SE = √(SD_lo²/n_lo + SD_hi²/n_hi) and Welch's ν (the Welch–
@@ -501,11 +533,7 @@ def verdict(lo, hi, sign: int, scale: float = 1.0, unit: str = "", digits: int =
     if sa is None or sb is None:
         return (f"{'same direction as' if d * sign > 0 else 'opposite to'} the seed: {ds} "
                 "(one realisation: scatter unknown)")
-    va, vb = sa ** 2 / na, sb ** 2 / nb
-    se = math.sqrt(va + vb)
-    den = va ** 2 / (na - 1) + vb ** 2 / (nb - 1)
-    df = (va + vb) ** 2 / den if den > 0 else float(na + nb - 2)
-    h = t975(max(1.0, df)) * se
+    h = welch_h(lo, hi)
     tail = f"95 % interval ± {h * scale:.{digits}f}{unit}, n = {na} + {nb}"
     if d * sign > h:
         return f"reproduced: {ds} ({tail})"
@@ -702,18 +730,43 @@ def table_000(res: dict) -> str:
 PSD_LABELS_001 = {"normal": "N(90, 18) µm, 36–162", "capped": "N(90, 18) µm, 60–120"}
 
 
+#: seed 001's angle of repose is "independent" of gap and speed where it changes by less than the
+#: seed's own spread over its gaps and speeds (23–25°, §5.3.2): 2° [deg]
+AOR_MARGIN_001 = 2.0
+
+
+def aor_level_001(aor: dict) -> str:
+    """Seed 001's repose angle at each normal-PSD point that has run against the seed's 23–25°: the points whose
+    mean, or with two realisations or more its 95 % interval (t₀.₉₇₅(n − 1) · SD/√n), reaches that range."""
+    parts, hits = [], 0
+    for g, v, bed, psd in POINTS_001:
+        if psd != "normal":                 # the seed's 23–25° is the normal PSD's, over gaps and speeds
+            continue
+        name = name_001(g, v, bed, psd)
+        mu, sd, n = aor.get(name, (float("nan"), None, 0))
+        if n == 0:
+            continue
+        h = t975(n - 1) * sd / math.sqrt(n) if sd is not None else 0.0
+        hits += (mu + h >= 23.0 and mu - h <= 25.0)
+        parts.append(f"{g:g} D, {v:g} m/s" + (f", {bed} D bed" if bed != 150 else "") + f": {mu:.1f}°"
+                     + (f" ± {h:.1f}" if sd is not None else ""))
+    if not parts:
+        return "not run"
+    return f"{hits} of {len(parts)} points reach 23–25° (mean ± 95 % interval): " + "; ".join(parts)
+
+
 def table_001(res: dict) -> str:
     """Seed 001's table: one row per job (mean ± SD over its realisations) and the verdicts on the seed's
     trends. The thesis gives its packing densities and mass flow rates only as plots (its figures 5.2 and
     5.7), so the verdicts compare directions, and the level with the thesis's "around 50 %"."""
     lines = ["| gap [D] | speed [m/s] | PSD | packing density | MFR [mg/s] | repose [deg] | particles | bed | wall/realisation |",
              "|---|---|---|---|---|---|---|---|---|"]
-    st, mfr = {}, {}
+    st, mfr, aor = {}, {}, {}
     for g, v, bed, psd in POINTS_001:
         name = name_001(g, v, bed, psd)
         rows = [run for r in res.get(name, []) for p in r["points"] for run in p["runs"]]
         m = lambda k: _ms([run["metrics"].get(k) for run in rows])  # noqa: E731
-        st[name], mfr[name] = m("packing_density"), m("mfr_abs")
+        st[name], mfr[name], aor[name] = m("packing_density"), m("mfr_abs"), m("repose_deg")
         sc = res[name][0]["scale"] if res.get(name) else {}
         npart = _ms([run["n_particles"] for run in rows])[0]
         lines.append(f"| {g:g} | {v:g} | {PSD_LABELS_001[psd]} | {_fmt(*st[name])} | {_fmt(*mfr[name], scale=1e6, digits=1)} | "
@@ -728,7 +781,12 @@ def table_001(res: dict) -> str:
               f"| mass flow rate rises with blade speed (0.05 → 0.16 m/s, 4 D) | "
               f"{verdict(mfr['gap4_v0.05'], mfr['gap4_v0.16'], +1, scale=1e6, unit=' mg/s', digits=1)} |",
               f"| mass flow rate rises with the gap (1.5 → 4 D, 0.05 m/s; §5.1.1, the abstract says the gap has "
-              f"no impact) | {verdict(mfr['gap1.5_v0.05'], mfr['gap4_v0.05'], +1, scale=1e6, unit=' mg/s', digits=1)} |"]
+              f"no impact) | {verdict(mfr['gap1.5_v0.05'], mfr['gap4_v0.05'], +1, scale=1e6, unit=' mg/s', digits=1)} |",
+              f"| angle of repose does not change with blade speed (0.05 → 0.16 m/s, 4 D; §5.3.2: 23–25° at every "
+              f"point) | {same_verdict(aor['gap4_v0.05'], aor['gap4_v0.16'], AOR_MARGIN_001, unit='°')} |",
+              f"| angle of repose does not change with the gap (1.5 → 4 D, 0.05 m/s) | "
+              f"{same_verdict(aor['gap1.5_v0.05'], aor['gap4_v0.05'], AOR_MARGIN_001, unit='°')} |",
+              f"| angle of repose 23–25° (§5.3.2) | {aor_level_001(aor)} |"]
     pd_l = [(bed, st[name_001(g, v, bed, psd)]) for g, v, bed, psd in POINTS_001
             if (g, v, psd) == (4.0, 0.05, "normal")]
     lines += ["", "Packing density against the bed length (gap 4 D, 0.05 m/s): "

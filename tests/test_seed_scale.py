@@ -500,6 +500,11 @@ def test_seed001_table_gives_the_packing_density_along_the_bed_and_its_slope(tmp
     assert ("| mass flow rate rises with blade speed (0.05 → 0.16 m/s, 4 D) | reproduced: Δ = +29.0 mg/s "
             "(95 % interval ± 24.8 mg/s, n = 3 + 3) |") in text, text
     assert "| 1.0 ± 0.0 (n=3) | 30.0 ± 0.0 (n=3) |" in text      # MFR [mg/s] and repose [deg] columns
+    assert "| angle of repose does not change with the gap (1.5 → 4 D, 0.05 m/s) | not run |" in text
+    # the 0.16 m/s stand-ins have no repose angle: that row is not run, the level names the one point
+    assert "| angle of repose does not change with blade speed (0.05 → 0.16 m/s, 4 D; §5.3.2: 23–25° at every point) | not run |" in text
+    assert ("| angle of repose 23–25° (§5.3.2) | 0 of 1 points reach 23–25° (mean ± 95 % interval): "
+            "4 D, 0.05 m/s: 30.0° ± 0.0 |") in text, text
     # one realisation: the slope without an interval; a job without profiles adds no line
     one = {"gap4_v0.16": [res["gap4_v0.05"][0]]}
     assert "slope +0.0100 per 100 D (one realisation: scatter unknown)" in S.table_001(one)
@@ -509,3 +514,29 @@ def test_seed001_table_gives_the_packing_density_along_the_bed_and_its_slope(tmp
     png = tmp_path / "seed001_seed_scale.png"
     S.figure_001(res, str(png))
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_seed001_repose_verdicts_are_equivalence_tests_at_the_seeds_spread():
+    S = _example("seed_scale")
+    assert S.AOR_MARGIN_001 == 2.0                    # the seed's 23–25° over its gaps and speeds
+    # 24, 25, 26 (mean 25, SD 1) against 24.5 (SD 0, n = 3): Δ = -0.5, SE = 1 / sqrt(3) = 0.5774, Welch
+    # ν = 2, t 4.303: ± 2.48; |Δ| + h = 2.98 > 2 and |Δ| < h: within the scatter
+    lo, hi = (25.0, 1.0, 3), (24.5, 0.0, 3)
+    assert S.same_verdict(lo, hi, 2.0, unit="°") == ("within the scatter of ±2°: Δ = -0.5° "
+                                                     "(95 % interval ± 2.5°, n = 3 + 3)")
+    # SD 0.1 at both ends, n = 10: SE = 0.04472, ν = 18, t(15-row) 2.131: ± 0.095; 0.5 + 0.095 < 2
+    assert S.same_verdict((25.0, 0.1, 10), (24.5, 0.1, 10), 2.0, unit="°").startswith(
+        "reproduced (inside ±2°): Δ = -0.5° (95 % interval ± 0.1°")
+    # Δ = +8 with the same scatter: resolved and above the margin
+    assert S.same_verdict((25.0, 1.0, 3), (33.0, 0.0, 3), 2.0, unit="°").startswith(
+        "not reproduced (changes by more than ±2°): Δ = +8.0°")
+    # one realisation at an end: only the size against the margin
+    assert S.same_verdict((34.3, None, 1), (26.6, 1.7, 3), 2.0, unit="°") == (
+        "outside ±2°: Δ = -7.7° (one realisation: scatter unknown)")
+    assert S.same_verdict((0.0, None, 0), (26.6, 1.7, 3), 2.0) == "not run"
+    # the level: mean 26.6, SD 1.7, n = 3: ± 4.303 * 1.7 / sqrt(3) = 4.22 reaches 25; 34.3 alone does not;
+    # the capped PSD's angle is not the seed's normal-PSD range and is left out
+    aor = {"gap4_v0.05": (34.3, None, 1), "gap4_v0.16": (26.6, 1.7, 3), "gap4_v0.05_capped": (24.0, None, 1)}
+    assert S.aor_level_001(aor) == ("1 of 2 points reach 23–25° (mean ± 95 % interval): 4 D, 0.05 m/s: "
+                                    "34.3°; 4 D, 0.16 m/s: 26.6° ± 4.2")
+    assert S.aor_level_001({}) == "not run"
