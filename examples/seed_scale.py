@@ -946,7 +946,11 @@ def figure_001(res: dict, path: str) -> str | None:
     def pd(name):
         return _ms([run["metrics"].get("packing_density") for r in res.get(name, []) for p in r["points"]
                     for run in p["runs"]])
-    fig, ax = plt.subplots(1, 4, figsize=(13, 3))
+    # one packing-density scale for all four panels (a per-panel scale would blow a 0.002 change up to
+    # the panel's height), with the thesis's "around 50 %"
+    fig, ax = plt.subplots(1, 4, figsize=(13, 3.2), sharey=True)
+    for a in ax:
+        a.axhline(0.5, ls="--", lw=0.8, color="0.5", label="seed: \u201caround 50 %\u201d" if a is ax[0] else None)
     for name, label in PROFILE_JOBS_001:
         prof = profile_001(res, name)
         if prof is not None:
@@ -955,8 +959,8 @@ def figure_001(res: dict, path: str) -> str | None:
     ax[3].set_xlabel("position along the bed [D]")
     ax[3].set_ylabel("packing density")
     ax[3].grid(alpha=0.3)
-    if ax[3].lines:
-        ax[3].legend(fontsize=7)
+    if len(ax[3].lines) > 1:
+        ax[3].legend(fontsize=6, loc="best")
     series = ((ax[0], [(g, f"gap{g:g}_v0.05") for g in (1.5, 2.5, 4.0)], "gap [D] (0.05 m/s, 150 D bed)"),
               (ax[1], [(v, f"gap4_v{v:g}") for v in (0.05, 0.16)], "blade speed [m/s] (4 D, 150 D bed)"),
               (ax[2], [(150, "gap4_v0.05"), (300, "gap4_v0.05_L300"), (600, "gap4_v0.05_L600")],
@@ -976,8 +980,8 @@ def figure_001(res: dict, path: str) -> str | None:
             if c[2]:
                 a.errorbar([4.0], [c[0]], yerr=[c[1] or 0.0], fmt="s", color="C3", capsize=3,
                            label=f"capped PSD 60–120 µm (n={c[2]})")
-                a.legend(fontsize=7)
                 nmax = max(nmax, c[2])
+            a.legend(fontsize=7, loc="best")
         a.set_xlabel(xl)
         a.set_ylabel("packing density")
         a.grid(alpha=0.3)
