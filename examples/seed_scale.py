@@ -736,9 +736,11 @@ AOR_MARGIN_001 = 2.0
 
 
 def aor_level_001(aor: dict) -> str:
-    """Seed 001's repose angle at each normal-PSD point that has run against the seed's 23–25°: the points whose
-    mean, or with two realisations or more its 95 % interval (t₀.₉₇₅(n − 1) · SD/√n), reaches that range."""
-    parts, hits = [], 0
+    """Seed 001's repose angle at each normal-PSD point that has run, against the seed's 23–25°. With two
+    realisations or more a point is *inside* when its whole 95 % interval (t₀.₉₇₅(n − 1) · SD/√n) lies within
+    23–25°, *above* or *below* when the whole interval lies beyond the range, and *not resolved* when the
+    interval spans an edge of it; with one realisation only its mean is placed (scatter unknown)."""
+    parts, counts = [], {}
     for g, v, bed, psd in POINTS_001:
         if psd != "normal":                 # the seed's 23–25° is the normal PSD's, over gaps and speeds
             continue
@@ -746,13 +748,19 @@ def aor_level_001(aor: dict) -> str:
         mu, sd, n = aor.get(name, (float("nan"), None, 0))
         if n == 0:
             continue
-        h = t975(n - 1) * sd / math.sqrt(n) if sd is not None else 0.0
-        hits += (mu + h >= 23.0 and mu - h <= 25.0)
+        single = sd is None or n < 2
+        h = 0.0 if single else t975(n - 1) * sd / math.sqrt(n)
+        lo, hi = mu - h, mu + h
+        c = ("inside" if lo >= 23.0 and hi <= 25.0 else "above" if lo > 25.0 else "below" if hi < 23.0
+             else "not resolved")
+        counts[c] = counts.get(c, 0) + 1
         parts.append(f"{g:g} D, {v:g} m/s" + (f", {bed} D bed" if bed != 150 else "") + f": {mu:.1f}°"
-                     + (f" ± {h:.1f}" if sd is not None else ""))
+                     + ("" if single else f" ± {h:.1f}") + f" ({c}" + ("; one realisation" if single else "") + ")")
     if not parts:
         return "not run"
-    return f"{hits} of {len(parts)} points reach 23–25° (mean ± 95 % interval): " + "; ".join(parts)
+    tally = ", ".join(f"{counts[c]} {c}" for c in ("inside", "not resolved", "above", "below") if c in counts)
+    return (f"{len(parts)} point{'s' if len(parts) != 1 else ''}: {tally} (mean ± 95 % interval): "
+            + "; ".join(parts))
 
 
 def table_001(res: dict) -> str:

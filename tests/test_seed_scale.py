@@ -503,8 +503,8 @@ def test_seed001_table_gives_the_packing_density_along_the_bed_and_its_slope(tmp
     assert "| angle of repose does not change with the gap (1.5 → 4 D, 0.05 m/s) | not run |" in text
     # the 0.16 m/s stand-ins have no repose angle: that row is not run, the level names the one point
     assert "| angle of repose does not change with blade speed (0.05 → 0.16 m/s, 4 D; §5.3.2: 23–25° at every point) | not run |" in text
-    assert ("| angle of repose 23–25° (§5.3.2) | 0 of 1 points reach 23–25° (mean ± 95 % interval): "
-            "4 D, 0.05 m/s: 30.0° ± 0.0 |") in text, text
+    assert ("| angle of repose 23–25° (§5.3.2) | 1 point: 1 above (mean ± 95 % interval): "
+            "4 D, 0.05 m/s: 30.0° ± 0.0 (above) |") in text, text
     # one realisation: the slope without an interval; a job without profiles adds no line
     one = {"gap4_v0.16": [res["gap4_v0.05"][0]]}
     assert "slope +0.0100 per 100 D (one realisation: scatter unknown)" in S.table_001(one)
@@ -534,9 +534,17 @@ def test_seed001_repose_verdicts_are_equivalence_tests_at_the_seeds_spread():
     assert S.same_verdict((34.3, None, 1), (26.6, 1.7, 3), 2.0, unit="°") == (
         "outside ±2°: Δ = -7.7° (one realisation: scatter unknown)")
     assert S.same_verdict((0.0, None, 0), (26.6, 1.7, 3), 2.0) == "not run"
-    # the level: mean 26.6, SD 1.7, n = 3: ± 4.303 * 1.7 / sqrt(3) = 4.22 reaches 25; 34.3 alone does not;
-    # the capped PSD's angle is not the seed's normal-PSD range and is left out
+    # the level: mean 26.6, SD 1.7, n = 3: ± 4.303 * 1.7 / sqrt(3) = 4.22, 22.4–30.8 spans 25: not resolved;
+    # 34.3 alone is above (no interval); the capped PSD's angle is not the seed's normal-PSD range: left out
     aor = {"gap4_v0.05": (34.3, None, 1), "gap4_v0.16": (26.6, 1.7, 3), "gap4_v0.05_capped": (24.0, None, 1)}
-    assert S.aor_level_001(aor) == ("1 of 2 points reach 23–25° (mean ± 95 % interval): 4 D, 0.05 m/s: "
-                                    "34.3°; 4 D, 0.16 m/s: 26.6° ± 4.2")
+    assert S.aor_level_001(aor) == ("2 points: 1 not resolved, 1 above (mean ± 95 % interval): 4 D, 0.05 m/s: "
+                                    "34.3° (above; one realisation); 4 D, 0.16 m/s: 26.6° ± 4.2 (not resolved)")
+    # SD 0.5, n = 3 at 24: ± 4.303 * 0.5 / sqrt(3) = 1.24, 22.76–25.24 spans both edges: not resolved; SD
+    # 0.2: ± 0.50, 23.5–24.5 lies inside; 20 ± 0.5 (SD 0.2) wholly below; one realisation at 24: inside
+    aor = {"gap1.5_v0.05": (24.0, 0.5, 3), "gap2.5_v0.05": (24.0, 0.2, 3), "gap4_v0.05": (20.0, 0.2, 3),
+           "gap4_v0.16": (24.0, None, 1)}
+    assert S.aor_level_001(aor) == (
+        "4 points: 2 inside, 1 not resolved, 1 below (mean ± 95 % interval): 1.5 D, 0.05 m/s: 24.0° ± 1.2 "
+        "(not resolved); 2.5 D, 0.05 m/s: 24.0° ± 0.5 (inside); 4 D, 0.05 m/s: 20.0° ± 0.5 (below); "
+        "4 D, 0.16 m/s: 24.0° (inside; one realisation)")
     assert S.aor_level_001({}) == "not run"
