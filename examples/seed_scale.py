@@ -483,6 +483,11 @@ def t975(df: float) -> float:
     return next(t for d, t in reversed(_T975) if df >= d)
 
 
+def mean_h(sd: float, n: int) -> float:
+    """Half-width of the 95 % interval of a mean of n ≥ 2 values with sample SD ``sd``: t₀.₉₇₅(n − 1) · SD/√n."""
+    return t975(n - 1) * sd / math.sqrt(n)
+
+
 def welch_h(lo, hi) -> float:
     """Half-width of the 95 % interval of hi − lo from two (mean, SD, n) with n ≥ 2 at both ends:
     t₀.₉₇₅(ν) · √(SD_lo²/n_lo + SD_hi²/n_hi) with Welch's ν (n_lo + n_hi − 2 where both SDs are 0)."""
@@ -748,8 +753,8 @@ def aor_level_001(aor: dict) -> str:
         mu, sd, n = aor.get(name, (float("nan"), None, 0))
         if n == 0:
             continue
-        single = sd is None or n < 2
-        h = 0.0 if single else t975(n - 1) * sd / math.sqrt(n)
+        single = sd is None               # _ms gives no SD for one realisation
+        h = 0.0 if single else mean_h(sd, n)
         lo, hi = mu - h, mu + h
         c = ("inside" if lo >= 23.0 and hi <= 25.0 else "above" if lo > 25.0 else "below" if hi < 23.0
              else "not resolved")
@@ -807,7 +812,7 @@ def table_001(res: dict) -> str:
         cells = ", ".join(f"{xi:.1f} D {m:.3f}" + (f" ± {e:.3f}" if n > 1 else "") for xi, m, e in zip(x, mean, sd))
         sl = _ms(slopes)
         if sl[2] > 1:
-            h = t975(sl[2] - 1) * sl[1] / math.sqrt(sl[2])
+            h = mean_h(sl[1], sl[2])
             trend = (f"{sl[0] * 100:+.4f} per 100 D (95 % interval ± {h * 100:.4f}, n = {sl[2]}: "
                      + ("resolved" if abs(sl[0]) > h else "not resolved from 0") + ")")
         else:
