@@ -984,7 +984,7 @@ def figure_001(res: dict, path: str) -> str | None:
         pts = [(x, m) for x, m in pts if m[2]]
         if pts:
             a.errorbar([x for x, _ in pts], [m[0] for _, m in pts], yerr=[m[1] or 0.0 for _, m in pts],
-                       fmt="-o", capsize=3, label="PSD 36–162 µm" if a is ax[0] else None)
+                       fmt="-o", capsize=3, label=PSD_LABELS_001["normal"] if a is ax[0] else None)
             nmax = max([nmax] + [m[2] for _, m in pts])
         else:
             a.text(0.5, 0.5, "not run yet", ha="center", va="center", transform=a.transAxes, color="0.5")
@@ -993,7 +993,7 @@ def figure_001(res: dict, path: str) -> str | None:
             if c[2]:
                 # an open square, so that the full PSD's point at the same gap shows through it
                 a.errorbar([4.0], [c[0]], yerr=[c[1] or 0.0], fmt="s", ms=9, mfc="none", color="C3", capsize=3,
-                           label=f"capped PSD 60–120 µm (n={c[2]})")
+                           label=f"{PSD_LABELS_001['capped']} (n={c[2]})")
                 nmax = max(nmax, c[2])
             a.legend(fontsize=7, loc="best")
         a.set_xlabel(xl)
