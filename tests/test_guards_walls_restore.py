@@ -222,3 +222,50 @@ def test_a_resting_bed_on_a_mesh_plate_fires_nothing():
     assert sim.n_particles == 16 and rep["checks"] >= 1500 // 128 and not rep["warned"]
     # the largest wall overlap the scan measured: Hertz at rest under the weight of two spheres, tiny
     assert 0 < float(sim._guards.wo[:16].max()) < 1e-3
+
+
+# ------------------------------------------------------------------ the cause of a pair overlap at a wall
+def _stack(upper, *, lid_speed=None, g=0.0):
+    """Two spheres of radius R stacked on a floor plane (the lower touching it, the upper touching the
+    lower), and with ``lid_speed`` [m/s] a lid plane touching the upper one, moving down at that speed."""
+    sc = td.Scene(bounds=([0, 0, -1e-3], [1e-3, 1e-3, 1e-3]), gravity=(0, 0, -g))
+    sc.add_wall(WallPlane(origin=[0, 0, 0], normal=[0, 0, 1]), material=MAT, name="floor")
+    if lid_speed is not None:
+        sc.add_wall(WallPlane(origin=[0, 0, 4 * R], normal=[0, 0, -1]), material=MAT,
+                    motion=td.geometry.MotionLinear([0, 0, -lid_speed]), name="lid")
+    sc.add_particles(positions=[[5e-4, 5e-4, R]], radii=R, material=MAT)
+    sc.add_particles(positions=[[5e-4, 5e-4, 3 * R]], radii=R, material=upper)
+    return td.Simulation(sc, td.models.hertz_mindlin())
+
+
+def test_a_pair_squeezed_by_a_moving_lid_names_the_lid_and_the_gap():
+    # a rigid lid moving down onto two stacked steel spheres: the overlaps grow with the lid's travel
+    # whatever the stiffness. Same material throughout, so under one force the pair's overlap (effective
+    # radius R/2) is 2^(1/3) = 1.26 x a wall's (R): the pair passes 0.25 R first and that guard fires,
+    # with a cause naming the moving lid (the jam of a grain under a recoater), not the cohesion or dt
+    sim = _stack(MAT, lid_speed=1.0)
+    with pytest.raises(RunGuardError) as ei:
+        # quasi-static, travel = 2 delta_wall + delta_pair = 3.26 delta_wall: the pair reaches 0.25 R after
+        # 0.65 R of travel, a wall after 0.82 R; the pair's ratio is always the larger and the check tests
+        # the pairs before the walls, so the pair fires whichever check first sees a limit passed
+        sim.run(steps=int(1.0 * R / 1.0 / sim.dt))
+    e = ei.value
+    assert e.guard == "overlap" and e.quantity.startswith("overlap with particle"), e
+    assert "moving wall 'lid'" in e.cause and "gap" in e.cause and "cohesion" not in e.cause, e.cause
+
+
+def test_a_soft_sphere_on_a_stiff_one_on_the_floor_names_the_floor_and_the_load():
+    # a soft sphere (E = 5 kPa) resting on a steel one on the floor under 1000 m/s^2: Hertz at rest gives
+    # the pair (E* = E_soft / (1 - nu^2), effective radius R/2) 0.46 R, the steel-steel floor contact
+    # 1e-6 R: the pair guard fires while the lower sphere touches the floor; the floor does not move
+    m = 4 / 3 * math.pi * R ** 3 * SOFT.density
+    e_star = 1 / ((1 - SOFT.poisson_ratio ** 2) / SOFT.youngs_modulus + (1 - MAT.poisson_ratio ** 2)
+                  / MAT.youngs_modulus)
+    assert (3 * m * 1000 / (4 * e_star * math.sqrt(R / 2))) ** (2 / 3) / R > 0.4
+    sim = _stack(SOFT, g=1000.0)
+    with pytest.raises(RunGuardError) as ei:
+        sim.run(steps=3000)
+    e = ei.value
+    assert e.guard == "overlap" and e.quantity in ("overlap with particle 0 / smaller radius",
+                                                   "overlap with particle 1 / smaller radius"), e
+    assert "wall 'floor'" in e.cause and "too soft" in e.cause and "moving" not in e.cause, e.cause

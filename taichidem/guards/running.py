@@ -277,7 +277,8 @@ class RunGuards:
         self.removed_speed.clear()
         if s["overlap"] != "off" and omax > s["overlap_limit"]:
             self._fire("overlap", int(self.io[3]), f"overlap with particle {int(self.io[4])} / smaller radius",
-                       omax, s["overlap_limit"], "(-)")
+                       omax, s["overlap_limit"], "(-)",
+                       pair_walls=self._walls_touching(b, n, (int(self.io[3]), int(self.io[4]))))
         if s["overlap"] != "off" and sim.scene.walls and n:
             k = int(np.argmax(self.wo[:n]))
             if self.wo[k] > s["overlap_limit"]:
@@ -382,7 +383,22 @@ class RunGuards:
                            f"(of {len(ids)} removed since the last check)", int(crossed.sum()), 0, "particle(s)")
 
     # ---------------------------------------------------------------- firing
-    def cause(self, guard, wall=None) -> str:
+    def _walls_touching(self, b, n, pids):
+        """The walls the particles ``pids`` touch in this check: (particle id, wall name, moving) for each
+        particle whose largest wall overlap (``wo``, measured in the scan) is positive."""
+        walls = self.sim.scene.walls
+        if not walls or not n:
+            return []
+        ids = self.po[b][:n]
+        out = []
+        for pid in pids:
+            slot = np.flatnonzero(ids == pid)
+            if slot.size and self.wo[slot[0]] > 0 and self.wk[slot[0]] >= 0:
+                w = walls[int(self.wk[slot[0]])]
+                out.append((pid, w.name, w.motion is not None))
+        return out
+
+    def cause(self, guard, wall=None, pair_walls=()) -> str:
         sim = self.sim
         info = sim.dt_info
         crit = float(info.get("critical_dt", math.inf))
@@ -397,6 +413,21 @@ class RunGuards:
             return (f"the contact with wall {wall!r} is too soft for its load: the Young's modulus of the "
                     f"particle or wall material too low for the impact speed or the weight, or a wall "
                     f"pressing the particles harder than intended")
+        if guard == "overlap" and pair_walls:
+            # a pair overlapping where one of them touches a wall: the wall presses the pair together
+            moving = [(p, w) for p, w, mv in pair_walls if mv]
+            coh = (" (with cohesion, also: a stiffness too low for the cohesive pull-in)" if sim.reach > 0
+                   else "")
+            if moving:
+                p, w = moving[0]
+                return (f"particle {p} is squeezed between its neighbour and the moving wall {w!r}: a grain "
+                        f"jammed between a moving wall and the packing, as where a recoater's gap is below "
+                        f"the largest grain diameter (a rigid recoater squeezes such grains to overlaps of "
+                        f"order R): widen the gap, cap the size distribution below it, or raise the Young's "
+                        f"modulus{coh}")
+            p, w, _ = pair_walls[0]
+            return (f"the particles resting on wall {w!r} (particle {p} touches it) are too soft for their "
+                    f"load: the Young's modulus too low for the weight or the impact speed{coh}")
         if guard == "overlap" and sim.reach > 0:
             return ("the stiffness is too low for the cohesion (cohesive pull-in overlaps spheres): "
                     "raise the Young's modulus / stiffness or lower the surface energy")
@@ -407,10 +438,10 @@ class RunGuards:
         return ("dt near the stability limit for this contact model, or a very stiff contact: try a smaller "
                 "dt_fraction")
 
-    def _fire(self, guard, pid, quantity, value, limit, unit, wall=None):
+    def _fire(self, guard, pid, quantity, value, limit, unit, wall=None, pair_walls=()):
         mode = self.s[guard]
         err = RunGuardError(guard, step=self.sim.step, time=self.sim.time, particle_id=pid, quantity=quantity,
-                            value=value, limit=limit, unit=unit, cause=self.cause(guard, wall),
+                            value=value, limit=limit, unit=unit, cause=self.cause(guard, wall, pair_walls),
                             checkpoint=self._checkpoint())
         if mode == "error":
             raise err
