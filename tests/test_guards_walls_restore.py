@@ -257,7 +257,8 @@ def test_a_pair_squeezed_by_a_moving_lid_names_the_lid_and_the_gap():
 def test_a_soft_sphere_on_a_stiff_one_on_the_floor_names_the_floor_and_the_load():
     # a soft sphere (E = 5 kPa) resting on a steel one on the floor under 1000 m/s^2: Hertz at rest gives
     # the pair (E* = E_soft / (1 - nu^2), effective radius R/2) 0.46 R, the steel-steel floor contact
-    # 1e-6 R: the pair guard fires while the lower sphere touches the floor; the floor does not move
+    # (2 m g, E* = 1.15 GPa) 2e-4 R: the pair guard fires while the lower sphere touches the floor, which
+    # does not move
     m = 4 / 3 * math.pi * R ** 3 * SOFT.density
     e_star = 1 / ((1 - SOFT.poisson_ratio ** 2) / SOFT.youngs_modulus + (1 - MAT.poisson_ratio ** 2)
                   / MAT.youngs_modulus)
